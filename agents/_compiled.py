@@ -1,0 +1,310 @@
+"""Batch evaluation backends for the casadi-derived model functions.
+
+Two backends evaluate the same casadi expression graphs over a batch of rows:
+
+* ``compiled``: casadi's C code generator writes the functions; a short C wrapper
+  (written here) loops over the rows and over RK4 substeps; the system C compiler
+  (``$CC``, else ``cc``/``gcc``) builds a shared library, cached under
+  ``$PHONEBOTS_CACHE_DIR`` (default ``~/.cache/phonebots``) by a hash of the source and
+  the compiler command, and ``ctypes`` calls it with numpy buffers. One call advances the
+  whole batch, so the Python cost per step is a few microseconds.
+* ``casadi``: casadi's own virtual machine over ``Function.map(n)``; no compiler needed.
+
+``PHONEBOTS_BACKEND`` selects: ``auto`` (default: compiled when a compiler works),
+``compiled`` (fail loudly without a compiler) or ``casadi``. The C is compiled without
+``-ffast-math`` or machine-specific flags, so every row's arithmetic is the same whatever
+the batch size or its position in the batch.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from agents.params import PARAM_NAMES
+
+__all__ = ["backend", "CompiledBackend", "CasadiBackend"]
+
+#: The bumper's switching surface |x[GUARD_STATE_INDEX]| = p[GUARD_PARAM_INDEX]
+#: (|theta| = theta_0): integration steps are split where a trajectory crosses it.
+GUARD_STATE_INDEX = 2
+GUARD_PARAM_INDEX = PARAM_NAMES.index("bumper_angle_rad")
+
+_FLAGS = ["-O3", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off"]
+
+_WRAPPER = """
+/* phonebots batch wrapper: row i of each input starts at ins[j] + i * strides[j]. */
+CASADI_SYMBOL_EXPORT int pb_batch_{name}(casadi_int n, casadi_int reps,
+        const casadi_real** ins, const casadi_int* strides, casadi_real* out) {{
+  casadi_int iw[{sz_iw} + 1];
+  casadi_real w[{sz_w} + 1];
+  const casadi_real* arg[{sz_arg} + 1];
+  casadi_real* res[{sz_res} + 1];
+  casadi_int i, j;
+  (void)reps;
+  for (i = 0; i < n; ++i) {{
+    for (j = 0; j < {n_in}; ++j) arg[j] = ins[j] + i * strides[j];
+    res[0] = out + i * {n_out};
+    if ({name}(arg, res, iw, w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+# The RK4 step with substeps and the bumper's switching surface |x[GX]| = p[GP]: a
+# substep that crosses it is split at the crossing, located by the Illinois method on
+# the RK4 step length, so no RK4 step integrates across the kink of the bumper force.
+_STEP_WRAPPER = """
+static int pb_rk4_{name}(const casadi_real* x, const casadi_real* u, const casadi_real* p,
+        casadi_real h, casadi_real* xo, casadi_int* iw, casadi_real* w) {{
+  const casadi_real* arg[{sz_arg} + 1];
+  casadi_real* res[{sz_res} + 1];
+  arg[0] = x; arg[1] = u; arg[2] = p; arg[3] = &h; res[0] = xo;
+  return {name}(arg, res, iw, w, 0);
+}}
+
+CASADI_SYMBOL_EXPORT int pb_batch_{name}(casadi_int n, casadi_int reps,
+        const casadi_real** ins, const casadi_int* strides, casadi_real* out) {{
+  casadi_int iw[{sz_iw} + 1];
+  casadi_real w[{sz_w} + 1];
+  casadi_real xa[{n_out}], xb[{n_out}], xc[{n_out}];
+  casadi_int i, r, e, it, side;
+  for (i = 0; i < n; ++i) {{
+    const casadi_real* x0 = ins[0] + i * strides[0];
+    const casadi_real* u = ins[1] + i * strides[1];
+    const casadi_real* p = ins[2] + i * strides[2];
+    casadi_real h = ins[3][0];
+    for (e = 0; e < {n_out}; ++e) xa[e] = x0[e];
+    for (r = 0; r < reps; ++r) {{
+      casadi_real g0, g1;
+      if (pb_rk4_{name}(xa, u, p, h, xb, iw, w)) return 1;
+      g0 = fabs(xa[{gx}]) - p[{gp}];
+      g1 = fabs(xb[{gx}]) - p[{gp}];
+      if ((g0 > 0) != (g1 > 0) && g0 != 0) {{
+        casadi_real a = 0, ga = g0, b = h, gb = g1, c = h, gc;
+        side = 0;
+        for (it = 0; it < 60; ++it) {{
+          c = (a * gb - b * ga) / (gb - ga);
+          if (!(c > a && c < b)) c = 0.5 * (a + b);
+          if (pb_rk4_{name}(xa, u, p, c, xc, iw, w)) return 1;
+          gc = fabs(xc[{gx}]) - p[{gp}];
+          if (fabs(gc) <= 1e-15 || b - a <= 1e-15 * h) break;
+          if ((gc > 0) == (gb > 0)) {{ b = c; gb = gc; if (side == -1) ga *= 0.5; side = -1; }}
+          else {{ a = c; ga = gc; if (side == 1) gb *= 0.5; side = 1; }}
+        }}
+        if (pb_rk4_{name}(xa, u, p, c, xc, iw, w)) return 1;
+        if (pb_rk4_{name}(xc, u, p, h - c, xb, iw, w)) return 1;
+      }}
+      for (e = 0; e < {n_out}; ++e) xa[e] = xb[e];
+    }}
+    for (e = 0; e < {n_out}; ++e) out[i * {n_out} + e] = xa[e];
+  }}
+  return 0;
+}}
+"""
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("PHONEBOTS_CACHE_DIR")
+    return Path(root) if root else Path.home() / ".cache" / "phonebots"
+
+
+def _compiler() -> str | None:
+    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cand and shutil.which(cand):
+            return shutil.which(cand)
+    return None
+
+
+class CasadiBackend:
+    """Evaluate with casadi's virtual machine (``Function.map``), no compiler."""
+
+    name = "casadi"
+
+    def __init__(self, functions: dict[str, ca.Function]) -> None:
+        self.functions = functions
+        self._mapped: dict[tuple[str, int], ca.Function] = {}
+
+    def _map(self, fname: str, n: int) -> ca.Function:
+        key = (fname, n)
+        if key not in self._mapped:
+            self._mapped[key] = self.functions[fname].map(n, "serial")
+        return self._mapped[key]
+
+    def call(self, fname: str, x: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
+        n = len(x)
+        pt = np.broadcast_to(p, (n, p.shape[1])).T
+        args = [x.T] + ([u.T] if u is not None else []) + [pt]
+        return np.array(self._map(fname, n)(*args)).T.reshape(n, -1)
+
+    def step(self, x, u, p, h: float, substeps: int) -> np.ndarray:
+        """Same algorithm as the C wrapper: RK4 substeps split at the bumper surface."""
+        n = len(x)
+        fn = self._map("step", n)
+        pt = np.ascontiguousarray(np.broadcast_to(p, (n, p.shape[1])))
+        theta0 = pt[:, GUARD_PARAM_INDEX]
+        ut = u.T
+
+        def rk4(xa: np.ndarray, dt: np.ndarray) -> np.ndarray:
+            return np.array(fn(xa.T, ut, pt.T, dt.reshape(1, -1))).T
+
+        hv = np.full(n, h)
+        xa = np.array(x, dtype=float)
+        for _ in range(substeps):
+            xb = rk4(xa, hv)
+            g0 = np.abs(xa[:, GUARD_STATE_INDEX]) - theta0
+            g1 = np.abs(xb[:, GUARD_STATE_INDEX]) - theta0
+            cross = ((g0 > 0) != (g1 > 0)) & (g0 != 0)
+            if cross.any():
+                a, ga = np.zeros(n), g0.copy()
+                b, gb = hv.copy(), g1.copy()
+                c = hv.copy()
+                side = np.zeros(n)
+                active = cross.copy()
+                for _ in range(60):
+                    if not active.any():
+                        break
+                    cand = (a * gb - b * ga) / np.where(active, gb - ga, 1.0)
+                    cand = np.where((cand > a) & (cand < b), cand, 0.5 * (a + b))
+                    c = np.where(active, cand, c)
+                    gc = np.abs(rk4(xa, np.where(active, c, hv))[:, GUARD_STATE_INDEX]) - theta0
+                    done = active & ((np.abs(gc) <= 1e-15) | (b - a <= 1e-15 * h))
+                    upd = active & ~done
+                    same = (gc > 0) == (gb > 0)
+                    lo, hi = upd & ~same, upd & same
+                    ga = np.where(hi & (side == -1), ga * 0.5, ga)
+                    gb = np.where(lo & (side == 1), gb * 0.5, gb)
+                    b, gb = np.where(hi, c, b), np.where(hi, gc, gb)
+                    a, ga = np.where(lo, c, a), np.where(lo, gc, ga)
+                    side = np.where(hi, -1.0, np.where(lo, 1.0, side))
+                    active = upd
+                xc = rk4(xa, np.where(cross, c, hv))
+                xd = rk4(xc, np.where(cross, hv - c, hv))
+                xb = np.where(cross[:, None], xd, xb)
+            xa = xb
+        return xa
+
+
+class CompiledBackend:
+    """Evaluate through a C library generated by casadi and built here."""
+
+    name = "compiled"
+
+    def __init__(self, functions: dict[str, ca.Function], library: Path) -> None:
+        self.functions = functions
+        self.library = library
+        self._lib = ctypes.CDLL(str(library))
+        self._fn = {}
+        self._n_out = {}
+        for key, fn in functions.items():
+            c_fn = getattr(self._lib, f"pb_batch_{fn.name()}")
+            c_fn.restype = ctypes.c_int
+            c_fn.argtypes = [
+                ctypes.c_longlong,
+                ctypes.c_longlong,
+                ctypes.POINTER(ctypes.c_void_p),
+                ctypes.POINTER(ctypes.c_longlong),
+                ctypes.c_void_p,
+            ]
+            self._fn[key] = c_fn
+            self._n_out[key] = fn.nnz_out(0)
+
+    def _run(self, key: str, n: int, reps: int, inputs: list[np.ndarray]) -> np.ndarray:
+        out = np.empty((n, self._n_out[key]))
+        ptrs = (ctypes.c_void_p * len(inputs))(*[a.ctypes.data for a in inputs])
+        strides = (ctypes.c_longlong * len(inputs))(
+            *[0 if a.shape[0] == 1 and n != 1 else (a.shape[1] if a.ndim == 2 else 0) for a in inputs]
+        )
+        if self._fn[key](n, reps, ptrs, strides, out.ctypes.data):
+            raise RuntimeError(f"compiled model function {key!r} failed")
+        return out
+
+    def call(self, fname: str, x: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
+        inputs = [x] + ([u] if u is not None else []) + [p]
+        return self._run(fname, len(x), 1, inputs)
+
+    def step(self, x, u, p, h: float, substeps: int) -> np.ndarray:
+        h_arr = np.array([h], dtype=float)
+        return self._run("step", len(x), substeps, [x, u, p, h_arr])
+
+
+def _source(functions: dict[str, ca.Function]) -> str:
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator("pb_model.c", {"with_header": False})
+        for fn in functions.values():
+            cg.add(fn)
+        path = Path(tmp) / "pb_model.c"
+        cg.generate(tmp + os.sep)
+        code = path.read_text()
+    code += "\n#include <math.h>\n"
+    for key, fn in functions.items():
+        template = _STEP_WRAPPER if key == "step" else _WRAPPER
+        code += template.format(
+            name=fn.name(),
+            sz_iw=fn.sz_iw(),
+            sz_w=fn.sz_w(),
+            sz_arg=fn.sz_arg(),
+            sz_res=fn.sz_res(),
+            n_out=fn.nnz_out(0),
+            n_in=fn.n_in(),
+            gx=GUARD_STATE_INDEX,
+            gp=GUARD_PARAM_INDEX,
+        )
+    return code
+
+
+def build_library(functions: dict[str, ca.Function]) -> Path:
+    """Generate, compile (or find in the cache) and return the shared library's path."""
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
+    code = _source(functions)
+    digest = hashlib.sha256((code + cc + " ".join(_FLAGS) + ca.__version__).encode()).hexdigest()[:16]
+    cache = _cache_dir()
+    cache.mkdir(parents=True, exist_ok=True)
+    lib = cache / f"pb_model_{digest}.so"
+    if lib.exists():
+        return lib
+    with tempfile.TemporaryDirectory(dir=cache) as tmp:
+        src = Path(tmp) / "pb_model.c"
+        src.write_text(code)
+        tmp_lib = Path(tmp) / lib.name
+        proc = subprocess.run([cc, *_FLAGS, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"C compiler failed: {proc.stderr.strip()[:2000]}")
+        os.replace(tmp_lib, lib)  # atomic: concurrent builders agree on the result
+    return lib
+
+
+_BACKENDS: dict[int, object] = {}
+
+
+def backend(functions: dict[str, ca.Function]):
+    """The backend for one set of model functions, chosen by ``PHONEBOTS_BACKEND``."""
+    choice = os.environ.get("PHONEBOTS_BACKEND", "auto").lower()
+    if choice not in ("auto", "compiled", "casadi"):
+        raise ValueError(f"PHONEBOTS_BACKEND must be auto, compiled or casadi, got {choice!r}")
+    key = (id(functions), choice)
+    if key in _BACKENDS:
+        return _BACKENDS[key]
+    if choice == "casadi":
+        made = CasadiBackend(functions)
+    else:
+        try:
+            made = CompiledBackend(functions, build_library(functions))
+        except (RuntimeError, OSError) as exc:
+            if choice == "compiled":
+                raise
+            warnings.warn(f"phonebots: compiled model unavailable ({exc}); using casadi's VM", stacklevel=3)
+            made = CasadiBackend(functions)
+    _BACKENDS[key] = made
+    return made

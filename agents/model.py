@@ -1,0 +1,277 @@
+r"""The spring-bumper wheeled inverted pendulum, derived with casadi by Lagrange's method.
+
+Conventions (SI units, angles in rad)
+-------------------------------------
+* ``phi``: mean wheel rotation angle, positive when the robot rolls forward
+  (axle position ``x = r * phi``, no slip).
+* ``theta``: body tilt from the vertical, positive when the body leans forward (its
+  centre of mass ahead of the axle). Both angles turn in the same sense, so the motor's
+  relative angle (what an encoder on the body measures) is ``phi_i - theta``.
+* ``psi`` (yaw model only): heading, positive counter-clockwise seen from above.
+* Wheel torque ``T_i`` acts on wheel ``i`` and its reaction ``-T_i`` on the body; a
+  positive total torque ``u = T_L + T_R`` accelerates the wheels forward and pitches the
+  body backward.
+
+Planar model (state ``x = [phi, phi_dot, theta, theta_dot]``, input ``u = T_L + T_R``)
+---------------------------------------------------------------------------------------
+Kinetic and potential energy (two wheels, one body)::
+
+    T = 1/2 (2 m_w r^2 + 2 I_w) phi_dot^2
+      + 1/2 m_p [ (r phi_dot + l theta_dot cos theta)^2 + (l theta_dot sin theta)^2 ]
+      + 1/2 I_p theta_dot^2
+    V = m_p g l cos theta + 1/2 k delta^2,     delta = h * max(0, cos theta_0 - cos theta)
+
+``delta`` is the compression of the bumper spring: the point at distance ``h`` along the
+body drops by ``h (cos theta_0 - cos theta)`` below where the bumper touches the floor
+(``|theta| = theta_0``), so its force is vertical with lever arm ``h sin theta``.
+
+Generalized forces on ``q = [phi, theta]`` (from the virtual work of each force)::
+
+    Q_phi   =  u - 2 b (phi_dot - theta_dot)                    motor + axle friction
+    Q_theta = -u + 2 b (phi_dot - theta_dot) - h |sin theta| F_d  reaction + damper
+    F_d     = max(c theta_dot sgn theta, -k delta)   while delta > 0, else 0
+
+The damper force ``c theta_dot`` is the thesis's (Table 3, c = 0.05), signed so that
+it always opposes the compression and clipped so that the bumper never pulls the robot
+to the floor (a unilateral contact). Euler-Lagrange, ``d/dt dL/dq_dot - dL/dq = Q``
+with ``L = T - V``, gives ``M(q) q_ddot = Q + dL/dq - (d^2 L / dq_dot dq) q_dot``; casadi
+forms the Hessians and solves the 2x2 (3x3 with yaw) system symbolically:
+
+    M = [[(m_p + 2 m_w) r^2 + 2 I_w,   m_p r l cos theta],
+         [m_p r l cos theta,            I_p + m_p l^2   ]]
+
+    M q_ddot = [ Q_phi   + m_p r l theta_dot^2 sin theta                      ]
+               [ Q_theta + m_p g l sin theta - k delta h sin theta            ]
+
+Yaw model (state ``[phi, phi_dot, theta, theta_dot, psi, psi_dot, p_x, p_y]``,
+input ``[T_L, T_R]``)
+-----------------------------------------------------------------------------------
+With wheel separation ``d`` each wheel turns ``phi_L,R = phi -+ (d / 2 r) psi``; the
+energy adds the wheels' sideways speed ``(d/2) psi_dot``, a wheel's inertia about its
+diameter (``I_w / 2``), the body centre's sideways speed ``l sin theta psi_dot`` and the
+body's yaw inertia ``I_zz cos^2 theta + (I_p + I_zz) sin^2 theta``. The generalized
+forces follow from the relative angles ``phi_i - theta``: ``Q_psi = (d / 2 r)(T_R - T_L)``
+minus the axle friction. The position integrates ``p_dot = r phi_dot (cos psi, sin psi)``.
+With ``T_L = T_R`` and ``psi_dot = 0`` the yaw model reduces exactly to the planar one.
+
+Numerics
+--------
+:func:`derive_balancer` returns a :class:`BalancerModel` whose functions take batches
+(``x`` of shape ``(n, nx)``, ``u`` of shape ``(n,)`` or ``(n, 2)``, parameters shared or
+one row per robot) and integrate with fixed-step RK4 and substeps. A compiled C path
+(casadi's code generator, built with the system C compiler, see :mod:`agents._compiled`)
+is used when a compiler exists, casadi's own virtual machine otherwise; both evaluate the
+same expression graph. ``docs/model.md`` compares the result with the printed
+equations (2.1)-(2.2).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import casadi as ca
+import numpy as np
+
+from agents import _compiled
+from agents.params import PARAM_NAMES, BalancerParams
+
+__all__ = ["BalancerModel", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
+
+PLANAR_STATE = ("phi", "phi_dot", "theta", "theta_dot")
+YAW_STATE = ("phi", "phi_dot", "theta", "theta_dot", "psi", "psi_dot", "p_x", "p_y")
+
+
+def _lagrange_rhs(L, q, qd, Q):
+    """Accelerations from Euler-Lagrange: M(q) q_ddot = Q + dL/dq - (d2L/dqd dq) qd."""
+    grad_qd = ca.gradient(L, qd)
+    M = ca.jacobian(grad_qd, qd)
+    rhs = Q + ca.gradient(L, q) - ca.jacobian(grad_qd, q) @ qd
+    return ca.solve(M, rhs), M
+
+
+@functools.lru_cache(maxsize=None)
+def _symbolic(yaw: bool) -> dict[str, ca.Function]:
+    """Derive the model once per variant; parameters stay symbolic inputs."""
+    p = ca.SX.sym("p", len(PARAM_NAMES))
+    P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
+    m_p, m_w = P["body_mass_kg"], P["wheel_mass_kg"]
+    l, r, h = P["com_length_m"], P["wheel_radius_m"], P["bumper_height_m"]
+    I_w, I_p, I_zz = P["wheel_inertia_kgm2"], P["body_inertia_kgm2"], P["body_yaw_inertia_kgm2"]
+    g, b, k, c = P["gravity_m_s2"], P["axle_friction_nms"], P["spring_n_per_m"], P["damper_ns_per_rad"]
+    th0, d = P["bumper_angle_rad"], P["wheel_separation_m"]
+
+    if yaw:
+        q = ca.SX.sym("q", 3)
+        qd = ca.SX.sym("qd", 3)
+        phi, theta, psi = ca.vertsplit(q)
+        phid, thetad, psid = ca.vertsplit(qd)
+        u = ca.SX.sym("u", 2)
+        torques = u  # [T_L, T_R]
+    else:
+        q = ca.SX.sym("q", 2)
+        qd = ca.SX.sym("qd", 2)
+        phi, theta = ca.vertsplit(q)
+        phid, thetad = ca.vertsplit(qd)
+        psi = psid = 0
+        u = ca.SX.sym("u", 1)
+        torques = ca.vertcat(u / 2, u / 2)  # u = T_L + T_R, split evenly
+
+    # Wheel angles and their rates (left, right).
+    half = d / (2 * r)
+    wheel_angle = ca.vertcat(phi - half * psi, phi + half * psi)
+    wheel_rate = ca.jtimes(wheel_angle, q, qd)
+
+    v = r * phid  # forward speed of the axle centre
+    T_wheels = (
+        0.5 * m_w * r**2 * ca.sumsqr(wheel_rate)  # translation incl. sideways (d/2) psi_dot
+        + 0.5 * I_w * ca.sumsqr(wheel_rate)  # spin
+        + 0.5 * (2 * 0.5 * I_w) * psid**2  # each wheel about its diameter: I_w / 2
+    )
+    T_body = (
+        0.5 * m_p * ((v + l * thetad * ca.cos(theta)) ** 2 + (l * thetad * ca.sin(theta)) ** 2)
+        + 0.5 * m_p * (l * ca.sin(theta) * psid) ** 2
+        + 0.5 * I_p * thetad**2
+        + 0.5 * (I_zz * ca.cos(theta) ** 2 + (I_p + I_zz) * ca.sin(theta) ** 2) * psid**2
+    )
+    delta = h * ca.fmax(0, ca.cos(th0) - ca.cos(theta))  # bumper compression, m
+    V = m_p * g * l * ca.cos(theta) + 0.5 * k * delta**2
+    L = T_wheels + T_body - V
+
+    # Generalized forces: motor and axle friction act on the relative angles phi_i - theta.
+    rel_angle = wheel_angle - theta
+    rel_rate = ca.jtimes(rel_angle, q, qd)
+    axle = torques - b * rel_rate
+    Q = ca.jacobian(rel_angle, q).T @ axle
+    # Bumper damper: force c*theta_dot*sgn(theta) along the spring, never pulling.
+    f_damp = ca.if_else(delta > 0, ca.fmax(c * thetad * ca.sign(theta), -k * delta), 0)
+    # An upward force F at height h cos(theta) does virtual work F * d(h cos theta).
+    Q_damp = ca.jacobian(h * ca.cos(theta), q).T * f_damp
+    Q = Q + Q_damp
+
+    qdd, M = _lagrange_rhs(L, q, qd, Q)
+
+    # Express everything in the state vector x (q and qd interleaved as in the state).
+    xs = ca.SX.sym("x", 8 if yaw else 4)
+    if yaw:
+        xdot = ca.vertcat(phid, qdd[0], thetad, qdd[1], psid, qdd[2], v * ca.cos(psi), v * ca.sin(psi))
+        subs_from = ca.vertcat(q, qd)
+        subs_to = ca.vertcat(xs[0], xs[2], xs[4], xs[1], xs[3], xs[5])
+    else:
+        xdot = ca.vertcat(phid, qdd[0], thetad, qdd[1])
+        subs_from = ca.vertcat(q, qd)
+        subs_to = ca.vertcat(xs[0], xs[2], xs[1], xs[3])
+
+    (xdot_x, energy_x) = ca.substitute([xdot, T_wheels + T_body + V], [subs_from], [subs_to])
+    tag = "yaw" if yaw else "planar"
+    f = ca.Function(f"pb_f_{tag}", [xs, u, p], [xdot_x], ["x", "u", "p"], ["xdot"])
+    energy = ca.Function(f"pb_energy_{tag}", [xs, p], [energy_x], ["x", "p"], ["energy"])
+
+    # One RK4 step of length dt (the caller repeats it for substeps).
+    dt = ca.SX.sym("dt")
+    k1 = f(xs, u, p)
+    k2 = f(xs + dt / 2 * k1, u, p)
+    k3 = f(xs + dt / 2 * k2, u, p)
+    k4 = f(xs + dt * k3, u, p)
+    x_next = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function(f"pb_step_{tag}", [xs, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
+    return {"f": f, "energy": energy, "step": step}
+
+
+class BalancerModel:
+    """A derived balancer model bound to default parameters.
+
+    Methods take batches: ``x`` of shape ``(n, nx)`` (or ``(nx,)`` for one robot),
+    ``u`` of shape ``(n,)`` (planar) or ``(n, 2)`` (yaw: ``[T_L, T_R]``) in N m, and
+    optionally ``p``, parameter rows of shape ``(n, len(PARAM_NAMES))`` (default: this
+    model's ``params``, shared by the batch). Results are numpy arrays.
+    """
+
+    def __init__(self, params: BalancerParams, yaw: bool = False) -> None:
+        self.params = params
+        self.yaw = bool(yaw)
+        self.functions = _symbolic(self.yaw)
+        self.nx = 8 if self.yaw else 4
+        self.nu = 2 if self.yaw else 1
+        self.state_names = YAW_STATE if self.yaw else PLANAR_STATE
+        self._p = np.asarray(params.vector(), dtype=float)
+        self._backend = _compiled.backend(self.functions)
+
+    @property
+    def backend_name(self) -> str:
+        """``"compiled"`` (C via the system compiler) or ``"casadi"`` (casadi's VM)."""
+        return self._backend.name
+
+    def param_rows(self, params: list[BalancerParams] | BalancerParams) -> np.ndarray:
+        """Parameter rows for a batch of robots with different parameters."""
+        if isinstance(params, BalancerParams):
+            params = [params]
+        return np.array([pp.vector() for pp in params], dtype=float)
+
+    # -- argument handling -------------------------------------------------
+    def _x(self, x) -> tuple[np.ndarray, bool]:
+        x = np.asarray(x, dtype=float)
+        single = x.ndim == 1
+        x = np.atleast_2d(x)
+        if x.shape[1] != self.nx:
+            raise ValueError(f"x must have shape (n, {self.nx}), got {x.shape}")
+        return np.ascontiguousarray(x), single
+
+    def _u(self, u, n: int) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        if self.nu == 1:
+            u = u.reshape(-1, 1) if u.ndim <= 1 else u
+        u = np.ascontiguousarray(np.broadcast_to(u, (n, self.nu)))
+        return u
+
+    def _pp(self, p, n: int) -> np.ndarray:
+        if p is None:
+            return self._p.reshape(1, -1)
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        if p.shape[1] != len(PARAM_NAMES) or p.shape[0] not in (1, n):
+            raise ValueError(f"p must have shape (1 or {n}, {len(PARAM_NAMES)}), got {p.shape}")
+        return np.ascontiguousarray(p)
+
+    # -- numerical functions ------------------------------------------------
+    def f(self, x, u, p=None) -> np.ndarray:
+        """State derivative x_dot = f(x, u) for a batch."""
+        x, single = self._x(x)
+        out = self._backend.call("f", x, self._u(u, len(x)), self._pp(p, len(x)))
+        return out[0] if single else out
+
+    def energy(self, x, p=None) -> np.ndarray:
+        """Mechanical energy T + V in J (gravity from the axle height, spring potential)."""
+        x, single = self._x(x)
+        out = self._backend.call("energy", x, None, self._pp(p, len(x)))[:, 0]
+        return out[0] if single else out
+
+    def step(self, x, u, dt_s: float, substeps: int = 1, p=None) -> np.ndarray:
+        """Advance the batch by ``dt_s`` seconds with ``substeps`` RK4 steps, u held."""
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        x, single = self._x(x)
+        out = self._backend.step(x, self._u(u, len(x)), self._pp(p, len(x)), dt_s / substeps, int(substeps))
+        return out[0] if single else out
+
+    def linearize(self, x0=None, u0=None, p=None) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians (A, B) of f at (x0, u0), default the upright equilibrium, u = 0."""
+        fn = self.functions["f"]
+        xs, us, ps = fn.sx_in()
+        jac = ca.Function("pb_linearize", [xs, us, ps], [ca.jacobian(fn(xs, us, ps), xs), ca.jacobian(fn(xs, us, ps), us)])
+        x0 = np.zeros(self.nx) if x0 is None else np.asarray(x0, dtype=float)
+        u0 = np.zeros(self.nu) if u0 is None else np.asarray(u0, dtype=float).reshape(self.nu)
+        p0 = self._p if p is None else np.asarray(p, dtype=float)
+        A, B = jac(x0, u0, p0)
+        return np.array(A), np.array(B)
+
+
+def derive_balancer(params: BalancerParams | None = None, yaw: bool = False) -> BalancerModel:
+    """Derive the balancer's equations of motion with casadi and bind ``params``.
+
+    ``yaw=False`` gives the planar model of the thesis (state ``[phi, phi_dot, theta,
+    theta_dot]``, input ``u = T_L + T_R``); ``yaw=True`` the two-wheel model with
+    heading and position used by the arena (inputs ``[T_L, T_R]``).
+    """
+    return BalancerModel(params if params is not None else BalancerParams(), yaw=yaw)

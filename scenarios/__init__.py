@@ -1,0 +1,11 @@
+"""Scenario files (TOML, shipped as package data), their schema, the runner and the CLI.
+
+``phonebots list`` names the bundled scenarios; ``phonebots run NAME|FILE --out DIR``
+runs one. :func:`bundled` maps names (``ch2_example`` or ``thesis/ch2_example``) to
+files; :func:`run` runs a validated scenario and writes its outputs.
+"""
+
+from scenarios.runner import DEFAULT_SCENARIO, bundled, resolve, run
+from scenarios.schema import ScenarioError, load_scenario, parse_scenario
+
+__all__ = ["DEFAULT_SCENARIO", "bundled", "resolve", "run", "ScenarioError", "load_scenario", "parse_scenario"]

@@ -1,0 +1,75 @@
+"""The ``phonebots`` command line.
+
+::
+
+    phonebots list                         # bundled scenarios with their descriptions
+    phonebots run [NAME|FILE] [--out DIR] [--workers N] [--quiet]
+
+``run`` without a scenario runs the default (:data:`scenarios.runner.DEFAULT_SCENARIO`).
+Errors in scenario files or parameters print one message (file, key, allowed values)
+and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from scenarios.runner import DEFAULT_SCENARIO, bundled, resolve, run
+from scenarios.schema import ScenarioError, load_scenario
+
+
+def _list() -> int:
+    for name, path in bundled().items():
+        try:
+            sc = load_scenario(path)
+            desc = sc.scenario.description.strip().splitlines()[0] if sc.scenario.description.strip() else ""
+        except ScenarioError as exc:
+            desc = f"(invalid: {exc})"
+        print(f"{name:32s} {desc}")
+    return 0
+
+
+def _run(args) -> int:
+    from tqdm import tqdm
+
+    path = resolve(args.scenario)
+    sc = load_scenario(path)
+    total = getattr(getattr(sc, "sweep", None), "n_trials", None)
+    bar = tqdm(total=total, unit="trial", desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
+    try:
+        summary = run(str(path), args.out, args.workers, progress=bar.update)
+    finally:
+        bar.close()
+    out = args.out or f"results/{sc.scenario.name}"
+    if not args.quiet:
+        print(json.dumps(summary, indent=2))
+        print(f"outputs in {out}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="phonebots", description="Smartphone balancer robots: run scenarios.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="name the bundled scenarios")
+    p_run = sub.add_parser("run", help="run a scenario file or a bundled scenario")
+    p_run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"NAME or FILE (default {DEFAULT_SCENARIO})")
+    p_run.add_argument("--out", default=None, help="results folder (default results/NAME)")
+    p_run.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "list":
+            return _list()
+        return _run(args)
+    except ScenarioError as exc:
+        print(f"phonebots: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # bad parameters from validated objects, e.g. BalancerParams
+        print(f"phonebots: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Figures in the thesis's style for scenario results (matplotlib, Agg backend, PNG).
+
+Chapter 2 (:func:`ch2_figures`) picks the figure from what the grid varies:
+
+* only ``t_max_nm`` (Fig. 8): settling time and maximal wheel travel against T_max;
+* ``t_max_nm`` x ``k_n_per_m`` (Fig. 9-10) or ``f_hz`` x ``k_n_per_m`` (Fig. 11): one
+  grey heatmap of settling time per controller, black = 10 s = failure, white = fast;
+* a single trial (Fig. 12): theta and phi in degrees and the torque against time.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _heatmap(ax, xs, ys, grid, duration, xlabel, ylabel, title):
+    im = ax.imshow(
+        grid,
+        origin="lower",
+        aspect="auto",
+        cmap="gray_r",
+        vmin=0,
+        vmax=duration,
+        extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5),
+    )
+    ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], rotation=90, fontsize=7)
+    ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    return im
+
+
+def ch2_figures(out: Path, sc, trials, metrics, trajectory) -> list[Path]:
+    sw, pr = sc.sweep, sc.protocol
+    written: list[Path] = []
+    st = np.asarray(metrics["settling_time_s"], dtype=float)
+    travel = np.asarray(metrics["max_travel_m"], dtype=float)
+    if trajectory is not None:
+        t = np.asarray(trajectory["t_s"])
+        x = np.asarray(trajectory["x"])
+        u = np.asarray(trajectory["u"])
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+        a1.plot(t, np.degrees(x[:, 2]), label="theta (deg)")
+        a1.plot(t, np.degrees(x[:, 0]), label="phi (deg)")
+        a1.axhline(pr.band_deg, color="k", lw=0.5, ls=":")
+        a1.axhline(-pr.band_deg, color="k", lw=0.5, ls=":")
+        a1.legend(fontsize=8)
+        a1.set_ylabel("angle (deg)")
+        tr = trials[0]
+        f_txt = "" if math.isnan(tr.f_hz) else f", f = {tr.f_hz:g} Hz"
+        a1.set_title(
+            f"{tr.controller}: T_max = {tr.t_max_nm:g} Nm, k = {tr.k_n_per_m:g} N/m{f_txt}; "
+            f"settling {st[0]:.2f} s",
+            fontsize=9,
+        )
+        a2.plot(t[:-1], u, lw=0.8)
+        a2.set_ylabel("u = T_L + T_R (Nm)")
+        a2.set_xlabel("t (s)")
+        fig.tight_layout()
+        path = out / "trajectory.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return [path]
+
+    for c in sw.controllers:
+        idx = [i for i, tr in enumerate(trials) if tr.controller == c]
+        tm = sorted({trials[i].t_max_nm for i in idx})
+        ks = sorted({trials[i].k_n_per_m for i in idx})
+        fs = sorted({trials[i].f_hz for i in idx if not math.isnan(trials[i].f_hz)})
+        if len(tm) > 1 and len(ks) == 1 and len(fs) <= 1:
+            fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+            a1.plot([trials[i].t_max_nm for i in idx], st[idx], "k.-")
+            a1.set_ylabel("settling time (s)")
+            a1.set_title(f"{c}, k = {ks[0]:g} N/m", fontsize=9)
+            a2.plot([trials[i].t_max_nm for i in idx], travel[idx], "k.-")
+            a2.set_ylabel("max |x| (m)")
+            a2.set_xlabel("T_max (Nm)")
+            fig.tight_layout()
+            path = out / f"{c}_t_max.png"
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+            written.append(path)
+            continue
+        for axis_name, values, attr, label in (("t_max", tm, "t_max_nm", "T_max (Nm)"), ("f", fs, "f_hz", "f (Hz)")):
+            if len(values) < 2 or len(ks) < 2:
+                continue
+            for other_val in (fs or [math.nan]) if axis_name == "t_max" else tm:
+                grid = np.full((len(ks), len(values)), np.nan)
+                for i in idx:
+                    tr = trials[i]
+                    other = tr.f_hz if axis_name == "t_max" else tr.t_max_nm
+                    same = (math.isnan(other) and math.isnan(other_val)) or other == other_val
+                    if same:
+                        grid[ks.index(tr.k_n_per_m), values.index(getattr(tr, attr))] = st[i]
+                if np.all(np.isnan(grid)):
+                    continue
+                fig, ax = plt.subplots(figsize=(6, 3.6))
+                fixed = (
+                    ""
+                    if (axis_name == "t_max" and math.isnan(other_val))
+                    else (f", f = {other_val:g} Hz" if axis_name == "t_max" else f", T_max = {other_val:g} Nm")
+                )
+                im = _heatmap(ax, values, ks, grid, pr.duration_s, label, "k (N/m)", f"{c}: settling time (s){fixed}")
+                fig.colorbar(im, ax=ax)
+                fig.tight_layout()
+                tag = "" if (axis_name == "t_max" and math.isnan(other_val)) else f"_{other_val:g}"
+                path = out / f"{c}_{axis_name}_k{tag}.png"
+                fig.savefig(path, dpi=120)
+                plt.close(fig)
+                written.append(path)
+    return written

@@ -1,0 +1,70 @@
+"""Find, validate and run scenarios; one results folder per run.
+
+Every run writes into ``out``: ``scenario.json`` (the resolved, validated scenario with
+all defaults filled in), the kind's records and figures (for ``ch2``: ``sweep.csv``,
+``summary.json``, PNGs) -- see :mod:`scenarios.ch2`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from importlib import resources
+from pathlib import Path
+
+from scenarios.schema import ScenarioError, load_scenario
+
+__all__ = ["DEFAULT_SCENARIO", "bundled", "resolve", "run"]
+
+#: What ``phonebots run`` runs without a scenario argument.
+DEFAULT_SCENARIO = "ch2_example"
+
+
+def bundled() -> dict[str, Path]:
+    """Bundled scenario names -> files (``thesis/ch2_example`` is also ``ch2_example``)."""
+    root = resources.files("scenarios")
+    found: dict[str, Path] = {}
+    for sub in ("", "thesis"):
+        folder = root / sub if sub else root
+        if not folder.is_dir():
+            continue
+        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+            if entry.name.endswith(".toml"):
+                name = f"{sub}/{entry.name[:-5]}" if sub else entry.name[:-5]
+                found[name] = Path(str(entry))
+    return found
+
+
+def resolve(name_or_path: str) -> Path:
+    """A scenario file path from a bundled name or a path."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise ScenarioError(f"{path}: no such file")
+        return path
+    table = bundled()
+    for key in (name_or_path, f"thesis/{name_or_path}"):
+        if key in table:
+            return table[key]
+    raise ScenarioError(
+        f"{name_or_path}: neither a file nor a bundled scenario (bundled: {', '.join(sorted(table))})"
+    )
+
+
+def run(name_or_path: str, out: str | Path | None = None, workers: int | None = None, progress=None) -> dict:
+    """Validate and run a scenario; returns its summary (also written to ``out``)."""
+    path = resolve(name_or_path)
+    sc = load_scenario(path)
+    out = Path(out) if out is not None else Path("results") / sc.scenario.name
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if workers < 1:
+        raise ScenarioError(f"--workers must be >= 1, got {workers}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.json").write_text(json.dumps(sc.model_dump(mode="json"), indent=2) + "\n")
+    kind = sc.scenario.kind
+    if kind == "ch2":
+        from scenarios import ch2
+
+        return ch2.run(sc, out, workers, progress)
+    raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")  # pragma: no cover - schema guards

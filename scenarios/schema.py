@@ -1,0 +1,252 @@
+"""Scenario files: TOML, validated by pydantic models; every error names file and key.
+
+A scenario file has a ``[scenario]`` table whose ``kind`` selects the schema of the
+rest. Unknown keys are errors, as are values of the wrong type or outside their range;
+:func:`load_scenario` turns every such problem into one :class:`ScenarioError` of the
+form ``FILE: KEY: what is wrong (allowed: ...)``. Nothing in a file is executed.
+
+Kinds
+-----
+``ch2`` -- the thesis's chapter-2 stand-up trials (:mod:`scenarios.ch2`)::
+
+    [scenario]
+    kind = "ch2"
+    name = "ch2_example"
+    description = "..."
+
+    [robot]                 # BalancerParams fields in SI units; omitted = Table 3
+    damper_ns_per_rad = 0.05
+
+    [protocol]              # thesis §2.3.3; these are the defaults
+    duration_s = 10.0
+    dt_s = 0.01
+    substeps = 100          # RK4 steps per control period
+    theta_start_deg = 60.0
+    inner_deg = 12.0        # stabilizer inside
+    outer_deg = 40.0        # destabilizer outside
+    fail_deg = 80.0         # trial fails when |theta| leaves this
+    band_deg = 1.2          # settling band (2 % of the LQR domain [-60, 60] deg)
+    hold_s = 3.0
+    lqr_q = 0.01            # Q = lqr_q * I4
+    lqr_r = 500.0
+
+    [sweep]                 # the trial grid: every combination is one trial
+    controllers = ["sine-"]            # lqr, energy_pumping, square-, square+, sine-, sine+
+    t_max_nm = 0.1                     # a number, a list, or {start, stop, step}
+    k_n_per_m = [1000.0]
+    f_hz = 9.0
+
+Wave signs ``-``/``+`` are the thesis's (its torque axis is opposite to this package's,
+see :mod:`behaviours.standup`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import fields as dc_fields
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from agents.params import BalancerParams
+
+__all__ = ["ScenarioError", "Ch2Scenario", "load_scenario", "parse_scenario", "CONTROLLERS"]
+
+CONTROLLERS = ("lqr", "energy_pumping", "square-", "square+", "sine-", "sine+")
+WAVES = ("square-", "square+", "sine-", "sine+")
+_MAX_GRID = 100_000
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names the file, the key and the fix."""
+
+
+def _grid(value: Any) -> tuple[float, ...]:
+    """A number, a list of numbers, or a ``{start, stop, step}`` table -> tuple of floats."""
+    if isinstance(value, bool):
+        raise ValueError("must be a number, a list of numbers or {start, stop, step}")
+    if isinstance(value, (int, float)):
+        values = [float(value)]
+    elif isinstance(value, list):
+        if not value:
+            raise ValueError("must not be empty")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise ValueError("every entry must be a number")
+        values = [float(v) for v in value]
+    elif isinstance(value, dict):
+        extra = set(value) - {"start", "stop", "step"}
+        missing = {"start", "stop", "step"} - set(value)
+        if extra or missing:
+            raise ValueError(
+                "a range table takes exactly the keys start, stop, step"
+                + (f" (unknown: {', '.join(sorted(extra))})" if extra else "")
+                + (f" (missing: {', '.join(sorted(missing))})" if missing else "")
+            )
+        start, stop, step = (value[k] for k in ("start", "stop", "step"))
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (start, stop, step)):
+            raise ValueError("start, stop and step must be numbers")
+        if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(step)) or step <= 0 or stop < start:
+            raise ValueError(f"needs finite start <= stop and step > 0, got start={start}, stop={stop}, step={step}")
+        count = int(math.floor((stop - start) / step + 1e-9)) + 1
+        if count > _MAX_GRID:
+            raise ValueError(f"has {count} values, more than {_MAX_GRID}")
+        values = [round(start + i * step, 10) for i in range(count)]
+    else:
+        raise ValueError("must be a number, a list of numbers or {start, stop, step}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("values must be finite")
+    return tuple(values)
+
+
+Grid = Annotated[tuple[float, ...], BeforeValidator(_grid)]
+
+_STRICT = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class Meta(BaseModel):
+    model_config = _STRICT
+    kind: Literal["ch2"]
+    name: str = Field(min_length=1, max_length=200)
+    description: str = ""
+
+
+class Ch2Protocol(BaseModel):
+    model_config = _STRICT
+    duration_s: float = Field(10.0, gt=0, le=3600)
+    dt_s: float = Field(0.01, gt=0, le=1)
+    substeps: int = Field(100, ge=1, le=10_000)
+    theta_start_deg: float = Field(60.0, gt=-180, lt=180)
+    inner_deg: float = Field(12.0, gt=0, lt=90)
+    outer_deg: float = Field(40.0, gt=0, lt=90)
+    fail_deg: float = Field(80.0, gt=0, le=180)
+    band_deg: float = Field(1.2, gt=0, lt=90)
+    hold_s: float = Field(3.0, ge=0)
+    lqr_q: float = Field(0.01, gt=0)
+    lqr_r: float = Field(500.0, gt=0)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.inner_deg > self.outer_deg:
+            raise ValueError(f"inner_deg ({self.inner_deg}) must not exceed outer_deg ({self.outer_deg})")
+        if self.hold_s >= self.duration_s:
+            raise ValueError(f"hold_s ({self.hold_s}) must be shorter than duration_s ({self.duration_s})")
+        if self.duration_s / self.dt_s > 1_000_000:
+            raise ValueError("duration_s / dt_s exceeds 1e6 control steps")
+        return self
+
+
+class Ch2Sweep(BaseModel):
+    model_config = _STRICT
+    controllers: tuple[Literal["lqr", "energy_pumping", "square-", "square+", "sine-", "sine+"], ...] = Field(
+        min_length=1
+    )
+    t_max_nm: Grid
+    k_n_per_m: Grid = (1000.0,)
+    f_hz: Grid = (7.0,)
+
+    @field_validator("t_max_nm", "f_hz")
+    @classmethod
+    def _non_negative(cls, v):
+        if any(x < 0 for x in v):
+            raise ValueError("values must be >= 0")
+        return v
+
+    @field_validator("k_n_per_m")
+    @classmethod
+    def _springs(cls, v):
+        for k in v:
+            BalancerParams(spring_n_per_m=k)  # raises ValueError naming the field
+        return v
+
+    @property
+    def n_trials(self) -> int:
+        """Trials in the grid; only the waves have a frequency axis."""
+        per_f = sum(len(self.f_hz) if c in WAVES else 1 for c in self.controllers)
+        return per_f * len(self.t_max_nm) * len(self.k_n_per_m)
+
+
+class Ch2Scenario(BaseModel):
+    model_config = _STRICT
+    scenario: Meta
+    robot: dict[str, float] = Field(default_factory=dict)
+    protocol: Ch2Protocol = Field(default_factory=Ch2Protocol)
+    sweep: Ch2Sweep
+
+    @field_validator("robot", mode="before")
+    @classmethod
+    def _robot(cls, v):
+        if not isinstance(v, dict):
+            raise ValueError("must be a table of BalancerParams fields")
+        allowed = [f.name for f in dc_fields(BalancerParams)]
+        for key, value in v.items():
+            if key not in allowed:
+                raise ValueError(f"unknown robot parameter {key!r} (allowed: {', '.join(allowed)})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{key} must be a number")
+        BalancerParams(**v)
+        return {k: float(x) for k, x in v.items()}
+
+    @model_validator(mode="after")
+    def _budget(self):
+        if self.sweep.n_trials > _MAX_GRID:
+            raise ValueError(f"the sweep has {self.sweep.n_trials} trials, more than {_MAX_GRID}")
+        return self
+
+    def params(self, spring_n_per_m: float | None = None) -> BalancerParams:
+        base = dict(self.robot)
+        if spring_n_per_m is not None:
+            base["spring_n_per_m"] = spring_n_per_m
+        return BalancerParams(**base)
+
+
+Scenario = Union[Ch2Scenario]
+_KINDS = {"ch2": Ch2Scenario}
+
+
+def _format_error(source: str, err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        key = ".".join(str(part) for part in e["loc"] if not str(part).startswith("function-"))
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        if e["type"] == "literal_error":
+            msg = msg.replace("Input should be", "must be one of:")
+        lines.append(f"{source}: {key or '(top level)'}: {msg}")
+    return "\n".join(lines)
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a parsed TOML document; raise :class:`ScenarioError` on any problem."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: (top level): must be a TOML table")
+    meta = data.get("scenario")
+    if not isinstance(meta, dict) or "kind" not in meta:
+        raise ScenarioError(f"{source}: scenario.kind: missing (allowed: {', '.join(_KINDS)})")
+    kind = meta["kind"]
+    if kind not in _KINDS:
+        raise ScenarioError(f"{source}: scenario.kind: unknown kind {kind!r} (allowed: {', '.join(_KINDS)})")
+    try:
+        return _KINDS[kind].model_validate(data)
+    except ValidationError as err:
+        raise ScenarioError(_format_error(source, err)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > 1_000_000:
+        raise ScenarioError(f"{path}: file is larger than 1 MB")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    return parse_scenario(data, str(path))
