@@ -24,19 +24,27 @@ from agents.params import BalancerParams
 __all__ = ["printed_f", "printed_f_ours", "printed_linear"]
 
 
-def _consts(p: BalancerParams):
+def _consts(p: BalancerParams, corrected_beta: bool = False):
     m_p, m_w, l, r = p.body_mass_kg, p.wheel_mass_kg, p.com_length_m, p.wheel_radius_m
     alpha = p.I_p + m_p * l**2
-    beta = 2 * p.I_w - m_p * r**2 - 2 * m_w * r**2
+    if corrected_beta:  # -(the wheel row of the mass matrix): 2 I_w enters with a minus
+        beta = -2 * p.I_w - m_p * r**2 - 2 * m_w * r**2
+    else:  # as printed, with m_c read as m_w
+        beta = 2 * p.I_w - m_p * r**2 - 2 * m_w * r**2
     return m_p, l, r, alpha, beta
 
 
-def printed_f(x, u, p: BalancerParams) -> np.ndarray:
-    """Eqs. (2.1)-(2.2) as printed; ``x = [phi, phi_dot, theta, theta_dot]`` (thesis signs)."""
+def printed_f(x, u, p: BalancerParams, corrected_beta: bool = False) -> np.ndarray:
+    """Eqs. (2.1)-(2.2) as printed; ``x = [phi, phi_dot, theta, theta_dot]`` (thesis signs).
+
+    ``corrected_beta=True`` uses ``beta = -2 I_w - m_p r^2 - 2 m_w r^2``; with that, zero
+    friction and zero damping the printed equations equal the derived model exactly
+    (tested), which locates the misprint in beta.
+    """
     x = np.atleast_2d(np.asarray(x, dtype=float))
     u = np.broadcast_to(np.asarray(u, dtype=float), (len(x),))
     phi_d, th, th_d = x[:, 1], x[:, 2], x[:, 3]
-    m_p, l, r, alpha, beta = _consts(p)
+    m_p, l, r, alpha, beta = _consts(p, corrected_beta)
     g, b, h = p.gravity_m_s2, p.axle_friction_nms, p.bumper_height_m
     s, c = np.sin(th), np.cos(th)
     Fs = np.where(
@@ -62,9 +70,9 @@ def printed_f(x, u, p: BalancerParams) -> np.ndarray:
     return np.stack([phi_d, phi_dd, th_d, th_dd], axis=1)
 
 
-def printed_f_ours(x, u, p: BalancerParams) -> np.ndarray:
+def printed_f_ours(x, u, p: BalancerParams, corrected_beta: bool = False) -> np.ndarray:
     """The printed model in this package's convention (the torque negated)."""
-    return printed_f(x, -np.asarray(u, dtype=float), p)
+    return printed_f(x, -np.asarray(u, dtype=float), p, corrected_beta)
 
 
 def printed_linear(p: BalancerParams) -> tuple[np.ndarray, np.ndarray]:

@@ -174,6 +174,16 @@ def summarize(sc: Ch2Scenario, trials: list[Trial], metrics: dict) -> dict:
                 rates[f] = sum(metrics["success"][i] for i in fi) / len(fi)
             entry["success_rate_by_f_hz"] = {str(f): r for f, r in rates.items()}
             entry["best_f_hz"] = max(rates, key=lambda f: (rates[f], -f))
+            if len(sc.sweep.t_max_nm) > 1:  # which frequency wins at each torque limit
+                best = {}
+                for tm in sc.sweep.t_max_nm:
+                    by_f = {}
+                    for f in sc.sweep.f_hz:
+                        fi = [i for i in idx if trials[i].f_hz == f and trials[i].t_max_nm == tm]
+                        by_f[f] = sum(metrics["success"][i] for i in fi) / len(fi)
+                    top = max(by_f.values())
+                    best[str(tm)] = [f for f in sc.sweep.f_hz if by_f[f] == top] if top > 0 else []
+                entry["best_f_hz_by_t_max"] = best
         per[c] = entry
     summary: dict = {"scenario": sc.scenario.name, "n_trials": len(trials), "controllers": per}
     if len(trials) == 1:

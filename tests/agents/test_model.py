@@ -137,3 +137,19 @@ def test_printed_beta_is_negative_with_table3():
     # derived one with the wheel inertia's sign flipped (docs/model.md).
     assert A[3, 2] > 0 and A_printed[3, 2] > 0
     assert 0.8 < A_printed[3, 2] / A[3, 2] < 1.2
+
+
+def test_printed_equations_with_corrected_beta_equal_the_derivation():
+    """Without friction and damping, (2.1)-(2.2) with beta = -2 I_w - m_p r^2 - 2 m_w r^2
+    and the torque sign flipped are the derived model, bumper included."""
+    from agents.printed import printed_f_ours
+
+    p = BalancerParams(axle_friction_nms=0.0, damper_ns_per_rad=0.0, spring_n_per_m=2500.0)
+    m = derive_balancer(p)
+    rng = np.random.default_rng(5)
+    x = rng.uniform([-3, -20, -1.4, -10], [3, 20, 1.4, 10], size=(200, 4))
+    u = rng.uniform(-0.2, 0.2, size=200)
+    ours = m.f(x, u)
+    assert np.allclose(printed_f_ours(x, u, p, corrected_beta=True), ours, rtol=1e-10, atol=1e-9)
+    as_printed = printed_f_ours(x, u, p)
+    assert not np.allclose(as_printed, ours, rtol=1e-3)  # the misprint matters
