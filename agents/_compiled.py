@@ -8,10 +8,11 @@ Two backends evaluate the same casadi expression graphs over a batch of rows:
   ``$PHONEBOTS_CACHE_DIR`` (default ``~/.cache/phonebots``) by a hash of the source and
   the compiler command, and ``ctypes`` calls it with numpy buffers. One call advances the
   whole batch, so the Python cost per step is a few microseconds.
-* ``casadi``: casadi's own virtual machine over ``Function.map(n)``; no compiler needed.
+* ``numpy``: the same expression graphs replayed instruction by instruction as
+  vectorized numpy operations over the batch (:class:`NumpyBackend`); no compiler needed.
 
 ``PHONEBOTS_BACKEND`` selects: ``auto`` (default: compiled when a compiler works),
-``compiled`` (fail loudly without a compiler) or ``casadi``. The C is compiled without
+``compiled`` (fail loudly without a compiler) or ``numpy``. The C is compiled without
 ``-ffast-math`` or machine-specific flags, so every row's arithmetic is the same whatever
 the batch size or its position in the batch.
 """
@@ -32,7 +33,7 @@ import numpy as np
 
 from agents.params import PARAM_NAMES
 
-__all__ = ["backend", "CompiledBackend", "CasadiBackend"]
+__all__ = ["backend", "CompiledBackend", "NumpyBackend"]
 
 #: The bumper's switching surface |x[GUARD_STATE_INDEX]| = p[GUARD_PARAM_INDEX]
 #: (|theta| = theta_0): integration steps are split where a trajectory crosses it.
@@ -125,73 +126,150 @@ def _compiler() -> str | None:
     return None
 
 
-class CasadiBackend:
-    """Evaluate with casadi's virtual machine (``Function.map``), no compiler."""
+_BINARY = {
+    "OP_ADD": np.add,
+    "OP_SUB": np.subtract,
+    "OP_MUL": np.multiply,
+    "OP_DIV": np.divide,
+    "OP_FMAX": np.fmax,
+    "OP_FMIN": np.fmin,
+    "OP_POW": np.power,
+    "OP_ATAN2": np.arctan2,
+    "OP_LT": lambda a, b: (a < b).astype(float),
+    "OP_LE": lambda a, b: (a <= b).astype(float),
+    "OP_EQ": lambda a, b: (a == b).astype(float),
+    "OP_NE": lambda a, b: (a != b).astype(float),
+    "OP_IF_ELSE_ZERO": lambda c, x: np.where(c != 0, x, 0.0),
+}
+_UNARY = {
+    "OP_NEG": np.negative,
+    "OP_SQ": lambda a: a * a,
+    "OP_TWICE": lambda a: 2.0 * a,
+    "OP_SIN": np.sin,
+    "OP_COS": np.cos,
+    "OP_TAN": np.tan,
+    "OP_EXP": np.exp,
+    "OP_LOG": np.log,
+    "OP_SQRT": np.sqrt,
+    "OP_FABS": np.abs,
+    "OP_SIGN": np.sign,
+    "OP_INV": lambda a: 1.0 / a,
+    "OP_ASSIGN": lambda a: a,
+}
+_OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
-    name = "casadi"
+
+class _NumpyProgram:
+    """A casadi SX function replayed instruction by instruction on numpy columns.
+
+    Every instruction of the function's algorithm becomes one vectorized numpy
+    operation over the batch, in casadi's order, so a batch of n rows costs one pass
+    of ~hundreds of numpy calls instead of n interpreted evaluations.
+    """
+
+    def __init__(self, fn: ca.Function) -> None:
+        self.n_work = fn.sz_w()
+        self.n_out = [fn.nnz_out(i) for i in range(fn.n_out())]
+        prog = []
+        for k in range(fn.n_instructions()):
+            name = _OP_NAMES[fn.instruction_id(k)]
+            ins, outs = fn.instruction_input(k), fn.instruction_output(k)
+            if name == "OP_CONST":
+                prog.append(("const", outs[0], fn.instruction_constant(k)))
+            elif name == "OP_INPUT":
+                prog.append(("input", outs[0], ins[0], ins[1]))
+            elif name == "OP_OUTPUT":
+                prog.append(("output", outs[0], outs[1], ins[0]))
+            elif name in _BINARY:
+                prog.append(("binary", outs[0], _BINARY[name], ins[0], ins[1]))
+            elif name in _UNARY:
+                prog.append(("unary", outs[0], _UNARY[name], ins[0]))
+            else:
+                raise RuntimeError(f"numpy backend: casadi operation {name} is not supported")
+        self.prog = prog
+
+    def __call__(self, args: list[np.ndarray], n: int) -> np.ndarray:
+        """``args``: input arrays of shape (n or 1, nnz_i); returns output 0, (n, nnz)."""
+        w: list = [None] * self.n_work
+        out = np.empty((n, self.n_out[0]))
+        for ins in self.prog:
+            kind = ins[0]
+            if kind == "binary":
+                w[ins[1]] = ins[2](w[ins[3]], w[ins[4]])
+            elif kind == "unary":
+                w[ins[1]] = ins[2](w[ins[3]])
+            elif kind == "input":
+                w[ins[1]] = args[ins[2]][:, ins[3]]
+            elif kind == "const":
+                w[ins[1]] = ins[2]
+            else:  # output
+                if ins[1] == 0:
+                    out[:, ins[2]] = w[ins[3]]
+        return out
+
+
+class NumpyBackend:
+    """Evaluate with numpy by replaying casadi's instruction list; no compiler needed."""
+
+    name = "numpy"
 
     def __init__(self, functions: dict[str, ca.Function]) -> None:
         self.functions = functions
-        self._mapped: dict[tuple[str, int], ca.Function] = {}
-
-    def _map(self, fname: str, n: int) -> ca.Function:
-        key = (fname, n)
-        if key not in self._mapped:
-            self._mapped[key] = self.functions[fname].map(n, "serial")
-        return self._mapped[key]
+        self._prog = {key: _NumpyProgram(fn) for key, fn in functions.items()}
 
     def call(self, fname: str, x: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
-        n = len(x)
-        pt = np.broadcast_to(p, (n, p.shape[1])).T
-        args = [x.T] + ([u.T] if u is not None else []) + [pt]
-        return np.array(self._map(fname, n)(*args)).T.reshape(n, -1)
+        args = [x] + ([u] if u is not None else []) + [p]
+        return self._prog[fname](args, len(x))
 
     def step(self, x, u, p, h: float, substeps: int) -> np.ndarray:
         """Same algorithm as the C wrapper: RK4 substeps split at the bumper surface."""
         n = len(x)
-        fn = self._map("step", n)
-        pt = np.ascontiguousarray(np.broadcast_to(p, (n, p.shape[1])))
-        theta0 = pt[:, GUARD_PARAM_INDEX]
-        ut = u.T
+        prog = self._prog["step"]
 
-        def rk4(xa: np.ndarray, dt: np.ndarray) -> np.ndarray:
-            return np.array(fn(xa.T, ut, pt.T, dt.reshape(1, -1))).T
+        def rk4(xa: np.ndarray, uu: np.ndarray, pp: np.ndarray, dt: np.ndarray) -> np.ndarray:
+            return prog([xa, uu, pp, dt.reshape(-1, 1)], len(xa))
 
+        theta0 = np.broadcast_to(p[:, GUARD_PARAM_INDEX], (n,))
         hv = np.full(n, h)
         xa = np.array(x, dtype=float)
         for _ in range(substeps):
-            xb = rk4(xa, hv)
+            xb = rk4(xa, u, p, hv)
             g0 = np.abs(xa[:, GUARD_STATE_INDEX]) - theta0
             g1 = np.abs(xb[:, GUARD_STATE_INDEX]) - theta0
-            cross = ((g0 > 0) != (g1 > 0)) & (g0 != 0)
-            if cross.any():
-                a, ga = np.zeros(n), g0.copy()
-                b, gb = hv.copy(), g1.copy()
-                c = hv.copy()
-                side = np.zeros(n)
-                active = cross.copy()
-                for _ in range(60):
-                    if not active.any():
-                        break
-                    cand = (a * gb - b * ga) / np.where(active, gb - ga, 1.0)
-                    cand = np.where((cand > a) & (cand < b), cand, 0.5 * (a + b))
-                    c = np.where(active, cand, c)
-                    gc = np.abs(rk4(xa, np.where(active, c, hv))[:, GUARD_STATE_INDEX]) - theta0
-                    done = active & ((np.abs(gc) <= 1e-15) | (b - a <= 1e-15 * h))
-                    upd = active & ~done
-                    same = (gc > 0) == (gb > 0)
-                    lo, hi = upd & ~same, upd & same
-                    ga = np.where(hi & (side == -1), ga * 0.5, ga)
-                    gb = np.where(lo & (side == 1), gb * 0.5, gb)
-                    b, gb = np.where(hi, c, b), np.where(hi, gc, gb)
-                    a, ga = np.where(lo, c, a), np.where(lo, gc, ga)
-                    side = np.where(hi, -1.0, np.where(lo, 1.0, side))
-                    active = upd
-                xc = rk4(xa, np.where(cross, c, hv))
-                xd = rk4(xc, np.where(cross, hv - c, hv))
-                xb = np.where(cross[:, None], xd, xb)
+            rows = np.flatnonzero(((g0 > 0) != (g1 > 0)) & (g0 != 0))
+            if rows.size:
+                pr = p[rows] if len(p) == n else p
+                xb[rows] = self._split(rk4, xa[rows], u[rows], pr, theta0[rows], g0[rows], g1[rows], h)
             xa = xb
         return xa
+
+    @staticmethod
+    def _split(rk4, xa, u, p, theta0, g0, g1, h):
+        """Illinois search for the crossing time c in (0, h), then RK4 to c and on to h."""
+        m = len(xa)
+        a, ga = np.zeros(m), g0.copy()
+        b, gb = np.full(m, h), g1.copy()
+        c = np.full(m, h)
+        side = np.zeros(m)
+        active = np.ones(m, dtype=bool)
+        for _ in range(60):
+            if not active.any():
+                break
+            cand = (a * gb - b * ga) / np.where(active, gb - ga, 1.0)
+            cand = np.where((cand > a) & (cand < b), cand, 0.5 * (a + b))
+            c = np.where(active, cand, c)
+            gc = np.abs(rk4(xa, u, p, c)[:, GUARD_STATE_INDEX]) - theta0
+            done = active & ((np.abs(gc) <= 1e-15) | (b - a <= 1e-15 * h))
+            upd = active & ~done
+            same = (gc > 0) == (gb > 0)
+            lo, hi = upd & ~same, upd & same
+            ga = np.where(hi & (side == -1), ga * 0.5, ga)
+            gb = np.where(lo & (side == 1), gb * 0.5, gb)
+            b, gb = np.where(hi, c, b), np.where(hi, gc, gb)
+            a, ga = np.where(lo, c, a), np.where(lo, gc, ga)
+            side = np.where(hi, -1.0, np.where(lo, 1.0, side))
+            active = upd
+        return rk4(rk4(xa, u, p, c), u, p, h - c)
 
 
 class CompiledBackend:
@@ -288,23 +366,23 @@ def build_library(functions: dict[str, ca.Function]) -> Path:
 _BACKENDS: dict[int, object] = {}
 
 
-def backend(functions: dict[str, ca.Function]):
-    """The backend for one set of model functions, chosen by ``PHONEBOTS_BACKEND``."""
-    choice = os.environ.get("PHONEBOTS_BACKEND", "auto").lower()
-    if choice not in ("auto", "compiled", "casadi"):
-        raise ValueError(f"PHONEBOTS_BACKEND must be auto, compiled or casadi, got {choice!r}")
+def backend(functions: dict[str, ca.Function], choice: str | None = None):
+    """The backend for one set of model functions: ``choice``, else ``$PHONEBOTS_BACKEND``."""
+    choice = (choice or os.environ.get("PHONEBOTS_BACKEND", "auto")).lower()
+    if choice not in ("auto", "compiled", "numpy"):
+        raise ValueError(f"backend must be auto, compiled or numpy, got {choice!r}")
     key = (id(functions), choice)
     if key in _BACKENDS:
         return _BACKENDS[key]
-    if choice == "casadi":
-        made = CasadiBackend(functions)
+    if choice == "numpy":
+        made = NumpyBackend(functions)
     else:
         try:
             made = CompiledBackend(functions, build_library(functions))
         except (RuntimeError, OSError) as exc:
             if choice == "compiled":
                 raise
-            warnings.warn(f"phonebots: compiled model unavailable ({exc}); using casadi's VM", stacklevel=3)
-            made = CasadiBackend(functions)
+            warnings.warn(f"phonebots: compiled model unavailable ({exc}); using the numpy backend", stacklevel=3)
+            made = NumpyBackend(functions)
     _BACKENDS[key] = made
     return made

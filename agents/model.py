@@ -60,7 +60,8 @@ Numerics
 (``x`` of shape ``(n, nx)``, ``u`` of shape ``(n,)`` or ``(n, 2)``, parameters shared or
 one row per robot) and integrate with fixed-step RK4 and substeps. A compiled C path
 (casadi's code generator, built with the system C compiler, see :mod:`agents._compiled`)
-is used when a compiler exists, casadi's own virtual machine otherwise; both evaluate the
+is used when a compiler exists, a numpy replay of casadi's instruction list otherwise;
+both evaluate the
 same expression graph. ``docs/model.md`` compares the result with the printed
 equations (2.1)-(2.2).
 """
@@ -187,7 +188,7 @@ class BalancerModel:
     model's ``params``, shared by the batch). Results are numpy arrays.
     """
 
-    def __init__(self, params: BalancerParams, yaw: bool = False) -> None:
+    def __init__(self, params: BalancerParams, yaw: bool = False, backend: str | None = None) -> None:
         self.params = params
         self.yaw = bool(yaw)
         self.functions = _symbolic(self.yaw)
@@ -195,11 +196,11 @@ class BalancerModel:
         self.nu = 2 if self.yaw else 1
         self.state_names = YAW_STATE if self.yaw else PLANAR_STATE
         self._p = np.asarray(params.vector(), dtype=float)
-        self._backend = _compiled.backend(self.functions)
+        self._backend = _compiled.backend(self.functions, backend)
 
     @property
     def backend_name(self) -> str:
-        """``"compiled"`` (C via the system compiler) or ``"casadi"`` (casadi's VM)."""
+        """``"compiled"`` (C via the system compiler) or ``"numpy"`` (no compiler)."""
         return self._backend.name
 
     def param_rows(self, params: list[BalancerParams] | BalancerParams) -> np.ndarray:
@@ -267,11 +268,14 @@ class BalancerModel:
         return np.array(A), np.array(B)
 
 
-def derive_balancer(params: BalancerParams | None = None, yaw: bool = False) -> BalancerModel:
+def derive_balancer(
+    params: BalancerParams | None = None, yaw: bool = False, backend: str | None = None
+) -> BalancerModel:
     """Derive the balancer's equations of motion with casadi and bind ``params``.
 
     ``yaw=False`` gives the planar model of the thesis (state ``[phi, phi_dot, theta,
     theta_dot]``, input ``u = T_L + T_R``); ``yaw=True`` the two-wheel model with
-    heading and position used by the arena (inputs ``[T_L, T_R]``).
+    heading and position used by the arena (inputs ``[T_L, T_R]``). ``backend`` is
+    ``"auto"``, ``"compiled"`` or ``"numpy"`` (default: ``$PHONEBOTS_BACKEND`` or auto).
     """
-    return BalancerModel(params if params is not None else BalancerParams(), yaw=yaw)
+    return BalancerModel(params if params is not None else BalancerParams(), yaw=yaw, backend=backend)

@@ -114,6 +114,13 @@ class BalancerParams:
                 raise ValueError(f"BalancerParams.{f.name} must be > 0, got {value!r}")
             if f.name in _NON_NEGATIVE and value < 0:
                 raise ValueError(f"BalancerParams.{f.name} must be >= 0, got {value!r}")
+        for name, value, sources in (
+            ("I_w", self.I_w, "wheel_mass_kg, wheel_radius_m"),
+            ("I_p", self.I_p, "body_mass_kg, com_length_m"),
+            ("I_zz", self.I_zz, "body_mass_kg"),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"BalancerParams: the derived inertia {name} = {value!r} is not finite and > 0 (check {sources})")
         if not 0.0 < self.bumper_angle_rad < math.pi / 2:
             raise ValueError(
                 "BalancerParams.bumper_angle_rad must lie in (0, 90) degrees, got "
@@ -126,14 +133,14 @@ class BalancerParams:
         """Spin inertia of one wheel, kg m^2 (Table 3: 1/2 m_w r^2)."""
         if self.wheel_inertia_kgm2 is not None:
             return float(self.wheel_inertia_kgm2)
-        return 0.5 * self.wheel_mass_kg * self.wheel_radius_m**2
+        return 0.5 * self.wheel_mass_kg * self.wheel_radius_m * self.wheel_radius_m
 
     @property
     def I_p(self) -> float:
         """Pitch inertia of the body about its centre of mass, kg m^2 (Table 3: 4/3 m_p l^2)."""
         if self.body_inertia_kgm2 is not None:
             return float(self.body_inertia_kgm2)
-        return 4.0 / 3.0 * self.body_mass_kg * self.com_length_m**2
+        return 4.0 / 3.0 * self.body_mass_kg * self.com_length_m * self.com_length_m
 
     @property
     def I_zz(self) -> float:

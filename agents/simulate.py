@@ -4,7 +4,9 @@ r"""Closed-loop batch rollouts and the thesis's trial metrics.
 sees the states (optionally with observation noise) and returns commands; the model
 integrates them held constant over ``substeps`` RK4 steps. A robot whose tilt leaves
 ``theta_bounds_rad`` has failed: its state is frozen from then on (the trial "ends before
-the control period terminates", thesis §2.3.3.1) and ``failed_at`` records the step.
+the control period terminates", thesis §2.3.3.1) and ``failed_at`` records the step. A
+robot whose integration diverges (non-finite state, e.g. a step far too long for a stiff
+bumper) is flagged the same way and keeps its last finite state: no NaN is passed on.
 
 :func:`settling_time` implements the thesis's settling time (§2.3.3): the first time
 after which ``|theta|`` stays inside the error band for ``hold_s`` seconds; a trial that
@@ -78,10 +80,12 @@ def rollout(
         t = k * dt_s
         obs = x + rng.normal(0.0, obs_noise_std, size=x.shape) if obs_noise_std > 0 else x
         u = np.asarray(controller(t, obs), dtype=float)
-        x_next = model.step(x, u, dt_s, substeps, p)
+        with np.errstate(all="ignore"):  # a blow-up is flagged below, not raised
+            x_next = model.step(x, u, dt_s, substeps, p)
         alive = failed_at < 0
-        x = np.where(alive[:, None], x_next, x)
-        bad = alive & ((np.abs(x[:, 2]) > theta_bounds_rad) | ~np.all(np.isfinite(x), axis=1))
+        finite = np.all(np.isfinite(x_next), axis=1)
+        x = np.where((alive & finite)[:, None], x_next, x)  # a diverged robot keeps its last finite state
+        bad = alive & (~finite | (np.abs(x[:, 2]) > theta_bounds_rad))
         failed_at[bad] = k + 1
         if record:
             xs.append(x.copy())

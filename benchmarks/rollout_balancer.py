@@ -7,7 +7,7 @@ command held over each control period of 5 ms:
 
 * ``phonebots``: :func:`agents.simulate.rollout` with the behaviours' controller -- the
   public API, numpy controller, the model stepped by the compiled backend (and, for
-  reference, by the casadi-VM fallback);
+  reference, by the numpy fallback used where no C compiler exists);
 * ``solve_ivp``: scipy's RK45 episode by episode, one ``solve_ivp`` call per control
   period, on the same model's ``f`` (a subset of episodes, scaled per env-step);
 * ``C reference``: the whole closed loop in C -- casadi's generated RK4 step and the
@@ -156,7 +156,7 @@ def main() -> None:
     dll = build_reference(model)
     ref_t, ref_x = min((run_reference(dll, model, K, x0, args.steps, args.substeps) for _ in range(args.repeat)), key=lambda r: r[0])
     ours_t, ours_x = min((run_ours(model, K, x0, args.steps, args.substeps) for _ in range(args.repeat)), key=lambda r: r[0])
-    os.environ["PHONEBOTS_BACKEND"] = "casadi"
+    os.environ["PHONEBOTS_BACKEND"] = "numpy"
     vm_model = derive_balancer(params)
     vm_t, vm_x = run_ours(vm_model, K, x0, args.steps, args.substeps)
     n_ivp = min(args.ivp_episodes, args.batch)
@@ -164,7 +164,7 @@ def main() -> None:
 
     rows = [
         ("phonebots (compiled backend)", ours_t, env_steps),
-        ("phonebots (casadi-VM fallback)", vm_t, env_steps),
+        ("phonebots (numpy fallback)", vm_t, env_steps),
         (f"scipy solve_ivp RK45 ({n_ivp} episodes)", ivp_t, n_ivp * args.steps),
         ("compiled C reference", ref_t, env_steps),
     ]
@@ -176,7 +176,7 @@ def main() -> None:
     print(f"ours / C reference = {env_steps / ours_t / ref_rate:.3f} (target >= 0.5)")
     print(f"ours / solve_ivp   = {(env_steps / ours_t) / (n_ivp * args.steps / ivp_t):.0f}x")
     print(f"max |ours - C reference| final state: {np.abs(ours_x - ref_x).max():.3e}")
-    print(f"max |ours - casadi VM|   final state: {np.abs(ours_x - vm_x).max():.3e}")
+    print(f"max |ours - numpy backend| final state: {np.abs(ours_x - vm_x).max():.3e}")
     print(f"max |ours - solve_ivp|   final state: {np.abs(ours_x[:n_ivp] - ivp_x).max():.3e} (different integrator)")
 
 

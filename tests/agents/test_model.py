@@ -20,9 +20,11 @@ def _start(nx):
     return x
 
 
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
 @pytest.mark.parametrize("yaw", [False, True])
-def test_energy_is_conserved_without_friction_damping_or_input(yaw):
-    m = derive_balancer(CONSERVATIVE, yaw=yaw)
+def test_energy_is_conserved_without_friction_damping_or_input(yaw, backend):
+    m = derive_balancer(CONSERVATIVE, yaw=yaw, backend=backend)
+    assert m.backend_name == backend
     x = _start(m.nx)
     e0 = m.energy(x)
     u = np.zeros((3, m.nu))
@@ -82,6 +84,8 @@ def test_batch_shapes_and_per_row_parameters():
         m.f(np.zeros((2, 3)), np.zeros(2))
     with pytest.raises(ValueError, match="substeps must be a positive integer"):
         m.step(x, np.zeros(3), 0.01, 0)
+    with pytest.raises(ValueError, match="backend must be auto, compiled or numpy"):
+        derive_balancer(backend="fortran")
 
 
 def test_a_row_does_not_depend_on_its_batch():
@@ -94,9 +98,9 @@ def test_a_row_does_not_depend_on_its_batch():
     assert np.array_equal(full[[0, 17, 49]], alone)
 
 
-def test_compiled_and_casadi_backends_agree():
+def test_compiled_and_numpy_backends_agree():
     m = derive_balancer()
-    vm = _compiled.CasadiBackend(m.functions)
+    vm = _compiled.NumpyBackend(m.functions)
     rng = np.random.default_rng(0)
     x = rng.normal(size=(40, 4)) * [1, 3, 1.2, 3]
     u = rng.normal(size=(40, 1)) * 0.1
