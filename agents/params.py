@@ -41,24 +41,6 @@ from dataclasses import asdict, dataclass, fields, replace
 
 __all__ = ["BalancerParams", "PARAM_NAMES"]
 
-#: Order of the numeric parameter vector handed to the casadi functions.
-PARAM_NAMES = (
-    "body_mass_kg",
-    "wheel_mass_kg",
-    "com_length_m",
-    "wheel_radius_m",
-    "bumper_height_m",
-    "wheel_inertia_kgm2",
-    "body_inertia_kgm2",
-    "gravity_m_s2",
-    "axle_friction_nms",
-    "spring_n_per_m",
-    "damper_ns_per_rad",
-    "bumper_angle_rad",
-    "wheel_separation_m",
-    "body_yaw_inertia_kgm2",
-)
-
 _POSITIVE = {
     "body_mass_kg",
     "wheel_mass_kg",
@@ -160,3 +142,7 @@ class BalancerParams:
     def replace(self, **changes: float) -> "BalancerParams":
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+#: Order of the numeric parameter vector handed to the casadi functions: the fields'.
+PARAM_NAMES = tuple(f.name for f in fields(BalancerParams))

@@ -186,6 +186,8 @@ def summarize(sc: Ch2Scenario, trials: list[Trial], metrics: dict) -> dict:
                 entry["best_f_hz_by_t_max"] = best
         per[c] = entry
     summary: dict = {"scenario": sc.scenario.name, "n_trials": len(trials), "controllers": per}
+    if sc.thesis:
+        summary["thesis"] = dict(sc.thesis)
     if len(trials) == 1:
         summary["example"] = {
             "controller": trials[0].controller,
@@ -220,7 +222,7 @@ def write_outputs(out: Path, sc: Ch2Scenario, trials, metrics, summary, trajecto
             )
     written.append(path)
     path = out / "summary.json"
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    path.write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     written.append(path)
     if trajectory is not None:
         path = out / "trajectory.csv"

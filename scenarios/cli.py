@@ -44,7 +44,7 @@ def _run(args) -> int:
         bar.close()
     out = args.out or f"results/{sc.scenario.name}"
     if not args.quiet:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(summary, indent=2, ensure_ascii=False))
         print(f"outputs in {out}", file=sys.stderr)
     return 0
 

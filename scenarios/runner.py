@@ -61,7 +61,7 @@ def run(name_or_path: str, out: str | Path | None = None, workers: int | None = 
     if workers < 1:
         raise ScenarioError(f"--workers must be >= 1, got {workers}")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "scenario.json").write_text(json.dumps(sc.model_dump(mode="json"), indent=2) + "\n")
+    (out / "scenario.json").write_text(json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     kind = sc.scenario.kind
     if kind == "ch2":
         from scenarios import ch2

@@ -30,6 +30,10 @@ Kinds
     lqr_q = 0.01            # Q = lqr_q * I4
     lqr_r = 500.0
 
+    [thesis]                # optional: the thesis's reported figures, copied into
+    source = "Fig. 12"      # summary.json beside ours (never used to compute anything)
+    settling_time_s = 4.46
+
     [sweep]                 # the trial grid: every combination is one trial
     controllers = ["sine-"]            # lqr, energy_pumping, square-, square+, sine-, sine+
     t_max_nm = 0.1                     # a number, a list, or {start, stop, step}
@@ -173,6 +177,17 @@ class Ch2Scenario(BaseModel):
     robot: dict[str, float] = Field(default_factory=dict)
     protocol: Ch2Protocol = Field(default_factory=Ch2Protocol)
     sweep: Ch2Sweep
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+    @field_validator("thesis")
+    @classmethod
+    def _reference(cls, v):
+        for key, value in v.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"{key} must be finite")
+            if isinstance(value, str) and len(value) > 500:
+                raise ValueError(f"{key} is longer than 500 characters")
+        return v
 
     @field_validator("robot", mode="before")
     @classmethod
