@@ -1,0 +1,78 @@
+r"""NES: Natural Evolution Strategies (Wierstra et al., CEC 2008 / JMLR 15, 2014;
+thesis §3.2.2.4, Algorithm 4).
+
+Search distribution ``theta ~ N(eta, diag sigma^2)`` with ``rho = (eta, sigma)``. With
+``s_n = d log p(theta_n | rho) / d rho`` (see :mod:`learning.pgpe`):
+
+    grad J = 1/N sum_n s_n (R_n - b)        (b = mean R, a variance-reducing baseline)
+    F      = 1/N sum_n s_n s_n'             (empirical Fisher, Algorithm 4 line 8)
+    rho   += alpha F^{-1} grad J
+
+With few samples (N = 20) and many parameters F is singular; the natural gradient is
+the least-squares solution of ``(F + ridge * mean(diag F) I) x = grad J``
+(``ridge`` = 1e-3 by default). Learning rates ``alpha_eta``, ``alpha_sigma``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learning.base import Strategy, as_vector, register
+
+__all__ = ["NES"]
+
+
+@register
+class NES(Strategy):
+    name = "nes"
+
+    def __init__(
+        self,
+        mean,
+        sigma,
+        popsize: int = 20,
+        alpha_eta=1e-3,
+        alpha_sigma=1e-4,
+        ridge: float = 1e-3,
+        sigma_floor: float = 1e-10,
+        seed=None,
+        max_iterations: int | None = None,
+        sigma_tol: float | None = None,
+    ) -> None:
+        d = as_vector("mean", mean).size
+        super().__init__(
+            mean,
+            sigma,
+            popsize,
+            seed,
+            max_iterations,
+            alpha_eta=as_vector("alpha_eta", alpha_eta, d).tolist(),
+            alpha_sigma=as_vector("alpha_sigma", alpha_sigma, d).tolist(),
+            ridge=float(ridge),
+            sigma_floor=float(sigma_floor),
+            sigma_tol=sigma_tol,
+        )
+
+    def _ask(self) -> np.ndarray:
+        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+
+    def natural_gradient(self, thetas, returns) -> tuple[np.ndarray, np.ndarray]:
+        mean, sigma = self.state["mean"], self.state["sigma"]
+        s = np.hstack([(thetas - mean) / sigma**2, ((thetas - mean) ** 2 - sigma**2) / sigma**3])
+        g = np.mean(s * (returns - returns.mean())[:, None], axis=0)
+        F = s.T @ s / len(s)
+        F += self.hyper["ridge"] * np.mean(np.diag(F)) * np.eye(len(F))
+        x, *_ = np.linalg.lstsq(F, g, rcond=None)
+        return x[: self.dim], x[self.dim :]
+
+    def _tell(self, thetas, returns) -> dict:
+        if not np.all(np.isfinite(returns)):
+            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
+        if np.ptp(returns) == 0:
+            return {"degenerate": "equal returns: distribution kept"}
+        n_eta, n_sig = self.natural_gradient(thetas, returns)
+        self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha_eta"]) * n_eta
+        self.state["sigma"] = np.maximum(
+            self.state["sigma"] + np.asarray(self.hyper["alpha_sigma"]) * n_sig, self.hyper["sigma_floor"]
+        )
+        return {}

@@ -1,0 +1,101 @@
+r"""PGPE: Policy Gradients with Parameter-based Exploration (Sehnke et al., Neural
+Networks 23(4), 2010; thesis §3.2.2.3, Algorithm 3).
+
+Search distribution ``theta ~ N(eta, diag sigma^2)``; per sample the log-likelihood
+gradients are
+
+    d log p / d eta   = (theta - eta) / sigma^2
+    d log p / d sigma = ((theta - eta)^2 - sigma^2) / sigma^3
+
+and the gradient estimate with the optimal baseline (per coordinate) is
+
+    grad_rho J = 1/N sum_n  d log p(theta_n | rho) (R_n - b),
+    b = sum_n (d log p)^2 R_n / sum_n (d log p)^2.
+
+The update uses separate learning rates: ``eta += alpha_eta grad_eta``,
+``sigma += alpha_sigma grad_sigma`` (sigma floored at ``sigma_floor``).
+
+``symmetric=True`` draws pairs ``eta +- eps`` (Sehnke 2010, §3.4): with ``r+-`` the pair's
+returns and ``b`` the batch mean,
+``grad_eta = mean eps (r+ - r-) / (2 sigma^2)`` and
+``grad_sigma = mean ((eps^2 - sigma^2)/sigma^3) ((r+ + r-)/2 - b)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learning.base import Strategy, as_vector, register
+
+__all__ = ["PGPE"]
+
+
+@register
+class PGPE(Strategy):
+    name = "pgpe"
+
+    def __init__(
+        self,
+        mean,
+        sigma,
+        popsize: int = 20,
+        alpha_eta=1e-3,
+        alpha_sigma=1e-4,
+        symmetric: bool = False,
+        sigma_floor: float = 1e-10,
+        seed=None,
+        max_iterations: int | None = None,
+        sigma_tol: float | None = None,
+    ) -> None:
+        if symmetric and popsize % 2:
+            raise ValueError(f"symmetric sampling needs an even popsize, got {popsize}")
+        d = as_vector("mean", mean).size
+        super().__init__(
+            mean,
+            sigma,
+            popsize,
+            seed,
+            max_iterations,
+            alpha_eta=as_vector("alpha_eta", alpha_eta, d).tolist(),
+            alpha_sigma=as_vector("alpha_sigma", alpha_sigma, d).tolist(),
+            symmetric=bool(symmetric),
+            sigma_floor=float(sigma_floor),
+            sigma_tol=sigma_tol,
+        )
+
+    def _ask(self) -> np.ndarray:
+        mean, sigma = self.state["mean"], self.state["sigma"]
+        if self.hyper["symmetric"]:
+            eps = sigma * self.rng.standard_normal((self.popsize // 2, self.dim))
+            return np.vstack([mean + eps, mean - eps])
+        return mean + sigma * self.rng.standard_normal((self.popsize, self.dim))
+
+    def gradient(self, thetas: np.ndarray, returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (eta, sigma) gradient estimate for a batch drawn from the current state."""
+        mean, sigma = self.state["mean"], self.state["sigma"]
+        if self.hyper["symmetric"]:
+            half = len(thetas) // 2
+            eps = thetas[:half] - mean
+            r_plus, r_minus = returns[:half], returns[half:]
+            b = returns.mean()
+            g_eta = np.mean(eps * ((r_plus - r_minus) / 2)[:, None], axis=0) / sigma**2
+            g_sig = np.mean(((eps**2 - sigma**2) / sigma**3) * ((r_plus + r_minus) / 2 - b)[:, None], axis=0)
+            return g_eta, g_sig
+        d_eta = (thetas - mean) / sigma**2
+        d_sig = ((thetas - mean) ** 2 - sigma**2) / sigma**3
+        out = []
+        for d in (d_eta, d_sig):
+            sq = d**2
+            b = (sq * returns[:, None]).sum(axis=0) / np.where(sq.sum(axis=0) > 0, sq.sum(axis=0), 1.0)
+            out.append(np.mean(d * (returns[:, None] - b), axis=0))
+        return out[0], out[1]
+
+    def _tell(self, thetas, returns) -> dict:
+        if not np.all(np.isfinite(returns)):
+            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
+        g_eta, g_sig = self.gradient(thetas, returns)
+        self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha_eta"]) * g_eta
+        self.state["sigma"] = np.maximum(
+            self.state["sigma"] + np.asarray(self.hyper["alpha_sigma"]) * g_sig, self.hyper["sigma_floor"]
+        )
+        return {"grad_norm": float(np.linalg.norm(np.concatenate([g_eta, g_sig])))}

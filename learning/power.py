@@ -1,0 +1,58 @@
+r"""Episodic PoWER: Policy learning by Weighting Exploration with the Returns (Kober &
+Peters, NIPS 2008 / MLJ 84, 2011; thesis §3.2.3.2, Algorithm 6), with exploration in
+parameter space (one ``eps ~ N(0, diag sigma^2)`` per episode, so ``W(x)`` is the
+identity).
+
+PoWER keeps the best rollouts seen so far ("importance sampling": reweight rollouts,
+discard low-importance ones, Algorithm 6 line 7): a memory of the ``k`` best
+``(theta, R)`` over all iterations. With ``eps_j = theta_j - eta`` over that memory:
+
+    eta'   = eta + sum_j R_j eps_j / sum_j R_j
+    sigma' = sqrt( sum_j R_j eps_j^2 / sum_j R_j )
+
+Returns must be positive (the EM weights); samples with ``R <= 0`` get weight 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learning.base import Strategy, register
+
+__all__ = ["PoWER"]
+
+
+@register
+class PoWER(Strategy):
+    name = "power"
+
+    def __init__(self, mean, sigma, popsize: int = 20, k: int | None = None, sigma_floor: float = 1e-10, seed=None, max_iterations=None, sigma_tol=None) -> None:
+        k = popsize // 2 if k is None else int(k)
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        super().__init__(mean, sigma, popsize, seed, max_iterations, k=k, sigma_floor=float(sigma_floor), sigma_tol=sigma_tol)
+
+    def _init_state(self) -> None:
+        self.state["memory_thetas"] = np.zeros((0, self.dim))
+        self.state["memory_returns"] = np.zeros(0)
+
+    def _ask(self) -> np.ndarray:
+        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+
+    def _tell(self, thetas, returns) -> dict:
+        if not np.all(np.isfinite(returns)):
+            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
+        n_before = len(self.state["memory_returns"])
+        T = np.vstack([self.state["memory_thetas"], thetas])
+        R = np.concatenate([self.state["memory_returns"], returns])
+        keep = np.argsort(-R, kind="stable")[: self.hyper["k"]]
+        discarded = len(returns) - int(np.sum(keep >= n_before))  # current samples left out
+        T, R = T[keep], R[keep]
+        self.state["memory_thetas"], self.state["memory_returns"] = T, R
+        w = np.maximum(R, 0.0)
+        if w.sum() <= 0:
+            return {"degenerate": "no positive return in memory: distribution kept", "discarded": len(returns)}
+        eps = T - self.state["mean"]
+        self.state["mean"] = self.state["mean"] + (w[:, None] * eps).sum(axis=0) / w.sum()
+        self.state["sigma"] = np.maximum(np.sqrt((w[:, None] * eps**2).sum(axis=0) / w.sum()), self.hyper["sigma_floor"])
+        return {"discarded": discarded}
