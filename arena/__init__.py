@@ -1,6 +1,14 @@
-"""Worlds: the pymunk arena with chargers and cameras as a PettingZoo parallel env,
-and the single-robot and classic benchmark tasks as gymnasium envs.
+"""Worlds: the chapter-3 benchmark tasks (batched, :mod:`arena.tasks`) and their
+gymnasium environments (:mod:`arena.envs`, registered here as ``phonebots/...`` ids);
+the pymunk arena with chargers and cameras as a PettingZoo parallel env arrives with the
+arena issue.
 
-Built on :mod:`agents` (the yaw model :func:`agents.derive_balancer` with ``yaw=True``)
-and :mod:`behaviours`; arrives with the arena issue.
+Built on :mod:`agents` and :mod:`behaviours`.
 """
+
+from arena.envs import register_envs
+from arena.tasks import TASKS, BalancerStandUp, CartPole, PendulumSwingUp, evaluate_episodes
+
+register_envs()
+
+__all__ = ["TASKS", "BalancerStandUp", "CartPole", "PendulumSwingUp", "evaluate_episodes", "register_envs"]

@@ -1,0 +1,276 @@
+r"""The chapter-3 benchmark tasks as batched episodic problems (thesis §3.3.2, Appendix).
+
+Each task maps policy parameter vectors to episode returns, stepping all episodes of a
+batch as arrays:
+
+* ``evaluate(thetas, rng, n_starts=1) -> returns`` (shape ``(N,)``): every row of
+  ``thetas`` is run from ``n_starts`` start conditions and its returns averaged
+  (multi-start evaluation, §3.4.4). Randomness: ``rng`` spawns one child generator per
+  episode, and an episode draws its start and its whole noise sequence from its own
+  child, so results do not depend on how a batch is split across workers
+  (:func:`evaluate_episodes` is what an executor runs on a chunk).
+* ``initial_mean``, ``initial_sigma``: the thesis's initialization for EM methods.
+* ``success(theta) -> bool``: the task's success criterion for one parameter vector.
+
+Reward (3.13) for every task: ``r_t = exp(-x_t' Q x_t - u_t' R u_t)``, summed over the
+episode (at most T); after a terminal state the remaining steps earn 0.
+
+Pendulum swing-up with limited torque
+    ``m l^2 phi'' = -mu phi' + m g l sin phi + u`` (phi = 0 upright), m = l = 1,
+    mu = 0.01, g = 9.81; ``u = 5 tanh(theta' Phi(x))`` with ``Phi`` 16 x 16 normalized
+    Gaussian RBFs over (phi in [-pi, pi), phi' in [-4 pi, 4 pi]) (256 parameters);
+    start (phi0 ~ U[-pi, pi], 0); terminal when |phi'| >= 4 pi; dt 0.02 s (RK4),
+    T = 1000; Q = I2, R = 1. Success: from hanging down (phi0 = pi) the mean policy is
+    within 0.2 rad of upright for the last 5 s.
+Cart-pole
+    The standard model (Barto et al. 1983; the thesis's printed equations have typos):
+    ``theta'' = (g sin th (m_c + m_p) - (F + m_p l th'^2 sin th) cos th) /
+    ((4/3) l (m_c + m_p) - m_p l cos^2 th)``,
+    ``x'' = (F - m_p l (th'' cos th - th'^2 sin th)) / (m_c + m_p)``, m_c = 1, m_p = 0.1,
+    l = 0.5, g = 9.81, |F| <= 10; linear policy ``F = theta' [x, x', th, th']``; Gaussian
+    dynamics noise std 0.01 m/s on x' and 0.001 rad/s on th' each step; start
+    x ~ U[-0.5, 0.5] m, th ~ U[-0.2, 0.2] rad; terminal at |x| >= 2.4 or |th| >= 0.7;
+    dt 0.02 s (Euler), T = 1000; Q = I4, R = 1. Success: the mean policy balances all
+    1000 steps from 10 fixed random starts.
+Balancer stand-up
+    The foundation's derived model (:mod:`agents.model`, Table 3, k = 1000 N/m), start
+    at rest on the bumper from theta = 60 deg. Policy (thesis §3.3.2.3, Fig. 19), in the
+    thesis's torque convention ``u_th = -u`` (:mod:`behaviours.standup`):
+    ``theta = [k_phi, k_phi_dot, k_th, k_th_dot, th_thre_deg, omega, beta]``;
+    ``u_th = -(k . x)`` if |th| < th_thre else the CPG output (3.14); |u| <= T_max.
+    Observation noise std 0.01 on every state component; dt 0.02 s (10 RK4 substeps),
+    T = 1000. Choices the thesis leaves open: T_max = 0.1 Nm (the chapter-2 torque
+    budget), Q = diag(1e-4, 1e-3, 1, 1e-2) over [phi, phi_dot, th, th_dot] (lying at
+    60 deg earns 0.33 a step, upright 1), R = 1; the initialization below.
+    Success: up and within +-5 deg for the last 5 s (observation noise seeded 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents import BalancerParams, derive_balancer, lqr
+from behaviours.standup import CPGOscillator, LinearStabilizer, SwitchingController
+
+__all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "TASKS", "evaluate_episodes"]
+
+
+def evaluate_episodes(task: "Task", thetas: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
+    """Returns of one episode per row of ``thetas``, each with its own generator."""
+    return task.run(np.asarray(thetas, dtype=float), rngs)["returns"]
+
+
+class Task:
+    """Base class: subclasses define ``dim``, ``initial_mean``, ``initial_sigma``, ``run``."""
+
+    name = "task"
+    dt_s = 0.02
+    horizon = 1000
+
+    def evaluate(self, thetas, rng: np.random.Generator, n_starts: int = 1) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        if thetas.shape[1] != self.dim:
+            raise ValueError(f"{self.name}: thetas must have {self.dim} columns, got {thetas.shape}")
+        if int(n_starts) != n_starts or n_starts < 1:
+            raise ValueError(f"n_starts must be a positive integer, got {n_starts!r}")
+        rep = np.repeat(thetas, n_starts, axis=0)
+        returns = evaluate_episodes(self, rep, rng.spawn(len(rep)))
+        return returns.reshape(len(thetas), n_starts).mean(axis=1)
+
+    def run(self, thetas: np.ndarray, rngs) -> dict:
+        raise NotImplementedError
+
+    def success(self, theta) -> bool:
+        raise NotImplementedError
+
+
+# ----------------------------------------------------------------------------- pendulum
+class PendulumSwingUp(Task):
+    name = "pendulum"
+    dim = 256
+    mass_kg, length_m, friction, gravity = 1.0, 1.0, 0.01, 9.81
+    u_max = 5.0
+    max_rate = 4 * math.pi
+
+    def __init__(self) -> None:
+        self.initial_mean = np.zeros(self.dim)
+        self.initial_sigma = np.ones(self.dim)
+        phi_c = np.linspace(-math.pi, math.pi, 16, endpoint=False) + math.pi / 16
+        rate_c = np.linspace(-self.max_rate, self.max_rate, 16)
+        self.centers = np.array([(a, b) for a in phi_c for b in rate_c])  # (256, 2)
+        self.widths = np.array([2 * math.pi / 16, 2 * self.max_rate / 15])
+
+    def features(self, phi: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """Normalized Gaussian RBFs, shape (n, 256); phi is wrapped to [-pi, pi)."""
+        phi = (phi + math.pi) % (2 * math.pi) - math.pi
+        d_phi = (phi[:, None] - self.centers[None, :, 0] + math.pi) % (2 * math.pi) - math.pi
+        d_rate = rate[:, None] - self.centers[None, :, 1]
+        g = np.exp(-0.5 * ((d_phi / self.widths[0]) ** 2 + (d_rate / self.widths[1]) ** 2))
+        return g / g.sum(axis=1, keepdims=True)
+
+    def _accel(self, phi, rate, u):
+        ml2 = self.mass_kg * self.length_m**2
+        return (-self.friction * rate + self.mass_kg * self.gravity * self.length_m * np.sin(phi) + u) / ml2
+
+    @staticmethod
+    def wrap(phi):
+        return (phi + math.pi) % (2 * math.pi) - math.pi
+
+    def reward(self, phi, rate, u):
+        return np.exp(-(self.wrap(phi) ** 2 + rate**2) - u**2)  # (3.13), Q = I2, R = 1
+
+    def step(self, phi, rate, u):
+        """One RK4 step of dt with the torque u held."""
+        dt = self.dt_s
+        k1p, k1r = rate, self._accel(phi, rate, u)
+        k2p, k2r = rate + dt / 2 * k1r, self._accel(phi + dt / 2 * k1p, rate + dt / 2 * k1r, u)
+        k3p, k3r = rate + dt / 2 * k2r, self._accel(phi + dt / 2 * k2p, rate + dt / 2 * k2r, u)
+        k4p, k4r = rate + dt * k3r, self._accel(phi + dt * k3p, rate + dt * k3r, u)
+        return phi + dt / 6 * (k1p + 2 * k2p + 2 * k3p + k4p), rate + dt / 6 * (k1r + 2 * k2r + 2 * k3r + k4r)
+
+    def run(self, thetas, rngs, phi0=None) -> dict:
+        n = len(thetas)
+        phi = np.array([r.uniform(-math.pi, math.pi) for r in rngs]) if phi0 is None else np.full(n, float(phi0))
+        rate = np.zeros(n)
+        alive = np.ones(n, dtype=bool)
+        ret = np.zeros(n)
+        trace = np.zeros((self.horizon, n))
+        for t in range(self.horizon):
+            u = self.u_max * np.tanh(np.einsum("nk,nk->n", thetas, self.features(phi, rate)))
+            ret += np.where(alive, self.reward(phi, rate, u), 0.0)
+            phi_n, rate_n = self.step(phi, rate, u)
+            phi, rate = np.where(alive, phi_n, phi), np.where(alive, rate_n, rate)
+            alive &= np.abs(rate) < self.max_rate
+            trace[t] = self.wrap(phi)
+        return {"returns": ret, "phi": trace, "alive": alive}
+
+    def success(self, theta) -> bool:
+        out = self.run(np.atleast_2d(theta), [np.random.default_rng(0)], phi0=math.pi)
+        last = out["phi"][-int(5.0 / self.dt_s) :, 0]
+        return bool(out["alive"][0] and np.all(np.abs(last) < 0.2))
+
+
+# ----------------------------------------------------------------------------- cart-pole
+class CartPole(Task):
+    name = "cartpole"
+    dim = 4
+    m_cart, m_pole, half_length, gravity = 1.0, 0.1, 0.5, 9.81
+    f_max = 10.0
+    noise_x_dot, noise_th_dot = 0.01, 0.001
+
+    def __init__(self) -> None:
+        self.initial_mean = np.zeros(self.dim)
+        self.initial_sigma = np.full(self.dim, 35.0)
+
+    @staticmethod
+    def reward(s, F):
+        return np.exp(-np.sum(s * s, axis=1) - F**2)  # (3.13), Q = I4, R = 1
+
+    def step(self, s, F, noise):
+        """One Euler step of dt with force F; ``noise`` (n, 2) standard normal draws."""
+        mt, mp, l, g = self.m_cart + self.m_pole, self.m_pole, self.half_length, self.gravity
+        x, xd, th, thd = s.T
+        sin, cos = np.sin(th), np.cos(th)
+        thdd = (g * sin * mt - (F + mp * l * thd**2 * sin) * cos) / ((4.0 / 3.0) * l * mt - mp * l * cos**2)
+        xdd = (F - mp * l * (thdd * cos - thd**2 * sin)) / mt
+        return np.stack(
+            [
+                x + self.dt_s * xd,
+                xd + self.dt_s * xdd + self.noise_x_dot * noise[:, 0],
+                th + self.dt_s * thd,
+                thd + self.dt_s * thdd + self.noise_th_dot * noise[:, 1],
+            ],
+            axis=1,
+        )
+
+    @staticmethod
+    def failed(s):
+        return (np.abs(s[:, 0]) >= 2.4) | (np.abs(s[:, 2]) >= 0.7)
+
+    def run(self, thetas, rngs, starts=None) -> dict:
+        n = len(thetas)
+        if starts is None:
+            starts = np.array([[r.uniform(-0.5, 0.5), 0.0, r.uniform(-0.2, 0.2), 0.0] for r in rngs])
+        noise = np.stack([r.normal(size=(self.horizon, 2)) for r in rngs], axis=1)  # (T, n, 2)
+        s = np.array(starts, dtype=float)
+        alive = np.ones(n, dtype=bool)
+        ret = np.zeros(n)
+        for t in range(self.horizon):
+            F = np.clip(np.einsum("nk,nk->n", thetas, s), -self.f_max, self.f_max)
+            ret += np.where(alive, self.reward(s, F), 0.0)
+            s = np.where(alive[:, None], self.step(s, F, noise[t]), s)
+            alive &= ~self.failed(s)
+        return {"returns": ret, "alive": alive}
+
+    def success(self, theta) -> bool:
+        rng = np.random.default_rng(0)
+        rngs = rng.spawn(10)
+        out = self.run(np.repeat(np.atleast_2d(theta), 10, axis=0), rngs)
+        return bool(np.all(out["alive"]))
+
+
+# ----------------------------------------------------------------------------- balancer
+class BalancerStandUp(Task):
+    name = "balancer"
+    dim = 7
+    substeps = 10
+    t_max_nm = 0.1
+    obs_noise = 0.01
+    start_deg = 60.0
+    Q = np.array([1e-4, 1e-3, 1.0, 1e-2])
+    R = 1.0
+
+    def __init__(self, params: BalancerParams | None = None) -> None:
+        self.params = params or BalancerParams(spring_n_per_m=1000.0)
+        self.model = derive_balancer(self.params)
+        A, B = self.model.linearize()
+        K = lqr(A, B)[0][0]
+        # eta0: the chapter-2 LQR gains (thesis torque convention: -K), the chapter-3
+        # threshold 20 deg, a 5 Hz oscillator (omega = 2 pi 5) and beta = 10;
+        # sigma0: half of each gain, 10 deg, 10 rad/s, 10.
+        self.initial_mean = np.array([*(-K), 20.0, 2 * math.pi * 5.0, 10.0])
+        self.initial_sigma = np.array([*(0.5 * np.abs(K)), 10.0, 10.0, 10.0])
+
+    def reward(self, x, u):
+        q = self.Q  # (3.13) with Q = diag(q), R
+        return np.exp(-(q[0] * x[:, 0] ** 2 + q[1] * x[:, 1] ** 2 + q[2] * x[:, 2] ** 2 + q[3] * x[:, 3] ** 2) - self.R * u**2)
+
+    def step(self, x, u):
+        """One control period (RK4 substeps); a diverged robot keeps its last finite state."""
+        with np.errstate(all="ignore"):
+            x_next = self.model.step(x, u, self.dt_s, self.substeps)
+        return np.where(np.all(np.isfinite(x_next), axis=1)[:, None], x_next, x)
+
+    def policy(self, thetas: np.ndarray) -> SwitchingController:
+        """The switching policy of a batch of parameter vectors, in this package's signs:
+        ``u_th = -k.x`` is ``LinearStabilizer(-k)``'s negation, the CPG's ``u_th = y`` is
+        a CPG driven with ``-beta``."""
+        thre = np.radians(thetas[:, 4])
+        cpg = CPGOscillator(thetas[:, 5], -thetas[:, 6], self.dt_s)
+        return SwitchingController(LinearStabilizer(-thetas[:, :4]), cpg, self.t_max_nm, thre, thre)
+
+    def run(self, thetas, rngs) -> dict:
+        n = len(thetas)
+        noise = np.stack([r.normal(size=(self.horizon, 4)) for r in rngs], axis=1) * self.obs_noise
+        x = np.zeros((n, 4))
+        x[:, 2] = math.radians(self.start_deg)
+        ctrl = self.policy(thetas)
+        ctrl.reset(n)
+        ret = np.zeros(n)
+        theta_trace = np.zeros((self.horizon, n))
+        for t in range(self.horizon):
+            u = ctrl(t * self.dt_s, x + noise[t])
+            ret += self.reward(x, u)
+            x = self.step(x, u)
+            theta_trace[t] = x[:, 2]
+        return {"returns": ret, "theta": theta_trace}
+
+    def success(self, theta) -> bool:
+        out = self.run(np.atleast_2d(theta), [np.random.default_rng(0)])
+        last = out["theta"][-int(5.0 / self.dt_s) :, 0]
+        return bool(np.all(np.abs(np.degrees(last)) < 5.0))
+
+
+TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp}
