@@ -7,8 +7,8 @@ Built on :mod:`agents` and :mod:`behaviours`.
 """
 
 from arena.envs import register_envs
-from arena.tasks import TASKS, BalancerStandUp, CartPole, PendulumSwingUp, evaluate_episodes
+from arena.tasks import TASKS, BalancerStandUp, CartPole, PendulumSwingUp
 
 register_envs()
 
-__all__ = ["TASKS", "BalancerStandUp", "CartPole", "PendulumSwingUp", "evaluate_episodes", "register_envs"]
+__all__ = ["TASKS", "BalancerStandUp", "CartPole", "PendulumSwingUp", "register_envs"]

@@ -8,7 +8,7 @@ batch as arrays:
   (multi-start evaluation, §3.4.4). Randomness: ``rng`` spawns one child generator per
   episode, and an episode draws its start and its whole noise sequence from its own
   child, so results do not depend on how a batch is split across workers
-  (:func:`evaluate_episodes` is what an executor runs on a chunk).
+  (``episodes(thetas, rngs)`` is what an executor runs on a chunk).
 * ``initial_mean``, ``initial_sigma``: the thesis's initialization for EM methods.
 * ``success(theta) -> bool``: the task's success criterion for one parameter vector.
 
@@ -54,12 +54,7 @@ import numpy as np
 from agents import BalancerParams, derive_balancer, lqr
 from behaviours.standup import CPGOscillator, LinearStabilizer, SwitchingController
 
-__all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "TASKS", "evaluate_episodes"]
-
-
-def evaluate_episodes(task: "Task", thetas: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
-    """Returns of one episode per row of ``thetas``, each with its own generator."""
-    return task.run(np.asarray(thetas, dtype=float), rngs)["returns"]
+__all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "TASKS"]
 
 
 class Task:
@@ -76,14 +71,22 @@ class Task:
         if int(n_starts) != n_starts or n_starts < 1:
             raise ValueError(f"n_starts must be a positive integer, got {n_starts!r}")
         rep = np.repeat(thetas, n_starts, axis=0)
-        returns = evaluate_episodes(self, rep, rng.spawn(len(rep)))
+        returns = self.episodes(rep, rng.spawn(len(rep)))
         return returns.reshape(len(thetas), n_starts).mean(axis=1)
+
+    def episodes(self, thetas, rngs: list[np.random.Generator]) -> np.ndarray:
+        """Returns of one episode per row of ``thetas``, each with its own generator."""
+        return self.run(np.asarray(thetas, dtype=float), rngs)["returns"]
 
     def run(self, thetas: np.ndarray, rngs) -> dict:
         raise NotImplementedError
 
-    def success(self, theta) -> bool:
+    def successes(self, thetas) -> np.ndarray:
+        """The success criterion for each row (deterministic: fixed seeds)."""
         raise NotImplementedError
+
+    def success(self, theta) -> bool:
+        return bool(self.successes(np.atleast_2d(theta))[0])
 
 
 # ----------------------------------------------------------------------------- pendulum
@@ -146,10 +149,11 @@ class PendulumSwingUp(Task):
             trace[t] = self.wrap(phi)
         return {"returns": ret, "phi": trace, "alive": alive}
 
-    def success(self, theta) -> bool:
-        out = self.run(np.atleast_2d(theta), [np.random.default_rng(0)], phi0=math.pi)
-        last = out["phi"][-int(5.0 / self.dt_s) :, 0]
-        return bool(out["alive"][0] and np.all(np.abs(last) < 0.2))
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        out = self.run(thetas, [np.random.default_rng(0) for _ in thetas], phi0=math.pi)
+        last = out["phi"][-int(5.0 / self.dt_s) :]
+        return out["alive"] & np.all(np.abs(last) < 0.2, axis=0)
 
 
 # ----------------------------------------------------------------------------- cart-pole
@@ -204,11 +208,12 @@ class CartPole(Task):
             alive &= ~self.failed(s)
         return {"returns": ret, "alive": alive}
 
-    def success(self, theta) -> bool:
-        rng = np.random.default_rng(0)
-        rngs = rng.spawn(10)
-        out = self.run(np.repeat(np.atleast_2d(theta), 10, axis=0), rngs)
-        return bool(np.all(out["alive"]))
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        starts = np.random.default_rng(0).spawn(10)
+        rngs = [np.random.Generator(type(g.bit_generator)(g.bit_generator.seed_seq)) for _ in thetas for g in starts]
+        out = self.run(np.repeat(thetas, 10, axis=0), rngs)
+        return out["alive"].reshape(len(thetas), 10).all(axis=1)
 
 
 # ----------------------------------------------------------------------------- balancer
@@ -267,10 +272,11 @@ class BalancerStandUp(Task):
             theta_trace[t] = x[:, 2]
         return {"returns": ret, "theta": theta_trace}
 
-    def success(self, theta) -> bool:
-        out = self.run(np.atleast_2d(theta), [np.random.default_rng(0)])
-        last = out["theta"][-int(5.0 / self.dt_s) :, 0]
-        return bool(np.all(np.abs(np.degrees(last)) < 5.0))
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        out = self.run(thetas, [np.random.default_rng(0) for _ in thetas])
+        last = out["theta"][-int(5.0 / self.dt_s) :]
+        return np.all(np.abs(np.degrees(last)) < 5.0, axis=0)
 
 
 TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp}

@@ -57,11 +57,16 @@ CH2_INNER_RAD = math.radians(12.0)
 CH2_OUTER_RAD = math.radians(40.0)
 
 
-def saturate(u, t_max_nm) -> np.ndarray:
-    """Clip ``u`` to ``[-T_max, T_max]`` (element-wise; ``T_max`` scalar or per robot)."""
+def _torque_limit(t_max_nm) -> np.ndarray:
     t_max = np.asarray(t_max_nm, dtype=float)
     if np.any(t_max < 0) or not np.all(np.isfinite(t_max)):
         raise ValueError(f"t_max_nm must be finite and >= 0, got {t_max_nm!r}")
+    return t_max
+
+
+def saturate(u, t_max_nm) -> np.ndarray:
+    """Clip ``u`` to ``[-T_max, T_max]`` (element-wise; ``T_max`` scalar or per robot)."""
+    t_max = _torque_limit(t_max_nm)
     return np.clip(np.asarray(u, dtype=float), -t_max, t_max)
 
 
@@ -148,24 +153,29 @@ class CPGOscillator:
         self.omega = np.asarray(omega, dtype=float)
         self.beta = np.asarray(beta, dtype=float)
         self.dt_s = float(dt_s)
-        self.state = np.zeros((0, 2))
+        wdt = self.omega * self.dt_s
+        # The step's coefficients, fixed for the oscillator's life:
+        self._c, self._s = np.cos(wdt), np.sin(wdt)
+        self._s_over_w = self.beta * self.dt_s * np.sinc(wdt / np.pi)  # beta sin(w dt) / w
+        self._c_over_w = self.beta * self.dt_s * np.sin(wdt / 2) * np.sinc(wdt / (2 * np.pi))  # beta (1 - cos) / w
+        self.xc = self.yc = np.zeros(0)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The oscillator states ``[x_c, y_c]``, shape (n, 2)."""
+        return np.stack([self.xc, self.yc], axis=1)
 
     def reset(self, n: int) -> None:
-        self.state = np.zeros((n, 2))
+        self.xc, self.yc = np.zeros(n), np.zeros(n)
 
     def __call__(self, t_s: float, x: np.ndarray) -> np.ndarray:
-        if self.state.shape[0] != len(x):
+        if self.xc.shape[0] != len(x):
             self.reset(len(x))
-        wdt = self.omega * self.dt_s
-        c, s = np.cos(wdt), np.sin(wdt)
-        s_over_w = self.dt_s * np.sinc(wdt / np.pi)  # sin(w dt) / w
-        one_minus_c_over_w = self.dt_s * np.sin(wdt / 2) * np.sinc(wdt / (2 * np.pi))  # (1 - cos) / w
-        a = self.beta * x[:, 3]
-        xc, yc = self.state[:, 0], self.state[:, 1]
-        new_x = xc * c + yc * s + a * s_over_w
-        new_y = -xc * s + yc * c - a * one_minus_c_over_w
-        self.state = np.stack([new_x, new_y], axis=1)
-        return new_y.copy()
+        rate = x[:, 3]
+        xc, yc = self.xc, self.yc
+        self.xc = xc * self._c + yc * self._s + rate * self._s_over_w
+        self.yc = -xc * self._s + yc * self._c - rate * self._c_over_w
+        return self.yc
 
 
 class SwitchingController:
@@ -184,7 +194,7 @@ class SwitchingController:
             raise ValueError(f"inner_rad ({inner_rad}) must not exceed outer_rad ({outer_rad})")
         self.stabilizer = stabilizer
         self.destabilizer = destabilizer
-        self.t_max_nm = t_max_nm
+        self.t_max_nm = _torque_limit(t_max_nm)
         self.inner_rad = inner
         self.outer_rad = outer
 
@@ -198,4 +208,4 @@ class SwitchingController:
         u_s = self.stabilizer(t_s, x)
         u_d = self.destabilizer(t_s, x) if self.destabilizer is not None else np.zeros(len(x))
         u = np.where(abs_theta < self.inner_rad, u_s, np.where(abs_theta > self.outer_rad, u_d, 0.0))
-        return saturate(u, self.t_max_nm)
+        return np.clip(u, -self.t_max_nm, self.t_max_nm)

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import arena  # noqa: F401  (registers the envs)
-from arena.tasks import BalancerStandUp, CartPole, PendulumSwingUp, evaluate_episodes
+from arena.tasks import BalancerStandUp, CartPole, PendulumSwingUp
 
 THESIS_BALANCER = np.array([0.0021, 0.00982, 0.2953, 0.0651, 47.0, 11.7169, 18.7890])  # thesis §3.3.2.3
 
@@ -46,7 +46,7 @@ def test_evaluation_does_not_depend_on_batch_split(balancer):
     thetas = balancer.initial_mean + balancer.initial_sigma * rng.standard_normal((6, 7))
     whole = balancer.evaluate(thetas, np.random.default_rng(9))
     kids = np.random.default_rng(9).spawn(6)
-    parts = np.concatenate([evaluate_episodes(balancer, thetas[:2], kids[:2]), evaluate_episodes(balancer, thetas[2:], kids[2:])])
+    parts = np.concatenate([balancer.episodes(thetas[:2], kids[:2]), balancer.episodes(thetas[2:], kids[2:])])
     assert np.array_equal(whole, parts)
 
 
@@ -55,7 +55,7 @@ def test_multi_start_evaluation_averages_the_starts():
     theta = np.array([[1.0, 2.0, 30.0, 5.0]])
     avg = c.evaluate(theta, np.random.default_rng(3), n_starts=4)
     kids = np.random.default_rng(3).spawn(4)
-    each = evaluate_episodes(c, np.repeat(theta, 4, axis=0), kids)
+    each = c.episodes(np.repeat(theta, 4, axis=0), kids)
     assert avg[0] == pytest.approx(each.mean())
     assert np.ptp(each) > 0  # the starts differ
 

@@ -1,0 +1,95 @@
+"""Independent runs of a strategy on a problem, stepped in lockstep as one batch.
+
+:func:`independent_runs` makes ``n_runs`` strategies from one seed (run ``r`` gets the
+``r``-th child of ``numpy.random.SeedSequence(seed)``), and at every iteration asks
+each for its population, evaluates all populations as one batch of episodes on the
+executor, and tells each its returns. Each episode draws its randomness from a child
+of its own run's strategy generator, so a run's trajectory is the same whether it runs
+alone, in lockstep with others, or on any executor.
+
+The problem is any object with ``episodes(thetas, rngs) -> returns`` (and, for the
+``success`` column, ``successes(thetas) -> bool array``); ``learning`` knows nothing
+else about it.
+
+Per iteration and run the record holds: ``episodes`` (cumulative), ``return_mean``,
+``return_std`` (of the batch), ``eval_return`` (one episode of the distribution's mean,
+from the run's own evaluation generator), ``success`` (the problem's criterion on the
+mean), ``discarded`` (samples with zero weight in the update) and ``degenerate``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from learning.executors import InProcess, evaluate_batch
+
+__all__ = ["independent_runs"]
+
+
+def independent_runs(
+    make_strategy: Callable[[int, np.random.Generator, np.random.Generator], object],
+    problem,
+    n_runs: int,
+    iterations: int,
+    seed: int = 0,
+    executor=None,
+    n_starts: int = 1,
+    progress=None,
+) -> list[dict]:
+    """Run ``n_runs`` independent searches for ``iterations`` updates; returns records.
+
+    ``make_strategy(run, init_rng, rng)`` builds run ``run``'s strategy: ``init_rng`` is
+    the run's generator for its initialization (e.g. a random initial mean), ``rng`` the
+    one to hand the strategy as its ``seed`` (it also seeds the episodes).
+    """
+    executor = executor or InProcess()
+    seqs = np.random.SeedSequence(seed).spawn(n_runs)
+    strategies, eval_rngs = [], []
+    for r, ss in enumerate(seqs):
+        init_ss, strat_ss, eval_ss = ss.spawn(3)
+        strategies.append(make_strategy(r, np.random.Generator(np.random.PCG64(init_ss)), np.random.Generator(np.random.PCG64(strat_ss))))
+        eval_rngs.append(np.random.Generator(np.random.PCG64(eval_ss)))
+    episodes = np.zeros(n_runs, dtype=int)
+    records: list[dict] = []
+    for it in range(iterations + 1):
+        means = np.array([s.mean for s in strategies])
+        eval_ret = evaluate_batch(executor, problem, means, [g.spawn(1)[0] for g in eval_rngs])
+        success = problem.successes(means) if hasattr(problem, "successes") else np.zeros(n_runs, dtype=bool)
+        if it > 0:
+            for r in range(n_runs):
+                records[-n_runs + r].update(eval_return=float(eval_ret[r]), success=bool(success[r]))
+        else:
+            for r in range(n_runs):
+                records.append({"run": r, "iteration": 0, "episodes": 0, "return_mean": None, "return_std": None, "eval_return": float(eval_ret[r]), "success": bool(success[r]), "discarded": 0, "degenerate": ""})
+        if it == iterations:
+            break
+        batches = [s.ask() for s in strategies]
+        sizes = [len(b) for b in batches]
+        thetas = np.vstack(batches)
+        rngs = [child for s, n in zip(strategies, sizes) for child in s.rng.spawn(n * n_starts)]
+        rep = np.repeat(thetas, n_starts, axis=0)
+        returns = evaluate_batch(executor, problem, rep, rngs).reshape(len(thetas), n_starts).mean(axis=1)
+        start = 0
+        for r, (s, n) in enumerate(zip(strategies, sizes)):
+            R = returns[start : start + n]
+            info = s.tell(batches[r], R)
+            start += n
+            episodes[r] += n * n_starts
+            records.append(
+                {
+                    "run": r,
+                    "iteration": it + 1,
+                    "episodes": int(episodes[r]),
+                    "return_mean": float(np.mean(R)),
+                    "return_std": float(np.std(R)),
+                    "eval_return": None,
+                    "success": False,
+                    "discarded": int(info.get("discarded", 0)),
+                    "degenerate": info.get("degenerate", ""),
+                }
+            )
+        if progress:
+            progress(1)
+    return records
