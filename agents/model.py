@@ -198,6 +198,10 @@ class BalancerModel:
         self._p = np.asarray(params.vector(), dtype=float)
         self._backend = _compiled.backend(self.functions, backend)
 
+    def __reduce__(self):
+        # Rebuilt in the receiving process (the compiled library is loaded, not copied).
+        return (BalancerModel, (self.params, self.yaw, self._backend.name))
+
     @property
     def backend_name(self) -> str:
         """``"compiled"`` (C via the system compiler) or ``"numpy"`` (no compiler)."""

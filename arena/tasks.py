@@ -9,7 +9,9 @@ batch as arrays:
   episode, and an episode draws its start and its whole noise sequence from its own
   child, so results do not depend on how a batch is split across workers
   (``episodes(thetas, rngs)`` is what an executor runs on a chunk).
-* ``initial_mean``, ``initial_sigma``: the thesis's initialization for EM methods.
+* ``initial_mean``, ``initial_sigma``: the thesis's initialization for EM methods;
+  ``initial_low``, ``initial_high``: the box a per-run uniform initialization draws
+  from (a point for the tasks the thesis starts at 0).
 * ``success(theta) -> bool``: the task's success criterion for one parameter vector.
 
 Reward (3.13) for every task: ``r_t = exp(-x_t' Q x_t - u_t' R u_t)``, summed over the
@@ -100,6 +102,7 @@ class PendulumSwingUp(Task):
     def __init__(self) -> None:
         self.initial_mean = np.zeros(self.dim)
         self.initial_sigma = np.ones(self.dim)
+        self.initial_low = self.initial_high = self.initial_mean
         phi_c = np.linspace(-math.pi, math.pi, 16, endpoint=False) + math.pi / 16
         rate_c = np.linspace(-self.max_rate, self.max_rate, 16)
         self.centers = np.array([(a, b) for a in phi_c for b in rate_c])  # (256, 2)
@@ -167,6 +170,7 @@ class CartPole(Task):
     def __init__(self) -> None:
         self.initial_mean = np.zeros(self.dim)
         self.initial_sigma = np.full(self.dim, 35.0)
+        self.initial_low = self.initial_high = self.initial_mean
 
     @staticmethod
     def reward(s, F):
@@ -232,11 +236,16 @@ class BalancerStandUp(Task):
         self.model = derive_balancer(self.params)
         A, B = self.model.linearize()
         K = lqr(A, B)[0][0]
-        # eta0: the chapter-2 LQR gains (thesis torque convention: -K), the chapter-3
-        # threshold 20 deg, a 5 Hz oscillator (omega = 2 pi 5) and beta = 10;
-        # sigma0: half of each gain, 10 deg, 10 rad/s, 10.
-        self.initial_mean = np.array([*(-K), 20.0, 2 * math.pi * 5.0, 10.0])
-        self.initial_sigma = np.array([*(0.5 * np.abs(K)), 10.0, 10.0, 10.0])
+        # The thesis draws eta0 uniformly and fixes sigma0 "from prior knowledge"
+        # (§3.3.2.3) without the numbers. Our box: each gain in [0, 2|K_LQR|] (the
+        # chapter-2 LQR, thesis torque convention), th_thre in [10, 40] deg, omega in
+        # [10, 50] rad/s (1.6-8 Hz, chapter 2's working band), beta in [0, 20];
+        # initial_mean is the box's centre, sigma0 a quarter of its width.
+        low = np.array([0.0, 0.0, 0.0, 0.0, 10.0, 10.0, 0.0])
+        high = np.array([*(2 * np.abs(K)), 40.0, 50.0, 20.0])
+        self.initial_low, self.initial_high = low, high
+        self.initial_mean = (low + high) / 2
+        self.initial_sigma = (high - low) / 4
 
     def reward(self, x, u):
         q = self.Q  # (3.13) with Q = diag(q), R

@@ -36,8 +36,11 @@ def _run(args) -> int:
 
     path = resolve(args.scenario)
     sc = load_scenario(path)
-    total = getattr(getattr(sc, "sweep", None), "n_trials", None)
-    bar = tqdm(total=total, unit="trial", desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
+    if sc.scenario.kind == "ch2":
+        total, unit = sc.sweep.n_trials, "trial"
+    else:
+        total, unit = sc.experiment.iterations * len(sc.method), "iteration"
+    bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
     try:
         summary = run(str(path), args.out, args.workers, progress=bar.update)
     finally:

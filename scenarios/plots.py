@@ -1,5 +1,9 @@
 """Figures in the thesis's style for scenario results (matplotlib, Agg backend, PNG).
 
+Chapter 3 (:func:`ch3_figures`): learning curves of the batch-mean return, mean and
+standard error over independent runs per method, and the discarded samples per
+iteration (Fig. 28, 30, 32 b).
+
 Chapter 2 (:func:`ch2_figures`) picks the figure from what the grid varies:
 
 * only ``t_max_nm`` (Fig. 8): settling time and maximal wheel travel against T_max;
@@ -116,4 +120,48 @@ def ch2_figures(out: Path, sc, trials, metrics, trajectory) -> list[Path]:
                 fig.savefig(path, dpi=120)
                 plt.close(fig)
                 written.append(path)
+    return written
+
+
+def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
+    """Learning curves (mean +- standard error over runs) and discarded samples."""
+    written = []
+    ex = sc.experiment
+    its = np.arange(1, ex.iterations + 1)
+    stats = {}
+    for m in sc.method:
+        R = np.full((ex.runs, ex.iterations), np.nan)
+        D = np.zeros((ex.runs, ex.iterations))
+        for r in rows:
+            if r["method"] == m.label and r["iteration"] > 0:
+                R[r["run"], r["iteration"] - 1] = r["return_mean"]
+                D[r["run"], r["iteration"] - 1] = r["discarded"]
+        stats[m.label] = (R, D)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, (R, _) in stats.items():
+        mean = R.mean(axis=0)
+        se = R.std(axis=0, ddof=1) / np.sqrt(len(R)) if len(R) > 1 else np.zeros_like(mean)
+        ax.plot(its, mean, label=label)
+        ax.fill_between(its, mean - se, mean + se, alpha=0.25)
+    ax.set_xlabel("iteration (update)")
+    ax.set_ylabel("return (batch mean)")
+    ax.set_title(f"{sc.scenario.name}: {ex.task}, {ex.runs} runs, mean +- s.e.", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "curves.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    written.append(path)
+    if any(D.any() for _, D in stats.values()):
+        fig, ax = plt.subplots(figsize=(6.5, 3.5))
+        for label, (_, D) in stats.items():
+            ax.plot(its, D.mean(axis=0), label=label)
+        ax.set_xlabel("iteration (update)")
+        ax.set_ylabel("discarded samples (of N)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / "discarded.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
     return written

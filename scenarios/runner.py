@@ -67,4 +67,8 @@ def run(name_or_path: str, out: str | Path | None = None, workers: int | None = 
         from scenarios import ch2
 
         return ch2.run(sc, out, workers, progress)
+    if kind == "ch3":
+        from scenarios import ch3
+
+        return ch3.run(sc, out, workers, progress)
     raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")  # pragma: no cover - schema guards

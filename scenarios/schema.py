@@ -111,7 +111,7 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, strict=False)
 
 class Meta(BaseModel):
     model_config = _STRICT
-    kind: Literal["ch2"]
+    kind: Literal["ch2", "ch3"]
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
 
@@ -216,8 +216,73 @@ class Ch2Scenario(BaseModel):
         return BalancerParams(**base)
 
 
-Scenario = Union[Ch2Scenario]
-_KINDS = {"ch2": Ch2Scenario}
+Number = Union[float, list[float]]
+
+
+class Ch3Experiment(BaseModel):
+    model_config = _STRICT
+    task: Literal["pendulum", "cartpole", "balancer"]
+    runs: int = Field(20, ge=1, le=1000)
+    iterations: int = Field(20, ge=1, le=10_000)
+    popsize: int = Field(20, ge=2, le=10_000)
+    seed: int = Field(0, ge=0)
+    n_starts: int = Field(1, ge=1, le=100)
+    init: Literal["mean", "uniform"] = "mean"
+
+
+class Ch3Method(BaseModel):
+    """One learner: ``strategy`` names the class; the other keys are its options."""
+
+    model_config = _STRICT
+    label: str = Field(min_length=1, max_length=100)
+    strategy: Literal["ephe", "pgpe", "nes", "fem", "fd", "power", "cem", "cmaes"]
+    weighting: Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"] | None = None
+    k: int | None = Field(None, ge=1)
+    m: float | None = Field(None, ge=0)
+    epsilon: float | None = Field(None, gt=0)
+    reuse: int | None = Field(None, ge=0, le=100)
+    sigma0: Number | None = None
+    alpha_eta: Number | None = None
+    alpha_sigma: Number | None = None
+    alpha: Number | None = None
+    perturbation: Number | None = None
+    symmetric: bool | None = None
+    beta: float | None = Field(None, gt=0, le=1)
+    smoothing: float | None = Field(None, gt=0, le=1)
+
+    @model_validator(mode="after")
+    def _finite(self):
+        for key in ("sigma0", "alpha_eta", "alpha_sigma", "alpha", "perturbation"):
+            v = getattr(self, key)
+            vals = v if isinstance(v, list) else [v] if v is not None else []
+            if not all(math.isfinite(x) for x in vals):
+                raise ValueError(f"{key} must be finite")
+            if key in ("sigma0", "perturbation") and any(x <= 0 for x in vals):
+                raise ValueError(f"{key} must be > 0")
+        return self
+
+
+class Ch3Scenario(BaseModel):
+    model_config = _STRICT
+    scenario: Meta
+    experiment: Ch3Experiment
+    method: tuple[Ch3Method, ...] = Field(min_length=1, max_length=50)
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+    @model_validator(mode="after")
+    def _labels(self):
+        labels = [m.label for m in self.method]
+        if len(set(labels)) != len(labels):
+            raise ValueError("method labels must be unique")
+        from scenarios.ch3 import check_method  # the strategy's own signature decides
+
+        for i, m in enumerate(self.method):
+            check_method(m, f"method.{i}")
+        return self
+
+
+Scenario = Union[Ch2Scenario, Ch3Scenario]
+_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario}
 
 
 def _format_error(source: str, err: ValidationError) -> str:

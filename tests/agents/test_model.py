@@ -157,3 +157,14 @@ def test_printed_equations_with_corrected_beta_equal_the_derivation():
     assert np.allclose(printed_f_ours(x, u, p, corrected_beta=True), ours, rtol=1e-10, atol=1e-9)
     as_printed = printed_f_ours(x, u, p)
     assert not np.allclose(as_printed, ours, rtol=1e-3)  # the misprint matters
+
+
+def test_a_model_can_be_sent_to_a_worker_process():
+    import pickle  # only to emulate multiprocessing's transport of our own objects
+
+    m = derive_balancer(BalancerParams(spring_n_per_m=2000.0), yaw=True)
+    m2 = pickle.loads(pickle.dumps(m))
+    assert m2.params == m.params and m2.yaw and m2.backend_name == m.backend_name
+    x = np.zeros((2, 8))
+    x[:, 2] = 1.2
+    assert np.array_equal(m2.f(x, np.zeros((2, 2))), m.f(x, np.zeros((2, 2))))

@@ -1,0 +1,157 @@
+r"""Chapter-3 learning experiments (thesis §3.3-3.4): methods x independent runs on a task.
+
+A ``ch3`` scenario names a task (:mod:`arena.tasks`), the number of independent runs,
+iterations and the population size N, and a list of ``[[method]]`` tables, each a
+strategy from :mod:`learning` with its options. Every method runs ``runs`` independent
+searches in lockstep (:func:`learning.runs.independent_runs`) on a process pool.
+
+Initialization: ``init = "mean"`` starts every run at the task's ``initial_mean``;
+``"uniform"`` draws each run's start from ``U(initial_low, initial_high)`` (the thesis's
+balancer protocol). ``sigma0`` defaults to the task's ``initial_sigma``; FD's
+``perturbation`` (half-width of its uniform steps) defaults to ``sqrt(3) sigma0``.
+
+Outputs: ``curves.csv`` (``task, method, run, iteration, episodes, return_mean,
+return_std, eval_return, success, discarded``; iteration 0 is the initial
+distribution, with no batch), ``summary.json`` (per method: success rate over runs at
+the last iteration and the first iteration by which a given fraction succeeded, mean
+returns at iterations 5, 10 and the last, mean discarded samples), PNG learning curves
+(mean +- standard error over runs of ``return_mean``) and, when any method discards
+samples, the discarded counts per iteration.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from learning import STRATEGIES
+from learning.executors import make_executor
+from learning.runs import independent_runs
+
+__all__ = ["check_method", "run", "CSV_COLUMNS"]
+
+CSV_COLUMNS = ("task", "method", "run", "iteration", "episodes", "return_mean", "return_std", "eval_return", "success", "discarded")
+_OPTIONS = ("weighting", "k", "m", "epsilon", "reuse", "alpha_eta", "alpha_sigma", "alpha", "perturbation", "symmetric", "beta", "smoothing")
+
+
+def _accepted(strategy: str) -> set[str]:
+    params = set(inspect.signature(STRATEGIES[strategy].__init__).parameters)
+    return params & set(_OPTIONS)
+
+
+def check_method(m, where: str) -> None:
+    """Refuse options the strategy does not take, naming them and the ones it does."""
+    accepted = _accepted(m.strategy)
+    given = {k for k in _OPTIONS if getattr(m, k) is not None}
+    wrong = sorted(given - accepted)
+    if wrong:
+        raise ValueError(
+            f"{where} ({m.label}): {', '.join(wrong)} not an option of {m.strategy} "
+            f"(options: {', '.join(sorted(accepted)) or 'none'}, sigma0)"
+        )
+    if m.strategy == "fd" and m.sigma0 is not None:
+        raise ValueError(f"{where} ({m.label}): fd takes perturbation, not sigma0")
+
+
+def _factory(method, task, popsize: int, init: str):
+    cls = STRATEGIES[method.strategy]
+    opts = {k: getattr(method, k) for k in _accepted(method.strategy) if getattr(method, k) is not None}
+    sigma0 = np.asarray(method.sigma0 if method.sigma0 is not None else task.initial_sigma, dtype=float)
+
+    def make(run: int, init_rng: np.random.Generator, rng: np.random.Generator):
+        if init == "uniform":
+            mean0 = init_rng.uniform(task.initial_low, task.initial_high)
+        else:
+            mean0 = task.initial_mean.copy()
+        if method.strategy == "fd":
+            kw = {k: v for k, v in opts.items() if k != "perturbation"}
+            pert = opts.get("perturbation", math.sqrt(3.0) * sigma0)
+            return cls(mean0, pert, popsize=popsize, seed=rng, **kw)
+        return cls(mean0, sigma0, popsize=popsize, seed=rng, **opts)
+
+    return make
+
+
+def _summary(sc, rows: list[dict]) -> dict:
+    ex = sc.experiment
+    out = {"scenario": sc.scenario.name, "task": ex.task, "runs": ex.runs, "iterations": ex.iterations, "methods": {}}
+    for m in sc.method:
+        mine = [r for r in rows if r["method"] == m.label]
+        by_it = {}
+        for r in mine:
+            by_it.setdefault(r["iteration"], []).append(r)
+        last = by_it[ex.iterations]
+        rate_by_it = {it: float(np.mean([r["success"] for r in rs])) for it, rs in by_it.items()}
+
+        def mean_return(it):
+            rs = by_it.get(it)
+            if not rs or rs[0]["return_mean"] is None:
+                return None
+            vals = np.array([r["return_mean"] for r in rs])
+            return {"mean": float(vals.mean()), "se": float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else 0.0}
+
+        out["methods"][m.label] = {
+            "strategy": m.strategy,
+            "success_rate": rate_by_it[ex.iterations],
+            "success_rate_by_iteration": {str(k): v for k, v in sorted(rate_by_it.items())},
+            "first_iteration_90pct": next((it for it, v in sorted(rate_by_it.items()) if v >= 0.9), None),
+            "return_at_5": mean_return(5),
+            "return_at_10": mean_return(10),
+            "final_return": mean_return(ex.iterations),
+            "final_eval_return": float(np.mean([r["eval_return"] for r in last])),
+            "mean_discarded": float(np.mean([r["discarded"] for r in mine if r["iteration"] > 0])),
+        }
+    if sc.thesis:
+        out["thesis"] = dict(sc.thesis)
+    return out
+
+
+def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
+    from arena.tasks import TASKS
+
+    ex = sc.experiment
+    task = TASKS[ex.task]()
+    rows: list[dict] = []
+    with make_executor("process" if workers > 1 else "inprocess", workers) as executor:
+        for m in sc.method:
+            records = independent_runs(
+                _factory(m, task, ex.popsize, ex.init),
+                task,
+                ex.runs,
+                ex.iterations,
+                seed=ex.seed,
+                executor=executor,
+                n_starts=ex.n_starts,
+                progress=progress,
+            )
+            rows += [{"task": ex.task, "method": m.label, **r} for r in records]
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "curves.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for r in rows:
+            w.writerow(
+                [
+                    r["task"],
+                    r["method"],
+                    r["run"],
+                    r["iteration"],
+                    r["episodes"],
+                    "" if r["return_mean"] is None else f"{r['return_mean']:.10g}",
+                    "" if r["return_std"] is None else f"{r['return_std']:.10g}",
+                    f"{r['eval_return']:.10g}",
+                    int(r["success"]),
+                    r["discarded"],
+                ]
+            )
+    summary = _summary(sc, rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    from scenarios import plots
+
+    plots.ch3_figures(out, sc, rows)
+    return summary

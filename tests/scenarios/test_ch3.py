@@ -1,0 +1,70 @@
+import csv
+import json
+
+import pytest
+
+from scenarios import ScenarioError, load_scenario, run
+from scenarios.ch3 import CSV_COLUMNS
+
+TINY = """
+[scenario]
+kind = "ch3"
+name = "tiny"
+
+[experiment]
+task = "cartpole"
+runs = 3
+iterations = 3
+popsize = 10
+
+[[method]]
+label = "EPHE-AB-mean"
+strategy = "ephe"
+weighting = "ab-mean"
+
+[[method]]
+label = "FD"
+strategy = "fd"
+perturbation = 3.9
+alpha = 0.01
+"""
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_tiny_learning_scenario_outputs_and_workers(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    s1 = run(str(path), tmp_path / "one", workers=1)
+    run(str(path), tmp_path / "two", workers=2)
+    assert (tmp_path / "one" / "curves.csv").read_bytes() == (tmp_path / "two" / "curves.csv").read_bytes()
+    rows = _rows(tmp_path / "one" / "curves.csv")
+    assert tuple(rows[0].keys()) == CSV_COLUMNS
+    assert len(rows) == 2 * 3 * (3 + 1)
+    ephe = [r for r in rows if r["method"] == "EPHE-AB-mean" and r["iteration"] == "3"]
+    assert {r["episodes"] for r in ephe} == {"30"}
+    fd = [r for r in rows if r["method"] == "FD" and r["iteration"] == "3"]
+    assert {r["episodes"] for r in fd} == {"33"}  # FD also evaluates its centre
+    assert all(int(r["discarded"]) > 0 for r in ephe)  # the mean baseline discards
+    assert s1 == json.loads((tmp_path / "one" / "summary.json").read_text())
+    m = s1["methods"]["EPHE-AB-mean"]
+    assert 0.0 <= m["success_rate"] <= 1.0 and m["return_at_5"] is None and m["final_return"]["mean"] > 0
+    assert (tmp_path / "one" / "curves.png").exists() and (tmp_path / "one" / "discarded.png").exists()
+
+
+def test_options_a_strategy_does_not_take_are_refused(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(TINY.replace('weighting = "ab-mean"', 'weighting = "ab-mean"\nbeta = 0.1'))
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    text = str(err.value)
+    assert "method.0 (EPHE-AB-mean): beta not an option of ephe" in text and "options: epsilon, k, m, reuse, weighting" in text
+    path.write_text(TINY.replace('strategy = "fd"', 'strategy = "simplex"'))
+    with pytest.raises(ScenarioError, match="method.1.strategy"):
+        load_scenario(path)
+    path.write_text(TINY.replace('label = "FD"', 'label = "EPHE-AB-mean"'))
+    with pytest.raises(ScenarioError, match="labels must be unique"):
+        load_scenario(path)
