@@ -37,12 +37,14 @@ def independent_runs(
     executor=None,
     n_starts: int = 1,
     progress=None,
+    keep_returns: bool = False,
 ) -> list[dict]:
     """Run ``n_runs`` independent searches for ``iterations`` updates; returns records.
 
     ``make_strategy(run, init_rng, rng)`` builds run ``run``'s strategy: ``init_rng`` is
     the run's generator for its initialization (e.g. a random initial mean), ``rng`` the
-    one to hand the strategy as its ``seed`` (it also seeds the episodes).
+    one to hand the strategy as its ``seed`` (it also seeds the episodes). With
+    ``keep_returns`` each record also holds the batch's returns (``returns``).
     """
     executor = executor or InProcess()
     seqs = np.random.SeedSequence(seed).spawn(n_runs)
@@ -88,6 +90,7 @@ def independent_runs(
                     "success": False,
                     "discarded": int(info.get("discarded", 0)),
                     "degenerate": info.get("degenerate", ""),
+                    **({"returns": R.tolist()} if keep_returns else {}),
                 }
             )
         if progress:

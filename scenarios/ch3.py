@@ -16,7 +16,9 @@ distribution, with no batch), ``summary.json`` (per method: success rate over ru
 the last iteration and the first iteration by which a given fraction succeeded, mean
 returns at iterations 5, 10 and the last, mean discarded samples), PNG learning curves
 (mean +- standard error over runs of ``return_mean``) and, when any method discards
-samples, the discarded counts per iteration.
+samples, the discarded counts per iteration. With ``record_returns = true`` also
+``returns.csv`` (every episode's return) and, per method, the return distribution of
+run 0 across iterations (``returns_<method>.png``, the thesis's Fig. 41).
 """
 
 from __future__ import annotations
@@ -128,6 +130,7 @@ def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
                 executor=executor,
                 n_starts=ex.n_starts,
                 progress=progress,
+                keep_returns=ex.record_returns,
             )
             rows += [{"task": ex.task, "method": m.label, **r} for r in records]
     out.mkdir(parents=True, exist_ok=True)
@@ -149,6 +152,13 @@ def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
                     r["discarded"],
                 ]
             )
+    if ex.record_returns:
+        with (out / "returns.csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(("task", "method", "run", "iteration", "episode", "return"))
+            for r in rows:
+                for j, value in enumerate(r.get("returns", [])):
+                    w.writerow([r["task"], r["method"], r["run"], r["iteration"], j, f"{value:.10g}"])
     summary = _summary(sc, rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     from scenarios import plots

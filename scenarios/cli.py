@@ -38,8 +38,10 @@ def _run(args) -> int:
     sc = load_scenario(path)
     if sc.scenario.kind == "ch2":
         total, unit = sc.sweep.n_trials, "trial"
-    else:
+    elif sc.scenario.kind == "ch3":
         total, unit = sc.experiment.iterations * len(sc.method), "iteration"
+    else:
+        total, unit = None, "step"
     bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
     try:
         summary = run(str(path), args.out, args.workers, progress=bar.update)

@@ -152,6 +152,20 @@ def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     written.append(path)
+    if ex.record_returns:
+        for m in sc.method:
+            per_it = [r["returns"] for r in rows if r["method"] == m.label and r["run"] == 0 and r["iteration"] > 0]
+            fig, ax = plt.subplots(figsize=(6.5, 3.5))
+            ax.boxplot(per_it, positions=its, widths=0.6, flierprops={"markersize": 2})
+            ax.set_xlabel("iteration (update)")
+            ax.set_ylabel("episode return")
+            ax.set_title(f"{m.label}: return distribution of run 0", fontsize=9)
+            fig.tight_layout()
+            safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in m.label)
+            path = out / f"returns_{safe}.png"
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+            written.append(path)
     if any(D.any() for _, D in stats.values()):
         fig, ax = plt.subplots(figsize=(6.5, 3.5))
         for label, (_, D) in stats.items():
@@ -165,3 +179,21 @@ def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
         plt.close(fig)
         written.append(path)
     return written
+
+
+def weights_figure(out: Path, R, table: dict) -> Path:
+    """Fig. 26: normalized weights by rank for each weighting."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ranks = np.arange(1, len(R) + 1)
+    width = 0.8 / len(table)
+    for j, (name, w) in enumerate(table.items()):
+        ax.bar(ranks + (j - (len(table) - 1) / 2) * width, w, width, label=name)
+    ax.set_xlabel("rank of the return (1 = best)")
+    ax.set_ylabel("normalized weight")
+    ax.set_xticks(ranks)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "weights.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

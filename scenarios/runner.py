@@ -71,4 +71,8 @@ def run(name_or_path: str, out: str | Path | None = None, workers: int | None = 
         from scenarios import ch3
 
         return ch3.run(sc, out, workers, progress)
+    if kind == "weights":
+        from scenarios import weights
+
+        return weights.run(sc, out)
     raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")  # pragma: no cover - schema guards

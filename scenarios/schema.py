@@ -111,7 +111,7 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, strict=False)
 
 class Meta(BaseModel):
     model_config = _STRICT
-    kind: Literal["ch2", "ch3"]
+    kind: Literal["ch2", "ch3", "weights"]
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
 
@@ -228,6 +228,7 @@ class Ch3Experiment(BaseModel):
     seed: int = Field(0, ge=0)
     n_starts: int = Field(1, ge=1, le=100)
     init: Literal["mean", "uniform"] = "mean"
+    record_returns: bool = False  # also write every episode's return (returns.csv, Fig. 41)
 
 
 class Ch3Method(BaseModel):
@@ -281,8 +282,37 @@ class Ch3Scenario(BaseModel):
         return self
 
 
-Scenario = Union[Ch2Scenario, Ch3Scenario]
-_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario}
+class WeightsSpec(BaseModel):
+    model_config = _STRICT
+    n: int = Field(20, ge=2, le=10_000)
+    k: int = Field(10, ge=1)
+    return_mean: float = 10.0
+    return_std: float = Field(2.0, gt=0)
+    seed: int = Field(0, ge=0)
+    weightings: tuple[Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"], ...] = Field(
+        ("ab-mean", "k-elite", "none"), min_length=1
+    )
+
+    @model_validator(mode="after")
+    def _k(self):
+        if self.k > self.n:
+            raise ValueError(f"k ({self.k}) must not exceed n ({self.n})")
+        if not (math.isfinite(self.return_mean) and math.isfinite(self.return_std)):
+            raise ValueError("return_mean and return_std must be finite")
+        return self
+
+
+class WeightsScenario(BaseModel):
+    """Fig. 26: the normalized weights each EPHE variant gives a sorted Gaussian batch."""
+
+    model_config = _STRICT
+    scenario: Meta
+    weights: WeightsSpec = Field(default_factory=WeightsSpec)
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+
+Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario]
+_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario}
 
 
 def _format_error(source: str, err: ValidationError) -> str:

@@ -16,6 +16,7 @@ task = "cartpole"
 runs = 3
 iterations = 3
 popsize = 10
+record_returns = true
 
 [[method]]
 label = "EPHE-AB-mean"
@@ -53,6 +54,9 @@ def test_tiny_learning_scenario_outputs_and_workers(tmp_path):
     m = s1["methods"]["EPHE-AB-mean"]
     assert 0.0 <= m["success_rate"] <= 1.0 and m["return_at_5"] is None and m["final_return"]["mean"] > 0
     assert (tmp_path / "one" / "curves.png").exists() and (tmp_path / "one" / "discarded.png").exists()
+    ret = _rows(tmp_path / "one" / "returns.csv")
+    assert len(ret) == 3 * 3 * 10 + 3 * 3 * 11  # EPHE: 10 episodes an update, FD: 11
+    assert (tmp_path / "one" / "returns_EPHE-AB-mean.png").exists()
 
 
 def test_options_a_strategy_does_not_take_are_refused(tmp_path):
@@ -68,3 +72,15 @@ def test_options_a_strategy_does_not_take_are_refused(tmp_path):
     path.write_text(TINY.replace('label = "FD"', 'label = "EPHE-AB-mean"'))
     with pytest.raises(ScenarioError, match="labels must be unique"):
         load_scenario(path)
+
+
+def test_weights_scenario_fig26(tmp_path):
+    s = run("ch3_weights", tmp_path, workers=1)
+    w = s["weightings"]
+    assert w["k-elite"]["kept"] == 10 and w["none"]["kept"] == 20
+    assert w["ab-mean"]["kept"] < 20
+    # AB-mean "enhances the differences": its best sample's share beats K-elite's and none's
+    assert w["ab-mean"]["top_share"] > w["k-elite"]["top_share"] > w["none"]["top_share"]
+    rows = _rows(tmp_path / "weights.csv")
+    assert len(rows) == 20 and abs(sum(float(r["ab-mean"]) for r in rows) - 1.0) < 1e-9
+    assert (tmp_path / "weights.png").exists()
