@@ -6,7 +6,8 @@ to **maximize** the expected return:
 * ``ask() -> thetas`` of shape ``(popsize, d)``;
 * ``tell(thetas, returns) -> info`` updates the state from the evaluated batch and
   returns a dict describing the update (always ``iteration`` and ``discarded``, plus
-  ``degenerate`` with a reason when the batch could not move the distribution);
+  ``degenerate`` with a reason when the batch could not move the distribution; a batch
+  with a non-finite return never reaches the update rule);
 * ``stop() -> list[str]``: the reasons to stop (empty while the search should go on);
 * ``mean`` and ``sigma``: the current search distribution's centre and spread.
 
@@ -105,6 +106,10 @@ class Strategy:
     def _ask(self) -> np.ndarray:
         raise NotImplementedError
 
+    def _gaussian_batch(self) -> np.ndarray:
+        """``popsize`` draws from N(mean, diag sigma^2)."""
+        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+
     def _tell(self, thetas: np.ndarray, returns: np.ndarray) -> dict:
         raise NotImplementedError
 
@@ -138,7 +143,10 @@ class Strategy:
         finite = np.isfinite(returns)
         if finite.any():
             self.state["best_return"] = max(self.state["best_return"], float(returns[finite].max()))
-        info = self._tell(thetas, returns)
+        if finite.all():
+            info = self._tell(thetas, returns)
+        else:  # one NaN would poison every update rule: keep the distribution, say so
+            info = {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         self.state["iteration"] += 1
         info = {"iteration": self.state["iteration"], "discarded": 0, **info}
         self.history.append(info)

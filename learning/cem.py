@@ -32,11 +32,9 @@ class CEM(Strategy):
         super().__init__(mean, sigma, popsize, seed, max_iterations, k=k, smoothing=float(smoothing), noise=float(noise), sigma_floor=float(sigma_floor), sigma_tol=sigma_tol)
 
     def _ask(self) -> np.ndarray:
-        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+        return self._gaussian_batch()
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         elite = thetas[np.argsort(-returns, kind="stable")[: self.hyper["k"]]]
         a = self.hyper["smoothing"]
         self.state["mean"] = (1 - a) * self.state["mean"] + a * elite.mean(axis=0)

@@ -44,8 +44,6 @@ class CMAES(Strategy):
         return np.array(self._es.ask())
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         self._es.tell(list(thetas), (-returns).tolist())
         self.state["mean"] = np.array(self._es.mean)
         self.state["sigma"] = self._es.sigma * np.sqrt(np.array(self._es.sm.variances))

@@ -115,8 +115,7 @@ class EPHE(Strategy):
         self.state["memory"] = []  # [{thetas, returns, mean, sigma}] of the last L batches
 
     def _ask(self) -> np.ndarray:
-        z = self.rng.standard_normal((self.popsize, self.dim))
-        return self.state["mean"] + self.state["sigma"] * z
+        return self._gaussian_batch()
 
     def _weights(self, returns: np.ndarray) -> np.ndarray:
         h = self.hyper
@@ -130,8 +129,6 @@ class EPHE(Strategy):
 
     def _tell(self, thetas: np.ndarray, returns: np.ndarray) -> dict:
         mean, sigma = self.state["mean"], self.state["sigma"]
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         pool_t, pool_r, ratio = [thetas], [returns], [np.ones(len(returns))]
         for old in self.state["memory"]:
             pool_t.append(old["thetas"])

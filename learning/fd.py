@@ -52,7 +52,5 @@ class FiniteDifference(Strategy):
     def _tell(self, thetas, returns) -> dict:
         if len(thetas) != self.popsize + 1:
             raise ValueError(f"FiniteDifference.tell needs the {self.popsize + 1} rows ask() returned")
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: parameters kept", "discarded": len(returns)}
         self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha"]) * self.gradient(thetas, returns)
         return {}

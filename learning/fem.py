@@ -65,8 +65,6 @@ class FEM(Strategy):
         return self.state["mean"] + self.rng.standard_normal((self.popsize, self.dim)) @ L.T
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         beta, m, n = self.hyper["beta"], self.hyper["m"], self.popsize
         eta, cov, window = self.state["mean"].copy(), self.state["cov"].copy(), self.state["window"]
         discarded = 0

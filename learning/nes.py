@@ -54,7 +54,7 @@ class NES(Strategy):
         )
 
     def _ask(self) -> np.ndarray:
-        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+        return self._gaussian_batch()
 
     def natural_gradient(self, thetas, returns) -> tuple[np.ndarray, np.ndarray]:
         mean, sigma = self.state["mean"], self.state["sigma"]
@@ -66,8 +66,6 @@ class NES(Strategy):
         return x[: self.dim], x[self.dim :]
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         if np.ptp(returns) == 0:
             return {"degenerate": "equal returns: distribution kept"}
         n_eta, n_sig = self.natural_gradient(thetas, returns)

@@ -68,7 +68,7 @@ class PGPE(Strategy):
         if self.hyper["symmetric"]:
             eps = sigma * self.rng.standard_normal((self.popsize // 2, self.dim))
             return np.vstack([mean + eps, mean - eps])
-        return mean + sigma * self.rng.standard_normal((self.popsize, self.dim))
+        return self._gaussian_batch()
 
     def gradient(self, thetas: np.ndarray, returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The (eta, sigma) gradient estimate for a batch drawn from the current state."""
@@ -91,8 +91,6 @@ class PGPE(Strategy):
         return out[0], out[1]
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         g_eta, g_sig = self.gradient(thetas, returns)
         self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha_eta"]) * g_eta
         self.state["sigma"] = np.maximum(

@@ -37,11 +37,9 @@ class PoWER(Strategy):
         self.state["memory_returns"] = np.zeros(0)
 
     def _ask(self) -> np.ndarray:
-        return self.state["mean"] + self.state["sigma"] * self.rng.standard_normal((self.popsize, self.dim))
+        return self._gaussian_batch()
 
     def _tell(self, thetas, returns) -> dict:
-        if not np.all(np.isfinite(returns)):
-            return {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
         n_before = len(self.state["memory_returns"])
         T = np.vstack([self.state["memory_thetas"], thetas])
         R = np.concatenate([self.state["memory_returns"], returns])
