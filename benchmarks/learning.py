@@ -15,13 +15,20 @@ Run: ``python benchmarks/learning.py`` (``--skip-table5`` and ``--runs`` to shor
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import tempfile
 import time
 
-import numpy as np
+# This file is named like the package it measures; run as a script, its own folder
+# would shadow the package, so drop that folder from the import path.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
-from arena.tasks import TASKS
-from learning import CMAES, EPHE
+import numpy as np  # noqa: E402
+
+from arena.tasks import TASKS  # noqa: E402
+from learning import CMAES, EPHE  # noqa: E402
 
 
 def time_iteration(task, repeat: int = 5) -> float:
