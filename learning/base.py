@@ -186,12 +186,21 @@ class Strategy:
         if cls is not Strategy and klass is not cls:
             raise ValueError(f"saved strategy is {name!r}, not {cls.name!r}")
         obj = klass.__new__(klass)
-        obj.hyper = _decode(data["hyper"])
-        obj.state = _decode(data["state"])
-        obj.history = _decode(data.get("history", []))
-        rng_state = _decode(data["rng"])
-        bitgen = getattr(np.random, rng_state["bit_generator"])()
-        bitgen.state = rng_state
+        try:
+            obj.hyper = _decode(data["hyper"])
+            obj.state = _decode(data["state"])
+            obj.history = _decode(data.get("history", []))
+            rng_state = _decode(data["rng"])
+            if rng_state.get("bit_generator") not in ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937"):
+                raise ValueError(f"unknown bit generator {rng_state.get('bit_generator')!r}")
+            bitgen = getattr(np.random, rng_state["bit_generator"])()
+            bitgen.state = rng_state
+            mean = as_vector("state.mean", obj.state["mean"])
+            as_vector("state.sigma", obj.state["sigma"], mean.size, positive=True)
+            if int(obj.hyper["popsize"]) < 2:
+                raise ValueError("hyper.popsize must be >= 2")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"not a valid saved {name} strategy: {exc}") from None
         obj.rng = np.random.Generator(bitgen)
         obj._restore()
         return obj

@@ -238,6 +238,17 @@ def test_stop_reasons_and_bad_arguments():
         es.tell(es.ask(), np.ones(3))
     with pytest.raises(ValueError, match="unknown strategy"):
         Strategy.from_dict({"strategy": "simulated-annealing"})
+    good = EPHE(np.zeros(2), 1.0, seed=0).to_dict()
+    for breakage in (
+        lambda d: d["state"].pop("mean"),
+        lambda d: d["state"]["sigma"].update({"__array__": [1.0, -1.0]}),
+        lambda d: d["rng"].update({"bit_generator": "os.system"}),
+        lambda d: d["hyper"].update({"popsize": 1}),
+    ):
+        bad = json.loads(json.dumps(good))
+        breakage(bad)
+        with pytest.raises(ValueError, match="not a valid saved ephe strategy"):
+            Strategy.from_dict(bad)
 
 
 # EPHE-AB-mean, seed 42, N = 8, three iterations on the quadratic above (numpy PCG64).
