@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import derive_balancer, lqr
+from agents import PARAM_NAMES, derive_balancer, lqr
 from agents.simulate import rollout, settling_time
 from behaviours.standup import (
     EnergyPumping,
@@ -108,7 +108,7 @@ def run_trials(sc_dict: dict, K: list[float], trials: list[Trial], keep_trajecto
     n_steps = int(round(pr.duration_s / pr.dt_s))
     r = rollout(model, ctrl, x0, pr.dt_s, n_steps, pr.substeps, P, theta_bounds_rad=math.radians(pr.fail_deg))
     ts, ok = settling_time(r.t_s, r.x[:, :, 2], r.failed_at, math.radians(pr.band_deg), pr.hold_s)
-    travel = np.abs(r.x[:, :, 0]).max(axis=1) * P[:, 3]  # wheel radius column
+    travel = np.abs(r.x[:, :, 0]).max(axis=1) * P[:, PARAM_NAMES.index("wheel_radius_m")]
     out = {"success": ok.tolist(), "settling_time_s": ts.tolist(), "max_travel_m": travel.tolist()}
     if keep_trajectory:
         out["trajectory"] = {"t_s": r.t_s.tolist(), "x": r.x[0].tolist(), "u": r.u[0].tolist()}
