@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from learning.base import Strategy, as_vector, register
+from learning.pgpe import ascend, gaussian_scores
 
 __all__ = ["NES"]
 
@@ -57,8 +58,7 @@ class NES(Strategy):
         return self._gaussian_batch()
 
     def natural_gradient(self, thetas, returns) -> tuple[np.ndarray, np.ndarray]:
-        mean, sigma = self.state["mean"], self.state["sigma"]
-        s = np.hstack([(thetas - mean) / sigma**2, ((thetas - mean) ** 2 - sigma**2) / sigma**3])
+        s = np.hstack(gaussian_scores(thetas, self.state["mean"], self.state["sigma"]))
         g = np.mean(s * (returns - returns.mean())[:, None], axis=0)
         F = s.T @ s / len(s)
         F += self.hyper["ridge"] * np.mean(np.diag(F)) * np.eye(len(F))
@@ -68,9 +68,5 @@ class NES(Strategy):
     def _tell(self, thetas, returns) -> dict:
         if np.ptp(returns) == 0:
             return {"degenerate": "equal returns: distribution kept"}
-        n_eta, n_sig = self.natural_gradient(thetas, returns)
-        self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha_eta"]) * n_eta
-        self.state["sigma"] = np.maximum(
-            self.state["sigma"] + np.asarray(self.hyper["alpha_sigma"]) * n_sig, self.hyper["sigma_floor"]
-        )
+        ascend(self, *self.natural_gradient(thetas, returns))
         return {}

@@ -27,7 +27,19 @@ import numpy as np
 
 from learning.base import Strategy, as_vector, register
 
-__all__ = ["PGPE"]
+__all__ = ["PGPE", "gaussian_scores", "ascend"]
+
+
+def gaussian_scores(thetas: np.ndarray, mean: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample d log N(theta | mean, diag sigma^2) / d mean and / d sigma, each (n, d)."""
+    return (thetas - mean) / sigma**2, ((thetas - mean) ** 2 - sigma**2) / sigma**3
+
+
+def ascend(strategy: Strategy, step_eta: np.ndarray, step_sigma: np.ndarray) -> None:
+    """``eta += alpha_eta step_eta``, ``sigma += alpha_sigma step_sigma`` (floored)."""
+    h, st = strategy.hyper, strategy.state
+    st["mean"] = st["mean"] + np.asarray(h["alpha_eta"]) * step_eta
+    st["sigma"] = np.maximum(st["sigma"] + np.asarray(h["alpha_sigma"]) * step_sigma, h["sigma_floor"])
 
 
 @register
@@ -79,10 +91,9 @@ class PGPE(Strategy):
             r_plus, r_minus = returns[:half], returns[half:]
             b = returns.mean()
             g_eta = np.mean(eps * ((r_plus - r_minus) / 2)[:, None], axis=0) / sigma**2
-            g_sig = np.mean(((eps**2 - sigma**2) / sigma**3) * ((r_plus + r_minus) / 2 - b)[:, None], axis=0)
+            g_sig = np.mean(gaussian_scores(thetas[:half], mean, sigma)[1] * ((r_plus + r_minus) / 2 - b)[:, None], axis=0)
             return g_eta, g_sig
-        d_eta = (thetas - mean) / sigma**2
-        d_sig = ((thetas - mean) ** 2 - sigma**2) / sigma**3
+        d_eta, d_sig = gaussian_scores(thetas, mean, sigma)
         out = []
         for d in (d_eta, d_sig):
             sq = d**2
@@ -92,8 +103,5 @@ class PGPE(Strategy):
 
     def _tell(self, thetas, returns) -> dict:
         g_eta, g_sig = self.gradient(thetas, returns)
-        self.state["mean"] = self.state["mean"] + np.asarray(self.hyper["alpha_eta"]) * g_eta
-        self.state["sigma"] = np.maximum(
-            self.state["sigma"] + np.asarray(self.hyper["alpha_sigma"]) * g_sig, self.hyper["sigma_floor"]
-        )
+        ascend(self, g_eta, g_sig)
         return {"grad_norm": float(np.linalg.norm(np.concatenate([g_eta, g_sig])))}

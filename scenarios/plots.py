@@ -24,6 +24,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _heatmap(ax, xs, ys, grid, duration, xlabel, ylabel, title):
     im = ax.imshow(
         grid,
@@ -68,10 +75,7 @@ def ch2_figures(out: Path, sc, trials, metrics, trajectory) -> list[Path]:
         a2.plot(t[:-1], u, lw=0.8)
         a2.set_ylabel("u = T_L + T_R (Nm)")
         a2.set_xlabel("t (s)")
-        fig.tight_layout()
-        path = out / "trajectory.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        path = _save(fig, out / "trajectory.png")
         return [path]
 
     for c in sw.controllers:
@@ -87,10 +91,7 @@ def ch2_figures(out: Path, sc, trials, metrics, trajectory) -> list[Path]:
             a2.plot([trials[i].t_max_nm for i in idx], travel[idx], "k.-")
             a2.set_ylabel("max |x| (m)")
             a2.set_xlabel("T_max (Nm)")
-            fig.tight_layout()
-            path = out / f"{c}_t_max.png"
-            fig.savefig(path, dpi=120)
-            plt.close(fig)
+            path = _save(fig, out / f"{c}_t_max.png")
             written.append(path)
             continue
         for axis_name, values, attr, label in (("t_max", tm, "t_max_nm", "T_max (Nm)"), ("f", fs, "f_hz", "f (Hz)")):
@@ -114,11 +115,8 @@ def ch2_figures(out: Path, sc, trials, metrics, trajectory) -> list[Path]:
                 )
                 im = _heatmap(ax, values, ks, grid, pr.duration_s, label, "k (N/m)", f"{c}: settling time (s){fixed}")
                 fig.colorbar(im, ax=ax)
-                fig.tight_layout()
                 tag = "" if (axis_name == "t_max" and math.isnan(other_val)) else f"_{other_val:g}"
-                path = out / f"{c}_{axis_name}_k{tag}.png"
-                fig.savefig(path, dpi=120)
-                plt.close(fig)
+                path = _save(fig, out / f"{c}_{axis_name}_k{tag}.png")
                 written.append(path)
     return written
 
@@ -147,10 +145,7 @@ def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
     ax.set_ylabel("return (batch mean)")
     ax.set_title(f"{sc.scenario.name}: {ex.task}, {ex.runs} runs, mean +- s.e.", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = out / "curves.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = _save(fig, out / "curves.png")
     written.append(path)
     if ex.record_returns:
         for m in sc.method:
@@ -160,11 +155,8 @@ def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
             ax.set_xlabel("iteration (update)")
             ax.set_ylabel("episode return")
             ax.set_title(f"{m.label}: return distribution of run 0", fontsize=9)
-            fig.tight_layout()
             safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in m.label)
-            path = out / f"returns_{safe}.png"
-            fig.savefig(path, dpi=120)
-            plt.close(fig)
+            path = _save(fig, out / f"returns_{safe}.png")
             written.append(path)
     if any(D.any() for _, D in stats.values()):
         fig, ax = plt.subplots(figsize=(6.5, 3.5))
@@ -173,10 +165,7 @@ def ch3_figures(out: Path, sc, rows: list[dict]) -> list[Path]:
         ax.set_xlabel("iteration (update)")
         ax.set_ylabel("discarded samples (of N)")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = out / "discarded.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        path = _save(fig, out / "discarded.png")
         written.append(path)
     return written
 
@@ -192,8 +181,5 @@ def weights_figure(out: Path, R, table: dict) -> Path:
     ax.set_ylabel("normalized weight")
     ax.set_xticks(ranks)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "weights.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = _save(fig, out / "weights.png")
     return path
