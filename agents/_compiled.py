@@ -40,6 +40,9 @@ __all__ = ["backend", "CompiledBackend", "NumpyBackend"]
 GUARD_STATE_INDEX = 2
 GUARD_PARAM_INDEX = PARAM_NAMES.index("bumper_angle_rad")
 
+#: How close to the switching surface (rad) a split step must land.
+SURFACE_TOL = 1e-12
+
 _FLAGS = ["-O3", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off"]
 
 _WRAPPER = """
@@ -65,6 +68,7 @@ CASADI_SYMBOL_EXPORT int pb_batch_{name}(casadi_int n, casadi_int reps,
 # substep that crosses it is split at the crossing, located by the Illinois method on
 # the RK4 step length, so no RK4 step integrates across the kink of the bumper force.
 _STEP_WRAPPER = """
+#define PB_SURFACE_TOL {surface_tol!r}  /* rad: how close to |theta| = theta_0 a split lands */
 static int pb_rk4_{name}(const casadi_real* x, const casadi_real* u, const casadi_real* p,
         casadi_real h, casadi_real* xo, casadi_int* iw, casadi_real* w) {{
   const casadi_real* arg[{sz_arg} + 1];
@@ -73,41 +77,99 @@ static int pb_rk4_{name}(const casadi_real* x, const casadi_real* u, const casad
   return {name}(arg, res, iw, w, 0);
 }}
 
+/* Advance x by reps RK4 steps of length h with u held, into xo (may alias nothing). */
+static int pb_advance_{name}(const casadi_real* x, const casadi_real* u, const casadi_real* p,
+        casadi_real h, casadi_int reps, casadi_real* xo, casadi_int* iw, casadi_real* w) {{
+  casadi_real xa[{n_out}], xb[{n_out}], xc[{n_out}];
+  casadi_int r, e, it, side;
+  for (e = 0; e < {n_out}; ++e) xa[e] = x[e];
+  for (r = 0; r < reps; ++r) {{
+    casadi_real g0, g1;
+    if (pb_rk4_{name}(xa, u, p, h, xb, iw, w)) return 1;
+    g0 = fabs(xa[{gx}]) - p[{gp}];
+    g1 = fabs(xb[{gx}]) - p[{gp}];
+    if ((g0 > 0) != (g1 > 0) && g0 != 0) {{
+      casadi_real a = 0, ga = g0, b = h, gb = g1, c = h, gc;
+      /* First guess: the root of the cubic Hermite interpolant of theta on [0, h] built
+         from theta and theta_dot (x[{gx}], x[{gx} + 1]) at both ends, by Newton from the
+         secant; then Illinois on full RK4 steps keeps the bracket. */
+      casadi_real ta = xa[{gx}], tb = xb[{gx}], da = h * xa[{gx} + 1], db = h * xb[{gx} + 1];
+      casadi_real target = (fabs(tb) > p[{gp}]) ? copysign(p[{gp}], tb) : copysign(p[{gp}], ta);
+      casadi_real tau = g0 / (g0 - g1), hc = 0;
+      for (it = 0; it < 4; ++it) {{
+        casadi_real t2 = tau * tau, t3 = t2 * tau;
+        casadi_real hv = (2 * t3 - 3 * t2 + 1) * ta + (t3 - 2 * t2 + tau) * da + (-2 * t3 + 3 * t2) * tb + (t3 - t2) * db;
+        casadi_real dv = (6 * t2 - 6 * tau) * ta + (3 * t2 - 4 * tau + 1) * da + (-6 * t2 + 6 * tau) * tb + (3 * t2 - 2 * tau) * db;
+        if (!(dv != 0)) break;
+        tau -= (hv - target) / dv;
+      }}
+      if (tau > 0 && tau < 1) hc = tau * h;
+      side = 0;
+      for (it = 0; it < 60; ++it) {{
+        c = (it == 0 && hc > 0) ? hc : (a * gb - b * ga) / (gb - ga);
+        if (!(c > a && c < b)) c = 0.5 * (a + b);
+        if (pb_rk4_{name}(xa, u, p, c, xc, iw, w)) return 1;
+        gc = fabs(xc[{gx}]) - p[{gp}];
+        if (fabs(gc) <= PB_SURFACE_TOL || b - a <= 1e-15 * h) break;
+        if ((gc > 0) == (gb > 0)) {{ b = c; gb = gc; if (side == -1) ga *= 0.5; side = -1; }}
+        else {{ a = c; ga = gc; if (side == 1) gb *= 0.5; side = 1; }}
+      }}
+      /* xc is the state at the last c tried: on the surface within the tolerance */
+      if (pb_rk4_{name}(xc, u, p, h - c, xb, iw, w)) return 1;
+    }}
+    for (e = 0; e < {n_out}; ++e) xa[e] = xb[e];
+  }}
+  for (e = 0; e < {n_out}; ++e) xo[e] = xa[e];
+  return 0;
+}}
+
 CASADI_SYMBOL_EXPORT int pb_batch_{name}(casadi_int n, casadi_int reps,
         const casadi_real** ins, const casadi_int* strides, casadi_real* out) {{
   casadi_int iw[{sz_iw} + 1];
   casadi_real w[{sz_w} + 1];
-  casadi_real xa[{n_out}], xb[{n_out}], xc[{n_out}];
-  casadi_int i, r, e, it, side;
+  casadi_int i;
   for (i = 0; i < n; ++i) {{
-    const casadi_real* x0 = ins[0] + i * strides[0];
-    const casadi_real* u = ins[1] + i * strides[1];
-    const casadi_real* p = ins[2] + i * strides[2];
-    casadi_real h = ins[3][0];
-    for (e = 0; e < {n_out}; ++e) xa[e] = x0[e];
-    for (r = 0; r < reps; ++r) {{
-      casadi_real g0, g1;
-      if (pb_rk4_{name}(xa, u, p, h, xb, iw, w)) return 1;
-      g0 = fabs(xa[{gx}]) - p[{gp}];
-      g1 = fabs(xb[{gx}]) - p[{gp}];
-      if ((g0 > 0) != (g1 > 0) && g0 != 0) {{
-        casadi_real a = 0, ga = g0, b = h, gb = g1, c = h, gc;
-        side = 0;
-        for (it = 0; it < 60; ++it) {{
-          c = (a * gb - b * ga) / (gb - ga);
-          if (!(c > a && c < b)) c = 0.5 * (a + b);
-          if (pb_rk4_{name}(xa, u, p, c, xc, iw, w)) return 1;
-          gc = fabs(xc[{gx}]) - p[{gp}];
-          if (fabs(gc) <= 1e-15 || b - a <= 1e-15 * h) break;
-          if ((gc > 0) == (gb > 0)) {{ b = c; gb = gc; if (side == -1) ga *= 0.5; side = -1; }}
-          else {{ a = c; ga = gc; if (side == 1) gb *= 0.5; side = 1; }}
-        }}
-        if (pb_rk4_{name}(xa, u, p, c, xc, iw, w)) return 1;
-        if (pb_rk4_{name}(xc, u, p, h - c, xb, iw, w)) return 1;
-      }}
-      for (e = 0; e < {n_out}; ++e) xa[e] = xb[e];
+    if (pb_advance_{name}(ins[0] + i * strides[0], ins[1] + i * strides[1], ins[2] + i * strides[2],
+                          ins[3][0], reps, out + i * {n_out}, iw, w)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+# The closed loop of a controller function ctrl(x, noise, c, theta) -> (u, c_next, r):
+# per row and control period, the controller sees the true state and this period's
+# noise row, its reward r is summed, and the model advances by pb_advance; a state
+# that turns non-finite is not taken (the robot keeps its last finite state).
+_LOOP_WRAPPER = """
+CASADI_SYMBOL_EXPORT int pb_loop_{name}(casadi_int n, casadi_int T, casadi_int reps, casadi_real h,
+        const casadi_real* x0, const casadi_real* c0, const casadi_real* theta, const casadi_real* noise,
+        const casadi_real* p, casadi_int p_stride, casadi_real* ret, casadi_real* trace, casadi_real* utrace) {{
+  casadi_int iw_s[{step_iw} + 1];
+  casadi_real w_s[{step_w} + 1];
+  casadi_int iw[{sz_iw} + 1];
+  casadi_real w[{sz_w} + 1];
+  const casadi_real* arg[{sz_arg} + 1];
+  casadi_real* res[{sz_res} + 1];
+  casadi_real x[{nx}], xn[{nx}], c[{nc} + 1], cn[{nc} + 1], u[{nu}], r;
+  casadi_int i, t, e, finite;
+  for (i = 0; i < n; ++i) {{
+    const casadi_real* pr = p + i * p_stride;
+    for (e = 0; e < {nx}; ++e) x[e] = x0[i * {nx} + e];
+    for (e = 0; e < {nc}; ++e) c[e] = c0[i * {nc} + e];
+    ret[i] = 0;
+    for (t = 0; t < T; ++t) {{
+      arg[0] = x; arg[1] = noise + (i * T + t) * {nn}; arg[2] = c; arg[3] = theta + i * {nth};
+      res[0] = u; res[1] = cn; res[2] = &r;
+      if ({name}(arg, res, iw, w, 0)) return 1;
+      ret[i] += r;
+      if (pb_advance_{step}(x, u, pr, h, reps, xn, iw_s, w_s)) return 1;
+      finite = 1;
+      for (e = 0; e < {nx}; ++e) if (!isfinite(xn[e])) finite = 0;
+      if (finite) for (e = 0; e < {nx}; ++e) x[e] = xn[e];
+      for (e = 0; e < {nc}; ++e) c[e] = cn[e];
+      for (e = 0; e < {nx}; ++e) trace[(i * T + t) * {nx} + e] = x[e];
+      for (e = 0; e < {nu}; ++e) utrace[(i * T + t) * {nu} + e] = u[e];
     }}
-    for (e = 0; e < {n_out}; ++e) out[i * {n_out} + e] = xa[e];
   }}
   return 0;
 }}
@@ -155,6 +217,7 @@ _UNARY = {
     "OP_SIGN": np.sign,
     "OP_INV": lambda a: 1.0 / a,
     "OP_ASSIGN": lambda a: a,
+    "OP_NOT": lambda a: (a == 0).astype(float),
 }
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
@@ -190,8 +253,12 @@ class _NumpyProgram:
 
     def __call__(self, args: list[np.ndarray], n: int) -> np.ndarray:
         """``args``: input arrays of shape (n or 1, nnz_i); returns output 0, (n, nnz)."""
+        return self.outputs(args, n)[0]
+
+    def outputs(self, args: list[np.ndarray], n: int) -> list[np.ndarray]:
+        """Every output, each of shape (n, nnz_k)."""
         w: list = [None] * self.n_work
-        out = np.empty((n, self.n_out[0]))
+        outs = [np.empty((n, k)) for k in self.n_out]
         for ins in self.prog:
             kind = ins[0]
             if kind == "binary":
@@ -203,9 +270,8 @@ class _NumpyProgram:
             elif kind == "const":
                 w[ins[1]] = ins[2]
             else:  # output
-                if ins[1] == 0:
-                    out[:, ins[2]] = w[ins[3]]
-        return out
+                outs[ins[1]][:, ins[2]] = w[ins[3]]
+        return outs
 
 
 class NumpyBackend:
@@ -239,27 +305,66 @@ class NumpyBackend:
             rows = np.flatnonzero(((g0 > 0) != (g1 > 0)) & (g0 != 0))
             if rows.size:
                 pr = p[rows] if len(p) == n else p
-                xb[rows] = self._split(rk4, xa[rows], u[rows], pr, theta0[rows], g0[rows], g1[rows], h)
+                xb[rows] = self._split(rk4, xa[rows], xb[rows], u[rows], pr, theta0[rows], g0[rows], g1[rows], h)
             xa = xb
         return xa
 
+    def closed_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
+        """Same algorithm as the C closed loop (``_LOOP_WRAPPER``), one period at a time."""
+        n, T = noise.shape[0], noise.shape[1]
+        prog = self._prog["loop"]
+        x, c = np.array(x0, dtype=float), np.array(c0, dtype=float)
+        ret = np.zeros(n)
+        trace = np.empty((n, T, x.shape[1]))
+        utrace = np.empty((n, T, self.functions["step"].nnz_in(1)))
+        for t in range(T):
+            u, c_next, r = prog.outputs([x, noise[:, t], c, theta], n)
+            ret += r[:, 0]
+            with np.errstate(all="ignore"):
+                xn = self.step(x, u, p, h, substeps)
+            x = np.where(np.all(np.isfinite(xn), axis=1)[:, None], xn, x)
+            c = c_next
+            trace[:, t], utrace[:, t] = x, u
+        return ret, trace, utrace
+
     @staticmethod
-    def _split(rk4, xa, u, p, theta0, g0, g1, h):
-        """Illinois search for the crossing time c in (0, h), then RK4 to c and on to h."""
+    def _split(rk4, xa, xb, u, p, theta0, g0, g1, h):
+        """The C wrapper's split, row-wise: the Hermite first guess, Illinois on RK4 to
+        within ``SURFACE_TOL`` of the surface, then RK4 from there on to ``h``."""
         m = len(xa)
+        gx = GUARD_STATE_INDEX
+        ta, tb, da, db = xa[:, gx], xb[:, gx], h * xa[:, gx + 1], h * xb[:, gx + 1]
+        target = np.where(np.abs(tb) > theta0, np.copysign(theta0, tb), np.copysign(theta0, ta))
+        with np.errstate(all="ignore"):
+            tau = g0 / (g0 - g1)
+            newton = np.ones(m, dtype=bool)
+            for _ in range(4):
+                t2 = tau * tau
+                t3 = t2 * tau
+                hv = (2 * t3 - 3 * t2 + 1) * ta + (t3 - 2 * t2 + tau) * da + (-2 * t3 + 3 * t2) * tb + (t3 - t2) * db
+                dv = (6 * t2 - 6 * tau) * ta + (3 * t2 - 4 * tau + 1) * da + (-6 * t2 + 6 * tau) * tb + (3 * t2 - 2 * tau) * db
+                newton &= dv != 0
+                tau = np.where(newton, tau - (hv - target) / np.where(newton, dv, 1.0), tau)
+        hc = np.where((tau > 0) & (tau < 1), tau * h, 0.0)
         a, ga = np.zeros(m), g0.copy()
         b, gb = np.full(m, h), g1.copy()
         c = np.full(m, h)
+        xc = np.empty_like(xa)
         side = np.zeros(m)
         active = np.ones(m, dtype=bool)
-        for _ in range(60):
+        for it in range(60):
             if not active.any():
                 break
             cand = (a * gb - b * ga) / np.where(active, gb - ga, 1.0)
+            if it == 0:
+                cand = np.where(hc > 0, hc, cand)
             cand = np.where((cand > a) & (cand < b), cand, 0.5 * (a + b))
             c = np.where(active, cand, c)
-            gc = np.abs(rk4(xa, u, p, c)[:, GUARD_STATE_INDEX]) - theta0
-            done = active & ((np.abs(gc) <= 1e-15) | (b - a <= 1e-15 * h))
+            rows = np.flatnonzero(active)
+            pr = p[rows] if len(p) == m else p
+            xc[rows] = rk4(xa[rows], u[rows], pr, c[rows])
+            gc = np.abs(xc[:, GUARD_STATE_INDEX]) - theta0
+            done = active & ((np.abs(gc) <= SURFACE_TOL) | (b - a <= 1e-15 * h))
             upd = active & ~done
             same = (gc > 0) == (gb > 0)
             lo, hi = upd & ~same, upd & same
@@ -269,7 +374,7 @@ class NumpyBackend:
             a, ga = np.where(lo, c, a), np.where(lo, gc, ga)
             side = np.where(hi, -1.0, np.where(lo, 1.0, side))
             active = upd
-        return rk4(rk4(xa, u, p, c), u, p, h - c)
+        return rk4(xc, u, p, h - c)
 
 
 class CompiledBackend:
@@ -284,6 +389,12 @@ class CompiledBackend:
         self._fn = {}
         self._n_out = {}
         for key, fn in functions.items():
+            if key == "loop":
+                self._loop = getattr(self._lib, f"pb_loop_{fn.name()}")
+                self._loop.restype = ctypes.c_int
+                i64, dbl, ptr = ctypes.c_longlong, ctypes.c_double, ctypes.c_void_p
+                self._loop.argtypes = [i64, i64, i64, dbl, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr]
+                continue
             c_fn = getattr(self._lib, f"pb_batch_{fn.name()}")
             c_fn.restype = ctypes.c_int
             c_fn.argtypes = [
@@ -314,6 +425,19 @@ class CompiledBackend:
         h_arr = np.array([h], dtype=float)
         return self._run("step", len(x), substeps, [x, u, p, h_arr])
 
+    def closed_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
+        """The whole closed loop in one C call; see ``_LOOP_WRAPPER``."""
+        n, T = noise.shape[0], noise.shape[1]
+        nx, nu = x0.shape[1], self.functions["step"].nnz_in(1)
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, c0, theta, noise, p)]
+        ret, trace, utrace = np.empty(n), np.empty((n, T, nx)), np.empty((n, T, nu))
+        p_stride = 0 if arrays[4].shape[0] == 1 else arrays[4].shape[1]
+        rc = self._loop(n, T, substeps, h, *[a.ctypes.data for a in arrays[:5]], p_stride,
+                        ret.ctypes.data, trace.ctypes.data, utrace.ctypes.data)
+        if rc:
+            raise RuntimeError("compiled closed loop failed")
+        return ret, trace, utrace
+
 
 def _source(functions: dict[str, ca.Function]) -> str:
     with tempfile.TemporaryDirectory() as tmp:
@@ -324,8 +448,9 @@ def _source(functions: dict[str, ca.Function]) -> str:
         cg.generate(tmp + os.sep)
         code = path.read_text()
     code += "\n#include <math.h>\n"
+    step = functions["step"]
     for key, fn in functions.items():
-        template = _STEP_WRAPPER if key == "step" else _WRAPPER
+        template = {"step": _STEP_WRAPPER, "loop": _LOOP_WRAPPER}.get(key, _WRAPPER)
         code += template.format(
             name=fn.name(),
             sz_iw=fn.sz_iw(),
@@ -336,6 +461,15 @@ def _source(functions: dict[str, ca.Function]) -> str:
             n_in=fn.n_in(),
             gx=GUARD_STATE_INDEX,
             gp=GUARD_PARAM_INDEX,
+            surface_tol=SURFACE_TOL,
+            step=step.name(),
+            step_iw=step.sz_iw(),
+            step_w=step.sz_w(),
+            nx=step.nnz_out(0),
+            nu=step.nnz_in(1),
+            nn=fn.nnz_in(1) if key == "loop" else 0,
+            nc=fn.nnz_in(2) if key == "loop" else 0,
+            nth=fn.nnz_in(3) if key == "loop" else 0,
         )
     return code
 

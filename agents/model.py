@@ -197,6 +197,7 @@ class BalancerModel:
         self.state_names = YAW_STATE if self.yaw else PLANAR_STATE
         self._p = np.asarray(params.vector(), dtype=float)
         self._backend = _compiled.backend(self.functions, backend)
+        self._loops: dict[int, tuple] = {}
 
     def __reduce__(self):
         # Rebuilt in the receiving process (the compiled library is loaded, not copied).
@@ -259,6 +260,39 @@ class BalancerModel:
         x, single = self._x(x)
         out = self._backend.step(x, self._u(u, len(x)), self._pp(p, len(x)), dt_s / substeps, int(substeps))
         return out[0] if single else out
+
+    def closed_loop(self, controller: ca.Function, x0, c0, theta, noise, dt_s: float, substeps: int = 1, p=None):
+        """Run a whole closed loop in one backend call (compiled C, or numpy replay).
+
+        ``controller`` is a casadi ``Function`` ``(x, noise, c, theta) -> (u, c_next, r)``:
+        each control period it sees the true state ``x`` and that period's row of
+        ``noise`` (its own observation model), its memory ``c`` and its parameters
+        ``theta``, and returns the held input ``u``, the next memory and a reward ``r``.
+        Shapes: ``x0`` (n, nx), ``c0`` (n, nc), ``theta`` (n, nth), ``noise`` (n, T, nn).
+        Returns ``(returns (n,), states (n, T, nx) after each period, inputs (n, T, nu))``.
+        A state that turns non-finite is not taken: the robot keeps its last finite state.
+        The controller and the model are compiled together once per controller.
+        """
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        sizes = [controller.nnz_in(k) for k in range(controller.n_in())]
+        if len(sizes) != 4 or controller.n_out() != 3 or sizes[0] != self.nx or controller.nnz_out(0) != self.nu:
+            raise ValueError(f"controller must map (x[{self.nx}], noise, c, theta) to (u[{self.nu}], c_next, r)")
+        x0 = np.ascontiguousarray(np.atleast_2d(np.asarray(x0, dtype=float)))
+        n = len(x0)
+        noise = np.asarray(noise, dtype=float)
+        c0 = np.asarray(c0, dtype=float).reshape(n, sizes[2])
+        theta = np.asarray(theta, dtype=float).reshape(n, sizes[3])
+        if x0.shape[1] != self.nx or noise.ndim != 3 or noise.shape[0] != n or noise.shape[2] != sizes[1]:
+            raise ValueError(f"x0 must be (n, {self.nx}) and noise (n, T, {sizes[1]}); got {x0.shape}, {noise.shape}")
+        key = id(controller)
+        if key not in self._loops:
+            fns = {**self.functions, "loop": controller}
+            self._loops[key] = (controller, fns, _compiled.backend(fns, self._backend.name))
+        be = self._loops[key][2]
+        return be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps))
 
     def linearize(self, x0=None, u0=None, p=None) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians (A, B) of f at (x0, u0), default the upright equilibrium, u = 0."""

@@ -40,7 +40,7 @@ Balancer stand-up
     thesis's torque convention ``u_th = -u`` (:mod:`behaviours.standup`):
     ``theta = [k_phi, k_phi_dot, k_th, k_th_dot, th_thre_deg, omega, beta]``;
     ``u_th = -(k . x)`` if |th| < th_thre else the CPG output (3.14); |u| <= T_max.
-    Observation noise std 0.01 on every state component; dt 0.02 s (10 RK4 substeps),
+    Observation noise std 0.01 on every state component; dt 0.02 s (2 RK4 substeps),
     T = 1000. Choices the thesis leaves open: T_max = 0.1 Nm (the chapter-2 torque
     budget), Q = diag(1e-4, 1e-3, 1, 1e-2) over [phi, phi_dot, th, th_dot] (lying at
     60 deg earns 0.33 a step, upright 1), R = 1; the initialization below.
@@ -49,12 +49,14 @@ Balancer stand-up
 
 from __future__ import annotations
 
+import functools
 import math
 
+import casadi as ca
 import numpy as np
 
 from agents import BalancerParams, derive_balancer, lqr
-from behaviours.standup import CPGOscillator, LinearStabilizer, SwitchingController
+from behaviours.standup import cpg_switching_sx
 
 __all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "TASKS"]
 
@@ -224,7 +226,7 @@ class CartPole(Task):
 class BalancerStandUp(Task):
     name = "balancer"
     dim = 7
-    substeps = 10
+    substeps = 2
     t_max_nm = 0.1
     obs_noise = 0.01
     start_deg = 60.0
@@ -257,35 +259,35 @@ class BalancerStandUp(Task):
             x_next = self.model.step(x, u, self.dt_s, self.substeps)
         return np.where(np.all(np.isfinite(x_next), axis=1)[:, None], x_next, x)
 
-    def policy(self, thetas: np.ndarray) -> SwitchingController:
-        """The switching policy of a batch of parameter vectors, in this package's signs:
-        ``u_th = -k.x`` is ``LinearStabilizer(-k)``'s negation, the CPG's ``u_th = y`` is
-        a CPG driven with ``-beta``."""
-        thre = np.radians(thetas[:, 4])
-        cpg = CPGOscillator(thetas[:, 5], -thetas[:, 6], self.dt_s)
-        return SwitchingController(LinearStabilizer(-thetas[:, :4]), cpg, self.t_max_nm, thre, thre)
+    def controller(self) -> ca.Function:
+        """The policy, observation noise and reward of one control period as a casadi
+        function ``(x, noise, c, theta) -> (u, c_next, r)`` for ``model.closed_loop``."""
+        return _balancer_controller(self.dt_s, self.t_max_nm, self.obs_noise, tuple(self.Q), self.R)
 
     def run(self, thetas, rngs) -> dict:
         n = len(thetas)
-        noise = np.stack([r.normal(size=(self.horizon, 4)) for r in rngs], axis=1) * self.obs_noise
-        x = np.zeros((n, 4))
-        x[:, 2] = math.radians(self.start_deg)
-        ctrl = self.policy(thetas)
-        ctrl.reset(n)
-        ret = np.zeros(n)
-        theta_trace = np.zeros((self.horizon, n))
-        for t in range(self.horizon):
-            u = ctrl(t * self.dt_s, x + noise[t])
-            ret += self.reward(x, u)
-            x = self.step(x, u)
-            theta_trace[t] = x[:, 2]
-        return {"returns": ret, "theta": theta_trace}
+        noise = np.stack([r.normal(size=(self.horizon, 4)) for r in rngs], axis=0)
+        x0 = np.zeros((n, 4))
+        x0[:, 2] = math.radians(self.start_deg)
+        ret, states, _ = self.model.closed_loop(
+            self.controller(), x0, np.zeros((n, 2)), thetas, noise, self.dt_s, self.substeps
+        )
+        return {"returns": ret, "theta": states[:, :, 2].T}
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         out = self.run(thetas, [np.random.default_rng(0) for _ in thetas])
         last = out["theta"][-int(5.0 / self.dt_s) :]
         return np.all(np.abs(np.degrees(last)) < 5.0, axis=0)
+
+
+@functools.lru_cache(maxsize=None)
+def _balancer_controller(dt_s: float, t_max_nm: float, obs_noise: float, q: tuple, r: float) -> ca.Function:
+    x, noise = ca.SX.sym("x", 4), ca.SX.sym("noise", 4)
+    c, theta = ca.SX.sym("c", 2), ca.SX.sym("theta", 7)
+    u, c_next = cpg_switching_sx(x + obs_noise * noise, c, theta, dt_s, t_max_nm)
+    reward = ca.exp(-(q[0] * x[0] ** 2 + q[1] * x[1] ** 2 + q[2] * x[2] ** 2 + q[3] * x[3] ** 2) - r * u**2)
+    return ca.Function("pb_ctrl_balancer_standup", [x, noise, c, theta], [u, c_next, reward])
 
 
 TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp}

@@ -10,6 +10,7 @@ from behaviours.standup import (
     SineWave,
     SquareWave,
     SwitchingController,
+    cpg_switching_sx,
     saturate,
 )
 
@@ -22,5 +23,6 @@ __all__ = [
     "SineWave",
     "SquareWave",
     "SwitchingController",
+    "cpg_switching_sx",
     "saturate",
 ]

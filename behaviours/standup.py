@@ -32,12 +32,20 @@ printed linearization):
   ``u_D`` if ``|theta| > outer``, else 0; chapter 2 uses inner 12 deg, outer 40 deg,
   chapter 3 one threshold ``theta_thre`` for both;
 * saturation ``|u| <= T_max`` (:func:`saturate`).
+
+:func:`cpg_switching_sx` is chapter 3's whole switching policy (linear feedback inside
+``theta_thre``, the CPG outside, saturation) as one casadi expression, which
+:meth:`agents.model.BalancerModel.closed_loop` compiles together with the model so an
+episode runs without Python in the loop. It computes what ``SwitchingController(
+LinearStabilizer(-k), CPGOscillator(omega, -beta, dt), T_max, thre, thre)`` computes
+(tested to 1e-12).
 """
 
 from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 
 __all__ = [
@@ -50,6 +58,7 @@ __all__ = [
     "SwitchingController",
     "CH2_INNER_RAD",
     "CH2_OUTER_RAD",
+    "cpg_switching_sx",
 ]
 
 #: Chapter 2's switching thresholds (thesis §2.3.3.2).
@@ -209,3 +218,30 @@ class SwitchingController:
         u_d = self.destabilizer(t_s, x) if self.destabilizer is not None else np.zeros(len(x))
         u = np.where(abs_theta < self.inner_rad, u_s, np.where(abs_theta > self.outer_rad, u_d, 0.0))
         return np.clip(u, -self.t_max_nm, self.t_max_nm)
+
+
+def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
+    """Chapter 3's switching policy for one control period, as casadi expressions.
+
+    ``obs``: the observed state ``[phi, phi_dot, theta, theta_dot]`` (4); ``c``: the CPG
+    state ``[x_c, y_c]`` (2); ``theta = [k_phi, k_phi_dot, k_th, k_th_dot, th_thre_deg,
+    omega, beta]`` in the thesis's torque convention (``u_th = -k . obs`` inside the
+    threshold, ``u_th = y_c`` of (3.14) outside). Returns ``(u, c_next)`` with ``u`` in
+    this package's convention (``u = -u_th``), saturated to ``T_max``; the CPG is
+    advanced every period with the exact zero-order hold of :class:`CPGOscillator`.
+    """
+    k, thre = theta[0:4], theta[4] * (math.pi / 180.0)
+    omega, beta = theta[5], theta[6]
+    rate = obs[3]
+    wdt = omega * dt_s
+    cw, sw, sh = ca.cos(wdt), ca.sin(wdt), ca.sin(wdt / 2)
+    small = ca.fabs(wdt) < 1e-8
+    s_over_w = beta * ca.if_else(small, dt_s, sw / omega)  # beta sin(w dt) / w
+    c_over_w = beta * ca.if_else(small, dt_s * wdt / 2, 2 * sh * sh / omega)  # beta (1 - cos(w dt)) / w
+    xc = c[0] * cw + c[1] * sw + rate * s_over_w
+    yc = -c[0] * sw + c[1] * cw - rate * c_over_w
+    u_stab = k[0] * obs[0] + k[1] * obs[1] + k[2] * obs[2] + k[3] * obs[3]  # -u_th of -k.obs
+    tilt = ca.fabs(obs[2])
+    u = ca.if_else(tilt < thre, u_stab, ca.if_else(tilt > thre, -yc, 0.0))
+    u = ca.fmin(ca.fmax(u, -t_max_nm), t_max_nm)
+    return u, ca.vertcat(xc, yc)

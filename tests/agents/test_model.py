@@ -168,3 +168,50 @@ def test_a_model_can_be_sent_to_a_worker_process():
     x = np.zeros((2, 8))
     x[:, 2] = 1.2
     assert np.array_equal(m2.f(x, np.zeros((2, 2))), m.f(x, np.zeros((2, 2))))
+
+
+def _loop_inputs(n=5, T=120, seed=2):
+    import casadi as ca
+
+    x, noise, c, th = ca.SX.sym("x", 4), ca.SX.sym("noise", 4), ca.SX.sym("c", 1), ca.SX.sym("th", 4)
+    obs = x + 0.01 * noise
+    u = ca.fmin(ca.fmax(ca.dot(th, obs) + 0.1 * ca.sin(c[0]), -0.2), 0.2)
+    ctrl = ca.Function("pb_ctrl_test", [x, noise, c, th], [u, c + 0.3, ca.exp(-x[2] ** 2 - u**2)])
+    rng = np.random.default_rng(seed)
+    x0 = np.zeros((n, 4))
+    x0[:, 2] = rng.uniform(-1.0, 1.0, n)
+    return ctrl, x0, np.zeros((n, 1)), rng.uniform(0, 3, (n, 4)), rng.normal(size=(n, T, 4))
+
+
+def test_closed_loop_equals_the_step_by_step_loop_on_both_backends():
+    ctrl, x0, c0, th, noise = _loop_inputs()
+    model = derive_balancer(BalancerParams())
+    ret, states, inputs = model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
+    # the same loop written out in Python with model.step and the controller
+    x, c, total = x0.copy(), c0.copy(), np.zeros(len(x0))
+    for t in range(noise.shape[1]):
+        out = [ctrl(x[i], noise[i, t], c[i], th[i]) for i in range(len(x))]
+        u = np.array([float(o[0]) for o in out])
+        total += [float(o[2]) for o in out]
+        c = np.array([np.array(o[1]).ravel() for o in out])
+        x = model.step(x, u, 0.02, 3)
+        assert np.allclose(states[:, t], x, rtol=0, atol=1e-9) and np.allclose(inputs[:, t, 0], u, rtol=0, atol=1e-9)
+    assert np.allclose(ret, total, rtol=1e-12)
+    assert len(set(np.round(ret, 6))) == len(ret)  # the rows really differ
+    numpy_model = derive_balancer(BalancerParams(), backend="numpy")
+    ret_np, states_np, _ = numpy_model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
+    assert np.array_equal(ret_np, ret) and np.array_equal(states_np, states)
+
+
+def test_closed_loop_checks_its_controller_and_shapes():
+    import casadi as ca
+
+    ctrl, x0, c0, th, noise = _loop_inputs()
+    model = derive_balancer(BalancerParams())
+    a = ca.SX.sym("a", 4)
+    with pytest.raises(ValueError, match="controller must map"):
+        model.closed_loop(ca.Function("bad", [a], [a[0]]), x0, c0, th, noise, 0.02)
+    with pytest.raises(ValueError, match="noise"):
+        model.closed_loop(ctrl, x0, c0, th, noise[:2], 0.02)
+    with pytest.raises(ValueError, match="substeps"):
+        model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 0)

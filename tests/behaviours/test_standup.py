@@ -108,3 +108,35 @@ def test_without_a_destabilizer_the_robot_stays_on_its_bumper():
     r = _standup(None)
     assert not r.failed[0]
     assert np.degrees(r.x[0, -1, 2]) > 55.0
+
+
+def test_symbolic_switching_policy_equals_the_controller_classes():
+    """cpg_switching_sx computes SwitchingController(LinearStabilizer(-k), CPG(omega, -beta))."""
+    import casadi as ca
+
+    from behaviours import cpg_switching_sx
+
+    dt, t_max = 0.02, 1.0
+    o, c, th = ca.SX.sym("o", 4), ca.SX.sym("c", 2), ca.SX.sym("th", 7)
+    fn = ca.Function("policy", [o, c, th], list(cpg_switching_sx(o, c, th, dt, t_max)))
+    rng = np.random.default_rng(3)
+    n = 64
+    thetas = np.column_stack([rng.uniform(0, 2, (n, 4)), rng.uniform(10, 40, n), rng.uniform(0, 50, n), rng.uniform(0, 20, n)])
+    thetas[0, 5] = 0.0  # omega = 0: the oscillator's limit is finite
+    cpg = CPGOscillator(thetas[:, 5], -thetas[:, 6], dt)
+    ctrl = SwitchingController(LinearStabilizer(-thetas[:, :4]), cpg, t_max, np.radians(thetas[:, 4]), np.radians(thetas[:, 4]))
+    ctrl.reset(n)
+    state = np.zeros((n, 2))
+    seen = []
+    for step in range(30):
+        obs = rng.normal(scale=[1.0, 5.0, 0.6, 3.0], size=(n, 4))
+        u_ref = ctrl(step * dt, obs)
+        seen.append(u_ref)
+        out = [fn(obs[i], state[i], thetas[i]) for i in range(n)]
+        u = np.array([float(a) for a, _ in out])
+        state = np.array([np.array(b).ravel() for _, b in out])
+        assert np.allclose(u, u_ref, rtol=0, atol=1e-12)
+        # the CPG's sign convention: our y_c is the negation of the thesis's
+        assert np.allclose(state, -cpg.state, rtol=0, atol=1e-12)
+    seen = np.abs(np.concatenate(seen))
+    assert np.any(seen == t_max) and np.any((seen > 0) & (seen < t_max))  # both regimes met
