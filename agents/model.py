@@ -31,6 +31,14 @@ Generalized forces on ``q = [phi, theta]`` (from the virtual work of each force)
     Q_theta = -u + 2 b (phi_dot - theta_dot) - h |sin theta| F_d  reaction + damper
     F_d     = max(c theta_dot sgn theta, -k delta)   while delta > 0, else 0
 
+With ``bumper_friction`` mu > 0 (the arena's robots; 0 in the thesis's model) a touching
+bumper also drags on the floor: its contact point moves forward at
+``v_f = r phi_dot + h cos(theta) theta_dot`` (and sideways at ``v_s = h sin(theta) psi_dot``
+with yaw), and a Coulomb force of size ``mu N``, ``N = k delta + F_d``, opposes that
+velocity, regularized as ``-mu N v / sqrt(v_f^2 + v_s^2 + eps^2)`` with eps = 0.01 m/s;
+its generalized forces are ``r F_f`` on phi, ``h cos(theta) F_f`` on theta and
+``h sin(theta) F_s`` on psi.
+
 The damper force ``c theta_dot`` is the thesis's (Table 3, c = 0.05), signed so that
 it always opposes the compression and clipped so that the bumper never pulls the robot
 to the floor (a unilateral contact). Euler-Lagrange, ``d/dt dL/dq_dot - dL/dq = Q``
@@ -80,6 +88,9 @@ from agents.params import PARAM_NAMES, BalancerParams
 __all__ = ["BalancerModel", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
 
 PLANAR_STATE = ("phi", "phi_dot", "theta", "theta_dot")
+#: Speed (m/s) below which the bumper's Coulomb friction is regularized to viscous.
+BUMPER_SLIP_EPS_M_S = 0.01
+
 YAW_STATE = ("phi", "phi_dot", "theta", "theta_dot", "psi", "psi_dot", "p_x", "p_y")
 
 
@@ -149,6 +160,19 @@ def _symbolic(yaw: bool) -> dict[str, ca.Function]:
     # An upward force F at height h cos(theta) does virtual work F * d(h cos theta).
     Q_damp = ca.jacobian(h * ca.cos(theta), q).T * f_damp
     Q = Q + Q_damp
+    # Bumper-floor friction: the contact point (h along the body) moves forward at
+    # r phi_dot + h cos(theta) theta_dot and sideways at h sin(theta) psi_dot; a
+    # regularized Coulomb force mu N v / sqrt(|v|^2 + v_eps^2) opposes that, N the
+    # bumper's normal force k delta + F_d. Zero when mu = 0 or the bumper is off the floor.
+    mu = P["bumper_friction"]
+    normal = ca.if_else(delta > 0, k * delta + f_damp, 0)
+    contact_fwd = r * phi + h * ca.sin(theta)  # along the heading, from the start
+    v_fwd = ca.jtimes(contact_fwd, q, qd)
+    v_side = h * ca.sin(theta) * psid
+    scale = -mu * normal / ca.sqrt(v_fwd**2 + v_side**2 + BUMPER_SLIP_EPS_M_S**2)
+    Q = Q + ca.jacobian(contact_fwd, q).T * (scale * v_fwd)
+    if yaw:
+        Q = Q + ca.vertcat(0, 0, h * ca.sin(theta) * scale * v_side)
 
     qdd, M = _lagrange_rhs(L, q, qd, Q)
 

@@ -29,6 +29,11 @@ Two values are not in the thesis and are only used by the yaw model (``docs/mode
   with w = 0.07 m, t = 0.01 m: a uniform phone-sized slab. About the screen normal the
   body's inertia is taken as I_p + I_zz (perpendicular-axis theorem for a flat plate).
 
+One value is not in the thesis's model at all: ``bumper_friction`` (mu, dimensionless,
+default 0 so chapters 2 and 3 keep the thesis's frictionless bumper), the Coulomb
+friction between a touching bumper and the floor. The arena sets it (a robot lying on
+its bumper drags it over the floor; ``docs/arena.md``).
+
 Every field is validated at construction: a non-finite value, a non-positive mass,
 length or inertia, a negative friction, spring or damper coefficient, or a bumper angle
 outside (0, 90) degrees raises ``ValueError`` naming the field.
@@ -53,7 +58,7 @@ _POSITIVE = {
     "wheel_separation_m",
     "body_yaw_inertia_kgm2",
 }
-_NON_NEGATIVE = {"axle_friction_nms", "spring_n_per_m", "damper_ns_per_rad"}
+_NON_NEGATIVE = {"axle_friction_nms", "spring_n_per_m", "damper_ns_per_rad", "bumper_friction"}
 
 _PHONE_WIDTH_M = 0.07
 _PHONE_THICKNESS_M = 0.01
@@ -82,6 +87,7 @@ class BalancerParams:
     bumper_angle_rad: float = math.radians(60.0)
     wheel_separation_m: float = 0.10
     body_yaw_inertia_kgm2: float | None = None
+    bumper_friction: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -31,15 +31,16 @@ from arena.tasks import TASKS  # noqa: E402
 from learning import CMAES, EPHE  # noqa: E402
 
 
-def time_iteration(task, repeat: int = 5) -> float:
+def time_iteration(task, repeat: int = 10) -> tuple[float, float]:
+    """(best, median) wall time of one ask + evaluate + tell over ``repeat`` iterations."""
     es = EPHE(task.initial_mean, task.initial_sigma, weighting="ab-mean", popsize=20, seed=0)
-    best = float("inf")
+    times = []
     for _ in range(repeat):
         t = time.perf_counter()
         thetas = es.ask()
         es.tell(thetas, task.evaluate(thetas, es.rng))
-        best = min(best, time.perf_counter() - t)
-    return best
+        times.append(time.perf_counter() - t)
+    return min(times), float(np.median(times))
 
 
 def ask_tell_overhead(d: int, iterations: int = 200) -> tuple[float, float]:
@@ -80,8 +81,11 @@ def main() -> None:
     args = ap.parse_args()
 
     bal = TASKS["balancer"]()
-    t_it = time_iteration(bal)
-    print(f"1. one EPHE iteration, balancer N=20 T=1000: {t_it * 1e3:.1f} ms (target <= 20 ms, ratio {t_it / 0.020:.2f} x the limit)")
+    t_best, t_med = time_iteration(bal)
+    print(
+        f"1. one EPHE iteration, balancer N=20 T=1000, {bal.substeps} RK4 substeps: best {t_best * 1e3:.1f} ms, "
+        f"median {t_med * 1e3:.1f} ms of 10 (target <= 20 ms; best/limit {t_best / 0.020:.2f}, median/limit {t_med / 0.020:.2f})"
+    )
 
     for d in (7, 256):
         ours, cma = ask_tell_overhead(d)
