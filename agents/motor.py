@@ -1,0 +1,97 @@
+r"""DC gear motor of a HUB-EE wheel: motor command (±1000) to wheel torque, batched.
+
+The phone sends each wheel a signed command ``c`` in ``[-1000, 1000]`` (thesis §2.2:
+direction pins plus a PWM duty ``|c| / 1000``). With the driver's average terminal
+voltage ``V = (c / 1000) V_s`` a permanent-magnet DC motor behind a gearbox gives, at the
+wheel (steady-state armature current, inductance neglected: its time constant is well
+under the 5 ms control period)::
+
+    I   = (V - k_e w) / R_a       = I_stall (c / 1000 - w / w_0)
+    tau = k_t I                   = tau_stall (c / 1000 - w / w_0),  |tau| <= tau_limit
+    P   = V I                                                   (drawn from the supply)
+
+with ``w`` the wheel's speed relative to the body (what the encoder measures, the model's
+``phi_i_dot - theta_dot``), ``w_0 = V_s / k_e`` the no-load speed and
+``tau_stall = k_t V_s / R_a`` the stall torque, both at full command, both at the wheel
+(after the gearbox). ``tau_limit`` is the driver's current limit. Power flowing back
+(``P < 0``, braking against the back-EMF) is not credited to the battery.
+
+Default values and how to fit them
+----------------------------------
+The thesis gives no motor data. The defaults describe a 120:1 HUB-EE wheel at the 5 V
+the IOIO board supplies: a no-load speed of 120 rpm (12.6 rad/s), a stall torque of
+0.15 N m and a stall current of 0.6 A. They are assumptions; to fit a real wheel:
+
+1. *No-load speed* ``w_0``: wheel in the air, command 1000, read the encoder's steady
+   speed (the IOIO thread samples it every 1 ms). Repeat at 500: the speed should halve;
+   if it does not, the driver has a dead band (add it to the command).
+2. *Stall torque* ``tau_stall``: hold the wheel with a lever of length ``L`` on a kitchen
+   scale at command 1000: ``tau_stall = m g L``. Alternatively identify it from balancing
+   data: the input column ``B`` of the identified linear model (``agents.identify``)
+   equals ``d(theta_ddot)/d(tau)`` times ``tau_stall / 1000`` per command unit.
+3. *Stall current* ``I_stall``: the supply current at stall (a USB power meter).
+
+Public API::
+
+    motor = DCMotor(MotorParams())
+    tau = motor.torque(commands, wheel_rate_rel)          # (n, 2) each
+    watts = motor.supply_power(commands, wheel_rate_rel)  # (n, 2), >= 0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+__all__ = ["MotorParams", "DCMotor", "MAX_COMMAND"]
+
+#: The command range of the phone-side motor API (thesis §2.2).
+MAX_COMMAND = 1000.0
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """One wheel's motor, at the wheel shaft (SI units)."""
+
+    supply_v: float = 5.0
+    no_load_speed_rad_s: float = 12.6
+    stall_torque_nm: float = 0.15
+    stall_current_a: float = 0.6
+    torque_limit_nm: float = 0.15
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"MotorParams.{f.name} must be a finite number > 0, got {value!r}")
+
+
+class DCMotor:
+    """Batched DC motor: every method takes arrays of commands and relative wheel rates."""
+
+    def __init__(self, params: MotorParams | None = None) -> None:
+        self.params = params or MotorParams()
+
+    def _duty_minus_speed(self, command, wheel_rate_rel) -> np.ndarray:
+        c = np.clip(np.asarray(command, dtype=float), -MAX_COMMAND, MAX_COMMAND)
+        return c / MAX_COMMAND - np.asarray(wheel_rate_rel, dtype=float) / self.params.no_load_speed_rad_s
+
+    def torque(self, command, wheel_rate_rel) -> np.ndarray:
+        """Wheel torque in N m; commands beyond ±1000 are clipped first."""
+        p = self.params
+        tau = p.stall_torque_nm * self._duty_minus_speed(command, wheel_rate_rel)
+        return np.clip(tau, -p.torque_limit_nm, p.torque_limit_nm)
+
+    def current(self, command, wheel_rate_rel) -> np.ndarray:
+        """Armature current in A, limited in proportion to the torque limit."""
+        p = self.params
+        limit = p.stall_current_a * p.torque_limit_nm / p.stall_torque_nm
+        return np.clip(p.stall_current_a * self._duty_minus_speed(command, wheel_rate_rel), -limit, limit)
+
+    def supply_power(self, command, wheel_rate_rel) -> np.ndarray:
+        """Electrical power drawn from the supply in W (``V I``, never negative)."""
+        c = np.clip(np.asarray(command, dtype=float), -MAX_COMMAND, MAX_COMMAND)
+        volts = c / MAX_COMMAND * self.params.supply_v
+        return np.maximum(volts * self.current(command, wheel_rate_rel), 0.0)

@@ -1,0 +1,324 @@
+r"""The arena: many balancers on a floor with walls, obstacles and chargers (pymunk 7).
+
+Everything is SI (metres, seconds, radians) in a world frame with ``x`` to the east,
+``y`` to the north and ``z`` up; the floor is ``[0, W] x [0, H]``.
+
+Robots
+    Each robot is the foundation's yaw model (:mod:`agents.model`, state ``[phi,
+    phi_dot, theta, theta_dot, psi, psi_dot, p_x, p_y]``), all robots integrated as one
+    batch with RK4 (``substeps`` per control period ``dt_s``). The wheel torques come
+    from the motor model (:mod:`agents.motor`) driven by the commands ``[c_L, c_R]``
+    (±1000) and the wheels' speeds relative to the body, held over the period.
+Contacts (pymunk)
+    In pymunk each robot is a dynamic circle of radius ``footprint_radius_m`` (it covers
+    the wheels and the body lying on its bumper). Every period the model proposes a
+    motion; the robot's pymunk body gets the velocity and spin that realize it
+    (``v = (p_new - p_old) / dt``, ``w = (psi_new - psi_old) / dt``) and one
+    ``space.step(dt)`` resolves contacts with walls, obstacles and other robots
+    (inelastic). The positions and headings pymunk returns are authoritative; where a
+    contact changed a robot's motion, its forward wheel speed becomes
+    ``phi_dot = (v_pymunk . heading) / r`` and its yaw rate pymunk's spin (an impulsive
+    change of the wheel state; the impulse's effect on pitch is neglected).
+Lying robots
+    The arena's robot has bumper-floor friction (``bumper_friction`` mu = 0.4, a plastic
+    bumper on a floor): while the bumper touches, the wheels still drive, but the
+    bumper's Coulomb drag ``mu N`` (``N`` the bumper's normal force, about a third of the
+    robot's weight at rest) opposes the motion of the contact point, so a lying robot
+    crawls and turns sluggishly instead of driving like an upright one, and wheel torque
+    goes partly into pitching it up (see ``docs/arena.md`` for the measured speeds).
+Chargers (thesis §4.2.1)
+    A green floor circle of radius 0.44 m with the charging plate (radius 0.035 m) at its
+    centre. A robot charges while its charging sheet is over the plate, taken as: the
+    sheet's centre (the axle's floor point) within ``plate_radius_m`` of the plate centre
+    and the robot upright enough (``|theta| <= upright_deg``, the switching threshold of
+    §6).
+Batteries
+    :mod:`agents.battery`; the motors' supply power plus the phone's baseline drain it;
+    an empty battery ends the robot's life: its body stays where it died as a static
+    obstacle and it never moves again.
+Screens
+    Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
+    QR code of the robot's payload text (3); other robots' cameras see it
+    (:mod:`arena.camera`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk
+import pymunk.batch as pmb
+
+from agents import BalancerParams, derive_balancer
+from agents.battery import Batteries, BatteryParams
+from agents.motor import DCMotor, MotorParams
+
+__all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES"]
+
+#: The robot of the thesis's learning experiments (§6): spring 0.8869 N/mm, resting
+#: angle 25 deg; bumper friction 0.4 for the arena.
+ARENA_ROBOT = BalancerParams(spring_n_per_m=886.9, bumper_angle_rad=math.radians(25.0), bumper_friction=0.4)
+
+SCREEN_STATES = ("off", "heart", "blue", "qr")
+
+_FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION | pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
+_ROBOT = 1  # pymunk collision type of robots (walls and obstacles use 0)
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """The world's configuration (validated on construction)."""
+
+    n_robots: int = 4
+    n_chargers: int = 1
+    size_m: tuple = (3.0, 3.0)
+    obstacles: tuple = ()  # axis-aligned boxes (x_min, y_min, x_max, y_max) in m
+    dt_s: float = 0.005
+    substeps: int = 2
+    robot: BalancerParams = ARENA_ROBOT
+    motor: MotorParams = field(default_factory=MotorParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    battery_level: float = 1.0
+    start: str = "lying"  # "lying" (on the bumper, as the thesis's robots start) or "upright"
+    charger_radius_m: float = 0.44
+    plate_radius_m: float = 0.035
+    upright_deg: float = 20.0
+    footprint_radius_m: float = 0.07
+    wall_height_m: float = 0.3
+    obstacle_height_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        def fail(name, msg):
+            raise ValueError(f"ArenaConfig.{name}: {msg}")
+
+        for name in ("n_robots", "n_chargers", "substeps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name != "n_chargers" else 0):
+                fail(name, f"must be an integer >= {1 if name != 'n_chargers' else 0}, got {v!r}")
+        if len(self.size_m) != 2 or not all(isinstance(s, (int, float)) and math.isfinite(s) and s > 0 for s in self.size_m):
+            fail("size_m", f"must be two positive lengths, got {self.size_m!r}")
+        for name in ("dt_s", "charger_radius_m", "plate_radius_m", "footprint_radius_m", "wall_height_m", "obstacle_height_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                fail(name, f"must be a positive number, got {v!r}")
+        if not 0 <= self.battery_level <= 1:
+            fail("battery_level", f"must lie in [0, 1], got {self.battery_level!r}")
+        if self.start not in ("lying", "upright"):
+            fail("start", f"must be 'lying' or 'upright', got {self.start!r}")
+        if not 0 < self.upright_deg < 90:
+            fail("upright_deg", f"must lie in (0, 90), got {self.upright_deg!r}")
+        W, H = self.size_m
+        for box in self.obstacles:
+            if len(box) != 4 or not all(math.isfinite(v) for v in box) or not (0 <= box[0] < box[2] <= W and 0 <= box[1] < box[3] <= H):
+                fail("obstacles", f"each obstacle is (x_min, y_min, x_max, y_max) inside the floor, got {box!r}")
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class World:
+    """The batched simulation core; :class:`arena.BalancerArena` is its PettingZoo facade.
+
+    Arrays are indexed by robot ``0 .. n-1`` for the world's whole life; a dead robot
+    keeps its index (``alive[i]`` False). ``step(commands, screens)`` advances one
+    control period and returns the robots that died in it.
+    """
+
+    def __init__(self, config: ArenaConfig, rng: np.random.Generator) -> None:
+        self.config = cfg = config
+        self.model = derive_balancer(cfg.robot, yaw=True)
+        self.motor = DCMotor(cfg.motor)
+        self._p = np.asarray(cfg.robot.vector(), dtype=float)
+        n = cfg.n_robots
+        self.n = n
+        self.time_s = 0.0
+        self.steps = 0
+        self.chargers = self._place_chargers(rng)
+        self.x = np.zeros((n, 8))
+        self.x[:, 6:8] = self._place_robots(rng)
+        self.x[:, 4] = rng.uniform(-np.pi, np.pi, n)
+        if cfg.start == "lying":
+            self.x[:, 2] = np.where(rng.random(n) < 0.5, -1.0, 1.0) * cfg.robot.bumper_angle_rad
+        self.batteries = Batteries(cfg.battery, n, cfg.battery_level)
+        self.screens = np.zeros(n, dtype=int)
+        self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
+        self.charging = np.zeros(n, dtype=bool)
+        self.diverged = np.zeros(n, dtype=bool)
+        self.contact = np.zeros(n, dtype=bool)
+        self.motor_w = np.zeros(n)
+        self.wheel_rates = np.zeros((n, 2))
+        self._build_space()
+
+    # -- construction --------------------------------------------------------------
+    def _free(self, rng, radius, taken, tries=2000):
+        W, H = self.config.size_m
+        for _ in range(tries):
+            p = np.array([rng.uniform(radius, W - radius), rng.uniform(radius, H - radius)])
+            if all(np.hypot(*(p - q)) >= radius + r for q, r in taken) and not self._in_obstacle(p, radius):
+                return p
+        return None
+
+    def _in_obstacle(self, p, radius):
+        for x0, y0, x1, y1 in self.config.obstacles:
+            if x0 - radius < p[0] < x1 + radius and y0 - radius < p[1] < y1 + radius:
+                return True
+        return False
+
+    def _place_chargers(self, rng) -> np.ndarray:
+        cfg = self.config
+        taken, out = [], []
+        for k in range(cfg.n_chargers):
+            p = self._free(rng, cfg.charger_radius_m, taken)
+            if p is None:
+                raise ValueError(f"ArenaConfig: {cfg.n_chargers} chargers of radius {cfg.charger_radius_m} m do not fit a {cfg.size_m} m floor")
+            taken.append((p, cfg.charger_radius_m))
+            out.append(p)
+        return np.array(out).reshape(-1, 2)
+
+    def _place_robots(self, rng) -> np.ndarray:
+        cfg = self.config
+        r = cfg.footprint_radius_m
+        taken = []
+        for i in range(cfg.n_robots):
+            p = self._free(rng, r, taken)
+            if p is None:
+                raise ValueError(f"ArenaConfig: {cfg.n_robots} robots do not fit a {cfg.size_m} m floor with its obstacles")
+            taken.append((p, r))
+        return np.array([p for p, _ in taken])
+
+    def _build_space(self) -> None:
+        cfg = self.config
+        W, H = cfg.size_m
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        static = space.static_body
+        walls = [pymunk.Segment(static, a, b, 0.01) for a, b in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0)))]
+        boxes = [pymunk.Poly(static, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]) for x0, y0, x1, y1 in cfg.obstacles]
+        for s in walls + boxes:
+            s.elasticity, s.friction = 0.0, 0.5
+        space.add(*walls, *boxes)
+        mass = cfg.robot.body_mass_kg + 2 * cfg.robot.wheel_mass_kg
+        self.bodies = []
+        for i in range(self.n):
+            body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, cfg.footprint_radius_m))
+            body.position = tuple(self.x[i, 6:8])
+            body.angle = float(self.x[i, 4])
+            shape = pymunk.Circle(body, cfg.footprint_radius_m)
+            shape.elasticity, shape.friction, shape.collision_type = 0.0, 0.5, _ROBOT
+            space.add(body, shape)
+            self.bodies.append(body)
+        self.space = space
+        self._reindex()
+
+    def _reindex(self) -> None:
+        """Map pymunk's native body order to robot indices (it changes on removal)."""
+        buf = pmb.Buffer()
+        pmb.get_space_bodies(self.space, pmb.BodyFields.BODY_ID | _FIELDS, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
+        records = np.frombuffer(buf.float_buf(), dtype=float).reshape(len(ids), 6)
+        where = {b.id: i for i, b in enumerate(self.bodies)}
+        robots = np.array([int(k) in where for k in ids], dtype=bool)
+        # pymunk iterates the dynamic bodies first, then the static body; a batched set
+        # writes every body in that order, so the static body's own record is kept
+        if not np.all(robots[: robots.sum()]):
+            raise RuntimeError("pymunk's body order changed: robots are expected before static bodies")
+        self._order = np.array([where[int(k)] for k in ids[robots]], dtype=int)
+        self._static_records = records[~robots].copy()
+
+    # -- derived -------------------------------------------------------------------
+    @property
+    def alive(self) -> np.ndarray:
+        return self.batteries.alive
+
+    def relative_wheel_rates(self, x: np.ndarray | None = None) -> np.ndarray:
+        """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2)."""
+        x = self.x if x is None else x
+        half = self.config.robot.wheel_separation_m / (2 * self.config.robot.wheel_radius_m)
+        left = x[:, 1] - half * x[:, 5] - x[:, 3]
+        right = x[:, 1] + half * x[:, 5] - x[:, 3]
+        return np.stack([left, right], axis=1)
+
+    def plate_distance(self) -> np.ndarray:
+        """Distance (m) from each robot's axle floor point to the nearest plate centre."""
+        if len(self.chargers) == 0:
+            return np.full(self.n, np.inf)
+        d = self.x[:, None, 6:8] - self.chargers[None, :, :]
+        return np.sqrt((d**2).sum(-1)).min(axis=1)
+
+    # -- stepping ------------------------------------------------------------------
+    def step(self, commands: np.ndarray, screens: np.ndarray | None = None) -> np.ndarray:
+        """Advance one control period with motor commands (n, 2) in [-1000, 1000]."""
+        cfg = self.config
+        alive = self.alive.copy()
+        commands = np.where(alive[:, None], np.asarray(commands, dtype=float), 0.0)
+        if screens is not None:
+            self.screens = np.where(alive, np.asarray(screens, dtype=int), self.screens)
+        rel = self.relative_wheel_rates()
+        torques = self.motor.torque(commands, rel)
+        self.motor_w = self.motor.supply_power(commands, rel).sum(axis=1)
+        idx = np.flatnonzero(alive)
+        x_old = self.x
+        x_new = x_old.copy()
+        if idx.size:
+            with np.errstate(all="ignore"):
+                prop = self.model.step(x_old[idx], torques[idx], cfg.dt_s, cfg.substeps)
+            ok = np.all(np.isfinite(prop), axis=1)
+            self.diverged[idx[~ok]] = True
+            x_new[idx[ok]] = prop[ok]
+            x_new = self._contacts(x_old, x_new, idx)
+        self.x = x_new
+        self.wheel_rates = self.relative_wheel_rates()
+        self.charging = alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= math.radians(cfg.upright_deg))
+        died = self.batteries.step(cfg.dt_s, self.motor_w, self.charging)
+        for i in np.flatnonzero(died):
+            self._bury(i)
+        self.time_s += cfg.dt_s
+        self.steps += 1
+        return died
+
+    def _contacts(self, x_old, x_new, idx) -> np.ndarray:
+        dt = self.config.dt_s
+        n_body = len(self._order)
+        rows = self._order
+        buf = np.empty((n_body + len(self._static_records), 6))
+        buf[n_body:] = self._static_records
+        buf[:n_body, 0] = x_old[rows, 4]
+        buf[:n_body, 1:3] = x_old[rows, 6:8]
+        buf[:n_body, 3:5] = (x_new[rows, 6:8] - x_old[rows, 6:8]) / dt
+        buf[:n_body, 5] = (x_new[rows, 4] - x_old[rows, 4]) / dt
+        data = pmb.Buffer()
+        data.set_float_buf(buf.ravel())
+        pmb.set_space_bodies(self.space, _FIELDS, data)
+        self.space.step(dt)
+        out = pmb.Buffer()
+        pmb.get_space_bodies(self.space, _FIELDS, out)
+        got = np.frombuffer(out.float_buf(), dtype=float).reshape(-1, 6)[:n_body]
+        moved = np.hypot(*(got[:, 1:3] - x_new[rows, 6:8]).T) > 1e-9
+        moved |= np.abs(got[:, 0] - x_new[rows, 4]) > 1e-9
+        x = x_new
+        x[rows, 4] = got[:, 0]
+        x[rows, 6:8] = got[:, 1:3]
+        hit = rows[moved]
+        if hit.size:
+            heading = np.stack([np.cos(x[hit, 4]), np.sin(x[hit, 4])], axis=1)
+            v = got[moved, 3:5]
+            x[hit, 1] = (v * heading).sum(axis=1) / self.config.robot.wheel_radius_m
+            x[hit, 5] = got[moved, 5]
+        self.contact[:] = False
+        self.contact[hit] = True
+        return x
+
+    def _bury(self, i: int) -> None:
+        """A dead robot's body becomes a static obstacle where it lies."""
+        body = self.bodies[i]
+        for s in list(body.shapes):
+            self.space.remove(s)
+        self.space.remove(body)
+        tomb = pymunk.Circle(self.space.static_body, self.config.footprint_radius_m, offset=tuple(self.x[i, 6:8]))
+        tomb.elasticity, tomb.friction = 0.0, 0.5
+        self.space.add(tomb)
+        self.x[i, [1, 3, 5]] = 0.0
+        self._reindex()
