@@ -74,6 +74,7 @@ class CameraParams:
     qr_height_px: int = 960
     qr_max_range_m: float = 1.5
     qr_blur_px: float = 0.8
+    view_range_m: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("width_px", "height_px", "qr_width_px", "qr_height_px"):
@@ -82,7 +83,7 @@ class CameraParams:
                 raise ValueError(f"CameraParams.{name} must be an integer >= 8, got {v!r}")
         if not 1.0 <= self.fov_deg <= 170.0:
             raise ValueError(f"CameraParams.fov_deg must lie in [1, 170], got {self.fov_deg!r}")
-        for name in ("frame_period_s", "mount_m", "qr_max_range_m"):
+        for name in ("frame_period_s", "mount_m", "qr_max_range_m", "view_range_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"CameraParams.{name} must be positive, got {v!r}")
@@ -93,24 +94,25 @@ class CameraParams:
 
 # ------------------------------------------------------------------------ geometry
 def _frames(x: np.ndarray):
-    """Heading h, lateral s and body axis b (n, 3) of robot states x (n, 8)."""
+    """Heading h, lateral s, body axis b and optical axis f (n, 3) of states x (n, 8)."""
     psi, theta = x[:, 4], x[:, 2]
     c, s = np.cos(psi), np.sin(psi)
     zero = np.zeros_like(psi)
     h = np.stack([c, s, zero], axis=1)
     lat = np.stack([-s, c, zero], axis=1)
-    b = np.sin(theta)[:, None] * h + np.cos(theta)[:, None] * np.array([0.0, 0.0, 1.0])
-    f = np.cos(theta)[:, None] * h - np.sin(theta)[:, None] * np.array([0.0, 0.0, 1.0])
+    z = np.array([0.0, 0.0, 1.0])
+    b = np.sin(theta)[:, None] * h + np.cos(theta)[:, None] * z
+    f = np.cos(theta)[:, None] * h - np.sin(theta)[:, None] * z
     return h, lat, b, f
 
 
 def camera_poses(x: np.ndarray, wheel_radius_m: float, cam: CameraParams):
-    """Camera centres (n, 3) and rotations (n, 3, 3) whose rows are the camera axes."""
+    """Camera centres (n, 3) and rotations (n, 3, 3) whose rows are the camera axes
+    (right, down, forward)."""
     h, lat, b, f = _frames(x)
     axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
     centre = axle + cam.mount_m * b + (PHONE_THICK_M / 2 + 1e-3) * f
-    R = np.stack([-lat, -b, f], axis=1)
-    return centre, R
+    return centre, np.stack([-lat, -b, f], axis=1)
 
 
 def _circle(cx, cy, r, k, z=0.0):
@@ -118,63 +120,66 @@ def _circle(cx, cy, r, k, z=0.0):
     return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a), np.full(k, z)])
 
 
-_HEART = None
-
-
 def _heart_uv(k: int = 24) -> np.ndarray:
-    """A heart outline in screen coordinates (u across, v up), within [-0.5, 0.5]^2."""
-    global _HEART
-    if _HEART is None:
-        t = np.linspace(0, 2 * np.pi, k, endpoint=False)
-        u = 16 * np.sin(t) ** 3
-        v = 13 * np.cos(t) - 5 * np.cos(2 * t) - 2 * np.cos(3 * t) - np.cos(4 * t)
-        _HEART = np.column_stack([u / 34.0, (v + 2.5) / 34.0])
-    return _HEART
+    """A heart outline in screen units (across, up), inside [-0.5, 0.5]^2."""
+    t = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    u = 16 * np.sin(t) ** 3
+    v = 13 * np.cos(t) - 5 * np.cos(2 * t) - 2 * np.cos(3 * t) - np.cos(4 * t)
+    return np.column_stack([u / 34.0, (v + 2.5) / 34.0])
 
 
-def _robot_polygons(x_i, wheel_radius_m, wheel_sep_m, screen_state):
-    """One robot's polygons ``(vertices (k, 3), rgb, kind, outward normal or None)``;
-    kind is 'body', 'screen' or 'target:<colour>'. Also returns the screen's normal and
-    centre."""
-    h, lat, b, f = (a[0] for a in _frames(x_i[None]))
-    axle = np.array([x_i[6], x_i[7], wheel_radius_m])
-    hw, ht, L = PHONE_WIDTH_M / 2, PHONE_THICK_M / 2, PHONE_LENGTH_M
-    centre = axle + (L / 2) * b
-    # the slab's six faces: centre offset along each axis, and the two in-face half axes
-    polys = []
-    for normal, half, u, hu, v, hv in (
-        (f, ht, lat, hw, b, L / 2),
-        (-f, ht, lat, hw, b, L / 2),
-        (lat, hw, f, ht, b, L / 2),
-        (-lat, hw, f, ht, b, L / 2),
-        (b, L / 2, lat, hw, f, ht),
-        (-b, L / 2, lat, hw, f, ht),
-    ):
-        c = centre + half * normal
-        quad = np.array([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v])
-        polys.append((quad, BODY_RGB, "body", normal))
-    a = np.linspace(0, 2 * np.pi, 10, endpoint=False)
-    for side in (-1, 1):
-        wc = axle + side * (wheel_sep_m / 2 + 0.008) * lat
-        ring = wc + wheel_radius_m * (np.cos(a)[:, None] * h + np.sin(a)[:, None] * np.array([0.0, 0.0, 1.0]))
-        polys.append((ring, WHEEL_RGB, "body", side * lat))
-    sc = centre + (ht + 5e-4) * f
+_SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+#: Screen figures in screen-width units: the heart (red) and the blue square.
+FIGURES = {"red": 0.9 * _heart_uv(), "blue": 0.8 * _SQUARE}
+_WHEEL_ANGLES = np.linspace(0, 2 * np.pi, 10, endpoint=False)
 
-    def on_screen(uv, scale_u, scale_v, lift=0.0):
-        return sc + lift * f + uv[:, :1] * scale_u * (-lat) + uv[:, 1:2] * scale_v * b
 
-    square = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    state = int(screen_state)
-    polys.append((on_screen(square, SCREEN_WIDTH_M, SCREEN_LENGTH_M), QR_GREY_RGB if state == 3 else SCREEN_OFF_RGB, "screen", f))
-    if state == 1:
-        polys.append((on_screen(_heart_uv() * 0.9, SCREEN_WIDTH_M, SCREEN_WIDTH_M, 2e-4), COLOURS["red"].rgb, "target:red", f))
-    elif state == 2:
-        polys.append((on_screen(square * 0.8, SCREEN_WIDTH_M, SCREEN_WIDTH_M, 2e-4), COLOURS["blue"].rgb, "target:blue", f))
-    return polys, f, sc
+class RobotMeshes:
+    """Every robot's polygons at one instant, as arrays over robots.
+
+    ``faces`` (n, 6, 4, 3) and ``face_normals`` (n, 6, 3): the phone slab; ``wheels``
+    (n, 2, 10, 3); ``screen`` (n, 4, 3) with normal ``f`` (n, 3) and centre ``screen_centre``
+    (n, 3); ``figure(colour, rows)`` the heart or blue square on those robots' screens.
+    """
+
+    def __init__(self, x: np.ndarray, wheel_radius_m: float, wheel_sep_m: float) -> None:
+        h, lat, b, f = _frames(x)
+        n = len(x)
+        self.lat, self.b, self.f = lat, b, f
+        axle = np.column_stack([x[:, 6], x[:, 7], np.full(n, wheel_radius_m)])
+        hw, ht, L = PHONE_WIDTH_M / 2, PHONE_THICK_M / 2, PHONE_LENGTH_M
+        centre = axle + (L / 2) * b
+        faces, normals = [], []
+        for normal, half, u, hu, v, hv in (
+            (f, ht, lat, hw, b, L / 2),
+            (-f, ht, lat, hw, b, L / 2),
+            (lat, hw, f, ht, b, L / 2),
+            (-lat, hw, f, ht, b, L / 2),
+            (b, L / 2, lat, hw, f, ht),
+            (-b, L / 2, lat, hw, f, ht),
+        ):
+            c = centre + half * normal
+            faces.append(np.stack([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v], axis=1))
+            normals.append(normal)
+        self.faces = np.stack(faces, axis=1)
+        self.face_normals = np.stack(normals, axis=1)
+        ring = np.cos(_WHEEL_ANGLES)[None, :, None] * h[:, None, :] + np.sin(_WHEEL_ANGLES)[None, :, None] * np.array([0.0, 0.0, 1.0])
+        self.wheels = np.stack(
+            [axle[:, None, :] + side * (wheel_sep_m / 2 + 0.008) * lat[:, None, :] + wheel_radius_m * ring for side in (-1, 1)], axis=1
+        )
+        self.screen_centre = centre + (ht + 5e-4) * f
+        self.screen = self._on_screen(_SQUARE, SCREEN_WIDTH_M, SCREEN_LENGTH_M, slice(None))
+
+    def _on_screen(self, uv, scale_u, scale_v, rows, lift=0.0):
+        sc = self.screen_centre[rows] + lift * self.f[rows]
+        return sc[:, None, :] + uv[None, :, :1] * scale_u * (-self.lat[rows])[:, None, :] + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
+
+    def figure(self, colour: str, rows) -> np.ndarray:
+        return self._on_screen(FIGURES[colour], SCREEN_WIDTH_M, SCREEN_WIDTH_M, rows, lift=2e-4)
 
 
 def _box_polygons(box, height, inward=False):
-    """The side faces (and top) of an axis-aligned box with outward (or inward) normals."""
+    """Side faces (and top) of an axis-aligned box with outward (or inward) normals."""
     x0, y0, x1, y1 = box
     p = [np.array(v, dtype=float) for v in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
     mid = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
@@ -188,22 +193,30 @@ def _box_polygons(box, height, inward=False):
     return faces
 
 
-def _static_scene(world):
-    """Floor-level and wall polygons, shared by every camera of a world (cached)."""
-    cached = getattr(world, "_pb_static_scene", None)
-    if cached is not None:
-        return cached
-    cfg = world.config
-    W, H = cfg.size_m
-    up = np.array([0.0, 0.0, 1.0])
-    floor = [(np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], dtype=float), FLOOR_RGB, "floor", up)]
-    for cx, cy in world.chargers:
-        floor.append((_circle(cx, cy, cfg.charger_radius_m, 48, 1e-4), COLOURS["green"].rgb, "target:green", up))
-        floor.append((_circle(cx, cy, cfg.plate_radius_m, 16, 2e-4), PLATE_RGB, "floor", up))
-    walls = [(q, WALL_RGB, "wall", nrm) for q, nrm in _box_polygons((0, 0, W, H), cfg.wall_height_m, inward=True)]
-    boxes = [(q, OBSTACLE_RGB, "obstacle", nrm) for box in cfg.obstacles for q, nrm in _box_polygons(box, cfg.obstacle_height_m)]
-    world._pb_static_scene = (floor, walls, boxes)
-    return world._pb_static_scene
+class StaticScene:
+    """The floor, the chargers' circles and plates, the walls and the obstacles."""
+
+    def __init__(self, config, chargers: np.ndarray) -> None:
+        W, H = config.size_m
+        up = np.array([0.0, 0.0, 1.0])
+        self.floor = [(np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], dtype=float), FLOOR_RGB, up)]
+        circles = [_circle(cx, cy, config.charger_radius_m, 48, 1e-4) for cx, cy in chargers]
+        self.circles = np.array(circles).reshape(-1, 48, 3)
+        for c in circles:
+            self.floor.append((c, COLOURS["green"].rgb, up))
+        for cx, cy in chargers:
+            self.floor.append((_circle(cx, cy, config.plate_radius_m, 16, 2e-4), PLATE_RGB, up))
+        self.walls = [(q, WALL_RGB, nrm) for q, nrm in _box_polygons((0, 0, W, H), config.wall_height_m, inward=True)]
+        self.boxes = [(q, OBSTACLE_RGB, nrm) for box in config.obstacles for q, nrm in _box_polygons(box, config.obstacle_height_m)]
+
+
+def _static(world) -> StaticScene:
+    key = (id(world.chargers), world.chargers.tobytes())
+    cached = getattr(world, "_camera_static", None)
+    if cached is None or cached[0] != key:
+        cached = (key, StaticScene(world.config, world.chargers))
+        world._camera_static = cached
+    return cached[1]
 
 
 def _clip_near(cam_pts: np.ndarray) -> np.ndarray:
@@ -222,79 +235,109 @@ def _clip_near(cam_pts: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ rendering
-def render(world, i: int, cam: CameraParams) -> np.ndarray:
-    """Robot ``i``'s camera frame, an (H, W, 3) uint8 RGB image."""
-    Wpx, Hpx = cam.width_px, cam.height_px
-    F = cam.focal_px()
-    centre, R = camera_poses(world.x[i : i + 1], world.config.robot.wheel_radius_m, cam)
-    C, Rm = centre[0], R[0]
-    img = np.empty((Hpx, Wpx, 3), dtype=np.uint8)
-    img[:] = SKY_RGB
-    floor, walls, boxes = _static_scene(world)
-    polys = list(floor) + list(walls)
-    movers = []
-    for q in boxes:
-        movers.append((np.linalg.norm(q[0].mean(axis=0) - C), q))
-    others = np.flatnonzero(np.arange(world.n) != i)
-    if others.size:
-        d = np.hypot(world.x[others, 6] - C[0], world.x[others, 7] - C[1])
-        for j, dj in zip(others, d):
-            rp, _, _ = _robot_polygons(world.x[j], world.config.robot.wheel_radius_m, world.config.robot.wheel_separation_m, world.screens[j])
-            for q in rp:
-                movers.append((np.linalg.norm(q[0].mean(axis=0) - C), q))
-    movers.sort(key=lambda t: -t[0])
-    polys += [q for _, q in movers]
-    for verts, rgb, kind, normal in polys:
-        if np.dot(normal, C - verts.mean(axis=0)) <= 0:
-            continue  # back face
-        cam_pts = (verts - C) @ Rm.T
-        if np.all(cam_pts[:, 2] < NEAR_M):
-            continue
-        if np.any(cam_pts[:, 2] < NEAR_M):
-            cam_pts = _clip_near(cam_pts)
-            if len(cam_pts) < 3:
+class _Painter:
+    """Projects and fills polygons into one camera's frame."""
+
+    def __init__(self, img, C, R, F):
+        self.img, self.C, self.R, self.F = img, C, R, F
+        self.h, self.w = img.shape[:2]
+
+    def fill(self, polys: list[np.ndarray], rgb) -> None:
+        """Fill polygons given in world coordinates (already culled) with one colour."""
+        out = []
+        for verts in polys:
+            p = (verts - self.C) @ self.R.T
+            z = p[:, 2]
+            if z.max() < NEAR_M:
                 continue
-        uv = np.empty((len(cam_pts), 2))
-        uv[:, 0] = Wpx / 2 + F * cam_pts[:, 0] / cam_pts[:, 2]
-        uv[:, 1] = Hpx / 2 + F * cam_pts[:, 1] / cam_pts[:, 2]
-        if uv[:, 0].max() < 0 or uv[:, 0].min() > Wpx or uv[:, 1].max() < 0 or uv[:, 1].min() > Hpx:
+            if z.min() < NEAR_M:
+                p = _clip_near(p)
+                if len(p) < 3:
+                    continue
+            u = self.w / 2 + self.F * p[:, 0] / p[:, 2] - 0.5
+            v = self.h / 2 + self.F * p[:, 1] / p[:, 2] - 0.5
+            if u.max() < -1 or u.min() > self.w or v.max() < -1 or v.min() > self.h:
+                continue
+            out.append(np.round(np.column_stack([np.clip(u, -8 * self.w, 9 * self.w), np.clip(v, -8 * self.h, 9 * self.h)]) * 16).astype(np.int32))
+        if out:
+            cv2.fillPoly(self.img, out, rgb, lineType=cv2.LINE_8, shift=4)
+
+
+def render(world, i: int, cam: CameraParams, meshes: RobotMeshes | None = None) -> np.ndarray:
+    """Robot ``i``'s camera frame, an (H, W, 3) uint8 RGB image."""
+    robot = world.config.robot
+    meshes = meshes or RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
+    centre, R = camera_poses(world.x[i : i + 1], robot.wheel_radius_m, cam)
+    C, Rm = centre[0], R[0]
+    img = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
+    img[:] = SKY_RGB
+    paint = _Painter(img, C, Rm, cam.focal_px())
+    scene = _static(world)
+    for verts, rgb, _ in scene.floor:
+        paint.fill([verts], rgb)
+    paint.fill([q for q, _, n in scene.walls if np.dot(n, C - q.mean(axis=0)) > 0], WALL_RGB)
+    # obstacles and robots, far to near; robots beyond view_range_m are not drawn
+    items = [(float(np.linalg.norm(q.mean(axis=0) - C)), "box", q) for q, _, n in scene.boxes if np.dot(n, C - q.mean(axis=0)) > 0]
+    rel = world.x[:, 6:8] - C[:2]
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    ahead = rel @ Rm[2, :2] > -0.2
+    for j in np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i)):
+        items.append((float(dist[j]), "robot", int(j)))
+    items.sort(key=lambda t: -t[0])
+    for _, kind, obj in items:
+        if kind == "box":
+            paint.fill([obj], OBSTACLE_RGB)
             continue
-        pts = np.round(np.clip(uv, -4 * Wpx, 5 * Wpx) * 16).astype(np.int32)
-        cv2.fillPoly(img, [pts], rgb, lineType=cv2.LINE_8, shift=4)
+        j = obj
+        wheels = meshes.wheels[j]
+        order = np.argsort(-np.linalg.norm(wheels.mean(axis=1) - C, axis=1))
+        paint.fill([wheels[order[0]]], WHEEL_RGB)
+        front = np.einsum("kj,kj->k", meshes.face_normals[j], C - meshes.faces[j].mean(axis=1)) > 0
+        paint.fill(list(meshes.faces[j][front]), BODY_RGB)
+        paint.fill([wheels[order[1]]], WHEEL_RGB)
+        if np.dot(meshes.f[j], C - meshes.screen_centre[j]) > 0:
+            state = int(world.screens[j])
+            paint.fill([meshes.screen[j]], QR_GREY_RGB if state == 3 else SCREEN_OFF_RGB)
+            if state in (1, 2):
+                colour = "red" if state == 1 else "blue"
+                paint.fill([meshes.figure(colour, [j])[0]], COLOURS[colour].rgb)
     return img
 
 
 def camera_frames(world, cam: CameraParams, robots=None) -> dict[int, np.ndarray]:
     """Rendered frames of the given robots (default: every living robot)."""
     robots = np.flatnonzero(world.alive) if robots is None else robots
-    return {int(i): render(world, int(i), cam) for i in robots}
+    robot = world.config.robot
+    meshes = RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
+    return {int(i): render(world, int(i), cam, meshes) for i in robots}
 
 
-def rendered_features(world, cam: CameraParams, scales: dict[str, float]) -> np.ndarray:
-    """Blob features (n, 3 colours, 6) from rendered frames of the living robots."""
+def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
+    """Blob features (n, 3 colours, 6) read by OpenCV from rendered frames."""
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
-    for i in np.flatnonzero(world.alive):
-        img = render(world, int(i), cam)
+    for i, img in camera_frames(world, cam, robots).items():
         for k, name in enumerate(TARGET_COLOURS):
             out[i, k] = blob_features(img, COLOURS[name], scales[name]).as_array()
     return out
 
 
 # ------------------------------------------------------------------------ analytic
-def _clip_planes(P: np.ndarray, valid: np.ndarray, planes: np.ndarray):
+def _clip_planes(P: np.ndarray, valid: np.ndarray, planes) -> tuple[np.ndarray, np.ndarray]:
     """Clip polygons (m, k, 3) with vertex masks against half-spaces ``n . X >= c``.
 
-    Vectorized Sutherland-Hodgman: each stage keeps inside vertices and inserts edge
-    intersections, then compacts the valid vertices to the front (stable order)."""
+    Vectorized Sutherland-Hodgman: each stage keeps the inside vertices, inserts the
+    edge intersections and compacts the valid vertices to the front in order."""
     for n_vec, c in planes:
         m, k, _ = P.shape
-        # fill invalid slots with the previous valid vertex so edges are well defined
         d = P @ n_vec - c
-        nxt = np.roll(P, -1, axis=1)
-        dn = np.roll(d, -1, axis=1)
-        vn = np.roll(valid, -1, axis=1)
+        # a polygon's last valid vertex connects to its first: roll within the valid run
+        count = valid.sum(axis=1)
+        idx = np.arange(k)[None, :]
+        nxt_idx = np.where(idx + 1 < count[:, None], idx + 1, 0)
+        nxt = np.take_along_axis(P, nxt_idx[..., None], axis=1)
+        dn = np.take_along_axis(d, nxt_idx, axis=1)
         inside = valid & (d >= 0)
-        cross = valid & vn & ((d >= 0) != (dn >= 0))
+        cross = valid & ((d >= 0) != (dn >= 0))
         with np.errstate(all="ignore"):
             t = np.where(cross, d / np.where(cross, d - dn, 1.0), 0.0)
         X = P + t[..., None] * (nxt - P)
@@ -302,102 +345,135 @@ def _clip_planes(P: np.ndarray, valid: np.ndarray, planes: np.ndarray):
         Q[:, 0::2], Q[:, 1::2] = P, X
         vq = np.empty((m, 2 * k), dtype=bool)
         vq[:, 0::2], vq[:, 1::2] = inside, cross
-        order = np.argsort(~vq, axis=1, kind="stable")[:, : k + 1]
+        keep = max(int(vq.sum(axis=1).max()), 1)
+        order = np.argsort(~vq, axis=1, kind="stable")[:, :keep]
         P = np.take_along_axis(Q, order[..., None], axis=1)
         valid = np.take_along_axis(vq, order, axis=1)
     return P, valid
 
 
 def _polygon_stats(uv: np.ndarray, valid: np.ndarray):
-    """Area, centroid and extreme points of compacted polygons (m, k, 2) with masks."""
-    first = uv[:, :1]
-    U = np.where(valid[..., None], uv, first)  # padding repeats the first vertex: zero area
+    """Area, centroid and extreme points' heights of compacted polygons (m, k, 2)."""
+    U = np.where(valid[..., None], uv, uv[:, :1])  # padding repeats the first vertex: no area
     nxt = np.roll(U, -1, axis=1)
     cross = U[..., 0] * nxt[..., 1] - nxt[..., 0] * U[..., 1]
     A = 0.5 * cross.sum(axis=1)
     with np.errstate(all="ignore"):
         cx = ((U[..., 0] + nxt[..., 0]) * cross).sum(axis=1) / (6 * A)
         cy = ((U[..., 1] + nxt[..., 1]) * cross).sum(axis=1) / (6 * A)
-    big = np.where(valid, U[..., 0], np.inf)
-    small = np.where(valid, U[..., 0], -np.inf)
-    i_left = np.argmin(big, axis=1)
-    i_right = np.argmax(small, axis=1)
-    rows = np.arange(len(uv))
-    return np.abs(A), cx, cy, U[rows, i_left, 1], U[rows, i_right, 1]
+    x_lo = np.where(valid, U[..., 0], np.inf)
+    x_hi = np.where(valid, U[..., 0], -np.inf)
+    left = np.where(x_lo == x_lo.min(axis=1, keepdims=True), U[..., 1], np.inf)
+    right = np.where(x_hi == x_hi.max(axis=1, keepdims=True), U[..., 1], np.inf)
+    return np.abs(A), cx, cy, left.min(axis=1), right.min(axis=1)
+
+
+def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[np.ndarray, np.ndarray]:
+    """The heart (red) or blue square on the screens of robots x (m, 8): vertices
+    (m, k, 3) and the screens' normals (m, 3)."""
+    h, lat, b, f = _frames(x)
+    axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
+    sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 7e-4) * f
+    uv = FIGURES[colour] * SCREEN_WIDTH_M
+    return sc[:, None, :] + uv[None, :, :1] * (-lat)[:, None, :] + uv[None, :, 1:2] * b[:, None, :], f
 
 
 def _targets(world):
-    """Every coloured target polygon: (colour index, owner robot or -1, vertices (k, 3))."""
-    floor, _, _ = _static_scene(world)
-    out = [(TARGET_COLOURS.index(kind.split(":")[1]), -1, v, nrm) for v, _, kind, nrm in floor if kind.startswith("target:")]
-    r, d = world.config.robot.wheel_radius_m, world.config.robot.wheel_separation_m
-    for j in np.flatnonzero((world.screens == 1) | (world.screens == 2)):
-        polys, f, sc = _robot_polygons(world.x[j], r, d, world.screens[j])
-        for v, _, kind, nrm in polys:
-            if kind.startswith("target:"):
-                out.append((TARGET_COLOURS.index(kind.split(":")[1]), int(j), v, nrm))
-    return out
+    """All coloured target polygons padded to one vertex count: colour index (m,),
+    owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3)."""
+    scene = _static(world)
+    parts = []
+    if len(scene.circles):
+        m = len(scene.circles)
+        parts.append((np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1))))
+    r = world.config.robot.wheel_radius_m
+    for state, colour in ((1, "red"), (2, "blue")):
+        rows = np.flatnonzero((world.screens == state) & world.alive)
+        if rows.size:
+            V, nrm = screen_figures(world.x[rows], r, colour)
+            parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, nrm))
+    if not parts:
+        return None
+    k = max(p[2].shape[1] for p in parts)
+    padded = [np.concatenate([V, np.repeat(V[:, -1:], k - V.shape[1], axis=1)], axis=1) for _, _, V, _ in parts]
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate(padded), np.concatenate([p[3] for p in parts]))
 
 
 def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
-    """Blob features (n, 3 colours, 6) of every living robot from geometry."""
+    """Blob features (n, 3 colours, 6) of the given robots (default: the living) from
+    geometry: exact polygon area, centroid and extreme points inside the frame."""
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
     robots = np.flatnonzero(world.alive) if robots is None else np.asarray(robots)
-    targets = _targets(world)
-    if not targets or robots.size == 0:
+    if robots.size == 0:
         return out
-    k = max(len(v) for _, _, v, _ in targets)
-    V = np.array([np.vstack([v, np.repeat(v[-1:], k - len(v), axis=0)]) for _, _, v, _ in targets])  # (T, k, 3)
-    colour = np.array([c for c, _, _, _ in targets])
-    owner = np.array([o for _, o, _, _ in targets])
-    normal = np.array([nrm for _, _, _, nrm in targets])
+    targets = _targets(world)
+    if targets is None:
+        return out
+    colour, owner, V, normals = targets
     C, R = camera_poses(world.x[robots], world.config.robot.wheel_radius_m, cam)
-    facing = np.einsum("tj,ntj->nt", normal, C[:, None, :] - V.mean(axis=1)[None]) > 0
-    # every (camera, target) pair: camera coordinates
-    rel = V[None, :, :, :] - C[:, None, None, :]  # (n, T, k, 3)
-    X = np.einsum("ntkj,nij->ntki", rel, R)
-    n_cam, n_t = X.shape[:2]
-    X = X.reshape(n_cam * n_t, k, 3)
-    own = ((owner[None, :] == robots[:, None]) | ~facing).reshape(-1)
     F = cam.focal_px()
     tx, ty = (cam.width_px / 2) / F, (cam.height_px / 2) / F
     planes = [
         (np.array([0.0, 0.0, 1.0]), NEAR_M),
-        (np.array([1.0, 0.0, tx]), 0.0),  # X >= -tx Z
-        (np.array([-1.0, 0.0, tx]), 0.0),  # X <= tx Z
+        (np.array([1.0, 0.0, tx]), 0.0),
+        (np.array([-1.0, 0.0, tx]), 0.0),
         (np.array([0.0, 1.0, ty]), 0.0),
         (np.array([0.0, -1.0, ty]), 0.0),
     ]
-    valid = np.ones(X.shape[:2], dtype=bool)
-    valid[own] = False
-    P, valid = _clip_planes(X, valid, planes)
-    with np.errstate(all="ignore"):
-        uv = np.stack([cam.width_px / 2 + F * P[..., 0] / P[..., 2], cam.height_px / 2 + F * P[..., 1] / P[..., 2]], axis=-1)
-    enough = valid.sum(axis=1) >= 3
-    uv = np.where(valid[..., None], uv, 0.0)
-    area, cx, cy, y_left, y_right = _polygon_stats(uv, valid)
-    area = np.where(enough, area, 0.0).reshape(n_cam, n_t)
-    cx, cy = cx.reshape(n_cam, n_t), cy.reshape(n_cam, n_t)
-    y_left, y_right = y_left.reshape(n_cam, n_t), y_right.reshape(n_cam, n_t)
-    for ci, name in enumerate(TARGET_COLOURS):
-        cols = np.flatnonzero(colour == ci)
-        if cols.size == 0:
+    centres = V.mean(axis=1)
+    rel = centres[None, :, :] - C[:, None, :]  # (n_cam, m, 3)
+    dist = np.linalg.norm(rel, axis=2)
+    fwd = np.einsum("nmj,nj->nm", rel, R[:, 2])
+    facing = np.einsum("mj,nmj->nm", normals, -rel) > 0
+    radius = np.linalg.norm(V - centres[:, None, :], axis=2).max(axis=1)
+    ok = facing & (owner[None, :] != robots[:, None]) & (fwd > -radius[None, :]) & (dist < cam.view_range_m + radius[None, :])
+    cam_i, tgt_j = np.nonzero(ok)
+    if cam_i.size == 0:
+        return out
+    X = np.einsum("pkj,pij->pki", V[tgt_j] - C[cam_i][:, None, :], R[cam_i])
+    normals_p = np.array([n for n, _ in planes])
+    D = X @ normals_p.T - np.array([c for _, c in planes])  # (pairs, k, 5)
+    inside = D >= 0
+    whole = inside.all(axis=(1, 2))
+    part = ~whole & ~(~inside).all(axis=1).any(axis=1)
+    n_pair = len(cam_i)
+    area, cx, cy = np.zeros(n_pair), np.zeros(n_pair), np.zeros(n_pair)
+    y_left, y_right = np.zeros(n_pair), np.zeros(n_pair)
+    for rows, clip in ((np.flatnonzero(whole), False), (np.flatnonzero(part), True)):
+        if rows.size == 0:
             continue
-        a = area[:, cols]
-        best = np.argmax(a, axis=1)
-        rows = np.arange(n_cam)
-        A = a[rows, best]
-        seen = A >= 2.0
-        sel = cols[best]
-        feats = np.zeros((n_cam, 6))
-        feats[:, 0] = seen
+        P, valid = X[rows], np.ones(X[rows].shape[:2], dtype=bool)
+        if clip:
+            used = [pl for q, pl in enumerate(planes) if (~inside[rows, :, q]).any()]
+            P, valid = _clip_planes(P, valid, used)
         with np.errstate(all="ignore"):
-            feats[:, 1] = np.where(seen, 0.6 * (cx[rows, sel] / cam.width_px - 0.5), 0.0)
-            feats[:, 2] = np.where(seen, 0.6 * (cy[rows, sel] / cam.height_px - 0.5), 0.0)
-            feats[:, 3] = np.where(seen, A, 0.0)
-            feats[:, 4] = np.where(seen, scales[name] / np.sqrt(np.where(seen, A, 1.0)), 0.0)
-            feats[:, 5] = np.where(seen, 0.6 * (y_left[rows, sel] - y_right[rows, sel]) / cam.height_px, 0.0)
-        out[robots, ci] = feats
+            z = np.where(valid, P[..., 2], 1.0)
+            uv = np.stack([cam.width_px / 2 + F * P[..., 0] / z, cam.height_px / 2 + F * P[..., 1] / z], axis=-1)
+        a, x_c, y_c, yl, yr = _polygon_stats(np.where(valid[..., None], uv, 0.0), valid)
+        area[rows] = np.where(valid.sum(axis=1) >= 3, np.nan_to_num(a), 0.0)
+        cx[rows], cy[rows], y_left[rows], y_right[rows] = x_c, y_c, yl, yr
+    pair_colour = colour[tgt_j]
+    for ci, name in enumerate(TARGET_COLOURS):
+        sel_pairs = np.flatnonzero(pair_colour == ci)
+        if sel_pairs.size == 0:
+            continue
+        # the largest blob of this colour per camera: later writes win, so write ascending
+        order = sel_pairs[np.argsort(area[sel_pairs], kind="stable")]
+        best = np.full(len(robots), -1)
+        best[cam_i[order]] = order
+        has = best >= 0
+        seen = np.zeros(len(robots), dtype=bool)
+        seen[has] = area[best[has]] >= 2.0
+        sel = best[seen]
+        f = np.zeros((len(robots), 6))
+        f[seen, 0] = 1.0
+        f[seen, 1] = 0.6 * (cx[sel] / cam.width_px - 0.5)
+        f[seen, 2] = 0.6 * (cy[sel] / cam.height_px - 0.5)
+        f[seen, 3] = area[sel]
+        f[seen, 4] = scales[name] / np.sqrt(area[sel])
+        f[seen, 5] = 0.6 * (y_left[sel] - y_right[sel]) / cam.height_px
+        out[robots, ci] = f
     return out
 
 
@@ -407,8 +483,10 @@ def distance_scale(cam: CameraParams, colour: str, robot=None, charger_radius_m:
     centre 1 m ahead; a red or blue figure: the screen of a facing upright robot)."""
     from arena.world import ARENA_ROBOT, ArenaConfig, World
 
-    cfg = ArenaConfig(n_robots=2, n_chargers=1 if colour == "green" else 0, size_m=(6.0, 6.0),
-                      robot=robot or ARENA_ROBOT, charger_radius_m=charger_radius_m, start="upright")
+    cfg = ArenaConfig(
+        n_robots=2, n_chargers=1 if colour == "green" else 0, size_m=(6.0, 6.0),
+        robot=robot or ARENA_ROBOT, charger_radius_m=charger_radius_m, start="upright",
+    )
     probe = World(cfg, np.random.default_rng(0))
     probe.x[:] = 0.0
     probe.x[0, 6:8] = (2.0, 3.0)
@@ -490,4 +568,4 @@ def read_qr(world, i: int, cam: CameraParams) -> tuple[int, str] | None:
     return None
 
 
-__all__ += ["rendered_features", "qr_view", "camera_poses", "Blob", "NO_BLOB"]
+__all__ += ["rendered_features", "qr_view", "camera_poses", "RobotMeshes", "Blob", "NO_BLOB"]

@@ -181,3 +181,5 @@ def register_envs() -> None:
     ):
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=f"arena.envs:{cls.__name__}")
+    if "phonebots/Arena-v0" not in gym.registry:
+        gym.register(id="phonebots/Arena-v0", entry_point="arena.balancer_arena:SingleRobotEnv", max_episode_steps=None)

@@ -1,0 +1,337 @@
+r"""The arena as a PettingZoo parallel environment (and a gymnasium one-robot wrapper)."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from agents.motor import MAX_COMMAND
+from arena import camera as cam_mod
+from arena.camera import TARGET_COLOURS, CameraParams
+from arena.world import SCREEN_STATES, ArenaConfig, World
+
+__all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
+
+#: The thesis's substitutes for an invisible target (§6): c_x and Delta = +-0.4 with
+#: the sign of the last visible value, D = 15 dm.
+INVISIBLE_CX, INVISIBLE_D = 0.4, 15.0
+
+OBSERVATION_NAMES = ("theta", "theta_dot", "phi_dot_L", "phi_dot_R", "battery_leds", "charging") + tuple(
+    f"{c}_{k}" for c in TARGET_COLOURS for k in ("visible", "c_x", "c_y", "D", "delta")
+)
+
+
+class BalancerArena(ParallelEnv):
+    """Smartphone balancers in a room with chargers, batteries and cameras.
+
+    ## Agents
+    ``robot_0 ... robot_{n-1}``, one per balancer. A robot whose battery runs empty is
+    terminated and removed from ``agents``; it is never revived and its id is never
+    reused (its body stays in the room as an obstacle).
+
+    ## Action Space
+    ``Dict(motors=Box(-1000, 1000, (2,), float32), screen=Discrete(4))``: the left and
+    right motor commands (thesis §2.2: sign = direction, magnitude = PWM duty x 1000),
+    held for one control period; the screen shows nothing (0), a red heart (1), a blue
+    figure (2) or a QR code (3) of the robot's payload text (``set_payload``).
+
+    ## Observation Space
+    ``Box(float32, (21,))``, in :data:`OBSERVATION_NAMES` order:
+    ``theta`` (rad, body tilt, + forward), ``theta_dot`` (rad/s), ``phi_dot_L``,
+    ``phi_dot_R`` (rad/s, the encoders: wheel speed relative to the body),
+    ``battery_leds`` (lit LEDs / 4, the only level the phone can read), ``charging``
+    (0/1), then for each target colour green (charger circle), red (heart on a screen)
+    and blue (blue figure on a screen): ``visible`` (0/1), ``c_x``, ``c_y`` (blob
+    centre in [-0.3, 0.3], + right / down), ``D`` (dm, ``a / sqrt(area)``) and ``delta``
+    (the steering cue). Vision updates once per camera frame (``frame_period_s``,
+    default 30 ms) and holds in between. An invisible target reads ``c_x = delta =
+    +-0.4`` (sign of the last visible value) and ``D = 15`` (thesis §6), with ``c_y = 0``.
+    ``vision="camera"`` renders each robot's frame and reads it with OpenCV
+    (:mod:`agents.perception`); ``vision="analytic"`` computes the same features from
+    geometry (no occlusion); ``vision="none"`` leaves them at the invisible values.
+
+    ## Rewards
+    The stand-up-and-balance reward of thesis §6: 1 for every control period with
+    ``|theta| < 5 deg`` and ``|theta_dot| < 173 deg/s``, else 0. Behaviour layers and
+    scenarios define their own rewards from ``infos``.
+
+    ## Episode End
+    A robot is terminated when its battery is empty. Every remaining robot is truncated
+    after ``max_cycles`` steps. ``infos[agent]`` holds ``battery_level`` (0..1),
+    ``position`` (m), ``heading`` (rad), ``contact`` (pymunk changed its motion),
+    ``diverged`` (the integration failed; the state was kept), and ``qr`` (a decoded
+    payload ``{"from": agent, "text": ...}`` or None, when ``read_qr`` is on and the
+    robot's camera read another robot's QR code this frame).
+
+    ## Arguments
+    ``n_robots``, ``n_chargers``, ``size_m``, ``obstacles``, ``dt_s`` (control period,
+    default 0.005 s), ``substeps`` (RK4 per period), ``start`` ("lying" or "upright"),
+    ``battery_level`` and the rest of :class:`arena.world.ArenaConfig` through
+    ``config``; ``vision`` ("camera", "analytic" or "none"), ``camera``
+    (:class:`arena.camera.CameraParams`), ``read_qr`` (try decoding QR screens each
+    frame, default True), ``max_cycles`` (default 2000), ``render_mode``
+    ("rgb_array": top-down frames; ``camera_frames()`` gives the robots' own views).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "name": "phonebots_arena_v0", "is_parallelizable": True}
+
+    def __init__(
+        self,
+        n_robots: int = 4,
+        n_chargers: int = 1,
+        vision: str = "analytic",
+        render_mode: str | None = None,
+        max_cycles: int = 2000,
+        config: ArenaConfig | None = None,
+        camera: CameraParams | None = None,
+        read_qr: bool = True,
+        **config_fields,
+    ) -> None:
+        if vision not in ("camera", "analytic", "none"):
+            raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
+            raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        base = config or ArenaConfig()
+        fields = {**{f: getattr(base, f) for f in base.__dataclass_fields__}, "n_robots": n_robots, "n_chargers": n_chargers, **config_fields}
+        if "size_m" in fields:
+            fields["size_m"] = tuple(fields["size_m"])
+        if "obstacles" in fields:
+            fields["obstacles"] = tuple(tuple(b) for b in fields["obstacles"])
+        self.config = ArenaConfig(**fields)
+        self.vision = vision
+        self.camera = camera or CameraParams()
+        self.read_qr = bool(read_qr)
+        self.render_mode = render_mode
+        self.max_cycles = max_cycles
+        self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.world: World | None = None
+        self._scales = {c: cam_mod.distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m) for c in TARGET_COLOURS}
+        self._seed_rng = np.random.default_rng()
+        high = np.full(len(OBSERVATION_NAMES), np.inf, dtype=np.float32)
+        self._obs_space = spaces.Box(-high, high, dtype=np.float32)
+        self._act_space = spaces.Dict(
+            {"motors": spaces.Box(-MAX_COMMAND, MAX_COMMAND, (2,), dtype=np.float32), "screen": spaces.Discrete(len(SCREEN_STATES))}
+        )
+
+    # PettingZoo: the same space object on every call
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        return self._act_space
+
+    # -- episode --------------------------------------------------------------------
+    def reset(self, seed=None, options=None):
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(self._seed_rng.integers(2**63))
+        self.world = World(self.config, rng)
+        self.agents = list(self.possible_agents)
+        self._cycles = 0
+        n = self.config.n_robots
+        self._vision = np.zeros((n, len(TARGET_COLOURS), 6))
+        self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # signs of the last visible c_x, delta
+        self._qr = [None] * n
+        self._next_frame_s = 0.0
+        self._update_vision()
+        obs = self._observations()
+        return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {a: self._info(self.agent_name_mapping[a]) for a in self.agents}
+
+    def set_payload(self, agent: str, text: str) -> None:
+        """The text a robot's screen encodes as a QR code when its screen state is 3."""
+        if not isinstance(text, str) or not text or len(text) > 2000:
+            raise ValueError("a payload must be a non-empty string of at most 2000 characters")
+        self.world.payloads[self.agent_name_mapping[agent]] = text
+
+    def step(self, actions):
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        w = self.world
+        n = w.n
+        commands = np.zeros((n, 2))
+        screens = w.screens.copy()
+        for agent, act in actions.items():
+            i = self.agent_name_mapping.get(agent)
+            if i is None or agent not in self.agents:
+                raise ValueError(f"{agent!r} is not a living agent of this environment")
+            motors, screen = self._parse(agent, act)
+            commands[i] = motors
+            screens[i] = screen
+        w.step(commands, screens)
+        self._cycles += 1
+        if w.time_s + 1e-12 >= self._next_frame_s:
+            self._update_vision()
+        obs = self._observations()
+        up = (np.abs(w.x[:, 2]) < math.radians(5.0)) & (np.abs(w.x[:, 3]) < math.radians(173.0))
+        trunc_all = self._cycles >= self.max_cycles
+        observations, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
+        for agent in self.agents:
+            i = self.agent_name_mapping[agent]
+            observations[agent] = obs[i]
+            rewards[agent] = float(up[i] and w.alive[i])
+            terms[agent] = not bool(w.alive[i])
+            truncs[agent] = bool(trunc_all and w.alive[i])
+            infos[agent] = self._info(i)
+        self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
+        return observations, rewards, terms, truncs, infos
+
+    def _parse(self, agent, act):
+        try:
+            motors = np.asarray(act["motors"], dtype=float).reshape(2)
+            screen = int(act["screen"])
+        except (TypeError, KeyError, ValueError, IndexError) as exc:
+            raise ValueError(f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}") from exc
+        if not np.all(np.isfinite(motors)):
+            raise ValueError(f"motor commands of {agent!r} must be finite, got {motors.tolist()}")
+        if not 0 <= screen < len(SCREEN_STATES):
+            raise ValueError(f"screen of {agent!r} must be 0..{len(SCREEN_STATES) - 1}, got {screen}")
+        return np.clip(motors, -MAX_COMMAND, MAX_COMMAND), screen
+
+    # -- observation --------------------------------------------------------------
+    def _update_vision(self) -> None:
+        w = self.world
+        period = self.camera.frame_period_s
+        self._next_frame_s = (math.floor(w.time_s / period + 1e-9) + 1) * period
+        if self.vision == "analytic":
+            self._vision = cam_mod.analytic_features(w, self.camera, self._scales)
+        elif self.vision == "camera":
+            self._vision = cam_mod.rendered_features(w, self.camera, self._scales)
+        vis = self._vision
+        seen = vis[:, :, 0] > 0
+        for k, col in ((0, 1), (1, 5)):
+            vals = vis[:, :, col]
+            self._last_sign[:, :, k] = np.where(seen & (vals != 0), np.sign(vals), self._last_sign[:, :, k])
+        self._qr = [None] * w.n
+        if self.read_qr and np.any(w.screens == 3):
+            for i in np.flatnonzero(w.alive):
+                got = cam_mod.read_qr(w, int(i), self.camera)
+                if got is not None:
+                    self._qr[i] = {"from": self.possible_agents[got[0]], "text": got[1]}
+
+    def _observations(self) -> np.ndarray:
+        w = self.world
+        n = w.n
+        obs = np.empty((n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        obs[:, 0] = w.x[:, 2]
+        obs[:, 1] = w.x[:, 3]
+        obs[:, 2:4] = w.wheel_rates
+        obs[:, 4] = w.batteries.leds() / 4.0
+        obs[:, 5] = w.charging
+        vis = self._vision
+        seen = vis[:, :, 0] > 0
+        block = np.empty((n, len(TARGET_COLOURS), 5))
+        block[:, :, 0] = seen
+        block[:, :, 1] = np.where(seen, vis[:, :, 1], INVISIBLE_CX * self._last_sign[:, :, 0])
+        block[:, :, 2] = np.where(seen, vis[:, :, 2], 0.0)
+        block[:, :, 3] = np.where(seen, vis[:, :, 4], INVISIBLE_D)
+        block[:, :, 4] = np.where(seen, vis[:, :, 5], INVISIBLE_CX * self._last_sign[:, :, 1])
+        obs[:, 6:] = block.reshape(n, -1)
+        return obs
+
+    def _info(self, i: int) -> dict:
+        w = self.world
+        return {
+            "battery_level": float(w.batteries.level[i]),
+            "position": (float(w.x[i, 6]), float(w.x[i, 7])),
+            "heading": float(w.x[i, 4]),
+            "contact": bool(w.contact[i]),
+            "diverged": bool(w.diverged[i]),
+            "qr": self._qr[i],
+        }
+
+    # -- rendering ------------------------------------------------------------------
+    def camera_frames(self) -> dict[str, np.ndarray]:
+        """Each living robot's camera frame (RGB, ``camera.height_px x width_px``)."""
+        frames = cam_mod.camera_frames(self.world, self.camera)
+        return {self.possible_agents[i]: img for i, img in frames.items()}
+
+    def render(self, scale_px_per_m: float = 150.0):
+        if self.render_mode is None:
+            gym.logger.warn("render() without render_mode; pass render_mode='rgb_array'")
+            return None
+        w = self.world
+        cfg = self.config
+        W, H = cfg.size_m
+        s = scale_px_per_m
+        img = np.empty((int(round(H * s)), int(round(W * s)), 3), dtype=np.uint8)
+        img[:] = cam_mod.FLOOR_RGB
+
+        def px(p):
+            return (int(round(p[0] * s)), int(round((H - p[1]) * s)))
+
+        for c in w.chargers:
+            cv2.circle(img, px(c), int(round(cfg.charger_radius_m * s)), cam_mod.COLOURS["green"].rgb, -1, cv2.LINE_AA)
+            cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), cam_mod.PLATE_RGB, -1, cv2.LINE_AA)
+        for x0, y0, x1, y1 in cfg.obstacles:
+            cv2.rectangle(img, px((x0, y1)), px((x1, y0)), cam_mod.OBSTACLE_RGB, -1)
+        screen_rgb = {0: (20, 20, 20), 1: cam_mod.COLOURS["red"].rgb, 2: cam_mod.COLOURS["blue"].rgb, 3: (250, 250, 250)}
+        r = cfg.footprint_radius_m
+        for i in range(w.n):
+            p = w.x[i, 6:8]
+            body = (70, 70, 70) if w.alive[i] else (40, 40, 40)
+            cv2.circle(img, px(p), max(2, int(round(r * s))), body, -1, cv2.LINE_AA)
+            head = p + r * np.array([math.cos(w.x[i, 4]), math.sin(w.x[i, 4])])
+            cv2.line(img, px(p), px(head), screen_rgb[int(w.screens[i])] if w.alive[i] else body, max(1, int(s * 0.02)), cv2.LINE_AA)
+        cv2.rectangle(img, (0, 0), (img.shape[1] - 1, img.shape[0] - 1), cam_mod.WALL_RGB, max(1, int(s * 0.02)))
+        return img
+
+    def close(self) -> None:
+        self.world = None
+
+
+def parallel_env(**kwargs) -> BalancerArena:
+    """``arena.parallel_env(n_robots=4, n_chargers=1, vision="camera", ...)``."""
+    return BalancerArena(**kwargs)
+
+
+class SingleRobotEnv(gym.Env):
+    """One robot of a :class:`BalancerArena` as a gymnasium environment.
+
+    Same spaces, rewards and observations as the parallel env's ``robot_0``; the other
+    robots (``n_robots - 1``, default 0) stand still with their screens off unless
+    ``others`` gives a function ``obs -> action`` for them. Terminated when the battery
+    is empty, truncated at ``max_cycles``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, n_robots: int = 1, others=None, render_mode: str | None = None, **kwargs) -> None:
+        self.arena = BalancerArena(n_robots=n_robots, render_mode=render_mode, **kwargs)
+        self.render_mode = render_mode
+        self.others = others
+        self.observation_space = self.arena.observation_space("robot_0")
+        self.action_space = self.arena.action_space("robot_0")
+        self._obs = None
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(2**31))
+        obs, infos = self.arena.reset(seed=seed)
+        self._obs = obs
+        return obs["robot_0"], infos["robot_0"]
+
+    def step(self, action):
+        if "robot_0" not in self.arena.agents:
+            raise RuntimeError("the episode has ended; call reset()")
+        actions = {"robot_0": action}
+        for a in self.arena.agents[1:]:
+            actions[a] = self.others(self._obs[a]) if self.others else {"motors": np.zeros(2, dtype=np.float32), "screen": 0}
+        obs, rew, term, trunc, info = self.arena.step(actions)
+        self._obs = obs
+        return obs["robot_0"], rew["robot_0"], term["robot_0"], trunc["robot_0"], info["robot_0"]
+
+    def render(self):
+        return self.arena.render()
