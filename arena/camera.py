@@ -172,7 +172,7 @@ class RobotMeshes:
 
     def _on_screen(self, uv, scale_u, scale_v, rows, lift=0.0):
         sc = self.screen_centre[rows] + lift * self.f[rows]
-        return sc[:, None, :] + uv[None, :, :1] * scale_u * (-self.lat[rows])[:, None, :] + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
+        return sc[:, None, :] + uv[None, :, :1] * scale_u * self.lat[rows][:, None, :] + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
 
     def figure(self, colour: str, rows) -> np.ndarray:
         return self._on_screen(FIGURES[colour], SCREEN_WIDTH_M, SCREEN_WIDTH_M, rows, lift=2e-4)
@@ -363,8 +363,9 @@ def _polygon_stats(uv: np.ndarray, valid: np.ndarray):
         cy = ((U[..., 1] + nxt[..., 1]) * cross).sum(axis=1) / (6 * A)
     x_lo = np.where(valid, U[..., 0], np.inf)
     x_hi = np.where(valid, U[..., 0], -np.inf)
-    left = np.where(x_lo == x_lo.min(axis=1, keepdims=True), U[..., 1], np.inf)
-    right = np.where(x_hi == x_hi.max(axis=1, keepdims=True), U[..., 1], np.inf)
+    # vertices on the extreme column (within 1e-6 px: clipped vertices on a frame edge)
+    left = np.where(x_lo <= x_lo.min(axis=1, keepdims=True) + 1e-6, U[..., 1], np.inf)
+    right = np.where(x_hi >= x_hi.max(axis=1, keepdims=True) - 1e-6, U[..., 1], np.inf)
     return np.abs(A), cx, cy, left.min(axis=1), right.min(axis=1)
 
 
@@ -375,7 +376,7 @@ def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[n
     axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
     sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 7e-4) * f
     uv = FIGURES[colour] * SCREEN_WIDTH_M
-    return sc[:, None, :] + uv[None, :, :1] * (-lat)[:, None, :] + uv[None, :, 1:2] * b[:, None, :], f
+    return sc[:, None, :] + uv[None, :, :1] * lat[:, None, :] + uv[None, :, 1:2] * b[:, None, :], f
 
 
 def _targets(world):
@@ -532,7 +533,8 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     if np.dot(C - sc, f) <= 0 or np.linalg.norm(C - sc) > cam.qr_max_range_m:
         return None
     side = SCREEN_WIDTH_M  # a square code as wide as the screen, centred on it
-    corners = np.array([sc + u * side * (-lat) + v * side * b for u, v in ((-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5))])
+    # the viewer's right on a screen facing it is the robot's left, +lat
+    corners = np.array([sc + u * side * lat + v * side * b for u, v in ((-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5))])
     cam_pts = (corners - C) @ Rm.T
     if np.any(cam_pts[:, 2] < NEAR_M):
         return None
@@ -545,8 +547,13 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     tex = _qr_texture(world.payloads[j])
     t = tex.shape[0]
     src = np.array([[0, 0], [t, 0], [t, t], [0, t]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(src, (uv - [x0, y0]).astype(np.float32))
-    crop = cv2.warpPerspective(tex, H, (int(x1 - x0), int(y1 - y0)), flags=cv2.INTER_AREA, borderValue=40)
+    # warp at 4x the camera's resolution, then average 4x4 blocks: each camera pixel
+    # integrates the light of its area, as a sensor does
+    ss = 4
+    H = cv2.getPerspectiveTransform(src, (ss * (uv - [x0, y0])).astype(np.float32))
+    size = (int(x1 - x0), int(y1 - y0))
+    fine = cv2.warpPerspective(tex, H, (ss * size[0], ss * size[1]), flags=cv2.INTER_LINEAR, borderValue=40)
+    crop = cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
     if cam.qr_blur_px > 0:
         crop = cv2.GaussianBlur(crop, (0, 0), cam.qr_blur_px)
     return crop

@@ -194,6 +194,7 @@ class World:
         W, H = cfg.size_m
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
+        space.collision_slop = 1e-3  # m: pymunk's default 0.1 assumes pixels, not metres
         static = space.static_body
         walls = [pymunk.Segment(static, a, b, 0.01) for a, b in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0)))]
         boxes = [pymunk.Poly(static, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]) for x0, y0, x1, y1 in cfg.obstacles]

@@ -1,0 +1,47 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from agents.perception import COLOURS, blob_features, decode_qr, qr_modules
+
+
+def _frame(w=160, h=120):
+    img = np.full((h, w, 3), 120, dtype=np.uint8)
+    return img
+
+
+def test_blob_features_on_a_drawn_rectangle():
+    img = _frame()
+    cv2.rectangle(img, (100, 40), (119, 59), COLOURS["green"].rgb, -1)  # 20 x 20 px
+    b = blob_features(img, COLOURS["green"], distance_scale=100.0)
+    assert b.visible and b.area == 400
+    assert b.c_x == pytest.approx(0.6 * (110 / 160 - 0.5))  # centre x = 110 (pixel centres)
+    assert b.c_y == pytest.approx(0.6 * (50 / 120 - 0.5))
+    assert b.D == pytest.approx(100.0 / 20.0)
+    assert b.delta == 0.0  # a square's leftmost and rightmost tops are level
+    assert not blob_features(img, COLOURS["blue"], 100.0).visible
+    # a tilted blob: its left end higher in the image than its right end gives delta < 0
+    img2 = _frame()
+    cv2.fillPoly(img2, [np.array([[20, 30], [140, 70], [140, 90], [20, 50]])], COLOURS["green"].rgb)
+    assert blob_features(img2, COLOURS["green"], 100.0).delta == pytest.approx(0.6 * (30 - 70) / 120)
+    with pytest.raises(ValueError, match="uint8 RGB"):
+        blob_features(np.zeros((4, 4)), COLOURS["green"], 1.0)
+
+
+def test_red_wraps_around_hue_zero():
+    img = _frame()
+    cv2.rectangle(img, (10, 10), (19, 19), (220, 20, 30), -1)
+    cv2.rectangle(img, (40, 10), (49, 19), (220, 20, 60), -1)  # hue just below 180
+    assert blob_features(img, COLOURS["red"], 1.0).area == 100
+
+
+def test_qr_round_trip_and_rejection():
+    text = json.dumps({"id": "robot_1", "theta": [1.5, -2.0]})
+    mod = qr_modules(text)
+    img = np.where(np.kron(mod, np.ones((4, 4))), 0, 255).astype(np.uint8)
+    assert decode_qr(img) == text
+    assert decode_qr(np.full((50, 50), 255, np.uint8)) is None
+    with pytest.raises(ValueError, match="non-empty string"):
+        qr_modules("")

@@ -1,0 +1,130 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from arena import camera as C
+from arena.world import ArenaConfig, World
+
+CAM = C.CameraParams()
+SCALES = {c: C.distance_scale(CAM, c) for c in C.TARGET_COLOURS}
+GREEN, RED, BLUE = 0, 1, 2
+
+
+def _world(n=2, chargers=((2.0, 2.0),)):
+    w = World(ArenaConfig(n_robots=n, n_chargers=len(chargers), start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0))
+    w.x[:] = 0.0
+    w.x[:, 6:8] = 0.1  # parked in a corner, out of view
+    w.chargers = np.array(chargers, dtype=float).reshape(-1, 2)
+    return w
+
+
+def _both(w, robots=(0,)):
+    return C.analytic_features(w, CAM, SCALES, robots=list(robots)), C.rendered_features(w, CAM, SCALES, robots=list(robots))
+
+
+def test_distance_scale_makes_D_the_distance_in_dm():
+    w = _world()
+    w.x[0, 6:8] = (1.0, 2.0)  # camera about 1 m before the circle's centre
+    a, r = _both(w)
+    c0, _ = C.camera_poses(w.x[:1], w.config.robot.wheel_radius_m, CAM)
+    assert a[0, GREEN, 4] == pytest.approx(10.0 * (2.0 - c0[0, 0]), rel=0.01)
+    assert r[0, GREEN, 4] == pytest.approx(a[0, GREEN, 4], rel=0.05)
+
+
+@pytest.mark.parametrize("mode", ["analytic", "rendered"])
+def test_cx_follows_the_bearing_and_D_grows_with_distance(mode):
+    w = _world()
+    pick = 0 if mode == "analytic" else 1
+    cx = []
+    for dy in (0.4, 0.0, -0.4):  # charger to the left, ahead, to the right
+        w.x[0, 6:8] = (0.8, 2.0 - dy)
+        cx.append(_both(w)[pick][0, GREEN, 1])
+    assert cx[0] < -0.02 and abs(cx[1]) < 0.01 and cx[2] > 0.02
+    D = []
+    for x in (1.3, 1.0, 0.6, 0.2):  # from 0.7 m to 1.8 m before the centre
+        w.x[0, 6:8] = (x, 2.0)
+        D.append(_both(w)[pick][0, GREEN, 4])
+    assert all(a < b for a, b in zip(D, D[1:])), D
+    # a screen figure: the heart of a facing robot, nearer means smaller D
+    w = _world(chargers=())
+    w.screens[1] = 1
+    w.x[0, 6:8] = (1.0, 2.0)
+    D = []
+    for d in (0.4, 0.7, 1.0):
+        w.x[1, 6:8], w.x[1, 4] = (1.2 + d, 2.0), math.pi
+        D.append(_both(w)[pick][0, RED, 4])
+    assert D[0] < D[1] < D[2]
+    w.x[1, 4] = 0.0  # turned away: its screen is not seen
+    assert _both(w)[pick][0, RED, 0] == 0.0
+
+
+def test_analytic_and_rendered_features_agree_over_random_poses():
+    """Stated tolerances (no occluders): c_x and c_y within 0.01, the charger's delta
+    within 0.05 (a small heart's extreme points are a pixel's luck, so not checked), D
+    within 10 % for blobs of at least 400 px and 20 % from 40 px (the rasterizer fills
+    boundary pixels, so rendered blobs are larger by about half their perimeter)."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for case in ("charger", "screen"):
+        w = _world(chargers=((2.0, 2.0),) if case == "charger" else ())
+        for _ in range(150):
+            w.x[:] = 0.0
+            w.x[:, 6:8] = 0.1
+            w.x[0, 6:8] = rng.uniform(0.3, 3.7, 2)
+            w.x[0, 4] = rng.uniform(-np.pi, np.pi)
+            w.x[0, 2] = rng.uniform(-0.4, 0.4)
+            if case == "screen":
+                ahead = np.array([math.cos(w.x[0, 4]), math.sin(w.x[0, 4])])
+                w.x[1, 6:8] = w.x[0, 6:8] + rng.uniform(0.3, 1.0) * ahead + rng.uniform(-0.15, 0.15, 2)
+                w.x[1, 4] = w.x[0, 4] + np.pi + rng.uniform(-0.8, 0.8)
+                w.x[1, 2] = rng.uniform(-0.3, 0.3)
+                w.screens[1] = rng.integers(1, 3)
+            a, r = _both(w)
+            for k in range(3):
+                area = a[0, k, 3]
+                if area == 0 or area >= 10:
+                    assert a[0, k, 0] == r[0, k, 0], (case, k, area, r[0, k, 3])
+                if area >= 40:
+                    checked += 1
+                    assert abs(a[0, k, 1] - r[0, k, 1]) <= 0.01
+                    assert abs(a[0, k, 2] - r[0, k, 2]) <= 0.01
+                    if k == GREEN:  # delta is the charger's steering cue
+                        assert abs(a[0, k, 5] - r[0, k, 5]) <= 0.05
+                    assert abs(a[0, k, 4] - r[0, k, 4]) <= (0.10 if area >= 400 else 0.20) * a[0, k, 4]
+    assert checked > 100
+
+
+def test_rendered_frame_shows_what_is_there():
+    w = _world()
+    w.x[0, 6:8] = (1.0, 2.0)
+    w.x[1, 6:8], w.x[1, 4] = (1.6, 2.0), math.pi
+    w.screens[1] = 2
+    img = C.render(w, 0, CAM)
+    assert img.shape == (120, 160, 3) and img.dtype == np.uint8
+    r = C.rendered_features(w, CAM, SCALES)
+    assert r[0, GREEN, 0] == 1 and r[0, BLUE, 0] == 1 and r[0, RED, 0] == 0
+    # the robot in front hides part of the circle: the occluded blob is smaller
+    a = C.analytic_features(w, CAM, SCALES)
+    assert r[0, GREEN, 3] < a[0, GREEN, 3]
+
+
+def _qr_pair(distance, angle_deg):
+    w = _world(chargers=())
+    w.payloads[1] = json.dumps({"id": "robot_1", "theta": [290.0, 955.0, 4.0, 226.0, 1096.0, 9.0, 204.0]})
+    w.screens[1] = 3
+    w.x[0, 6:8] = (1.0, 2.0)
+    c0, _ = C.camera_poses(w.x[:1], w.config.robot.wheel_radius_m, CAM)
+    w.x[1, 6:8] = (c0[0, 0] + distance, 2.0)
+    w.x[1, 4] = math.pi + math.radians(angle_deg)
+    return w
+
+
+def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on():
+    w = _qr_pair(0.3, 0.0)
+    got = C.read_qr(w, 0, CAM)
+    assert got is not None and got[0] == 1 and json.loads(got[1])["id"] == "robot_1"
+    assert C.read_qr(_qr_pair(1.0, 0.0), 0, CAM) is None  # far: modules below 2 px
+    assert C.read_qr(_qr_pair(0.3, 80.0), 0, CAM) is None  # edge-on
+    assert C.read_qr(_qr_pair(0.3, 180.0), 0, CAM) is None  # facing away

@@ -1,0 +1,117 @@
+import math
+
+import numpy as np
+import pytest
+
+from arena.world import ARENA_ROBOT, ArenaConfig, World
+
+
+def _world(n=1, **kw):
+    kw.setdefault("start", "upright")
+    kw.setdefault("n_chargers", 0)
+    w = World(ArenaConfig(n_robots=n, size_m=(4.0, 4.0), **kw), np.random.default_rng(0))
+    w.x[:] = 0.0
+    w.x[:, 6:8] = np.column_stack([np.linspace(1.0, 3.0, n), np.full(n, 2.0)])
+    w._build_space()
+    return w
+
+
+def test_equal_commands_drive_straight():
+    w = _world()
+    w.x[0, 4] = 0.7
+    for _ in range(200):
+        w.step(np.array([[400.0, 400.0]]))
+    heading = np.array([math.cos(0.7), math.sin(0.7)])
+    d = w.x[0, 6:8] - np.array([1.0, 2.0])
+    assert w.x[0, 4] == pytest.approx(0.7, abs=1e-12)
+    assert abs(d @ np.array([-heading[1], heading[0]])) < 1e-9  # no sideways drift
+    assert d @ heading != 0.0 and abs(d @ heading) > 0.01
+
+
+def test_opposite_commands_turn_in_place_at_the_model_yaw_rate():
+    w = _world()
+    c = 600.0
+    for _ in range(600):  # 3 s: the wheel speed settles in well under a second
+        w.step(np.array([[-c, c]]))
+    p, m = ARENA_ROBOT, w.config.motor
+    # steady state per wheel: tau_stall (c/1000 - w/w0) = b w  (axle friction on the relative rate)
+    omega = m.stall_torque_nm * c / 1000 / (m.stall_torque_nm / m.no_load_speed_rad_s + p.axle_friction_nms)
+    yaw_rate = 2 * p.wheel_radius_m * omega / p.wheel_separation_m
+    assert w.x[0, 5] == pytest.approx(yaw_rate, rel=1e-3)
+    assert np.allclose(w.x[0, 6:8], [1.0, 2.0], atol=1e-9)  # turned in place
+    assert w.x[0, 2] == 0.0  # and stayed upright: the torques cancel in pitch
+
+
+def test_a_robot_on_the_plate_charges_and_one_beside_it_does_not():
+    w = _world(2, n_chargers=1, battery_level=0.5)
+    w.chargers = np.array([[2.0, 2.0]])
+    w.x[0, 6:8] = (2.0 + 0.02, 2.0)  # sheet within the plate's 3.5 cm
+    w.x[1, 6:8] = (2.0, 2.0 + 0.2)  # in the green circle, off the plate
+    w._build_space()
+    e0 = w.batteries.energy_j.copy()
+    for _ in range(100):
+        w.step(np.zeros((2, 2)))
+    assert w.charging.tolist() == [True, False]
+    bp = w.config.battery
+    assert w.batteries.energy_j[0] - e0[0] == pytest.approx(100 * 0.005 * (bp.charge_w - bp.baseline_w))
+    assert w.batteries.energy_j[1] - e0[1] == pytest.approx(-100 * 0.005 * bp.baseline_w)
+    # lying on its bumper on the plate it does not charge
+    w.x[0, 2] = w.config.robot.bumper_angle_rad
+    w.step(np.zeros((2, 2)))
+    assert not w.charging[0]
+
+
+def test_the_battery_drains_at_the_modelled_rate_with_the_motors():
+    w = _world()
+    e0 = w.batteries.energy_j[0]
+    expected = 0.0
+    for _ in range(400):
+        rel = w.relative_wheel_rates()
+        watts = w.motor.supply_power(np.array([[700.0, 700.0]]), rel).sum()
+        expected += 0.005 * (w.config.battery.baseline_w + watts / w.config.battery.converter_efficiency)
+        w.step(np.array([[700.0, 700.0]]))
+    assert e0 - w.batteries.energy_j[0] == pytest.approx(expected, rel=1e-9)
+    assert expected > 400 * 0.005 * w.config.battery.baseline_w * 1.05  # the motors drew power
+
+
+def test_walls_stop_a_robot_and_a_dead_robot_stays_put():
+    w = _world(1, battery_level=2e-5)  # 1.8 J at 2 W: about 0.9 s
+    w.x[0, 6:8] = (3.85, 2.0)
+    w._build_space()
+    for _ in range(120):
+        w.step(np.array([[800.0, 800.0]]))
+    # the wall (a segment of radius 1 cm) held it; pymunk resolves a pushing contact
+    # softly, so the footprint may sink up to about 5 mm into it
+    assert w.x[0, 6] <= 4.0 - 0.01 - w.config.footprint_radius_m + 0.01
+    steps = 0
+    while w.alive[0]:
+        w.step(np.array([[800.0, 800.0]]))
+        steps += 1
+        assert steps < 1000
+    where = w.x[0].copy()
+    for _ in range(50):
+        w.step(np.array([[800.0, 800.0]]))
+    assert not w.alive[0] and np.array_equal(w.x[0], where)
+
+
+def test_bumper_friction_makes_a_lying_robot_crawl():
+    """The same command on a robot lying on its bumper: with the floor friction of the
+    arena's robot (mu = 0.4) it gets less far than with a frictionless bumper."""
+    dist = {}
+    for mu in (0.0, 0.4):
+        w = _world(start="lying", robot=ARENA_ROBOT.replace(bumper_friction=mu))
+        w.x[0, 2] = -w.config.robot.bumper_angle_rad  # leaning back, bumper down
+        for _ in range(200):  # 1 s
+            w.step(np.array([[-300.0, -300.0]]))
+        assert abs(w.x[0, 2]) > w.config.robot.bumper_angle_rad * 0.8  # still lying
+        dist[mu] = abs(w.x[0, 6] - 1.0)
+    assert dist[0.4] < 0.9 * dist[0.0]  # measured: 0.097 m vs 0.112 m
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="ArenaConfig.start"):
+        ArenaConfig(start="sitting")
+    with pytest.raises(ValueError, match="ArenaConfig.obstacles"):
+        ArenaConfig(obstacles=((0, 0, 9, 1),))
+    with pytest.raises(ValueError, match="do not fit"):
+        World(ArenaConfig(n_chargers=3, size_m=(1.0, 1.0)), np.random.default_rng(0))
