@@ -143,7 +143,8 @@ CASADI_SYMBOL_EXPORT int pb_batch_{name}(casadi_int n, casadi_int reps,
 _LOOP_WRAPPER = """
 CASADI_SYMBOL_EXPORT int pb_loop_{name}(casadi_int n, casadi_int T, casadi_int reps, casadi_real h,
         const casadi_real* x0, const casadi_real* c0, const casadi_real* theta, const casadi_real* noise,
-        const casadi_real* p, casadi_int p_stride, casadi_real* ret, casadi_real* trace, casadi_real* utrace) {{
+        const casadi_real* p, casadi_int p_stride, casadi_real* ret, casadi_real* trace, casadi_real* utrace,
+        casadi_real* cfinal, casadi_real* rejected) {{
   casadi_int iw_s[{step_iw} + 1];
   casadi_real w_s[{step_w} + 1];
   casadi_int iw[{sz_iw} + 1];
@@ -157,6 +158,7 @@ CASADI_SYMBOL_EXPORT int pb_loop_{name}(casadi_int n, casadi_int T, casadi_int r
     for (e = 0; e < {nx}; ++e) x[e] = x0[i * {nx} + e];
     for (e = 0; e < {nc}; ++e) c[e] = c0[i * {nc} + e];
     ret[i] = 0;
+    rejected[i] = 0;
     for (t = 0; t < T; ++t) {{
       arg[0] = x; arg[1] = noise + (i * T + t) * {nn}; arg[2] = c; arg[3] = theta + i * {nth};
       res[0] = u; res[1] = cn; res[2] = &r;
@@ -166,10 +168,12 @@ CASADI_SYMBOL_EXPORT int pb_loop_{name}(casadi_int n, casadi_int T, casadi_int r
       finite = 1;
       for (e = 0; e < {nx}; ++e) if (!isfinite(xn[e])) finite = 0;
       if (finite) for (e = 0; e < {nx}; ++e) x[e] = xn[e];
+      else rejected[i] += 1;
       for (e = 0; e < {nc}; ++e) c[e] = cn[e];
       for (e = 0; e < {nx}; ++e) trace[(i * T + t) * {nx} + e] = x[e];
       for (e = 0; e < {nu}; ++e) utrace[(i * T + t) * {nu} + e] = u[e];
     }}
+    for (e = 0; e < {nc}; ++e) cfinal[i * {nc} + e] = c[e];
   }}
   return 0;
 }}
@@ -317,15 +321,18 @@ class NumpyBackend:
         ret = np.zeros(n)
         trace = np.empty((n, T, x.shape[1]))
         utrace = np.empty((n, T, self.functions["step"].nnz_in(1)))
+        rejected = np.zeros(n)
         for t in range(T):
             u, c_next, r = prog.outputs([x, noise[:, t], c, theta], n)
             ret += r[:, 0]
             with np.errstate(all="ignore"):
                 xn = self.step(x, u, p, h, substeps)
-            x = np.where(np.all(np.isfinite(xn), axis=1)[:, None], xn, x)
+            finite = np.all(np.isfinite(xn), axis=1)
+            rejected += ~finite
+            x = np.where(finite[:, None], xn, x)
             c = c_next
             trace[:, t], utrace[:, t] = x, u
-        return ret, trace, utrace
+        return ret, trace, utrace, c, rejected
 
     @staticmethod
     def _split(rk4, xa, xb, u, p, theta0, g0, g1, h):
@@ -393,7 +400,7 @@ class CompiledBackend:
                 self._loop = getattr(self._lib, f"pb_loop_{fn.name()}")
                 self._loop.restype = ctypes.c_int
                 i64, dbl, ptr = ctypes.c_longlong, ctypes.c_double, ctypes.c_void_p
-                self._loop.argtypes = [i64, i64, i64, dbl, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr]
+                self._loop.argtypes = [i64, i64, i64, dbl, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr]
                 continue
             c_fn = getattr(self._lib, f"pb_batch_{fn.name()}")
             c_fn.restype = ctypes.c_int
@@ -431,12 +438,13 @@ class CompiledBackend:
         nx, nu = x0.shape[1], self.functions["step"].nnz_in(1)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, c0, theta, noise, p)]
         ret, trace, utrace = np.empty(n), np.empty((n, T, nx)), np.empty((n, T, nu))
+        cfinal, rejected = np.empty((n, max(c0.shape[1], 1))), np.empty(n)
         p_stride = 0 if arrays[4].shape[0] == 1 else arrays[4].shape[1]
         rc = self._loop(n, T, substeps, h, *[a.ctypes.data for a in arrays[:5]], p_stride,
-                        ret.ctypes.data, trace.ctypes.data, utrace.ctypes.data)
+                        ret.ctypes.data, trace.ctypes.data, utrace.ctypes.data, cfinal.ctypes.data, rejected.ctypes.data)
         if rc:
             raise RuntimeError("compiled closed loop failed")
-        return ret, trace, utrace
+        return ret, trace, utrace, cfinal[:, : c0.shape[1]], rejected
 
 
 def _source(functions: dict[str, ca.Function]) -> str:

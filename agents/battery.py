@@ -69,14 +69,22 @@ class Batteries:
         """How many of the four LEDs are lit (0..4), as the IOIO reads them."""
         return np.ceil(np.round(4.0 * self.level, 12)).astype(int)
 
-    def step(self, dt_s: float, motor_w, charging) -> np.ndarray:
-        """Advance by ``dt_s``; ``motor_w`` (n,) is the motors' supply power, ``charging``
-        (n,) bool. Returns the robots that died in this step."""
-        p = self.params
-        power = -p.baseline_w - np.asarray(motor_w, dtype=float) / p.converter_efficiency
-        power = power + p.charge_w * np.asarray(charging, dtype=bool)
-        energy = np.clip(self.energy_j + dt_s * power, 0.0, p.capacity_j)
-        self.energy_j = np.where(self.alive, energy, self.energy_j)
+    @staticmethod
+    def next_energy(params: BatteryParams, energy_j, dt_s, motor_w, charging, fmin=np.fmin, fmax=np.fmax):
+        """The energy balance of one step, over ``fmin``/``fmax`` so that the same line
+        evaluates on numpy arrays and on casadi expressions."""
+        power = params.charge_w * charging - params.baseline_w - motor_w / params.converter_efficiency
+        return fmin(fmax(energy_j + dt_s * power, 0.0), params.capacity_j)
+
+    def set_energy(self, energy_j) -> np.ndarray:
+        """Take new energies for the living robots; returns the robots that died."""
+        self.energy_j = np.where(self.alive, energy_j, self.energy_j)
         died = self.alive & (self.energy_j <= 0)
         self.alive = self.alive & ~died
         return died
+
+    def step(self, dt_s: float, motor_w, charging) -> np.ndarray:
+        """Advance by ``dt_s``; ``motor_w`` (n,) is the motors' supply power, ``charging``
+        (n,) bool. Returns the robots that died in this step."""
+        charging = np.asarray(charging, dtype=bool).astype(float)
+        return self.set_energy(self.next_energy(self.params, self.energy_j, dt_s, np.asarray(motor_w, dtype=float), charging))

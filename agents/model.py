@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -85,7 +86,7 @@ import numpy as np
 from agents import _compiled
 from agents.params import PARAM_NAMES, BalancerParams
 
-__all__ = ["BalancerModel", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
+__all__ = ["BalancerModel", "ClosedLoop", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
 
 PLANAR_STATE = ("phi", "phi_dot", "theta", "theta_dot")
 #: Speed (m/s) below which the bumper's Coulomb friction is regularized to viscous.
@@ -203,6 +204,16 @@ def _symbolic(yaw: bool) -> dict[str, ca.Function]:
     return {"f": f, "energy": energy, "step": step}
 
 
+class ClosedLoop(NamedTuple):
+    """What :meth:`BalancerModel.closed_loop` returns."""
+
+    returns: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    memory: np.ndarray
+    rejected: np.ndarray
+
+
 class BalancerModel:
     """A derived balancer model bound to default parameters.
 
@@ -293,8 +304,10 @@ class BalancerModel:
         ``noise`` (its own observation model), its memory ``c`` and its parameters
         ``theta``, and returns the held input ``u``, the next memory and a reward ``r``.
         Shapes: ``x0`` (n, nx), ``c0`` (n, nc), ``theta`` (n, nth), ``noise`` (n, T, nn).
-        Returns ``(returns (n,), states (n, T, nx) after each period, inputs (n, T, nu))``.
-        A state that turns non-finite is not taken: the robot keeps its last finite state.
+        Returns a :class:`ClosedLoop`: ``returns`` (n,), ``states`` (n, T, nx) after each
+        period, ``inputs`` (n, T, nu), the final ``memory`` (n, nc) and ``rejected`` (n,),
+        how many periods a row kept its state because the step was not finite (a state
+        that turns non-finite is not taken: the robot keeps its last finite state).
         The controller and the model are compiled together once per controller.
         """
         if not (dt_s > 0 and math.isfinite(dt_s)):
@@ -316,7 +329,7 @@ class BalancerModel:
             fns = {**self.functions, "loop": controller}
             self._loops[key] = (controller, fns, _compiled.backend(fns, self._backend.name))
         be = self._loops[key][2]
-        return be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps))
+        return ClosedLoop(*be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps)))
 
     def linearize(self, x0=None, u0=None, p=None) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians (A, B) of f at (x0, u0), default the upright equilibrium, u = 0."""

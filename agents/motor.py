@@ -69,29 +69,37 @@ class MotorParams:
 
 
 class DCMotor:
-    """Batched DC motor: every method takes arrays of commands and relative wheel rates."""
+    """Batched DC motor: every method takes arrays of commands and relative wheel rates.
+
+    The equations are written once (:meth:`equations`) over ``fmin``/``fmax``, so the
+    same lines evaluate on numpy arrays and on casadi expressions (the arena compiles
+    them into its step)."""
 
     def __init__(self, params: MotorParams | None = None) -> None:
         self.params = params or MotorParams()
 
-    def _duty_minus_speed(self, command, wheel_rate_rel) -> np.ndarray:
-        c = np.clip(np.asarray(command, dtype=float), -MAX_COMMAND, MAX_COMMAND)
-        return c / MAX_COMMAND - np.asarray(wheel_rate_rel, dtype=float) / self.params.no_load_speed_rad_s
+    def equations(self, command, wheel_rate_rel, fmin=np.fmin, fmax=np.fmax):
+        """``(torque N m, current A, supply power W)`` of commands and relative rates."""
+        p = self.params
+        duty = fmin(fmax(command / MAX_COMMAND, -1.0), 1.0)
+        drive = duty - wheel_rate_rel / p.no_load_speed_rad_s
+        torque = fmin(fmax(p.stall_torque_nm * drive, -p.torque_limit_nm), p.torque_limit_nm)
+        limit = p.stall_current_a * p.torque_limit_nm / p.stall_torque_nm
+        current = fmin(fmax(p.stall_current_a * drive, -limit), limit)
+        power = fmax(duty * p.supply_v * current, 0.0)
+        return torque, current, power
+
+    def _eval(self, command, wheel_rate_rel):
+        return self.equations(np.asarray(command, dtype=float), np.asarray(wheel_rate_rel, dtype=float))
 
     def torque(self, command, wheel_rate_rel) -> np.ndarray:
-        """Wheel torque in N m; commands beyond ±1000 are clipped first."""
-        p = self.params
-        tau = p.stall_torque_nm * self._duty_minus_speed(command, wheel_rate_rel)
-        return np.clip(tau, -p.torque_limit_nm, p.torque_limit_nm)
+        """Wheel torque in N m; commands beyond ±1000 count as ±1000."""
+        return self._eval(command, wheel_rate_rel)[0]
 
     def current(self, command, wheel_rate_rel) -> np.ndarray:
         """Armature current in A, limited in proportion to the torque limit."""
-        p = self.params
-        limit = p.stall_current_a * p.torque_limit_nm / p.stall_torque_nm
-        return np.clip(p.stall_current_a * self._duty_minus_speed(command, wheel_rate_rel), -limit, limit)
+        return self._eval(command, wheel_rate_rel)[1]
 
     def supply_power(self, command, wheel_rate_rel) -> np.ndarray:
         """Electrical power drawn from the supply in W (``V I``, never negative)."""
-        c = np.clip(np.asarray(command, dtype=float), -MAX_COMMAND, MAX_COMMAND)
-        volts = c / MAX_COMMAND * self.params.supply_v
-        return np.maximum(volts * self.current(command, wheel_rate_rel), 0.0)
+        return self._eval(command, wheel_rate_rel)[2]

@@ -214,11 +214,9 @@ class BalancerArena(ParallelEnv):
             vals = vis[:, :, col]
             self._last_sign[:, :, k] = np.where(seen & (vals != 0), np.sign(vals), self._last_sign[:, :, k])
         self._qr = [None] * w.n
-        if self.read_qr and np.any(w.screens == 3):
-            for i in np.flatnonzero(w.alive):
-                got = cam_mod.read_qr(w, int(i), self.camera)
-                if got is not None:
-                    self._qr[i] = {"from": self.possible_agents[got[0]], "text": got[1]}
+        if self.read_qr:
+            for i, (j, text) in cam_mod.read_all_qr(w, self.camera).items():
+                self._qr[i] = {"from": self.possible_agents[j], "text": text}
 
     def _observations(self) -> np.ndarray:
         w = self.world

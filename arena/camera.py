@@ -559,20 +559,52 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     return crop
 
 
+def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, int]]:
+    """(receiver, sender) pairs, nearest first per receiver, where a QR screen could be
+    read: the sender shows a QR code, its screen centre lies in the receiver's field of
+    view within ``qr_max_range_m`` and the screen faces the receiver."""
+    senders = np.flatnonzero((world.screens == 3) & world.alive)
+    receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers)
+    if senders.size == 0 or receivers.size == 0:
+        return []
+    r = world.config.robot.wheel_radius_m
+    C, R = camera_poses(world.x[receivers], r, cam)
+    h, lat, b, f = _frames(world.x[senders])
+    axle = np.column_stack([world.x[senders, 6], world.x[senders, 7], np.full(senders.size, r)])
+    sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f
+    rel = sc[None, :, :] - C[:, None, :]  # (receivers, senders, 3)
+    X = np.einsum("rsj,rij->rsi", rel, R)
+    F = cam.focal_px()
+    with np.errstate(all="ignore"):
+        in_view = (X[..., 2] > NEAR_M) & (np.abs(X[..., 0] / X[..., 2]) < cam.width_px / 2 / F) & (np.abs(X[..., 1] / X[..., 2]) < cam.height_px / 2 / F)
+    dist = np.linalg.norm(rel, axis=2)
+    facing = np.einsum("sj,rsj->rs", f, -rel) > 0
+    ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
+    out = []
+    for ri, si in zip(*np.nonzero(ok)):
+        out.append((float(dist[ri, si]), int(receivers[ri]), int(senders[si])))
+    out.sort(key=lambda t: (t[1], t[0]))
+    return [(i, j) for _, i, j in out]
+
+
 def read_qr(world, i: int, cam: CameraParams) -> tuple[int, str] | None:
     """The nearest QR screen robot ``i`` can decode: ``(robot j, text)``, or None."""
-    shows = np.flatnonzero((world.screens == 3) & (np.arange(world.n) != i))
-    if shows.size == 0:
-        return None
-    d = np.hypot(world.x[shows, 6] - world.x[i, 6], world.x[shows, 7] - world.x[i, 7])
-    for j in shows[np.argsort(d)]:
-        crop = qr_view(world, i, int(j), cam)
+    return read_all_qr(world, cam, receivers=[i]).get(i)
+
+
+def read_all_qr(world, cam: CameraParams, receivers=None) -> dict[int, tuple[int, str]]:
+    """For every receiver that decodes a QR code this frame: ``{i: (sender j, text)}``."""
+    got: dict[int, tuple[int, str]] = {}
+    for i, j in qr_candidates(world, cam, receivers):
+        if i in got:
+            continue
+        crop = qr_view(world, i, j, cam)
         if crop is None:
             continue
         text = decode_qr(crop)
         if text is not None:
-            return int(j), text
-    return None
+            got[i] = (j, text)
+    return got
 
 
-__all__ += ["rendered_features", "qr_view", "camera_poses", "RobotMeshes", "Blob", "NO_BLOB"]
+__all__ += ["rendered_features", "qr_view", "qr_candidates", "read_all_qr", "camera_poses", "RobotMeshes", "Blob", "NO_BLOB"]

@@ -269,10 +269,8 @@ class BalancerStandUp(Task):
         noise = np.stack([r.normal(size=(self.horizon, 4)) for r in rngs], axis=0)
         x0 = np.zeros((n, 4))
         x0[:, 2] = math.radians(self.start_deg)
-        ret, states, _ = self.model.closed_loop(
-            self.controller(), x0, np.zeros((n, 2)), thetas, noise, self.dt_s, self.substeps
-        )
-        return {"returns": ret, "theta": states[:, :, 2].T}
+        out = self.model.closed_loop(self.controller(), x0, np.zeros((n, 2)), thetas, noise, self.dt_s, self.substeps)
+        return {"returns": out.returns, "theta": out.states[:, :, 2].T}
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))

@@ -35,7 +35,8 @@ Chargers (thesis §4.2.1)
 Batteries
     :mod:`agents.battery`; the motors' supply power plus the phone's baseline drain it;
     an empty battery ends the robot's life: its body stays where it died as a static
-    obstacle and it never moves again.
+    obstacle and it never moves again. The motors, the model and the batteries of all
+    robots advance in one compiled call per period.
 Screens
     Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
     QR code of the robot's payload text (3); other robots' cameras see it
@@ -44,9 +45,11 @@ Screens
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
@@ -115,8 +118,22 @@ class ArenaConfig:
                 fail("obstacles", f"each obstacle is (x_min, y_min, x_max, y_max) inside the floor, got {box!r}")
 
 
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+@functools.lru_cache(maxsize=None)
+def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, half_track: float) -> ca.Function:
+    """One control period of the robot's electrics as a casadi function for
+    ``BalancerModel.closed_loop``: inputs ``[c_L, c_R, charging]`` through the 'noise'
+    row, the battery energy (J) as memory; out the wheel torques, the next energy and
+    the motors' supply power (W) as the 'reward'. The lines are :class:`DCMotor`'s and
+    :class:`Batteries`'s own equations, evaluated on casadi symbols."""
+    x, inp, energy, unused = ca.SX.sym("x", 8), ca.SX.sym("inputs", 3), ca.SX.sym("energy", 1), ca.SX.sym("unused", 1)
+    rate_l = x[1] - half_track * x[5] - x[3]
+    rate_r = x[1] + half_track * x[5] - x[3]
+    m = DCMotor(motor)
+    tau_l, _, p_l = m.equations(inp[0], rate_l, ca.fmin, ca.fmax)
+    tau_r, _, p_r = m.equations(inp[1], rate_r, ca.fmin, ca.fmax)
+    watts = p_l + p_r
+    e_next = Batteries.next_energy(battery, energy, dt_s, watts, inp[2], ca.fmin, ca.fmax)
+    return ca.Function("pb_ctrl_arena_period", [x, inp, energy, unused], [ca.vertcat(tau_l, tau_r), e_next, watts])
 
 
 class World:
@@ -150,7 +167,17 @@ class World:
         self.contact = np.zeros(n, dtype=bool)
         self.motor_w = np.zeros(n)
         self.wheel_rates = np.zeros((n, 2))
+        self._period = _period_function(cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m))
+        self._no_theta = np.zeros((n, 1))
+        self._upright_rad = math.radians(cfg.upright_deg)
+        self.sync()
+
+    def sync(self) -> None:
+        """Rebuild the contact space and the derived state from ``x`` (call it after
+        placing robots or chargers by hand)."""
         self._build_space()
+        self.wheel_rates = self.relative_wheel_rates()
+        self.charging = self.alive & (self.plate_distance() <= self.config.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
 
     # -- construction --------------------------------------------------------------
     def _free(self, rng, radius, taken, tries=2000):
@@ -251,29 +278,38 @@ class World:
 
     # -- stepping ------------------------------------------------------------------
     def step(self, commands: np.ndarray, screens: np.ndarray | None = None) -> np.ndarray:
-        """Advance one control period with motor commands (n, 2) in [-1000, 1000]."""
+        """Advance one control period with motor commands (n, 2) in [-1000, 1000].
+
+        The motors, the model and the batteries of all living robots advance in one
+        compiled call (:func:`_period_function` through ``BalancerModel.closed_loop``);
+        then pymunk resolves contacts. ``charging`` is decided from the positions at the
+        end of the previous period (5 ms earlier). Returns the robots that died."""
         cfg = self.config
-        alive = self.alive.copy()
-        commands = np.where(alive[:, None], np.asarray(commands, dtype=float), 0.0)
+        alive = self.batteries.alive
+        idx = np.flatnonzero(alive)
         if screens is not None:
             self.screens = np.where(alive, np.asarray(screens, dtype=int), self.screens)
-        rel = self.relative_wheel_rates()
-        torques = self.motor.torque(commands, rel)
-        self.motor_w = self.motor.supply_power(commands, rel).sum(axis=1)
-        idx = np.flatnonzero(alive)
-        x_old = self.x
-        x_new = x_old.copy()
         if idx.size:
-            with np.errstate(all="ignore"):
-                prop = self.model.step(x_old[idx], torques[idx], cfg.dt_s, cfg.substeps)
-            ok = np.all(np.isfinite(prop), axis=1)
-            self.diverged[idx[~ok]] = True
-            x_new[idx[ok]] = prop[ok]
-            x_new = self._contacts(x_old, x_new, idx)
-        self.x = x_new
+            inputs = np.empty((idx.size, 1, 3))
+            inputs[:, 0, :2] = np.asarray(commands, dtype=float)[idx]
+            inputs[:, 0, 2] = self.charging[idx]
+            res = self.model.closed_loop(
+                self._period, self.x[idx], self.batteries.energy_j[idx, None], self._no_theta[: idx.size], inputs, cfg.dt_s, cfg.substeps
+            )
+            self.diverged[idx[res.rejected > 0]] = True
+            self.motor_w[idx] = res.returns
+            x_old = self.x
+            x_new = x_old.copy()
+            x_new[idx] = res.states[:, 0]
+            self.x = self._contacts(x_old, x_new, idx)
+            energy = self.batteries.energy_j.copy()
+            energy[idx] = res.memory[:, 0]
+        else:
+            energy = self.batteries.energy_j
         self.wheel_rates = self.relative_wheel_rates()
-        self.charging = alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= math.radians(cfg.upright_deg))
-        died = self.batteries.step(cfg.dt_s, self.motor_w, self.charging)
+        died = self.batteries.set_energy(energy)
+        alive = self.batteries.alive
+        self.charging = alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
         for i in np.flatnonzero(died):
             self._bury(i)
         self.time_s += cfg.dt_s

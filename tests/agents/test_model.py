@@ -186,7 +186,8 @@ def _loop_inputs(n=5, T=120, seed=2):
 def test_closed_loop_equals_the_step_by_step_loop_on_both_backends():
     ctrl, x0, c0, th, noise = _loop_inputs()
     model = derive_balancer(BalancerParams())
-    ret, states, inputs = model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
+    ret, states, inputs, memory, rejected = model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
+    assert np.allclose(memory, 0.3 * noise.shape[1]) and not rejected.any()
     # the same loop written out in Python with model.step and the controller
     x, c, total = x0.copy(), c0.copy(), np.zeros(len(x0))
     for t in range(noise.shape[1]):
@@ -199,8 +200,8 @@ def test_closed_loop_equals_the_step_by_step_loop_on_both_backends():
     assert np.allclose(ret, total, rtol=1e-12)
     assert len(set(np.round(ret, 6))) == len(ret)  # the rows really differ
     numpy_model = derive_balancer(BalancerParams(), backend="numpy")
-    ret_np, states_np, _ = numpy_model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
-    assert np.array_equal(ret_np, ret) and np.array_equal(states_np, states)
+    ret_np, states_np, _, memory_np, _ = numpy_model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
+    assert np.array_equal(ret_np, ret) and np.array_equal(states_np, states) and np.array_equal(memory_np, memory)
 
 
 def test_closed_loop_checks_its_controller_and_shapes():

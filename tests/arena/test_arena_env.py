@@ -102,14 +102,14 @@ def test_invisible_targets_read_the_thesis_substitutes_and_a_qr_reaches_infos():
     w = env.unwrapped.world
     w.x[:] = 0.0
     w.x[0, 6:8] = (1.0, 1.5)
-    w._build_space()
+    w.sync()
     obs, *_ , infos = env.step({a: {"motors": np.zeros(2), "screen": 0} for a in env.agents})
     o = dict(zip(OBSERVATION_NAMES, obs["robot_0"]))
     assert o["green_visible"] == 0 and o["green_D"] == 15.0 and abs(o["green_c_x"]) == pytest.approx(0.4)
     env.set_payload("robot_1", json.dumps({"id": "robot_1", "genome": [1.0, 2.0]}))
     w.x[1, 6:8] = (1.0 + 0.45, 1.5)  # screen about 0.3 m ahead of robot_0's camera
     w.x[1, 4] = math.pi
-    w._build_space()
+    w.sync()
     got = None
     for _ in range(8):  # one camera frame is 6 control periods
         obs, rew, term, trunc, infos = env.step({"robot_0": {"motors": np.zeros(2), "screen": 0}, "robot_1": {"motors": np.zeros(2), "screen": 3}})

@@ -12,7 +12,7 @@ def _world(n=1, **kw):
     w = World(ArenaConfig(n_robots=n, size_m=(4.0, 4.0), **kw), np.random.default_rng(0))
     w.x[:] = 0.0
     w.x[:, 6:8] = np.column_stack([np.linspace(1.0, 3.0, n), np.full(n, 2.0)])
-    w._build_space()
+    w.sync()
     return w
 
 
@@ -47,7 +47,7 @@ def test_a_robot_on_the_plate_charges_and_one_beside_it_does_not():
     w.chargers = np.array([[2.0, 2.0]])
     w.x[0, 6:8] = (2.0 + 0.02, 2.0)  # sheet within the plate's 3.5 cm
     w.x[1, 6:8] = (2.0, 2.0 + 0.2)  # in the green circle, off the plate
-    w._build_space()
+    w.sync()
     e0 = w.batteries.energy_j.copy()
     for _ in range(100):
         w.step(np.zeros((2, 2)))
@@ -77,7 +77,7 @@ def test_the_battery_drains_at_the_modelled_rate_with_the_motors():
 def test_walls_stop_a_robot_and_a_dead_robot_stays_put():
     w = _world(1, battery_level=2e-5)  # 1.8 J at 2 W: about 0.9 s
     w.x[0, 6:8] = (3.85, 2.0)
-    w._build_space()
+    w.sync()
     for _ in range(120):
         w.step(np.array([[800.0, 800.0]]))
     # the wall (a segment of radius 1 cm) held it; pymunk resolves a pushing contact

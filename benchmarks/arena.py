@@ -1,0 +1,97 @@
+"""Arena throughput, side by side in one process: agent-steps per second.
+
+* ours: ``arena.parallel_env`` at 1, 10, 50 and 200 robots, ``vision="analytic"`` and
+  ``vision="camera"`` (rendered 160 x 120 frames every 30 ms, read by OpenCV), random
+  actions (motors and screens, drawn beforehand and cycled so that sampling is not
+  timed), the floor grown with the population (1 robot per m^2, at least 3 x 3 m, one
+  charger per 10 robots);
+* peer: the ``mpe2`` package's ``simple_spread_v3`` parallel env at N = 10 (continuous
+  actions), the same way.
+
+Targets: >= 30 x MPE2's agent-steps/s at N = 10 with analytic vision, >= 5 x with
+rendered cameras, and cost per agent-step growing <= 1.5 x from 10 to 200 robots.
+
+Run: ``python benchmarks/arena.py`` (``--seconds`` per measurement, ``--sizes``);
+MPE2 comes with ``pip install -e '.[bench]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
+
+import numpy as np  # noqa: E402
+
+import arena  # noqa: E402
+
+
+def _throughput(env, make_actions, seconds: float) -> float:
+    env.reset(seed=0)
+    pool = [make_actions(env, k) for k in range(50)]
+    steps = agent_steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        if not env.agents:
+            env.reset(seed=steps)
+        acts = pool[steps % len(pool)]
+        acts = {a: acts[a] for a in env.agents}
+        env.step(acts)
+        agent_steps += len(acts)
+        steps += 1
+    return agent_steps / (time.perf_counter() - t0)
+
+
+def ours(n: int, vision: str, seconds: float) -> float:
+    side = max(3.0, math.sqrt(n))
+    env = arena.parallel_env(n_robots=n, n_chargers=max(1, n // 10), vision=vision, size_m=(side, side), max_cycles=10**9)
+    rng = np.random.default_rng(0)
+
+    def make(env, k):
+        return {a: {"motors": rng.uniform(-1000, 1000, 2).astype(np.float32), "screen": int(rng.integers(4))} for a in env.possible_agents}
+
+    return _throughput(env, make, seconds)
+
+
+def mpe2_spread(n: int, seconds: float) -> float | None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+    env.reset(seed=0)
+
+    def make(env, k):
+        return {a: env.action_space(a).sample() for a in env.possible_agents}
+
+    return _throughput(env, make, seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 50, 200])
+    args = ap.parse_args()
+    peer = mpe2_spread(10, args.seconds)
+    print(f"MPE2 simple_spread N=10: {peer:,.0f} agent-steps/s" if peer else "MPE2 not installed (pip install -e '.[bench]')")
+    results = {}
+    for vision in ("analytic", "camera"):
+        for n in args.sizes:
+            rate = ours(n, vision, args.seconds)
+            results[(vision, n)] = rate
+            extra = f", {rate / peer:.1f} x MPE2" if peer and n == 10 else ""
+            print(f"phonebots {vision:8s} N={n:4d}: {rate:,.0f} agent-steps/s ({1e6 / rate:.1f} us per agent-step{extra})")
+        if 10 in args.sizes and 200 in args.sizes:
+            growth = results[(vision, 10)] / results[(vision, 200)]
+            print(f"  {vision}: cost per agent-step at 200 robots / at 10 robots = {growth:.2f} (target <= 1.5)")
+    if peer and ("analytic", 10) in results:
+        print(f"targets: analytic {results[('analytic', 10)] / peer:.1f} x (>= 30), camera {results[('camera', 10)] / peer:.1f} x (>= 5)")
+
+
+if __name__ == "__main__":
+    main()
