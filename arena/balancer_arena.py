@@ -114,6 +114,7 @@ class BalancerArena(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
+        self._living: set[str] = set()
         self.world: World | None = None
         self._scales = {c: cam_mod.distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m) for c in TARGET_COLOURS}
         self._seed_rng = np.random.default_rng()
@@ -147,7 +148,9 @@ class BalancerArena(ParallelEnv):
         self._next_frame_s = 0.0
         self._update_vision()
         obs = self._observations()
-        return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {a: self._info(self.agent_name_mapping[a]) for a in self.agents}
+        self._living = set(self.agents)
+        infos = self._infos()
+        return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {a: infos[self.agent_name_mapping[a]] for a in self.agents}
 
     def set_payload(self, agent: str, text: str) -> None:
         """The text a robot's screen encodes as a QR code when its screen state is 3."""
@@ -159,16 +162,19 @@ class BalancerArena(ParallelEnv):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         w = self.world
-        n = w.n
-        commands = np.zeros((n, 2))
+        commands = np.zeros((w.n, 2))
         screens = w.screens.copy()
-        for agent, act in actions.items():
+        living = self._living
+        rows = []
+        for agent in actions:
             i = self.agent_name_mapping.get(agent)
-            if i is None or agent not in self.agents:
+            if i is None or agent not in living:
                 raise ValueError(f"{agent!r} is not a living agent of this environment")
-            motors, screen = self._parse(agent, act)
-            commands[i] = motors
-            screens[i] = screen
+            rows.append(i)
+        if rows:
+            motors, screen = self._parse(actions)
+            commands[rows] = motors
+            screens[rows] = screen
         w.step(commands, screens)
         self._cycles += 1
         if w.time_s + 1e-12 >= self._next_frame_s:
@@ -176,27 +182,43 @@ class BalancerArena(ParallelEnv):
         obs = self._observations()
         up = (np.abs(w.x[:, 2]) < math.radians(5.0)) & (np.abs(w.x[:, 3]) < math.radians(173.0))
         trunc_all = self._cycles >= self.max_cycles
+        alive = w.alive.tolist()
+        reward = (up & w.alive).astype(float).tolist()
+        infos_all = self._infos()
         observations, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
             i = self.agent_name_mapping[agent]
             observations[agent] = obs[i]
-            rewards[agent] = float(up[i] and w.alive[i])
-            terms[agent] = not bool(w.alive[i])
-            truncs[agent] = bool(trunc_all and w.alive[i])
-            infos[agent] = self._info(i)
+            rewards[agent] = reward[i]
+            terms[agent] = not alive[i]
+            truncs[agent] = trunc_all and alive[i]
+            infos[agent] = infos_all[i]
         self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
+        self._living = set(self.agents)
         return observations, rewards, terms, truncs, infos
 
-    def _parse(self, agent, act):
+    def _parse(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
+        """All agents' actions as arrays, validated together; an error names the agent."""
         try:
-            motors = np.asarray(act["motors"], dtype=float).reshape(2)
-            screen = int(act["screen"])
-        except (TypeError, KeyError, ValueError, IndexError) as exc:
-            raise ValueError(f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}") from exc
-        if not np.all(np.isfinite(motors)):
-            raise ValueError(f"motor commands of {agent!r} must be finite, got {motors.tolist()}")
-        if not 0 <= screen < len(SCREEN_STATES):
-            raise ValueError(f"screen of {agent!r} must be 0..{len(SCREEN_STATES) - 1}, got {screen}")
+            motors = np.array([a["motors"] for a in actions.values()], dtype=float).reshape(len(actions), 2)
+            screen = np.array([a["screen"] for a in actions.values()])
+            if screen.dtype.kind not in "iu":
+                raise ValueError
+        except (TypeError, KeyError, ValueError, IndexError):
+            for agent, act in actions.items():
+                try:
+                    np.asarray(act["motors"], dtype=float).reshape(2)
+                    int(act["screen"])
+                except (TypeError, KeyError, ValueError, IndexError) as exc:
+                    raise ValueError(f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}") from exc
+            raise ValueError("actions must be {'motors': [c_L, c_R], 'screen': 0..3} per agent") from None
+        bad = ~np.all(np.isfinite(motors), axis=1) | (screen < 0) | (screen >= len(SCREEN_STATES))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            agent = list(actions)[k]
+            if not np.all(np.isfinite(motors[k])):
+                raise ValueError(f"motor commands of {agent!r} must be finite, got {motors[k].tolist()}")
+            raise ValueError(f"screen of {agent!r} must be 0..{len(SCREEN_STATES) - 1}, got {int(screen[k])}")
         return np.clip(motors, -MAX_COMMAND, MAX_COMMAND), screen
 
     # -- observation --------------------------------------------------------------
@@ -238,16 +260,16 @@ class BalancerArena(ParallelEnv):
         obs[:, 6:] = block.reshape(n, -1)
         return obs
 
-    def _info(self, i: int) -> dict:
+    def _infos(self) -> list[dict]:
         w = self.world
-        return {
-            "battery_level": float(w.batteries.level[i]),
-            "position": (float(w.x[i, 6]), float(w.x[i, 7])),
-            "heading": float(w.x[i, 4]),
-            "contact": bool(w.contact[i]),
-            "diverged": bool(w.diverged[i]),
-            "qr": self._qr[i],
-        }
+        level = w.batteries.level.tolist()
+        pos = w.x[:, 6:8].tolist()
+        heading = w.x[:, 4].tolist()
+        contact, diverged = w.contact.tolist(), w.diverged.tolist()
+        return [
+            {"battery_level": level[i], "position": tuple(pos[i]), "heading": heading[i], "contact": contact[i], "diverged": diverged[i], "qr": self._qr[i]}
+            for i in range(w.n)
+        ]
 
     # -- rendering ------------------------------------------------------------------
     def camera_frames(self) -> dict[str, np.ndarray]:

@@ -208,6 +208,14 @@ class StaticScene:
             self.floor.append((_circle(cx, cy, config.plate_radius_m, 16, 2e-4), PLATE_RGB, up))
         self.walls = [(q, WALL_RGB, nrm) for q, nrm in _box_polygons((0, 0, W, H), config.wall_height_m, inward=True)]
         self.boxes = [(q, OBSTACLE_RGB, nrm) for box in config.obstacles for q, nrm in _box_polygons(box, config.obstacle_height_m)]
+        # what the renderer draws before the movers, in order, padded to 48 vertices
+        # (the floor itself is the half-plane below the horizon)
+        flat = self.floor[1:] + self.walls
+        self.palette = np.array([rgb for _, rgb, _ in flat], dtype=np.uint8).reshape(-1, 3)
+        k = 48
+        self.stacked = (np.array([_pad(q, k) for q, _, _ in flat]).reshape(-1, k, 3), np.arange(len(flat)))
+        self.stacked_normals = np.array([nrm for _, _, nrm in flat]).reshape(-1, 3)
+        self.stacked_centres = np.array([q.mean(axis=0) for q, _, _ in flat]).reshape(-1, 3)
 
 
 def _static(world) -> StaticScene:
@@ -219,97 +227,167 @@ def _static(world) -> StaticScene:
     return cached[1]
 
 
-def _clip_near(cam_pts: np.ndarray) -> np.ndarray:
-    """Sutherland-Hodgman clip of one polygon (k, 3) in camera coordinates to Z >= NEAR."""
-    out = []
-    k = len(cam_pts)
-    for i in range(k):
-        a, b = cam_pts[i], cam_pts[(i + 1) % k]
-        ina, inb = a[2] >= NEAR_M, b[2] >= NEAR_M
-        if ina:
-            out.append(a)
-        if ina != inb:
-            t = (NEAR_M - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out).reshape(-1, 3)
-
-
 # ------------------------------------------------------------------------ rendering
-class _Painter:
-    """Projects and fills polygons into one camera's frame."""
-
-    def __init__(self, img, C, R, F):
-        self.img, self.C, self.R, self.F = img, C, R, F
-        self.h, self.w = img.shape[:2]
-
-    def fill(self, polys: list[np.ndarray], rgb) -> None:
-        """Fill polygons given in world coordinates (already culled) with one colour."""
-        out = []
-        for verts in polys:
-            p = (verts - self.C) @ self.R.T
-            z = p[:, 2]
-            if z.max() < NEAR_M:
-                continue
-            if z.min() < NEAR_M:
-                p = _clip_near(p)
-                if len(p) < 3:
-                    continue
-            u = self.w / 2 + self.F * p[:, 0] / p[:, 2] - 0.5
-            v = self.h / 2 + self.F * p[:, 1] / p[:, 2] - 0.5
-            if u.max() < -1 or u.min() > self.w or v.max() < -1 or v.min() > self.h:
-                continue
-            out.append(np.round(np.column_stack([np.clip(u, -8 * self.w, 9 * self.w), np.clip(v, -8 * self.h, 9 * self.h)]) * 16).astype(np.int32))
-        if out:
-            cv2.fillPoly(self.img, out, rgb, lineType=cv2.LINE_8, shift=4)
+K_PAD = 24  # vertices per polygon in the padded arrays (the heart has 24)
+_PALETTE = np.array([BODY_RGB, WHEEL_RGB, SCREEN_OFF_RGB, QR_GREY_RGB, COLOURS["red"].rgb, COLOURS["blue"].rgb], dtype=np.uint8)
+_BODY, _WHEEL, _OFF, _QR, _RED, _BLUE = range(6)
 
 
-def render(world, i: int, cam: CameraParams, meshes: RobotMeshes | None = None) -> np.ndarray:
+def _pad(polys: np.ndarray, k: int = K_PAD) -> np.ndarray:
+    """Pad polygons (..., m, 3) to k vertices by repeating the last (no area added)."""
+    m = polys.shape[-2]
+    return np.concatenate([polys, np.repeat(polys[..., -1:, :], k - m, axis=-2)], axis=-2) if m < k else polys
+
+
+class _RobotParts:
+    """Every robot's ten drawable parts, padded: slots 0-1 the wheels, 2-7 the slab's
+    faces, 8 the screen, 9 its figure (heart or blue square; an empty slot otherwise)."""
+
+    def __init__(self, world) -> None:
+        robot = world.config.robot
+        m = RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
+        n = world.n
+        parts = np.empty((n, 10, K_PAD, 3))
+        parts[:, 0:2] = _pad(m.wheels)
+        parts[:, 2:8] = _pad(m.faces)
+        parts[:, 8] = _pad(m.screen)
+        colour = np.empty((n, 10), dtype=int)
+        colour[:, 0:2], colour[:, 2:8] = _WHEEL, _BODY
+        state = world.screens
+        colour[:, 8] = np.where(state == 3, _QR, _OFF)
+        colour[:, 9] = np.where(state == 1, _RED, _BLUE)
+        has_figure = (state == 1) | (state == 2)
+        parts[:, 9] = parts[:, 8]
+        for st, name in ((1, "red"), (2, "blue")):
+            rows = np.flatnonzero(state == st)
+            if rows.size:
+                parts[rows, 9] = _pad(m.figure(name, rows))
+        self.parts, self.colour, self.has_figure = parts, colour, has_figure
+        self.wheel_centres = m.wheels.mean(axis=2)  # (n, 2, 3)
+        self.face_normals, self.face_centres = m.face_normals, m.faces.mean(axis=2)
+        self.f, self.screen_centre = m.f, m.screen_centre
+
+
+def _project(P: np.ndarray, C, R, F, w, h) -> tuple[list[np.ndarray], np.ndarray]:
+    """Polygons (m, k, 3) in world coordinates to OpenCV fillPoly point arrays (shift 4);
+    returns the arrays of the visible ones and their indices."""
+    X = (P - C) @ R.T
+    z = X[..., 2]
+    front = z.max(axis=1) >= NEAR_M
+    straddle = front & (z.min(axis=1) < NEAR_M)
+    valid = np.ones(z.shape, dtype=bool)
+    if straddle.any():
+        rows = np.flatnonzero(straddle)
+        Q, vq = _clip_planes(X[rows], valid[rows], [(np.array([0.0, 0.0, 1.0]), NEAR_M)])
+        k = max(X.shape[1], Q.shape[1])
+        X2 = np.empty((len(X), k, 3))
+        X2[:, : X.shape[1]] = X
+        X2[:, X.shape[1]:] = X[:, -1:]
+        v2 = np.zeros((len(X), k), dtype=bool)
+        v2[:, : X.shape[1]] = True
+        X2[rows, : Q.shape[1]] = Q
+        X2[rows, Q.shape[1]:] = Q[:, :1]
+        v2[rows] = False
+        v2[rows, : Q.shape[1]] = vq
+        X, valid = X2, v2
+        front &= valid.sum(axis=1) >= 3
+    with np.errstate(all="ignore"):
+        z = np.where(valid, X[..., 2], 1.0)
+        u = w / 2 + F * X[..., 0] / z - 0.5
+        v = h / 2 + F * X[..., 1] / z - 0.5
+    big = np.inf
+    umin, umax = np.where(valid, u, big).min(axis=1), np.where(valid, u, -big).max(axis=1)
+    vmin, vmax = np.where(valid, v, big).min(axis=1), np.where(valid, v, -big).max(axis=1)
+    show = front & (umax >= -1) & (umin <= w) & (vmax >= -1) & (vmin <= h)
+    pts = np.round(np.stack([np.clip(u, -8 * w, 9 * w), np.clip(v, -8 * h, 9 * h)], axis=-1) * 16).astype(np.int32)
+    idx = np.flatnonzero(show)
+    return [pts[j][valid[j]] for j in idx], idx
+
+
+def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -> np.ndarray:
     """Robot ``i``'s camera frame, an (H, W, 3) uint8 RGB image."""
     robot = world.config.robot
-    meshes = meshes or RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
+    parts = parts or _RobotParts(world)
     centre, R = camera_poses(world.x[i : i + 1], robot.wheel_radius_m, cam)
     C, Rm = centre[0], R[0]
-    img = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
+    W, H, F = cam.width_px, cam.height_px, cam.focal_px()
+    img = np.empty((H, W, 3), dtype=np.uint8)
     img[:] = SKY_RGB
-    paint = _Painter(img, C, Rm, cam.focal_px())
+    # the floor: everything below the horizon (the room is closed, the walls cover the rest)
+    theta = world.x[i, 2]
+    horizon = H / 2 - F * math.tan(theta) - 0.5
+    img[max(0, min(H, int(math.ceil(horizon)))):] = FLOOR_RGB
     scene = _static(world)
-    for verts, rgb, _ in scene.floor:
-        paint.fill([verts], rgb)
-    paint.fill([q for q, _, n in scene.walls if np.dot(n, C - q.mean(axis=0)) > 0], WALL_RGB)
+    stat, colours = scene.stacked
+    drawn, idx = _project(stat, C, Rm, F, W, H)
+    facing = np.einsum("kj,kj->k", scene.stacked_normals[idx], C - scene.stacked_centres[idx]) > 0
+    run, run_colour = [], None
+    for poly, k, ok in zip(drawn, idx, facing):
+        if not ok:
+            continue
+        if colours[k] != run_colour and run:
+            cv2.fillPoly(img, run, tuple(int(c) for c in scene.palette[run_colour]), cv2.LINE_8, 4)
+            run = []
+        run.append(poly)
+        run_colour = colours[k]
+    if run:
+        cv2.fillPoly(img, run, tuple(int(c) for c in scene.palette[run_colour]), cv2.LINE_8, 4)
     # obstacles and robots, far to near; robots beyond view_range_m are not drawn
-    items = [(float(np.linalg.norm(q.mean(axis=0) - C)), "box", q) for q, _, n in scene.boxes if np.dot(n, C - q.mean(axis=0)) > 0]
     rel = world.x[:, 6:8] - C[:2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
     ahead = rel @ Rm[2, :2] > -0.2
-    for j in np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i)):
-        items.append((float(dist[j]), "robot", int(j)))
+    sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i))
+    items = [(float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k) for k, (q, _, nrm) in enumerate(scene.boxes) if np.dot(nrm, C - q.mean(axis=0)) > 0]
+    if sel.size:
+        # per robot: far wheel, front faces, near wheel, screen and figure when facing
+        wd = np.linalg.norm(parts.wheel_centres[sel] - C, axis=2)
+        far = np.argmax(wd, axis=1)
+        order = np.empty((sel.size, 10), dtype=int)
+        order[:, 0], order[:, 7] = far, 1 - far
+        order[:, 1:7] = np.arange(2, 8)
+        order[:, 8], order[:, 9] = 8, 9
+        P = np.take_along_axis(parts.parts[sel], order[:, :, None, None], axis=1)
+        col = np.take_along_axis(parts.colour[sel], order, axis=1)
+        vis = np.ones((sel.size, 10), dtype=bool)
+        face_vis = np.einsum("mkj,mkj->mk", parts.face_normals[sel], C - parts.face_centres[sel]) > 0
+        vis[:, 1:7] = face_vis
+        screen_vis = np.einsum("mj,mj->m", parts.f[sel], C - parts.screen_centre[sel]) > 0
+        vis[:, 8] = screen_vis
+        vis[:, 9] = screen_vis & parts.has_figure[sel]
+        drawn_r, idx_r = _project(P.reshape(-1, K_PAD, 3), C, Rm, F, W, H)
+        keep = vis.reshape(-1)[idx_r]
+        per_robot: dict[int, list] = {}
+        for poly, k, ok in zip(drawn_r, idx_r, keep):
+            if ok:
+                per_robot.setdefault(int(k) // 10, []).append((poly, int(col.reshape(-1)[k])))
+        for r, j in enumerate(sel):
+            if r in per_robot:
+                items.append((float(dist[j]), r))
     items.sort(key=lambda t: -t[0])
-    for _, kind, obj in items:
-        if kind == "box":
-            paint.fill([obj], OBSTACLE_RGB)
+    for _, key in items:
+        if key < 0:
+            q = scene.boxes[-1 - key][0]
+            polys, _ = _project(_pad(q[None], K_PAD), C, Rm, F, W, H)
+            if polys:
+                cv2.fillPoly(img, polys, OBSTACLE_RGB, cv2.LINE_8, 4)
             continue
-        j = obj
-        wheels = meshes.wheels[j]
-        order = np.argsort(-np.linalg.norm(wheels.mean(axis=1) - C, axis=1))
-        paint.fill([wheels[order[0]]], WHEEL_RGB)
-        front = np.einsum("kj,kj->k", meshes.face_normals[j], C - meshes.faces[j].mean(axis=1)) > 0
-        paint.fill(list(meshes.faces[j][front]), BODY_RGB)
-        paint.fill([wheels[order[1]]], WHEEL_RGB)
-        if np.dot(meshes.f[j], C - meshes.screen_centre[j]) > 0:
-            state = int(world.screens[j])
-            paint.fill([meshes.screen[j]], QR_GREY_RGB if state == 3 else SCREEN_OFF_RGB)
-            if state in (1, 2):
-                colour = "red" if state == 1 else "blue"
-                paint.fill([meshes.figure(colour, [j])[0]], COLOURS[colour].rgb)
+        run, run_colour = [], None
+        for poly, c in per_robot[key]:
+            if c != run_colour and run:
+                cv2.fillPoly(img, run, tuple(int(v) for v in _PALETTE[run_colour]), cv2.LINE_8, 4)
+                run = []
+            run.append(poly)
+            run_colour = c
+        if run:
+            cv2.fillPoly(img, run, tuple(int(v) for v in _PALETTE[run_colour]), cv2.LINE_8, 4)
     return img
 
 
 def camera_frames(world, cam: CameraParams, robots=None) -> dict[int, np.ndarray]:
     """Rendered frames of the given robots (default: every living robot)."""
     robots = np.flatnonzero(world.alive) if robots is None else robots
-    robot = world.config.robot
-    meshes = RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
-    return {int(i): render(world, int(i), cam, meshes) for i in robots}
+    parts = _RobotParts(world)
+    return {int(i): render(world, int(i), cam, parts) for i in robots}
 
 
 def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
