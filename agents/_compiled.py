@@ -33,7 +33,7 @@ import numpy as np
 
 from agents.params import PARAM_NAMES
 
-__all__ = ["backend", "CompiledBackend", "NumpyBackend"]
+__all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source"]
 
 #: The bumper's switching surface |x[GUARD_STATE_INDEX]| = p[GUARD_PARAM_INDEX]
 #: (|theta| = theta_0): integration steps are split where a trajectory crosses it.
@@ -482,20 +482,19 @@ def _source(functions: dict[str, ca.Function]) -> str:
     return code
 
 
-def build_library(functions: dict[str, ca.Function]) -> Path:
-    """Generate, compile (or find in the cache) and return the shared library's path."""
+def compile_source(code: str, stem: str) -> Path:
+    """Compile C source into a shared library (or find it in the cache); its path."""
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
-    code = _source(functions)
     digest = hashlib.sha256((code + cc + " ".join(_FLAGS) + ca.__version__).encode()).hexdigest()[:16]
     cache = _cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
-    lib = cache / f"pb_model_{digest}.so"
+    lib = cache / f"{stem}_{digest}.so"
     if lib.exists():
         return lib
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
-        src = Path(tmp) / "pb_model.c"
+        src = Path(tmp) / f"{stem}.c"
         src.write_text(code)
         tmp_lib = Path(tmp) / lib.name
         proc = subprocess.run([cc, *_FLAGS, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
@@ -503,6 +502,11 @@ def build_library(functions: dict[str, ca.Function]) -> Path:
             raise RuntimeError(f"C compiler failed: {proc.stderr.strip()[:2000]}")
         os.replace(tmp_lib, lib)  # atomic: concurrent builders agree on the result
     return lib
+
+
+def build_library(functions: dict[str, ca.Function]) -> Path:
+    """Generate, compile (or find in the cache) and return the model library's path."""
+    return compile_source(_source(functions), "pb_model")
 
 
 _BACKENDS: dict[int, object] = {}

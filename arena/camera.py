@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from agents.perception import COLOURS, NO_BLOB, Blob, blob_features, decode_qr, qr_modules
+from arena import _geometry
 
 __all__ = ["CameraParams", "camera_frames", "render", "analytic_features", "read_qr", "distance_scale", "TARGET_COLOURS"]
 
@@ -72,7 +73,7 @@ class CameraParams:
     mount_m: float = 0.125
     qr_width_px: int = 1280
     qr_height_px: int = 960
-    qr_max_range_m: float = 1.5
+    qr_max_range_m: float = 0.6  # no decode beyond 0.45 m in `python -m arena.qr_range`
     qr_blur_px: float = 0.8
     view_range_m: float = 5.0
 
@@ -268,40 +269,22 @@ class _RobotParts:
         self.f, self.screen_centre = m.f, m.screen_centre
 
 
+_NEAR_PLANE = [(np.array([0.0, 0.0, 1.0]), NEAR_M)]
+
+
 def _project(P: np.ndarray, C, R, F, w, h) -> tuple[list[np.ndarray], np.ndarray]:
-    """Polygons (m, k, 3) in world coordinates to OpenCV fillPoly point arrays (shift 4);
-    returns the arrays of the visible ones and their indices."""
-    X = (P - C) @ R.T
-    z = X[..., 2]
-    front = z.max(axis=1) >= NEAR_M
-    straddle = front & (z.min(axis=1) < NEAR_M)
-    valid = np.ones(z.shape, dtype=bool)
-    if straddle.any():
-        rows = np.flatnonzero(straddle)
-        Q, vq = _clip_planes(X[rows], valid[rows], [(np.array([0.0, 0.0, 1.0]), NEAR_M)])
-        k = max(X.shape[1], Q.shape[1])
-        X2 = np.empty((len(X), k, 3))
-        X2[:, : X.shape[1]] = X
-        X2[:, X.shape[1]:] = X[:, -1:]
-        v2 = np.zeros((len(X), k), dtype=bool)
-        v2[:, : X.shape[1]] = True
-        X2[rows, : Q.shape[1]] = Q
-        X2[rows, Q.shape[1]:] = Q[:, :1]
-        v2[rows] = False
-        v2[rows, : Q.shape[1]] = vq
-        X, valid = X2, v2
-        front &= valid.sum(axis=1) >= 3
-    with np.errstate(all="ignore"):
-        z = np.where(valid, X[..., 2], 1.0)
-        u = w / 2 + F * X[..., 0] / z - 0.5
-        v = h / 2 + F * X[..., 1] / z - 0.5
+    """Polygons (m, k, 3) in world coordinates to OpenCV fillPoly point arrays (shift 4,
+    pixel centres at integers); returns the arrays of the visible ones and their indices."""
+    uv, count, _ = _geometry.polygons(P, np.zeros(len(P), dtype=np.int64), C[None], R[None], _NEAR_PLANE, F, w, h)
+    has = count >= 3
     big = np.inf
-    umin, umax = np.where(valid, u, big).min(axis=1), np.where(valid, u, -big).max(axis=1)
-    vmin, vmax = np.where(valid, v, big).min(axis=1), np.where(valid, v, -big).max(axis=1)
-    show = front & (umax >= -1) & (umin <= w) & (vmax >= -1) & (vmin <= h)
+    cols = np.arange(uv.shape[1])[None, :] < count[:, None]
+    u, v = uv[..., 0] - 0.5, uv[..., 1] - 0.5
+    show = has & (np.where(cols, u, -big).max(axis=1) >= -1) & (np.where(cols, u, big).min(axis=1) <= w)
+    show &= (np.where(cols, v, -big).max(axis=1) >= -1) & (np.where(cols, v, big).min(axis=1) <= h)
     pts = np.round(np.stack([np.clip(u, -8 * w, 9 * w), np.clip(v, -8 * h, 9 * h)], axis=-1) * 16).astype(np.int32)
     idx = np.flatnonzero(show)
-    return [pts[j][valid[j]] for j in idx], idx
+    return [pts[j, : count[j]] for j in idx], idx
 
 
 def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -> np.ndarray:
@@ -400,53 +383,6 @@ def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots
 
 
 # ------------------------------------------------------------------------ analytic
-def _clip_planes(P: np.ndarray, valid: np.ndarray, planes) -> tuple[np.ndarray, np.ndarray]:
-    """Clip polygons (m, k, 3) with vertex masks against half-spaces ``n . X >= c``.
-
-    Vectorized Sutherland-Hodgman: each stage keeps the inside vertices, inserts the
-    edge intersections and compacts the valid vertices to the front in order."""
-    for n_vec, c in planes:
-        m, k, _ = P.shape
-        d = P @ n_vec - c
-        # a polygon's last valid vertex connects to its first: roll within the valid run
-        count = valid.sum(axis=1)
-        idx = np.arange(k)[None, :]
-        nxt_idx = np.where(idx + 1 < count[:, None], idx + 1, 0)
-        nxt = np.take_along_axis(P, nxt_idx[..., None], axis=1)
-        dn = np.take_along_axis(d, nxt_idx, axis=1)
-        inside = valid & (d >= 0)
-        cross = valid & ((d >= 0) != (dn >= 0))
-        with np.errstate(all="ignore"):
-            t = np.where(cross, d / np.where(cross, d - dn, 1.0), 0.0)
-        X = P + t[..., None] * (nxt - P)
-        Q = np.empty((m, 2 * k, 3))
-        Q[:, 0::2], Q[:, 1::2] = P, X
-        vq = np.empty((m, 2 * k), dtype=bool)
-        vq[:, 0::2], vq[:, 1::2] = inside, cross
-        keep = max(int(vq.sum(axis=1).max()), 1)
-        order = np.argsort(~vq, axis=1, kind="stable")[:, :keep]
-        P = np.take_along_axis(Q, order[..., None], axis=1)
-        valid = np.take_along_axis(vq, order, axis=1)
-    return P, valid
-
-
-def _polygon_stats(uv: np.ndarray, valid: np.ndarray):
-    """Area, centroid and extreme points' heights of compacted polygons (m, k, 2)."""
-    U = np.where(valid[..., None], uv, uv[:, :1])  # padding repeats the first vertex: no area
-    nxt = np.roll(U, -1, axis=1)
-    cross = U[..., 0] * nxt[..., 1] - nxt[..., 0] * U[..., 1]
-    A = 0.5 * cross.sum(axis=1)
-    with np.errstate(all="ignore"):
-        cx = ((U[..., 0] + nxt[..., 0]) * cross).sum(axis=1) / (6 * A)
-        cy = ((U[..., 1] + nxt[..., 1]) * cross).sum(axis=1) / (6 * A)
-    x_lo = np.where(valid, U[..., 0], np.inf)
-    x_hi = np.where(valid, U[..., 0], -np.inf)
-    # vertices on the extreme column (within 1e-6 px: clipped vertices on a frame edge)
-    left = np.where(x_lo <= x_lo.min(axis=1, keepdims=True) + 1e-6, U[..., 1], np.inf)
-    right = np.where(x_hi >= x_hi.max(axis=1, keepdims=True) - 1e-6, U[..., 1], np.inf)
-    return np.abs(A), cx, cy, left.min(axis=1), right.min(axis=1)
-
-
 def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[np.ndarray, np.ndarray]:
     """The heart (red) or blue square on the screens of robots x (m, 8): vertices
     (m, k, 3) and the screens' normals (m, 3)."""
@@ -510,28 +446,8 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     cam_i, tgt_j = np.nonzero(ok)
     if cam_i.size == 0:
         return out
-    X = np.einsum("pkj,pij->pki", V[tgt_j] - C[cam_i][:, None, :], R[cam_i])
-    normals_p = np.array([n for n, _ in planes])
-    D = X @ normals_p.T - np.array([c for _, c in planes])  # (pairs, k, 5)
-    inside = D >= 0
-    whole = inside.all(axis=(1, 2))
-    part = ~whole & ~(~inside).all(axis=1).any(axis=1)
-    n_pair = len(cam_i)
-    area, cx, cy = np.zeros(n_pair), np.zeros(n_pair), np.zeros(n_pair)
-    y_left, y_right = np.zeros(n_pair), np.zeros(n_pair)
-    for rows, clip in ((np.flatnonzero(whole), False), (np.flatnonzero(part), True)):
-        if rows.size == 0:
-            continue
-        P, valid = X[rows], np.ones(X[rows].shape[:2], dtype=bool)
-        if clip:
-            used = [pl for q, pl in enumerate(planes) if (~inside[rows, :, q]).any()]
-            P, valid = _clip_planes(P, valid, used)
-        with np.errstate(all="ignore"):
-            z = np.where(valid, P[..., 2], 1.0)
-            uv = np.stack([cam.width_px / 2 + F * P[..., 0] / z, cam.height_px / 2 + F * P[..., 1] / z], axis=-1)
-        a, x_c, y_c, yl, yr = _polygon_stats(np.where(valid[..., None], uv, 0.0), valid)
-        area[rows] = np.where(valid.sum(axis=1) >= 3, np.nan_to_num(a), 0.0)
-        cx[rows], cy[rows], y_left[rows], y_right[rows] = x_c, y_c, yl, yr
+    _, _, st = _geometry.polygons(V[tgt_j], cam_i, C, R, planes, F, cam.width_px, cam.height_px)
+    area, cx, cy, y_left, y_right = st.T
     pair_colour = colour[tgt_j]
     for ci, name in enumerate(TARGET_COLOURS):
         sel_pairs = np.flatnonzero(pair_colour == ci)

@@ -125,6 +125,33 @@ def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on():
     w = _qr_pair(0.3, 0.0)
     got = C.read_qr(w, 0, CAM)
     assert got is not None and got[0] == 1 and json.loads(got[1])["id"] == "robot_1"
-    assert C.read_qr(_qr_pair(1.0, 0.0), 0, CAM) is None  # far: modules below 2 px
+    assert C.read_qr(_qr_pair(0.55, 0.0), 0, CAM) is None  # far: modules about 2 px, blurred
+    assert C.qr_candidates(_qr_pair(0.55, 0.0), CAM) == [(0, 1)]  # (it was tried)
     assert C.read_qr(_qr_pair(0.3, 80.0), 0, CAM) is None  # edge-on
     assert C.read_qr(_qr_pair(0.3, 180.0), 0, CAM) is None  # facing away
+
+
+def test_compiled_and_numpy_polygon_kernels_agree():
+    from arena import _geometry
+
+    rng = np.random.default_rng(2)
+    n, k = 300, 12
+    centre = rng.normal(scale=1.0, size=(n, 1, 3)) + [0.0, 0.0, 1.0]
+    verts = centre + 0.6 * rng.normal(size=(n, k, 3))  # many straddle the frustum
+    C = rng.normal(scale=0.1, size=(4, 3))
+    R = np.array([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(4)])
+    cam_of = rng.integers(0, 4, n)
+    F = CAM.focal_px()
+    tx, ty = 80 / F, 60 / F
+    planes = [(np.array([0.0, 0.0, 1.0]), 0.01), (np.array([1.0, 0.0, tx]), 0.0), (np.array([-1.0, 0.0, tx]), 0.0),
+              (np.array([0.0, 1.0, ty]), 0.0), (np.array([0.0, -1.0, ty]), 0.0)]
+    a = _geometry.polygons(verts, cam_of, C, R, planes, F, 160, 120)
+    b = _geometry.polygons(verts, cam_of, C, R, planes, F, 160, 120, force_numpy=True)
+    assert np.array_equal(a[1], b[1])
+    seen = a[1] >= 3
+    assert 50 < seen.sum() < n  # some clipped away, some kept
+    assert np.allclose(a[2][seen], b[2][seen], rtol=1e-9, atol=1e-9)
+    # a square fully in view: area and centroid by hand
+    sq = np.array([[[-0.1, -0.1, 1.0], [0.1, -0.1, 1.0], [0.1, 0.1, 1.0], [-0.1, 0.1, 1.0]]])
+    _, cnt, st = _geometry.polygons(sq, [0], np.zeros((1, 3)), np.eye(3)[None], planes, F, 160, 120)
+    assert cnt[0] == 4 and st[0, 0] == pytest.approx((0.2 * F) ** 2) and st[0, 1] == pytest.approx(80.0)
