@@ -324,12 +324,19 @@ class BalancerModel:
         theta = np.asarray(theta, dtype=float).reshape(n, sizes[3])
         if x0.shape[1] != self.nx or noise.ndim != 3 or noise.shape[0] != n or noise.shape[2] != sizes[1]:
             raise ValueError(f"x0 must be (n, {self.nx}) and noise (n, T, {sizes[1]}); got {x0.shape}, {noise.shape}")
+        be = self.loop_backend(controller)
+        return ClosedLoop(*be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps)))
+
+    def loop_backend(self, controller: ca.Function):
+        """The backend that runs ``controller``'s closed loop (built once per controller).
+        Its ``closed_loop(x0, c0, theta, noise, p, h, substeps)`` takes contiguous float
+        arrays as :meth:`closed_loop` documents, without checks: for callers in a hot loop
+        that validated their arrays once."""
         key = id(controller)
         if key not in self._loops:
             fns = {**self.functions, "loop": controller}
             self._loops[key] = (controller, fns, _compiled.backend(fns, self._backend.name))
-        be = self._loops[key][2]
-        return ClosedLoop(*be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps)))
+        return self._loops[key][2]
 
     def linearize(self, x0=None, u0=None, p=None) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians (A, B) of f at (x0, u0), default the upright equilibrium, u = 0."""

@@ -169,6 +169,9 @@ class World:
         self.wheel_rates = np.zeros((n, 2))
         self._period = _period_function(cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m))
         self._no_theta = np.zeros((n, 1))
+        self._inputs = np.zeros((n, 1, 3))
+        self._kernel = self.model.loop_backend(self._period)
+        self._p_row = np.ascontiguousarray(self._p.reshape(1, -1))
         self._upright_rad = math.radians(cfg.upright_deg)
         self.sync()
 
@@ -254,7 +257,14 @@ class World:
         if not np.all(robots[: robots.sum()]):
             raise RuntimeError("pymunk's body order changed: robots are expected before static bodies")
         self._order = np.array([where[int(k)] for k in ids[robots]], dtype=int)
-        self._static_records = records[~robots].copy()
+        # the batched record buffer: robots first, then the static body's own record
+        self._pm_array = np.empty((len(ids), 6))
+        self._pm_array[robots.sum():] = records[~robots]
+        self._pm_in = pmb.Buffer()
+        self._pm_in.set_float_buf(self._pm_array.reshape(-1))
+        self._pm_out = pmb.Buffer()
+        self._pose_cols = np.array([4, 6, 7])
+        self._inv_dt = 1.0 / self.config.dt_s
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -290,20 +300,23 @@ class World:
         if screens is not None:
             self.screens = np.where(alive, np.asarray(screens, dtype=int), self.screens)
         if idx.size:
-            inputs = np.empty((idx.size, 1, 3))
-            inputs[:, 0, :2] = np.asarray(commands, dtype=float)[idx]
-            inputs[:, 0, 2] = self.charging[idx]
-            res = self.model.closed_loop(
-                self._period, self.x[idx], self.batteries.energy_j[idx, None], self._no_theta[: idx.size], inputs, cfg.dt_s, cfg.substeps
+            # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
+            inputs = self._inputs
+            inputs[:, 0, :2] = commands
+            inputs[:, 0, 2] = self.charging
+            ret, states, _, memory, rejected = self._kernel.closed_loop(
+                self.x, self.batteries.energy_j[:, None], self._no_theta, inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
             )
-            self.diverged[idx[res.rejected > 0]] = True
-            self.motor_w[idx] = res.returns
             x_old = self.x
-            x_new = x_old.copy()
-            x_new[idx] = res.states[:, 0]
+            x_new = states[:, 0]
+            if idx.size < self.n:
+                dead = ~alive
+                x_new[dead] = x_old[dead]
+                ret[dead] = 0.0
+            self.diverged |= rejected > 0
+            self.motor_w = ret
             self.x = self._contacts(x_old, x_new, idx)
-            energy = self.batteries.energy_j.copy()
-            energy[idx] = res.memory[:, 0]
+            energy = memory[:, 0]
         else:
             energy = self.batteries.energy_j
         self.wheel_rates = self.relative_wheel_rates()
@@ -317,35 +330,31 @@ class World:
         return died
 
     def _contacts(self, x_old, x_new, idx) -> np.ndarray:
-        dt = self.config.dt_s
-        n_body = len(self._order)
-        rows = self._order
-        buf = np.empty((n_body + len(self._static_records), 6))
-        buf[n_body:] = self._static_records
-        buf[:n_body, 0] = x_old[rows, 4]
-        buf[:n_body, 1:3] = x_old[rows, 6:8]
-        buf[:n_body, 3:5] = (x_new[rows, 6:8] - x_old[rows, 6:8]) / dt
-        buf[:n_body, 5] = (x_new[rows, 4] - x_old[rows, 4]) / dt
-        data = pmb.Buffer()
-        data.set_float_buf(buf.ravel())
-        pmb.set_space_bodies(self.space, _FIELDS, data)
-        self.space.step(dt)
-        out = pmb.Buffer()
-        pmb.get_space_bodies(self.space, _FIELDS, out)
-        got = np.frombuffer(out.float_buf(), dtype=float).reshape(-1, 6)[:n_body]
-        moved = np.hypot(*(got[:, 1:3] - x_new[rows, 6:8]).T) > 1e-9
-        moved |= np.abs(got[:, 0] - x_new[rows, 4]) > 1e-9
+        """pymunk moves every living robot's body by the model's proposal and resolves
+        contacts; see the module docstring."""
+        rows, cols, nb = self._order, self._pose_cols, len(self._order)
+        old = x_old[rows[:, None], cols]  # heading, p_x, p_y
+        new = x_new[rows[:, None], cols]
+        buf = self._pm_array
+        buf[:nb, :3] = old
+        buf[:nb, 3:5] = new[:, 1:3] - old[:, 1:3]
+        buf[:nb, 5] = new[:, 0] - old[:, 0]
+        buf[:nb, 3:] *= self._inv_dt
+        pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
+        self.space.step(self.config.dt_s)
+        self._pm_out.clear()
+        pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
+        got = np.frombuffer(self._pm_out.float_buf(), dtype=float).reshape(-1, 6)[:nb]
+        moved = (np.abs(got[:, :3] - new) > 1e-9).any(axis=1)
         x = x_new
-        x[rows, 4] = got[:, 0]
-        x[rows, 6:8] = got[:, 1:3]
-        hit = rows[moved]
-        if hit.size:
-            heading = np.stack([np.cos(x[hit, 4]), np.sin(x[hit, 4])], axis=1)
-            v = got[moved, 3:5]
-            x[hit, 1] = (v * heading).sum(axis=1) / self.config.robot.wheel_radius_m
-            x[hit, 5] = got[moved, 5]
+        x[rows[:, None], cols] = got[:, :3]
         self.contact[:] = False
-        self.contact[hit] = True
+        if moved.any():
+            hit = rows[moved]
+            v = got[moved, 3:5]
+            x[hit, 1] = (v[:, 0] * np.cos(x[hit, 4]) + v[:, 1] * np.sin(x[hit, 4])) / self.config.robot.wheel_radius_m
+            x[hit, 5] = got[moved, 5]
+            self.contact[hit] = True
         return x
 
     def _bury(self, i: int) -> None:

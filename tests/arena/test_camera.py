@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from arena import camera as C
+from arena.qr_range import GENOME_PAYLOAD
 from arena.world import ArenaConfig, World
 
 CAM = C.CameraParams()
@@ -112,7 +113,7 @@ def test_rendered_frame_shows_what_is_there():
 
 def _qr_pair(distance, angle_deg):
     w = _world(chargers=())
-    w.payloads[1] = json.dumps({"id": "robot_1", "theta": [290.0, 955.0, 4.0, 226.0, 1096.0, 9.0, 204.0]})
+    w.payloads[1] = GENOME_PAYLOAD
     w.screens[1] = 3
     w.x[0, 6:8] = (1.0, 2.0)
     c0, _ = C.camera_poses(w.x[:1], w.config.robot.wheel_radius_m, CAM)
@@ -124,7 +125,7 @@ def _qr_pair(distance, angle_deg):
 def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on():
     w = _qr_pair(0.3, 0.0)
     got = C.read_qr(w, 0, CAM)
-    assert got is not None and got[0] == 1 and json.loads(got[1])["id"] == "robot_1"
+    assert got is not None and got[0] == 1 and json.loads(got[1]) == json.loads(GENOME_PAYLOAD)
     assert C.read_qr(_qr_pair(0.55, 0.0), 0, CAM) is None  # far: modules about 2 px, blurred
     assert C.qr_candidates(_qr_pair(0.55, 0.0), CAM) == [(0, 1)]  # (it was tried)
     assert C.read_qr(_qr_pair(0.3, 80.0), 0, CAM) is None  # edge-on
