@@ -313,6 +313,13 @@ class NumpyBackend:
             xa = xb
         return xa
 
+    def bind_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
+        """As :meth:`CompiledBackend.bind_loop`, with numpy."""
+        def run():
+            return self.closed_loop(x0, c0, theta, noise, p, h, substeps)
+
+        return run
+
     def closed_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
         """Same algorithm as the C closed loop (``_LOOP_WRAPPER``), one period at a time."""
         n, T = noise.shape[0], noise.shape[1]
@@ -431,6 +438,32 @@ class CompiledBackend:
     def step(self, x, u, p, h: float, substeps: int) -> np.ndarray:
         h_arr = np.array([h], dtype=float)
         return self._run("step", len(x), substeps, [x, u, p, h_arr])
+
+    def bind_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
+        """A zero-argument callable that runs the closed loop on these persistent arrays
+        (read again at every call) and returns views of persistent result arrays
+        ``(returns, states, inputs, memory, rejected)``: for a caller that steps the same
+        buffers many times. The arrays must stay alive and C-contiguous float64."""
+        n, T = noise.shape[0], noise.shape[1]
+        nx, nu = x0.shape[1], self.functions["step"].nnz_in(1)
+        for a in (x0, c0, theta, noise, p):
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError("bind_loop needs C-contiguous float64 arrays")
+        ret, trace, utrace = np.empty(n), np.empty((n, T, nx)), np.empty((n, T, nu))
+        cfinal, rejected = np.empty((n, max(c0.shape[1], 1))), np.empty(n)
+        p_stride = 0 if p.shape[0] == 1 else p.shape[1]
+        args = (n, T, substeps, h, *[a.ctypes.data for a in (x0, c0, theta, noise, p)], p_stride,
+                *[a.ctypes.data for a in (ret, trace, utrace, cfinal, rejected)])
+        fn, keep = self._loop, (x0, c0, theta, noise, p)
+        out = (ret, trace, utrace, cfinal[:, : c0.shape[1]], rejected)
+
+        def run():
+            if fn(*args):
+                raise RuntimeError("compiled closed loop failed")
+            return out
+
+        run.keep = keep  # the buffers live as long as the callable
+        return run
 
     def closed_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
         """The whole closed loop in one C call; see ``_LOOP_WRAPPER``."""

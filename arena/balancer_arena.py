@@ -235,21 +235,16 @@ class BalancerArena(ParallelEnv):
         for k, col in ((0, 1), (1, 5)):
             vals = vis[:, :, col]
             self._last_sign[:, :, k] = np.where(seen & (vals != 0), np.sign(vals), self._last_sign[:, :, k])
+        self._block = self._vision_block()
         self._qr = [None] * w.n
         if self.read_qr:
             for i, (j, text) in cam_mod.read_all_qr(w, self.camera).items():
                 self._qr[i] = {"from": self.possible_agents[j], "text": text}
 
-    def _observations(self) -> np.ndarray:
-        w = self.world
-        n = w.n
-        obs = np.empty((n, len(OBSERVATION_NAMES)), dtype=np.float32)
-        obs[:, 0] = w.x[:, 2]
-        obs[:, 1] = w.x[:, 3]
-        obs[:, 2:4] = w.wheel_rates
-        obs[:, 4] = w.batteries.leds() / 4.0
-        obs[:, 5] = w.charging
+    def _vision_block(self) -> np.ndarray:
+        """The vision part of the observation, with the thesis's invisible substitutes."""
         vis = self._vision
+        n = len(vis)
         seen = vis[:, :, 0] > 0
         block = np.empty((n, len(TARGET_COLOURS), 5))
         block[:, :, 0] = seen
@@ -257,7 +252,18 @@ class BalancerArena(ParallelEnv):
         block[:, :, 2] = np.where(seen, vis[:, :, 2], 0.0)
         block[:, :, 3] = np.where(seen, vis[:, :, 4], INVISIBLE_D)
         block[:, :, 4] = np.where(seen, vis[:, :, 5], INVISIBLE_CX * self._last_sign[:, :, 1])
-        obs[:, 6:] = block.reshape(n, -1)
+        return block.reshape(n, -1)
+
+    def _observations(self) -> np.ndarray:
+        """A fresh (n, 21) array every step (the rows handed out are never overwritten)."""
+        w = self.world
+        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        obs[:, 0:2] = w.x[:, 2:4]
+        obs[:, 2:4] = w.wheel_rates
+        obs[:, 4] = w.batteries.leds()
+        obs[:, 4] *= 0.25
+        obs[:, 5] = w.charging
+        obs[:, 6:] = self._block
         return obs
 
     def _infos(self) -> list[dict]:

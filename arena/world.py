@@ -170,9 +170,18 @@ class World:
         self._period = _period_function(cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m))
         self._no_theta = np.zeros((n, 1))
         self._inputs = np.zeros((n, 1, 3))
-        self._kernel = self.model.loop_backend(self._period)
+        self._x_in = np.zeros((n, 8))
+        self._e_in = np.zeros((n, 1))
         self._p_row = np.ascontiguousarray(self._p.reshape(1, -1))
+        self._run_kernel = self.model.loop_backend(self._period).bind_loop(
+            self._x_in, self._e_in, self._no_theta, self._inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
+        )
+        half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
+        # encoder rates [phi_L_dot, phi_R_dot] - theta_dot as one product with the state
+        self._rates = np.zeros((8, 2))
+        self._rates[1], self._rates[3], self._rates[5] = 1.0, -1.0, (-half, half)
         self._upright_rad = math.radians(cfg.upright_deg)
+        self._n_alive = int(self.batteries.alive.sum())
         self.sync()
 
     def sync(self) -> None:
@@ -264,6 +273,7 @@ class World:
         self._pm_in.set_float_buf(self._pm_array.reshape(-1))
         self._pm_out = pmb.Buffer()
         self._pose_cols = np.array([4, 6, 7])
+        self._identity = len(self._order) == self.n and np.array_equal(self._order, np.arange(self.n))
         self._inv_dt = 1.0 / self.config.dt_s
 
     # -- derived -------------------------------------------------------------------
@@ -273,11 +283,7 @@ class World:
 
     def relative_wheel_rates(self, x: np.ndarray | None = None) -> np.ndarray:
         """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2)."""
-        x = self.x if x is None else x
-        half = self.config.robot.wheel_separation_m / (2 * self.config.robot.wheel_radius_m)
-        left = x[:, 1] - half * x[:, 5] - x[:, 3]
-        right = x[:, 1] + half * x[:, 5] - x[:, 3]
-        return np.stack([left, right], axis=1)
+        return (self.x if x is None else x) @ self._rates
 
     def plate_distance(self) -> np.ndarray:
         """Distance (m) from each robot's axle floor point to the nearest plate centre."""
@@ -296,25 +302,27 @@ class World:
         end of the previous period (5 ms earlier). Returns the robots that died."""
         cfg = self.config
         alive = self.batteries.alive
-        idx = np.flatnonzero(alive)
+        everyone = self._n_alive == self.n
+        idx = None if everyone else np.flatnonzero(alive)
         if screens is not None:
-            self.screens = np.where(alive, np.asarray(screens, dtype=int), self.screens)
-        if idx.size:
+            self.screens = np.array(screens, dtype=int) if everyone else np.where(alive, np.asarray(screens, dtype=int), self.screens)
+        if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
             inputs = self._inputs
             inputs[:, 0, :2] = commands
             inputs[:, 0, 2] = self.charging
-            ret, states, _, memory, rejected = self._kernel.closed_loop(
-                self.x, self.batteries.energy_j[:, None], self._no_theta, inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
-            )
-            x_old = self.x
-            x_new = states[:, 0]
-            if idx.size < self.n:
+            self._x_in[:] = self.x
+            self._e_in[:, 0] = self.batteries.energy_j
+            ret, states, _, memory, rejected = self._run_kernel()
+            x_old = self._x_in
+            x_new = states[:, 0].copy()
+            self.motor_w = ret.copy()
+            if not everyone:
                 dead = ~alive
                 x_new[dead] = x_old[dead]
-                ret[dead] = 0.0
-            self.diverged |= rejected > 0
-            self.motor_w = ret
+                self.motor_w[dead] = 0.0
+            if rejected.any():
+                self.diverged |= rejected > 0
             self.x = self._contacts(x_old, x_new, idx)
             energy = memory[:, 0]
         else:
@@ -323,8 +331,10 @@ class World:
         died = self.batteries.set_energy(energy)
         alive = self.batteries.alive
         self.charging = alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
-        for i in np.flatnonzero(died):
-            self._bury(i)
+        if died.any():
+            for i in np.flatnonzero(died):
+                self._bury(i)
+            self._n_alive = int(self.batteries.alive.sum())
         self.time_s += cfg.dt_s
         self.steps += 1
         return died
@@ -333,8 +343,10 @@ class World:
         """pymunk moves every living robot's body by the model's proposal and resolves
         contacts; see the module docstring."""
         rows, cols, nb = self._order, self._pose_cols, len(self._order)
-        old = x_old[rows[:, None], cols]  # heading, p_x, p_y
-        new = x_new[rows[:, None], cols]
+        if self._identity:
+            old, new = x_old[:, cols], x_new[:, cols]  # heading, p_x, p_y
+        else:
+            old, new = x_old[rows[:, None], cols], x_new[rows[:, None], cols]
         buf = self._pm_array
         buf[:nb, :3] = old
         buf[:nb, 3:5] = new[:, 1:3] - old[:, 1:3]
@@ -347,7 +359,10 @@ class World:
         got = np.frombuffer(self._pm_out.float_buf(), dtype=float).reshape(-1, 6)[:nb]
         moved = (np.abs(got[:, :3] - new) > 1e-9).any(axis=1)
         x = x_new
-        x[rows[:, None], cols] = got[:, :3]
+        if self._identity:
+            x[:, 4], x[:, 6:8] = got[:, 0], got[:, 1:3]
+        else:
+            x[rows[:, None], cols] = got[:, :3]
         self.contact[:] = False
         if moved.any():
             hit = rows[moved]
