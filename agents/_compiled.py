@@ -315,6 +315,7 @@ class NumpyBackend:
 
     def bind_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):
         """As :meth:`CompiledBackend.bind_loop`, with numpy."""
+
         def run():
             return self.closed_loop(x0, c0, theta, noise, p, h, substeps)
 
@@ -356,7 +357,12 @@ class NumpyBackend:
                 t2 = tau * tau
                 t3 = t2 * tau
                 hv = (2 * t3 - 3 * t2 + 1) * ta + (t3 - 2 * t2 + tau) * da + (-2 * t3 + 3 * t2) * tb + (t3 - t2) * db
-                dv = (6 * t2 - 6 * tau) * ta + (3 * t2 - 4 * tau + 1) * da + (-6 * t2 + 6 * tau) * tb + (3 * t2 - 2 * tau) * db
+                dv = (
+                    (6 * t2 - 6 * tau) * ta
+                    + (3 * t2 - 4 * tau + 1) * da
+                    + (-6 * t2 + 6 * tau) * tb
+                    + (3 * t2 - 2 * tau) * db
+                )
                 newton &= dv != 0
                 tau = np.where(newton, tau - (hv - target) / np.where(newton, dv, 1.0), tau)
         hc = np.where((tau > 0) & (tau < 1), tau * h, 0.0)
@@ -452,8 +458,15 @@ class CompiledBackend:
         ret, trace, utrace = np.empty(n), np.empty((n, T, nx)), np.empty((n, T, nu))
         cfinal, rejected = np.empty((n, max(c0.shape[1], 1))), np.empty(n)
         p_stride = 0 if p.shape[0] == 1 else p.shape[1]
-        args = (n, T, substeps, h, *[a.ctypes.data for a in (x0, c0, theta, noise, p)], p_stride,
-                *[a.ctypes.data for a in (ret, trace, utrace, cfinal, rejected)])
+        args = (
+            n,
+            T,
+            substeps,
+            h,
+            *[a.ctypes.data for a in (x0, c0, theta, noise, p)],
+            p_stride,
+            *[a.ctypes.data for a in (ret, trace, utrace, cfinal, rejected)],
+        )
         fn, keep = self._loop, (x0, c0, theta, noise, p)
         out = (ret, trace, utrace, cfinal[:, : c0.shape[1]], rejected)
 
@@ -473,8 +486,19 @@ class CompiledBackend:
         ret, trace, utrace = np.empty(n), np.empty((n, T, nx)), np.empty((n, T, nu))
         cfinal, rejected = np.empty((n, max(c0.shape[1], 1))), np.empty(n)
         p_stride = 0 if arrays[4].shape[0] == 1 else arrays[4].shape[1]
-        rc = self._loop(n, T, substeps, h, *[a.ctypes.data for a in arrays[:5]], p_stride,
-                        ret.ctypes.data, trace.ctypes.data, utrace.ctypes.data, cfinal.ctypes.data, rejected.ctypes.data)
+        rc = self._loop(
+            n,
+            T,
+            substeps,
+            h,
+            *[a.ctypes.data for a in arrays[:5]],
+            p_stride,
+            ret.ctypes.data,
+            trace.ctypes.data,
+            utrace.ctypes.data,
+            cfinal.ctypes.data,
+            rejected.ctypes.data,
+        )
         if rc:
             raise RuntimeError("compiled closed loop failed")
         return ret, trace, utrace, cfinal[:, : c0.shape[1]], rejected

@@ -42,7 +42,9 @@ class BatteryParams:
         if self.capacity_wh <= 0:
             raise ValueError(f"BatteryParams.capacity_wh must be > 0, got {self.capacity_wh!r}")
         if not 0 < self.converter_efficiency <= 1:
-            raise ValueError(f"BatteryParams.converter_efficiency must lie in (0, 1], got {self.converter_efficiency!r}")
+            raise ValueError(
+                f"BatteryParams.converter_efficiency must lie in (0, 1], got {self.converter_efficiency!r}"
+            )
 
     @property
     def capacity_j(self) -> float:
@@ -87,4 +89,6 @@ class Batteries:
         """Advance by ``dt_s``; ``motor_w`` (n,) is the motors' supply power, ``charging``
         (n,) bool. Returns the robots that died in this step."""
         charging = np.asarray(charging, dtype=bool).astype(float)
-        return self.set_energy(self.next_energy(self.params, self.energy_j, dt_s, np.asarray(motor_w, dtype=float), charging))
+        return self.set_energy(
+            self.next_energy(self.params, self.energy_j, dt_s, np.asarray(motor_w, dtype=float), charging)
+        )

@@ -342,7 +342,9 @@ class BalancerModel:
         """Jacobians (A, B) of f at (x0, u0), default the upright equilibrium, u = 0."""
         fn = self.functions["f"]
         xs, us, ps = fn.sx_in()
-        jac = ca.Function("pb_linearize", [xs, us, ps], [ca.jacobian(fn(xs, us, ps), xs), ca.jacobian(fn(xs, us, ps), us)])
+        jac = ca.Function(
+            "pb_linearize", [xs, us, ps], [ca.jacobian(fn(xs, us, ps), xs), ca.jacobian(fn(xs, us, ps), us)]
+        )
         x0 = np.zeros(self.nx) if x0 is None else np.asarray(x0, dtype=float)
         u0 = np.zeros(self.nu) if u0 is None else np.asarray(u0, dtype=float).reshape(self.nu)
         p0 = self._p if p is None else np.asarray(p, dtype=float)

@@ -108,7 +108,9 @@ class BalancerParams:
             ("I_zz", self.I_zz, "body_mass_kg"),
         ):
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"BalancerParams: the derived inertia {name} = {value!r} is not finite and > 0 (check {sources})")
+                raise ValueError(
+                    f"BalancerParams: the derived inertia {name} = {value!r} is not finite and > 0 (check {sources})"
+                )
         if not 0.0 < self.bumper_angle_rad < math.pi / 2:
             raise ValueError(
                 "BalancerParams.bumper_angle_rad must lie in (0, 90) degrees, got "

@@ -43,7 +43,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["ColourTarget", "Blob", "blob_features", "qr_modules", "decode_qr", "COLOURS", "NO_BLOB"]
+__all__ = [
+    "ColourTarget",
+    "Blob",
+    "blob_features",
+    "blob_features_all",
+    "qr_modules",
+    "decode_qr",
+    "COLOURS",
+    "NO_BLOB",
+]
 
 
 @dataclass(frozen=True)
@@ -54,8 +63,9 @@ class ColourTarget:
     hsv_boxes: tuple
     rgb: tuple  # the colour the simulator paints it with
 
-    def mask(self, image_rgb: np.ndarray) -> np.ndarray:
-        hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
+    def mask(self, image_rgb: np.ndarray, hsv: np.ndarray | None = None) -> np.ndarray:
+        """The colour's binary mask (255 inside); pass ``hsv`` to reuse a conversion."""
+        hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV) if hsv is None else hsv
         out = None
         for lo, hi in self.hsv_boxes:
             m = cv2.inRange(hsv, np.array(lo, dtype=np.uint8), np.array(hi, dtype=np.uint8))
@@ -88,13 +98,20 @@ class Blob:
 NO_BLOB = Blob(False, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def blob_features(image_rgb: np.ndarray, colour: ColourTarget, distance_scale: float, min_area_px: float = 2.0) -> Blob:
-    """The largest blob of ``colour`` in an RGB frame; see the module docstring."""
+def _check(image_rgb) -> np.ndarray:
     image_rgb = np.ascontiguousarray(image_rgb)
     if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
         raise ValueError(f"image must be an (H, W, 3) uint8 RGB array, got {image_rgb.shape} {image_rgb.dtype}")
+    return image_rgb
+
+
+def blob_features(
+    image_rgb: np.ndarray, colour: ColourTarget, distance_scale: float, min_area_px: float = 2.0, hsv=None
+) -> Blob:
+    """The largest blob of ``colour`` in an RGB frame; see the module docstring."""
+    image_rgb = _check(image_rgb)
     h, w = image_rgb.shape[:2]
-    mask = colour.mask(image_rgb)
+    mask = colour.mask(image_rgb, hsv)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     best, best_area = None, 0.0
     for c in contours:
@@ -106,9 +123,12 @@ def blob_features(image_rgb: np.ndarray, colour: ColourTarget, distance_scale: f
     if best is None:
         return NO_BLOB
     c, _ = best
-    region = np.zeros_like(mask)
-    cv2.drawContours(region, [c], -1, 255, thickness=-1)
-    region = cv2.bitwise_and(region, mask)
+    if len(contours) == 1:
+        region = mask  # the only blob: its pixels are the mask's
+    else:
+        region = np.zeros_like(mask)
+        cv2.drawContours(region, [c], -1, 255, thickness=-1)
+        region = cv2.bitwise_and(region, mask)
     m = cv2.moments(region, binaryImage=True)
     area = m["m00"]
     if area < min_area_px:
@@ -126,6 +146,13 @@ def blob_features(image_rgb: np.ndarray, colour: ColourTarget, distance_scale: f
         distance_scale / math.sqrt(area),
         0.6 * float(y_left - y_right) / h,
     )
+
+
+def blob_features_all(image_rgb: np.ndarray, colours, distance_scales, min_area_px: float = 2.0) -> list[Blob]:
+    """:func:`blob_features` for several colours of one frame (one HSV conversion)."""
+    image_rgb = _check(image_rgb)
+    hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
+    return [blob_features(image_rgb, c, a, min_area_px, hsv) for c, a in zip(colours, distance_scales)]
 
 
 def qr_modules(text: str, quiet_zone: int = 4) -> np.ndarray:

@@ -111,7 +111,9 @@ def _report() -> None:  # pragma: no cover - documentation helper
     m = d(p)
     for th_deg in (0.0, 30.0, 61.0, 70.0):
         x = np.array([[0.0, 1.0, np.radians(th_deg), 2.0]])
-        print(f"theta = {th_deg:5.1f} deg: derived f = {m.f(x, [0.05])[0]}, printed f = {printed_f_ours(x, 0.05, p)[0]}")
+        print(
+            f"theta = {th_deg:5.1f} deg: derived f = {m.f(x, [0.05])[0]}, printed f = {printed_f_ours(x, 0.05, p)[0]}"
+        )
     del rng
 
 

@@ -149,14 +149,31 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, force_nu
     fn = None if force_numpy else _lib()
     if fn is None or n == 0:
         return _polygons_numpy(verts, np.asarray(cam_of), C, R, planes, F, W, H, cap)
-    cams = np.ascontiguousarray(np.concatenate([np.asarray(C, dtype=float).reshape(-1, 3), np.asarray(R, dtype=float).reshape(-1, 9)], axis=1))
+    cams = np.ascontiguousarray(
+        np.concatenate([np.asarray(C, dtype=float).reshape(-1, 3), np.asarray(R, dtype=float).reshape(-1, 9)], axis=1)
+    )
     cam_of = np.ascontiguousarray(cam_of, dtype=np.int64)
     uv = np.zeros((n, cap, 2))
     count = np.zeros(n, dtype=np.int64)
     stats = np.zeros((n, 5))
     work = np.empty(6 * cap)
-    if fn(n, k, verts.ctypes.data, cam_of.ctypes.data, cams.ctypes.data, len(pl), pl.ctypes.data, F, W, H, cap,
-          uv.ctypes.data, count.ctypes.data, stats.ctypes.data, work.ctypes.data):
+    if fn(
+        n,
+        k,
+        verts.ctypes.data,
+        cam_of.ctypes.data,
+        cams.ctypes.data,
+        len(pl),
+        pl.ctypes.data,
+        F,
+        W,
+        H,
+        cap,
+        uv.ctypes.data,
+        count.ctypes.data,
+        stats.ctypes.data,
+        work.ctypes.data,
+    ):
         raise RuntimeError("camera geometry: a clipped polygon outgrew its buffer")
     return uv, count, stats
 

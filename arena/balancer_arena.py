@@ -100,7 +100,12 @@ class BalancerArena(ParallelEnv):
         if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
             raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
         base = config or ArenaConfig()
-        fields = {**{f: getattr(base, f) for f in base.__dataclass_fields__}, "n_robots": n_robots, "n_chargers": n_chargers, **config_fields}
+        fields = {
+            **{f: getattr(base, f) for f in base.__dataclass_fields__},
+            "n_robots": n_robots,
+            "n_chargers": n_chargers,
+            **config_fields,
+        }
         if "size_m" in fields:
             fields["size_m"] = tuple(fields["size_m"])
         if "obstacles" in fields:
@@ -116,12 +121,18 @@ class BalancerArena(ParallelEnv):
         self.agents: list[str] = []
         self._living: set[str] = set()
         self.world: World | None = None
-        self._scales = {c: cam_mod.distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m) for c in TARGET_COLOURS}
+        self._scales = {
+            c: cam_mod.distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m)
+            for c in TARGET_COLOURS
+        }
         self._seed_rng = np.random.default_rng()
         high = np.full(len(OBSERVATION_NAMES), np.inf, dtype=np.float32)
         self._obs_space = spaces.Box(-high, high, dtype=np.float32)
         self._act_space = spaces.Dict(
-            {"motors": spaces.Box(-MAX_COMMAND, MAX_COMMAND, (2,), dtype=np.float32), "screen": spaces.Discrete(len(SCREEN_STATES))}
+            {
+                "motors": spaces.Box(-MAX_COMMAND, MAX_COMMAND, (2,), dtype=np.float32),
+                "screen": spaces.Discrete(len(SCREEN_STATES)),
+            }
         )
 
     # PettingZoo: the same space object on every call
@@ -150,7 +161,9 @@ class BalancerArena(ParallelEnv):
         obs = self._observations()
         self._living = set(self.agents)
         infos = self._infos()
-        return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {a: infos[self.agent_name_mapping[a]] for a in self.agents}
+        return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {
+            a: infos[self.agent_name_mapping[a]] for a in self.agents
+        }
 
     def set_payload(self, agent: str, text: str) -> None:
         """The text a robot's screen encodes as a QR code when its screen state is 3."""
@@ -210,7 +223,9 @@ class BalancerArena(ParallelEnv):
                     np.asarray(act["motors"], dtype=float).reshape(2)
                     int(act["screen"])
                 except (TypeError, KeyError, ValueError, IndexError) as exc:
-                    raise ValueError(f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}") from exc
+                    raise ValueError(
+                        f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}"
+                    ) from exc
             raise ValueError("actions must be {'motors': [c_L, c_R], 'screen': 0..3} per agent") from None
         bad = ~np.all(np.isfinite(motors), axis=1) | (screen < 0) | (screen >= len(SCREEN_STATES))
         if bad.any():
@@ -273,7 +288,14 @@ class BalancerArena(ParallelEnv):
         heading = w.x[:, 4].tolist()
         contact, diverged = w.contact.tolist(), w.diverged.tolist()
         return [
-            {"battery_level": level[i], "position": tuple(pos[i]), "heading": heading[i], "contact": contact[i], "diverged": diverged[i], "qr": self._qr[i]}
+            {
+                "battery_level": level[i],
+                "position": tuple(pos[i]),
+                "heading": heading[i],
+                "contact": contact[i],
+                "diverged": diverged[i],
+                "qr": self._qr[i],
+            }
             for i in range(w.n)
         ]
 
@@ -302,14 +324,26 @@ class BalancerArena(ParallelEnv):
             cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), cam_mod.PLATE_RGB, -1, cv2.LINE_AA)
         for x0, y0, x1, y1 in cfg.obstacles:
             cv2.rectangle(img, px((x0, y1)), px((x1, y0)), cam_mod.OBSTACLE_RGB, -1)
-        screen_rgb = {0: (20, 20, 20), 1: cam_mod.COLOURS["red"].rgb, 2: cam_mod.COLOURS["blue"].rgb, 3: (250, 250, 250)}
+        screen_rgb = {
+            0: (20, 20, 20),
+            1: cam_mod.COLOURS["red"].rgb,
+            2: cam_mod.COLOURS["blue"].rgb,
+            3: (250, 250, 250),
+        }
         r = cfg.footprint_radius_m
         for i in range(w.n):
             p = w.x[i, 6:8]
             body = (70, 70, 70) if w.alive[i] else (40, 40, 40)
             cv2.circle(img, px(p), max(2, int(round(r * s))), body, -1, cv2.LINE_AA)
             head = p + r * np.array([math.cos(w.x[i, 4]), math.sin(w.x[i, 4])])
-            cv2.line(img, px(p), px(head), screen_rgb[int(w.screens[i])] if w.alive[i] else body, max(1, int(s * 0.02)), cv2.LINE_AA)
+            cv2.line(
+                img,
+                px(p),
+                px(head),
+                screen_rgb[int(w.screens[i])] if w.alive[i] else body,
+                max(1, int(s * 0.02)),
+                cv2.LINE_AA,
+            )
         cv2.rectangle(img, (0, 0), (img.shape[1] - 1, img.shape[0] - 1), cam_mod.WALL_RGB, max(1, int(s * 0.02)))
         return img
 
@@ -354,7 +388,9 @@ class SingleRobotEnv(gym.Env):
             raise RuntimeError("the episode has ended; call reset()")
         actions = {"robot_0": action}
         for a in self.arena.agents[1:]:
-            actions[a] = self.others(self._obs[a]) if self.others else {"motors": np.zeros(2, dtype=np.float32), "screen": 0}
+            actions[a] = (
+                self.others(self._obs[a]) if self.others else {"motors": np.zeros(2, dtype=np.float32), "screen": 0}
+            )
         obs, rew, term, trunc, info = self.arena.step(actions)
         self._obs = obs
         return obs["robot_0"], rew["robot_0"], term["robot_0"], trunc["robot_0"], info["robot_0"]

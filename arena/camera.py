@@ -42,10 +42,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from agents.perception import COLOURS, NO_BLOB, Blob, blob_features, decode_qr, qr_modules
+from agents.perception import COLOURS, NO_BLOB, Blob, blob_features_all, decode_qr, qr_modules
 from arena import _geometry
 
-__all__ = ["CameraParams", "camera_frames", "render", "analytic_features", "read_qr", "distance_scale", "TARGET_COLOURS"]
+__all__ = [
+    "CameraParams",
+    "camera_frames",
+    "render",
+    "analytic_features",
+    "read_qr",
+    "distance_scale",
+    "TARGET_COLOURS",
+]
 
 TARGET_COLOURS = ("green", "red", "blue")
 
@@ -160,20 +168,32 @@ class RobotMeshes:
             (-b, L / 2, lat, hw, f, ht),
         ):
             c = centre + half * normal
-            faces.append(np.stack([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v], axis=1))
+            faces.append(
+                np.stack([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v], axis=1)
+            )
             normals.append(normal)
         self.faces = np.stack(faces, axis=1)
         self.face_normals = np.stack(normals, axis=1)
-        ring = np.cos(_WHEEL_ANGLES)[None, :, None] * h[:, None, :] + np.sin(_WHEEL_ANGLES)[None, :, None] * np.array([0.0, 0.0, 1.0])
+        ring = np.cos(_WHEEL_ANGLES)[None, :, None] * h[:, None, :] + np.sin(_WHEEL_ANGLES)[None, :, None] * np.array(
+            [0.0, 0.0, 1.0]
+        )
         self.wheels = np.stack(
-            [axle[:, None, :] + side * (wheel_sep_m / 2 + 0.008) * lat[:, None, :] + wheel_radius_m * ring for side in (-1, 1)], axis=1
+            [
+                axle[:, None, :] + side * (wheel_sep_m / 2 + 0.008) * lat[:, None, :] + wheel_radius_m * ring
+                for side in (-1, 1)
+            ],
+            axis=1,
         )
         self.screen_centre = centre + (ht + 5e-4) * f
         self.screen = self._on_screen(_SQUARE, SCREEN_WIDTH_M, SCREEN_LENGTH_M, slice(None))
 
     def _on_screen(self, uv, scale_u, scale_v, rows, lift=0.0):
         sc = self.screen_centre[rows] + lift * self.f[rows]
-        return sc[:, None, :] + uv[None, :, :1] * scale_u * self.lat[rows][:, None, :] + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
+        return (
+            sc[:, None, :]
+            + uv[None, :, :1] * scale_u * self.lat[rows][:, None, :]
+            + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
+        )
 
     def figure(self, colour: str, rows) -> np.ndarray:
         return self._on_screen(FIGURES[colour], SCREEN_WIDTH_M, SCREEN_WIDTH_M, rows, lift=2e-4)
@@ -208,7 +228,11 @@ class StaticScene:
         for cx, cy in chargers:
             self.floor.append((_circle(cx, cy, config.plate_radius_m, 16, 2e-4), PLATE_RGB, up))
         self.walls = [(q, WALL_RGB, nrm) for q, nrm in _box_polygons((0, 0, W, H), config.wall_height_m, inward=True)]
-        self.boxes = [(q, OBSTACLE_RGB, nrm) for box in config.obstacles for q, nrm in _box_polygons(box, config.obstacle_height_m)]
+        self.boxes = [
+            (q, OBSTACLE_RGB, nrm)
+            for box in config.obstacles
+            for q, nrm in _box_polygons(box, config.obstacle_height_m)
+        ]
         # what the renderer draws before the movers, in order, padded to 48 vertices
         # (the floor itself is the half-plane below the horizon)
         flat = self.floor[1:] + self.walls
@@ -230,7 +254,9 @@ def _static(world) -> StaticScene:
 
 # ------------------------------------------------------------------------ rendering
 K_PAD = 24  # vertices per polygon in the padded arrays (the heart has 24)
-_PALETTE = np.array([BODY_RGB, WHEEL_RGB, SCREEN_OFF_RGB, QR_GREY_RGB, COLOURS["red"].rgb, COLOURS["blue"].rgb], dtype=np.uint8)
+_PALETTE = np.array(
+    [BODY_RGB, WHEEL_RGB, SCREEN_OFF_RGB, QR_GREY_RGB, COLOURS["red"].rgb, COLOURS["blue"].rgb], dtype=np.uint8
+)
 _BODY, _WHEEL, _OFF, _QR, _RED, _BLUE = range(6)
 
 
@@ -299,7 +325,7 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     # the floor: everything below the horizon (the room is closed, the walls cover the rest)
     theta = world.x[i, 2]
     horizon = H / 2 - F * math.tan(theta) - 0.5
-    img[max(0, min(H, int(math.ceil(horizon)))):] = FLOOR_RGB
+    img[max(0, min(H, int(math.ceil(horizon)))) :] = FLOOR_RGB
     scene = _static(world)
     stat, colours = scene.stacked
     drawn, idx = _project(stat, C, Rm, F, W, H)
@@ -320,7 +346,11 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     dist = np.hypot(rel[:, 0], rel[:, 1])
     ahead = rel @ Rm[2, :2] > -0.2
     sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i))
-    items = [(float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k) for k, (q, _, nrm) in enumerate(scene.boxes) if np.dot(nrm, C - q.mean(axis=0)) > 0]
+    items = [
+        (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
+        for k, (q, _, nrm) in enumerate(scene.boxes)
+        if np.dot(nrm, C - q.mean(axis=0)) > 0
+    ]
     if sel.size:
         # per robot: far wheel, front faces, near wheel, screen and figure when facing
         wd = np.linalg.norm(parts.wheel_centres[sel] - C, axis=2)
@@ -376,9 +406,10 @@ def camera_frames(world, cam: CameraParams, robots=None) -> dict[int, np.ndarray
 def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
     """Blob features (n, 3 colours, 6) read by OpenCV from rendered frames."""
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
+    colours = [COLOURS[name] for name in TARGET_COLOURS]
+    a = [scales[name] for name in TARGET_COLOURS]
     for i, img in camera_frames(world, cam, robots).items():
-        for k, name in enumerate(TARGET_COLOURS):
-            out[i, k] = blob_features(img, COLOURS[name], scales[name]).as_array()
+        out[i] = [b.as_array() for b in blob_features_all(img, colours, a)]
     return out
 
 
@@ -411,8 +442,12 @@ def _targets(world):
         return None
     k = max(p[2].shape[1] for p in parts)
     padded = [np.concatenate([V, np.repeat(V[:, -1:], k - V.shape[1], axis=1)], axis=1) for _, _, V, _ in parts]
-    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-            np.concatenate(padded), np.concatenate([p[3] for p in parts]))
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        np.concatenate(padded),
+        np.concatenate([p[3] for p in parts]),
+    )
 
 
 def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
@@ -442,7 +477,12 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     fwd = np.einsum("nmj,nj->nm", rel, R[:, 2])
     facing = np.einsum("mj,nmj->nm", normals, -rel) > 0
     radius = np.linalg.norm(V - centres[:, None, :], axis=2).max(axis=1)
-    ok = facing & (owner[None, :] != robots[:, None]) & (fwd > -radius[None, :]) & (dist < cam.view_range_m + radius[None, :])
+    ok = (
+        facing
+        & (owner[None, :] != robots[:, None])
+        & (fwd > -radius[None, :])
+        & (dist < cam.view_range_m + radius[None, :])
+    )
     cam_i, tgt_j = np.nonzero(ok)
     if cam_i.size == 0:
         return out
@@ -479,8 +519,12 @@ def distance_scale(cam: CameraParams, colour: str, robot=None, charger_radius_m:
     from arena.world import ARENA_ROBOT, ArenaConfig, World
 
     cfg = ArenaConfig(
-        n_robots=2, n_chargers=1 if colour == "green" else 0, size_m=(6.0, 6.0),
-        robot=robot or ARENA_ROBOT, charger_radius_m=charger_radius_m, start="upright",
+        n_robots=2,
+        n_chargers=1 if colour == "green" else 0,
+        size_m=(6.0, 6.0),
+        robot=robot or ARENA_ROBOT,
+        charger_radius_m=charger_radius_m,
+        start="upright",
     )
     probe = World(cfg, np.random.default_rng(0))
     probe.x[:] = 0.0
@@ -493,7 +537,9 @@ def distance_scale(cam: CameraParams, colour: str, robot=None, charger_radius_m:
         probe.x[1, 6:8] = (c0[0, 0] + 1.0 + PHONE_THICK_M / 2, 3.0)
         probe.x[1, 4] = np.pi
         probe.screens[1] = 1 if colour == "red" else 2
-    area = analytic_features(probe, cam, {c: 1.0 for c in TARGET_COLOURS}, robots=np.array([0]))[0, TARGET_COLOURS.index(colour), 3]
+    area = analytic_features(probe, cam, {c: 1.0 for c in TARGET_COLOURS}, robots=np.array([0]))[
+        0, TARGET_COLOURS.index(colour), 3
+    ]
     if not area > 0:
         raise ValueError(f"the reference view of {colour!r} shows no blob with this camera")
     return 10.0 * math.sqrt(area)
@@ -528,7 +574,9 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
         return None
     side = SCREEN_WIDTH_M  # a square code as wide as the screen, centred on it
     # the viewer's right on a screen facing it is the robot's left, +lat
-    corners = np.array([sc + u * side * lat + v * side * b for u, v in ((-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5))])
+    corners = np.array(
+        [sc + u * side * lat + v * side * b for u, v in ((-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5))]
+    )
     cam_pts = (corners - C) @ Rm.T
     if np.any(cam_pts[:, 2] < NEAR_M):
         return None
@@ -570,7 +618,11 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
     X = np.einsum("rsj,rij->rsi", rel, R)
     F = cam.focal_px()
     with np.errstate(all="ignore"):
-        in_view = (X[..., 2] > NEAR_M) & (np.abs(X[..., 0] / X[..., 2]) < cam.width_px / 2 / F) & (np.abs(X[..., 1] / X[..., 2]) < cam.height_px / 2 / F)
+        in_view = (
+            (X[..., 2] > NEAR_M)
+            & (np.abs(X[..., 0] / X[..., 2]) < cam.width_px / 2 / F)
+            & (np.abs(X[..., 1] / X[..., 2]) < cam.height_px / 2 / F)
+        )
     dist = np.linalg.norm(rel, axis=2)
     facing = np.einsum("sj,rsj->rs", f, -rel) > 0
     ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
@@ -601,4 +653,13 @@ def read_all_qr(world, cam: CameraParams, receivers=None) -> dict[int, tuple[int
     return got
 
 
-__all__ += ["rendered_features", "qr_view", "qr_candidates", "read_all_qr", "camera_poses", "RobotMeshes", "Blob", "NO_BLOB"]
+__all__ += [
+    "rendered_features",
+    "qr_view",
+    "qr_candidates",
+    "read_all_qr",
+    "camera_poses",
+    "RobotMeshes",
+    "Blob",
+    "NO_BLOB",
+]

@@ -24,11 +24,18 @@ from arena.world import ArenaConfig, World
 
 #: A mating payload of the thesis's size: 14 parameters, an id and a CRC.
 GENOME_PAYLOAD = json.dumps(
-    {"v": 1, "id": "robot_1", "theta": [290.0, 955.0, 4.0, 226.0, 1096.0, 9.0, 204.0, 189.0, 1092.0, 48.0, -2230.0, -33.0, -11.0, 25.0], "crc": 2876543210}
+    {
+        "v": 1,
+        "id": "robot_1",
+        "theta": [290.0, 955.0, 4.0, 226.0, 1096.0, 9.0, 204.0, 189.0, 1092.0, 48.0, -2230.0, -33.0, -11.0, 25.0],
+        "crc": 2876543210,
+    }
 )
 
 
-def decodes(distance_m: float, angle_deg: float, cam: C.CameraParams | None = None, payload: str = GENOME_PAYLOAD) -> bool:
+def decodes(
+    distance_m: float, angle_deg: float, cam: C.CameraParams | None = None, payload: str = GENOME_PAYLOAD
+) -> bool:
     """Whether robot 0 reads robot 1's QR screen at this distance and angle."""
     cam = cam or C.CameraParams(qr_max_range_m=10.0)
     w = World(ArenaConfig(n_robots=2, n_chargers=0, start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0))
@@ -52,7 +59,9 @@ def table(distances, angles, cam=None) -> dict[float, list[bool]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--distances", type=float, nargs="+", default=[0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.8])
+    ap.add_argument(
+        "--distances", type=float, nargs="+", default=[0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.8]
+    )
     ap.add_argument("--angles", type=float, nargs="+", default=[0, 15, 30, 40, 50, 60, 75])
     args = ap.parse_args()
     print(f"payload {len(GENOME_PAYLOAD)} characters; distance (m) from the receiver's camera to the sender's screen")

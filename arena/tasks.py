@@ -251,7 +251,9 @@ class BalancerStandUp(Task):
 
     def reward(self, x, u):
         q = self.Q  # (3.13) with Q = diag(q), R
-        return np.exp(-(q[0] * x[:, 0] ** 2 + q[1] * x[:, 1] ** 2 + q[2] * x[:, 2] ** 2 + q[3] * x[:, 3] ** 2) - self.R * u**2)
+        return np.exp(
+            -(q[0] * x[:, 0] ** 2 + q[1] * x[:, 1] ** 2 + q[2] * x[:, 2] ** 2 + q[3] * x[:, 3] ** 2) - self.R * u**2
+        )
 
     def step(self, x, u):
         """One control period (RK4 substeps); a diverged robot keeps its last finite state."""

@@ -100,9 +100,18 @@ class ArenaConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name != "n_chargers" else 0):
                 fail(name, f"must be an integer >= {1 if name != 'n_chargers' else 0}, got {v!r}")
-        if len(self.size_m) != 2 or not all(isinstance(s, (int, float)) and math.isfinite(s) and s > 0 for s in self.size_m):
+        if len(self.size_m) != 2 or not all(
+            isinstance(s, (int, float)) and math.isfinite(s) and s > 0 for s in self.size_m
+        ):
             fail("size_m", f"must be two positive lengths, got {self.size_m!r}")
-        for name in ("dt_s", "charger_radius_m", "plate_radius_m", "footprint_radius_m", "wall_height_m", "obstacle_height_m"):
+        for name in (
+            "dt_s",
+            "charger_radius_m",
+            "plate_radius_m",
+            "footprint_radius_m",
+            "wall_height_m",
+            "obstacle_height_m",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 fail(name, f"must be a positive number, got {v!r}")
@@ -114,7 +123,11 @@ class ArenaConfig:
             fail("upright_deg", f"must lie in (0, 90), got {self.upright_deg!r}")
         W, H = self.size_m
         for box in self.obstacles:
-            if len(box) != 4 or not all(math.isfinite(v) for v in box) or not (0 <= box[0] < box[2] <= W and 0 <= box[1] < box[3] <= H):
+            if (
+                len(box) != 4
+                or not all(math.isfinite(v) for v in box)
+                or not (0 <= box[0] < box[2] <= W and 0 <= box[1] < box[3] <= H)
+            ):
                 fail("obstacles", f"each obstacle is (x_min, y_min, x_max, y_max) inside the floor, got {box!r}")
 
 
@@ -167,7 +180,9 @@ class World:
         self.contact = np.zeros(n, dtype=bool)
         self.motor_w = np.zeros(n)
         self.wheel_rates = np.zeros((n, 2))
-        self._period = _period_function(cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m))
+        self._period = _period_function(
+            cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
+        )
         self._no_theta = np.zeros((n, 1))
         self._inputs = np.zeros((n, 1, 3))
         self._x_in = np.zeros((n, 8))
@@ -189,7 +204,11 @@ class World:
         placing robots or chargers by hand)."""
         self._build_space()
         self.wheel_rates = self.relative_wheel_rates()
-        self.charging = self.alive & (self.plate_distance() <= self.config.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
+        self.charging = (
+            self.alive
+            & (self.plate_distance() <= self.config.plate_radius_m)
+            & (np.abs(self.x[:, 2]) <= self._upright_rad)
+        )
 
     # -- construction --------------------------------------------------------------
     def _free(self, rng, radius, taken, tries=2000):
@@ -212,7 +231,9 @@ class World:
         for k in range(cfg.n_chargers):
             p = self._free(rng, cfg.charger_radius_m, taken)
             if p is None:
-                raise ValueError(f"ArenaConfig: {cfg.n_chargers} chargers of radius {cfg.charger_radius_m} m do not fit a {cfg.size_m} m floor")
+                raise ValueError(
+                    f"ArenaConfig: {cfg.n_chargers} chargers of radius {cfg.charger_radius_m} m do not fit a {cfg.size_m} m floor"
+                )
             taken.append((p, cfg.charger_radius_m))
             out.append(p)
         return np.array(out).reshape(-1, 2)
@@ -224,7 +245,9 @@ class World:
         for i in range(cfg.n_robots):
             p = self._free(rng, r, taken)
             if p is None:
-                raise ValueError(f"ArenaConfig: {cfg.n_robots} robots do not fit a {cfg.size_m} m floor with its obstacles")
+                raise ValueError(
+                    f"ArenaConfig: {cfg.n_robots} robots do not fit a {cfg.size_m} m floor with its obstacles"
+                )
             taken.append((p, r))
         return np.array([p for p, _ in taken])
 
@@ -235,7 +258,10 @@ class World:
         space.gravity = (0.0, 0.0)
         space.collision_slop = 1e-3  # m: pymunk's default 0.1 assumes pixels, not metres
         static = space.static_body
-        walls = [pymunk.Segment(static, a, b, 0.01) for a, b in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0)))]
+        walls = [
+            pymunk.Segment(static, a, b, 0.01)
+            for a, b in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0)))
+        ]
         boxes = [pymunk.Poly(static, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]) for x0, y0, x1, y1 in cfg.obstacles]
         for s in walls + boxes:
             s.elasticity, s.friction = 0.0, 0.5
@@ -268,7 +294,7 @@ class World:
         self._order = np.array([where[int(k)] for k in ids[robots]], dtype=int)
         # the batched record buffer: robots first, then the static body's own record
         self._pm_array = np.empty((len(ids), 6))
-        self._pm_array[robots.sum():] = records[~robots]
+        self._pm_array[robots.sum() :] = records[~robots]
         self._pm_in = pmb.Buffer()
         self._pm_in.set_float_buf(self._pm_array.reshape(-1))
         self._pm_out = pmb.Buffer()
@@ -305,7 +331,11 @@ class World:
         everyone = self._n_alive == self.n
         idx = None if everyone else np.flatnonzero(alive)
         if screens is not None:
-            self.screens = np.array(screens, dtype=int) if everyone else np.where(alive, np.asarray(screens, dtype=int), self.screens)
+            self.screens = (
+                np.array(screens, dtype=int)
+                if everyone
+                else np.where(alive, np.asarray(screens, dtype=int), self.screens)
+            )
         if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
             inputs = self._inputs
@@ -330,7 +360,9 @@ class World:
         self.wheel_rates = self.relative_wheel_rates()
         died = self.batteries.set_energy(energy)
         alive = self.batteries.alive
-        self.charging = alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
+        self.charging = (
+            alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
+        )
         if died.any():
             for i in np.flatnonzero(died):
                 self._bury(i)

@@ -49,11 +49,16 @@ def _throughput(env, make_actions, seconds: float) -> float:
 
 def ours(n: int, vision: str, seconds: float) -> float:
     side = max(3.0, math.sqrt(n))
-    env = arena.parallel_env(n_robots=n, n_chargers=max(1, n // 10), vision=vision, size_m=(side, side), max_cycles=10**9)
+    env = arena.parallel_env(
+        n_robots=n, n_chargers=max(1, n // 10), vision=vision, size_m=(side, side), max_cycles=10**9
+    )
     rng = np.random.default_rng(0)
 
     def make(env, k):
-        return {a: {"motors": rng.uniform(-1000, 1000, 2).astype(np.float32), "screen": int(rng.integers(4))} for a in env.possible_agents}
+        return {
+            a: {"motors": rng.uniform(-1000, 1000, 2).astype(np.float32), "screen": int(rng.integers(4))}
+            for a in env.possible_agents
+        }
 
     return _throughput(env, make, seconds)
 
@@ -78,19 +83,27 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 50, 200])
     args = ap.parse_args()
     peer = mpe2_spread(10, args.seconds)
-    print(f"MPE2 simple_spread N=10: {peer:,.0f} agent-steps/s" if peer else "MPE2 not installed (pip install -e '.[bench]')")
+    print(
+        f"MPE2 simple_spread N=10: {peer:,.0f} agent-steps/s"
+        if peer
+        else "MPE2 not installed (pip install -e '.[bench]')"
+    )
     results = {}
     for vision in ("analytic", "camera"):
         for n in args.sizes:
             rate = ours(n, vision, args.seconds)
             results[(vision, n)] = rate
             extra = f", {rate / peer:.1f} x MPE2" if peer and n == 10 else ""
-            print(f"phonebots {vision:8s} N={n:4d}: {rate:,.0f} agent-steps/s ({1e6 / rate:.1f} us per agent-step{extra})")
+            print(
+                f"phonebots {vision:8s} N={n:4d}: {rate:,.0f} agent-steps/s ({1e6 / rate:.1f} us per agent-step{extra})"
+            )
         if 10 in args.sizes and 200 in args.sizes:
             growth = results[(vision, 10)] / results[(vision, 200)]
             print(f"  {vision}: cost per agent-step at 200 robots / at 10 robots = {growth:.2f} (target <= 1.5)")
     if peer and ("analytic", 10) in results:
-        print(f"targets: analytic {results[('analytic', 10)] / peer:.1f} x (>= 30), camera {results[('camera', 10)] / peer:.1f} x (>= 5)")
+        print(
+            f"targets: analytic {results[('analytic', 10)] / peer:.1f} x (>= 30), camera {results[('camera', 10)] / peer:.1f} x (>= 5)"
+        )
 
 
 if __name__ == "__main__":

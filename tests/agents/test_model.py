@@ -59,7 +59,10 @@ def test_linearization_equals_central_differences(yaw):
     h = 1e-6
     x0, u0 = np.zeros(m.nx), np.zeros(m.nu)
     A_fd = np.column_stack(
-        [(m.f(x0 + h * e, u0[None] if yaw else u0) - m.f(x0 - h * e, u0[None] if yaw else u0)) / (2 * h) for e in np.eye(m.nx)]
+        [
+            (m.f(x0 + h * e, u0[None] if yaw else u0) - m.f(x0 - h * e, u0[None] if yaw else u0)) / (2 * h)
+            for e in np.eye(m.nx)
+        ]
     )
     B_fd = np.column_stack(
         [
@@ -176,7 +179,7 @@ def _loop_inputs(n=5, T=120, seed=2):
     x, noise, c, th = ca.SX.sym("x", 4), ca.SX.sym("noise", 4), ca.SX.sym("c", 1), ca.SX.sym("th", 4)
     obs = x + 0.01 * noise
     u = ca.fmin(ca.fmax(ca.dot(th, obs) + 0.1 * ca.sin(c[0]), -0.2), 0.2)
-    ctrl = ca.Function("pb_ctrl_test", [x, noise, c, th], [u, c + 0.3, ca.exp(-x[2] ** 2 - u**2)])
+    ctrl = ca.Function("pb_ctrl_test", [x, noise, c, th], [u, c + 0.3, ca.exp(-(x[2] ** 2) - u**2)])
     rng = np.random.default_rng(seed)
     x0 = np.zeros((n, 4))
     x0[:, 2] = rng.uniform(-1.0, 1.0, n)

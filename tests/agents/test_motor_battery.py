@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from agents.battery import Batteries, BatteryParams
@@ -16,7 +15,9 @@ def test_motor_torque_back_emf_limit_and_power():
     assert m.torque([5000.0], [0.0])[0] == m.torque([1000.0], [0.0])[0]  # commands clipped
     # P = V I with V = c/1000 * 5 V, I = I_stall (c/1000 - w/w0)
     assert m.supply_power([500.0], [2.0])[0] == pytest.approx(2.5 * 1.0 * 0.3)
-    assert m.supply_power([0.0], [5.0])[0] == 0.0 and m.supply_power([200.0], [5.0])[0] == 0.0  # generating: not credited
+    assert (
+        m.supply_power([0.0], [5.0])[0] == 0.0 and m.supply_power([200.0], [5.0])[0] == 0.0
+    )  # generating: not credited
     assert m.supply_power([-200.0], [5.0])[0] == pytest.approx(1.0 * 0.7)  # plugging: V and I both negative
     with pytest.raises(ValueError, match="MotorParams.stall_torque_nm must be a finite number > 0"):
         MotorParams(stall_torque_nm=-1.0)

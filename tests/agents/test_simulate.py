@@ -47,6 +47,14 @@ def test_observation_noise_needs_an_explicit_generator():
     with pytest.raises(ValueError, match="numpy Generator"):
         rollout(m, lambda t, x: np.zeros(len(x)), np.zeros((1, 4)), 0.01, 1, obs_noise_std=0.01)
     seen = []
-    r1 = rollout(m, lambda t, x: seen.append(x.copy()) or np.zeros(len(x)), np.zeros((2, 4)), 0.01, 3, obs_noise_std=0.01, rng=np.random.default_rng(4))
+    r1 = rollout(
+        m,
+        lambda t, x: seen.append(x.copy()) or np.zeros(len(x)),
+        np.zeros((2, 4)),
+        0.01,
+        3,
+        obs_noise_std=0.01,
+        rng=np.random.default_rng(4),
+    )
     assert np.all(r1.x == 0.0)  # noise is on what the controller sees, not on the state
     assert np.std(np.concatenate(seen)) > 0.005

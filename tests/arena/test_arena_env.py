@@ -38,7 +38,10 @@ def _rollout(seed, steps, vision):
     rng = np.random.default_rng(seed)
     record = [(obs, infos)]
     while env.agents:
-        acts = {a: {"motors": rng.uniform(-1000, 1000, 2).astype(np.float32), "screen": int(rng.integers(4))} for a in env.agents}
+        acts = {
+            a: {"motors": rng.uniform(-1000, 1000, 2).astype(np.float32), "screen": int(rng.integers(4))}
+            for a in env.agents
+        }
         record.append(env.step(acts))
     return record
 
@@ -103,7 +106,7 @@ def test_invisible_targets_read_the_thesis_substitutes_and_a_qr_reaches_infos():
     w.x[:] = 0.0
     w.x[0, 6:8] = (1.0, 1.5)
     w.sync()
-    obs, *_ , infos = env.step({a: {"motors": np.zeros(2), "screen": 0} for a in env.agents})
+    obs, *_, infos = env.step({a: {"motors": np.zeros(2), "screen": 0} for a in env.agents})
     o = dict(zip(OBSERVATION_NAMES, obs["robot_0"]))
     assert o["green_visible"] == 0 and o["green_D"] == 15.0 and abs(o["green_c_x"]) == pytest.approx(0.4)
     env.set_payload("robot_1", json.dumps({"id": "robot_1", "genome": [1.0, 2.0]}))
@@ -112,7 +115,9 @@ def test_invisible_targets_read_the_thesis_substitutes_and_a_qr_reaches_infos():
     w.sync()
     got = None
     for _ in range(8):  # one camera frame is 6 control periods
-        obs, rew, term, trunc, infos = env.step({"robot_0": {"motors": np.zeros(2), "screen": 0}, "robot_1": {"motors": np.zeros(2), "screen": 3}})
+        obs, rew, term, trunc, infos = env.step(
+            {"robot_0": {"motors": np.zeros(2), "screen": 0}, "robot_1": {"motors": np.zeros(2), "screen": 3}}
+        )
         got = got or infos["robot_0"]["qr"]
     assert got == {"from": "robot_1", "text": json.dumps({"id": "robot_1", "genome": [1.0, 2.0]})}
 

@@ -14,7 +14,9 @@ GREEN, RED, BLUE = 0, 1, 2
 
 
 def _world(n=2, chargers=((2.0, 2.0),)):
-    w = World(ArenaConfig(n_robots=n, n_chargers=len(chargers), start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0))
+    w = World(
+        ArenaConfig(n_robots=n, n_chargers=len(chargers), start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0)
+    )
     w.x[:] = 0.0
     w.x[:, 6:8] = 0.1  # parked in a corner, out of view
     w.chargers = np.array(chargers, dtype=float).reshape(-1, 2)
@@ -22,7 +24,9 @@ def _world(n=2, chargers=((2.0, 2.0),)):
 
 
 def _both(w, robots=(0,)):
-    return C.analytic_features(w, CAM, SCALES, robots=list(robots)), C.rendered_features(w, CAM, SCALES, robots=list(robots))
+    return C.analytic_features(w, CAM, SCALES, robots=list(robots)), C.rendered_features(
+        w, CAM, SCALES, robots=list(robots)
+    )
 
 
 def test_distance_scale_makes_D_the_distance_in_dm():
@@ -144,8 +148,13 @@ def test_compiled_and_numpy_polygon_kernels_agree():
     cam_of = rng.integers(0, 4, n)
     F = CAM.focal_px()
     tx, ty = 80 / F, 60 / F
-    planes = [(np.array([0.0, 0.0, 1.0]), 0.01), (np.array([1.0, 0.0, tx]), 0.0), (np.array([-1.0, 0.0, tx]), 0.0),
-              (np.array([0.0, 1.0, ty]), 0.0), (np.array([0.0, -1.0, ty]), 0.0)]
+    planes = [
+        (np.array([0.0, 0.0, 1.0]), 0.01),
+        (np.array([1.0, 0.0, tx]), 0.0),
+        (np.array([-1.0, 0.0, tx]), 0.0),
+        (np.array([0.0, 1.0, ty]), 0.0),
+        (np.array([0.0, -1.0, ty]), 0.0),
+    ]
     a = _geometry.polygons(verts, cam_of, C, R, planes, F, 160, 120)
     b = _geometry.polygons(verts, cam_of, C, R, planes, F, 160, 120, force_numpy=True)
     assert np.array_equal(a[1], b[1])

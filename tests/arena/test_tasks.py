@@ -22,7 +22,7 @@ def test_pendulum_features_and_a_passive_pendulum():
     assert F.shape == (3, 256) and np.allclose(F.sum(axis=1), 1.0)
     assert F[0].argmax() in {i for i in range(256) if abs(p.centers[i, 0]) < 0.2 and abs(p.centers[i, 1]) < 0.9}
     out = p.run(np.zeros((1, 256)), [np.random.default_rng(0)], phi0=math.pi)
-    assert out["returns"][0] == pytest.approx(1000 * math.exp(-math.pi**2), rel=1e-9)  # hangs still
+    assert out["returns"][0] == pytest.approx(1000 * math.exp(-(math.pi**2)), rel=1e-9)  # hangs still
     assert not p.success(np.zeros(256))
 
 
@@ -60,7 +60,9 @@ def test_multi_start_evaluation_averages_the_starts():
     assert np.ptp(each) > 0  # the starts differ
 
 
-@pytest.mark.parametrize("env_id", ["phonebots/PendulumSwingUp-v0", "phonebots/CartPole-v0", "phonebots/BalancerStandUp-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["phonebots/PendulumSwingUp-v0", "phonebots/CartPole-v0", "phonebots/BalancerStandUp-v0"]
+)
 def test_gymnasium_envs_pass_the_checker(env_id):
     env = gym.make(env_id)
     check_env(env.unwrapped)
