@@ -70,7 +70,9 @@ class BalancerArena(ParallelEnv):
     robot's camera read another robot's QR code this frame).
 
     ## Arguments
-    ``n_robots``, ``n_chargers``, ``size_m``, ``obstacles``, ``dt_s`` (control period,
+    ``n_robots``, ``n_chargers`` (per room), ``size_m``, ``obstacles``, ``n_rooms``
+    (independent copies of the room side by side, the robots split evenly: robots in
+    different rooms never meet or see each other), ``dt_s`` (control period,
     default 0.005 s), ``substeps`` (RK4 per period), ``start`` ("lying" or "upright"),
     ``battery_level`` and the rest of :class:`arena.world.ArenaConfig` through
     ``config``; ``vision`` ("camera", "analytic" or "none"), ``camera``
@@ -287,8 +289,10 @@ class BalancerArena(ParallelEnv):
         pos = w.x[:, 6:8].tolist()
         heading = w.x[:, 4].tolist()
         contact, diverged = w.contact.tolist(), w.diverged.tolist()
+        room = w.room.tolist()
         return [
             {
+                "room": room[i],
                 "battery_level": level[i],
                 "position": tuple(pos[i]),
                 "heading": heading[i],
@@ -313,17 +317,23 @@ class BalancerArena(ParallelEnv):
         cfg = self.config
         W, H = cfg.size_m
         s = scale_px_per_m
-        img = np.empty((int(round(H * s)), int(round(W * s)), 3), dtype=np.uint8)
-        img[:] = cam_mod.FLOOR_RGB
+        total_w = cfg.n_rooms * W + (cfg.n_rooms - 1) * cfg.room_gap_m
+        img = np.empty((int(round(H * s)), int(round(total_w * s)), 3), dtype=np.uint8)
+        img[:] = (30, 30, 30)
 
         def px(p):
             return (int(round(p[0] * s)), int(round((H - p[1]) * s)))
 
+        for ox, oy in w.room_origin:
+            cv2.rectangle(img, px((ox, oy + H)), px((ox + W, oy)), cam_mod.FLOOR_RGB, -1)
+            cv2.rectangle(img, px((ox, oy + H)), px((ox + W, oy)), cam_mod.WALL_RGB, max(1, int(s * 0.02)))
+
         for c in w.chargers:
             cv2.circle(img, px(c), int(round(cfg.charger_radius_m * s)), cam_mod.COLOURS["green"].rgb, -1, cv2.LINE_AA)
             cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), cam_mod.PLATE_RGB, -1, cv2.LINE_AA)
-        for x0, y0, x1, y1 in cfg.obstacles:
-            cv2.rectangle(img, px((x0, y1)), px((x1, y0)), cam_mod.OBSTACLE_RGB, -1)
+        for ox, oy in w.room_origin:
+            for x0, y0, x1, y1 in cfg.obstacles:
+                cv2.rectangle(img, px((ox + x0, oy + y1)), px((ox + x1, oy + y0)), cam_mod.OBSTACLE_RGB, -1)
         screen_rgb = {
             0: (20, 20, 20),
             1: cam_mod.COLOURS["red"].rgb,
@@ -344,7 +354,6 @@ class BalancerArena(ParallelEnv):
                 max(1, int(s * 0.02)),
                 cv2.LINE_AA,
             )
-        cv2.rectangle(img, (0, 0), (img.shape[1] - 1, img.shape[0] - 1), cam_mod.WALL_RGB, max(1, int(s * 0.02)))
         return img
 
     def close(self) -> None:

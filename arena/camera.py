@@ -215,39 +215,54 @@ def _box_polygons(box, height, inward=False):
 
 
 class StaticScene:
-    """The floor, the chargers' circles and plates, the walls and the obstacles."""
+    """The chargers' circles and plates, the walls and the obstacles of every room, each
+    polygon tagged with its room (a camera draws only its own room's)."""
 
-    def __init__(self, config, chargers: np.ndarray) -> None:
+    def __init__(self, world) -> None:
+        config = world.config
         W, H = config.size_m
         up = np.array([0.0, 0.0, 1.0])
-        self.floor = [(np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], dtype=float), FLOOR_RGB, up)]
+        chargers = np.asarray(world.chargers, dtype=float).reshape(-1, 2)
+        charger_room = np.asarray(getattr(world, "charger_room", np.zeros(len(chargers), dtype=int)))
+        origins = np.asarray(getattr(world, "room_origin", np.zeros((1, 2))))
         circles = [_circle(cx, cy, config.charger_radius_m, 48, 1e-4) for cx, cy in chargers]
         self.circles = np.array(circles).reshape(-1, 48, 3)
-        for c in circles:
-            self.floor.append((c, COLOURS["green"].rgb, up))
-        for cx, cy in chargers:
-            self.floor.append((_circle(cx, cy, config.plate_radius_m, 16, 2e-4), PLATE_RGB, up))
-        self.walls = [(q, WALL_RGB, nrm) for q, nrm in _box_polygons((0, 0, W, H), config.wall_height_m, inward=True)]
-        self.boxes = [
-            (q, OBSTACLE_RGB, nrm)
-            for box in config.obstacles
-            for q, nrm in _box_polygons(box, config.obstacle_height_m)
-        ]
+        self.circle_room = charger_room
+        flat, rooms = [], []
+        for c, r in zip(circles, charger_room):
+            flat.append((c, COLOURS["green"].rgb, up))
+            rooms.append(r)
+        for (cx, cy), r in zip(chargers, charger_room):
+            flat.append((_circle(cx, cy, config.plate_radius_m, 16, 2e-4), PLATE_RGB, up))
+            rooms.append(r)
+        self.boxes, self.box_room = [], []
+        for r, (ox, oy) in enumerate(origins):
+            for q, nrm in _box_polygons((ox, oy, ox + W, oy + H), config.wall_height_m, inward=True):
+                flat.append((q, WALL_RGB, nrm))
+                rooms.append(r)
+            for x0, y0, x1, y1 in config.obstacles:
+                for q, nrm in _box_polygons((ox + x0, oy + y0, ox + x1, oy + y1), config.obstacle_height_m):
+                    self.boxes.append((q, OBSTACLE_RGB, nrm))
+                    self.box_room.append(r)
         # what the renderer draws before the movers, in order, padded to 48 vertices
         # (the floor itself is the half-plane below the horizon)
-        flat = self.floor[1:] + self.walls
         self.palette = np.array([rgb for _, rgb, _ in flat], dtype=np.uint8).reshape(-1, 3)
         k = 48
         self.stacked = (np.array([_pad(q, k) for q, _, _ in flat]).reshape(-1, k, 3), np.arange(len(flat)))
+        self.stacked_room = np.array(rooms, dtype=int)
         self.stacked_normals = np.array([nrm for _, _, nrm in flat]).reshape(-1, 3)
         self.stacked_centres = np.array([q.mean(axis=0) for q, _, _ in flat]).reshape(-1, 3)
 
 
+def _room(world) -> np.ndarray:
+    return getattr(world, "room", np.zeros(world.n, dtype=int))
+
+
 def _static(world) -> StaticScene:
-    key = (id(world.chargers), world.chargers.tobytes())
+    key = (world.chargers.tobytes(), int(getattr(world.config, "n_rooms", 1)))
     cached = getattr(world, "_camera_static", None)
     if cached is None or cached[0] != key:
-        cached = (key, StaticScene(world.config, world.chargers))
+        cached = (key, StaticScene(world))
         world._camera_static = cached
     return cached[1]
 
@@ -327,8 +342,12 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     horizon = H / 2 - F * math.tan(theta) - 0.5
     img[max(0, min(H, int(math.ceil(horizon)))) :] = FLOOR_RGB
     scene = _static(world)
+    rooms = _room(world)
+    mine = rooms[i]
     stat, colours = scene.stacked
-    drawn, idx = _project(stat, C, Rm, F, W, H)
+    here = np.flatnonzero(scene.stacked_room == mine)
+    drawn, idx = _project(stat[here], C, Rm, F, W, H)
+    idx = here[idx]
     facing = np.einsum("kj,kj->k", scene.stacked_normals[idx], C - scene.stacked_centres[idx]) > 0
     run, run_colour = [], None
     for poly, k, ok in zip(drawn, idx, facing):
@@ -345,11 +364,11 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     rel = world.x[:, 6:8] - C[:2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
     ahead = rel @ Rm[2, :2] > -0.2
-    sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i))
+    sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i) & (rooms == mine))
     items = [
         (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
         for k, (q, _, nrm) in enumerate(scene.boxes)
-        if np.dot(nrm, C - q.mean(axis=0)) > 0
+        if scene.box_room[k] == mine and np.dot(nrm, C - q.mean(axis=0)) > 0
     ]
     if sel.size:
         # per robot: far wheel, front faces, near wheel, screen and figure when facing
@@ -426,27 +445,29 @@ def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[n
 
 def _targets(world):
     """All coloured target polygons padded to one vertex count: colour index (m,),
-    owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3)."""
+    owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3), room (m,)."""
     scene = _static(world)
     parts = []
+    rooms = _room(world)
     if len(scene.circles):
         m = len(scene.circles)
-        parts.append((np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1))))
+        parts.append((np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1)), scene.circle_room))
     r = world.config.robot.wheel_radius_m
     for state, colour in ((1, "red"), (2, "blue")):
         rows = np.flatnonzero((world.screens == state) & world.alive)
         if rows.size:
             V, nrm = screen_figures(world.x[rows], r, colour)
-            parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, nrm))
+            parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, nrm, rooms[rows]))
     if not parts:
         return None
     k = max(p[2].shape[1] for p in parts)
-    padded = [np.concatenate([V, np.repeat(V[:, -1:], k - V.shape[1], axis=1)], axis=1) for _, _, V, _ in parts]
+    padded = [np.concatenate([V, np.repeat(V[:, -1:], k - V.shape[1], axis=1)], axis=1) for _, _, V, _, _ in parts]
     return (
         np.concatenate([p[0] for p in parts]),
         np.concatenate([p[1] for p in parts]),
         np.concatenate(padded),
         np.concatenate([p[3] for p in parts]),
+        np.concatenate([p[4] for p in parts]),
     )
 
 
@@ -460,7 +481,7 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     targets = _targets(world)
     if targets is None:
         return out
-    colour, owner, V, normals = targets
+    colour, owner, V, normals, target_room = targets
     C, R = camera_poses(world.x[robots], world.config.robot.wheel_radius_m, cam)
     F = cam.focal_px()
     tx, ty = (cam.width_px / 2) / F, (cam.height_px / 2) / F
@@ -478,7 +499,8 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     facing = np.einsum("mj,nmj->nm", normals, -rel) > 0
     radius = np.linalg.norm(V - centres[:, None, :], axis=2).max(axis=1)
     ok = (
-        facing
+        (target_room[None, :] == _room(world)[robots][:, None])
+        & facing
         & (owner[None, :] != robots[:, None])
         & (fwd > -radius[None, :])
         & (dist < cam.view_range_m + radius[None, :])
@@ -625,7 +647,9 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
         )
     dist = np.linalg.norm(rel, axis=2)
     facing = np.einsum("sj,rsj->rs", f, -rel) > 0
+    rooms = _room(world)
     ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
+    ok &= rooms[receivers][:, None] == rooms[senders][None, :]
     out = []
     for ri, si in zip(*np.nonzero(ok)):
         out.append((float(dist[ri, si]), int(receivers[ri]), int(senders[si])))

@@ -26,6 +26,11 @@ Lying robots
     robot's weight at rest) opposes the motion of the contact point, so a lying robot
     crawls and turns sluggishly instead of driving like an upright one, and wheel torque
     goes partly into pitching it up (see ``docs/arena.md`` for the measured speeds).
+Rooms
+    ``n_rooms`` copies of the floor, with their own walls, obstacles and chargers, side by
+    side ``room_gap_m`` apart; the robots are split evenly (``room``). Nothing crosses a
+    room's walls, and a camera sees only its own room, so one world can step many
+    independent episodes as one batch (the learning evaluators do).
 Chargers (thesis §4.2.1)
     A green floor circle of radius 0.44 m with the charging plate (radius 0.035 m) at its
     centre. A robot charges while its charging sheet is over the plate, taken as: the
@@ -75,8 +80,10 @@ class ArenaConfig:
     """The world's configuration (validated on construction)."""
 
     n_robots: int = 4
-    n_chargers: int = 1
+    n_chargers: int = 1  # per room
     size_m: tuple = (3.0, 3.0)
+    n_rooms: int = 1  # independent copies of the floor; the robots are split evenly
+    room_gap_m: float = 1.0
     obstacles: tuple = ()  # axis-aligned boxes (x_min, y_min, x_max, y_max) in m
     dt_s: float = 0.005
     substeps: int = 2
@@ -96,7 +103,7 @@ class ArenaConfig:
         def fail(name, msg):
             raise ValueError(f"ArenaConfig.{name}: {msg}")
 
-        for name in ("n_robots", "n_chargers", "substeps"):
+        for name in ("n_robots", "n_chargers", "substeps", "n_rooms"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name != "n_chargers" else 0):
                 fail(name, f"must be an integer >= {1 if name != 'n_chargers' else 0}, got {v!r}")
@@ -121,6 +128,10 @@ class ArenaConfig:
             fail("start", f"must be 'lying' or 'upright', got {self.start!r}")
         if not 0 < self.upright_deg < 90:
             fail("upright_deg", f"must lie in (0, 90), got {self.upright_deg!r}")
+        if self.n_robots % self.n_rooms:
+            fail("n_rooms", f"must divide n_robots ({self.n_robots}), got {self.n_rooms}")
+        if not (math.isfinite(self.room_gap_m) and self.room_gap_m >= 0.5):
+            fail("room_gap_m", f"must be at least 0.5 m, got {self.room_gap_m!r}")
         W, H = self.size_m
         for box in self.obstacles:
             if (
@@ -166,9 +177,14 @@ class World:
         self.n = n
         self.time_s = 0.0
         self.steps = 0
-        self.chargers = self._place_chargers(rng)
+        per_room = n // cfg.n_rooms
+        #: each robot's room, and each room's south-west corner (rooms side by side in x)
+        self.room = np.repeat(np.arange(cfg.n_rooms), per_room)
+        self.room_origin = np.column_stack([np.arange(cfg.n_rooms) * (cfg.size_m[0] + cfg.room_gap_m), np.zeros(cfg.n_rooms)])
+        self.charger_room = np.repeat(np.arange(cfg.n_rooms), cfg.n_chargers)
+        self.chargers = np.concatenate([self._place_chargers(rng) + o for o in self.room_origin]).reshape(-1, 2)
         self.x = np.zeros((n, 8))
-        self.x[:, 6:8] = self._place_robots(rng)
+        self.x[:, 6:8] = np.concatenate([self._place_robots(rng, per_room) + o for o in self.room_origin])
         self.x[:, 4] = rng.uniform(-np.pi, np.pi, n)
         if cfg.start == "lying":
             self.x[:, 2] = np.where(rng.random(n) < 0.5, -1.0, 1.0) * cfg.robot.bumper_angle_rad
@@ -238,11 +254,11 @@ class World:
             out.append(p)
         return np.array(out).reshape(-1, 2)
 
-    def _place_robots(self, rng) -> np.ndarray:
+    def _place_robots(self, rng, count: int) -> np.ndarray:
         cfg = self.config
         r = cfg.footprint_radius_m
         taken = []
-        for i in range(cfg.n_robots):
+        for i in range(count):
             p = self._free(rng, r, taken)
             if p is None:
                 raise ValueError(
@@ -258,11 +274,11 @@ class World:
         space.gravity = (0.0, 0.0)
         space.collision_slop = 1e-3  # m: pymunk's default 0.1 assumes pixels, not metres
         static = space.static_body
-        walls = [
-            pymunk.Segment(static, a, b, 0.01)
-            for a, b in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0)))
-        ]
-        boxes = [pymunk.Poly(static, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]) for x0, y0, x1, y1 in cfg.obstacles]
+        walls, boxes = [], []
+        for ox, oy in self.room_origin:
+            corners = ((ox, oy), (ox + W, oy), (ox + W, oy + H), (ox, oy + H))
+            walls += [pymunk.Segment(static, a, b, 0.01) for a, b in zip(corners, corners[1:] + corners[:1])]
+            boxes += [pymunk.Poly(static, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1), (ox + x0, oy + y1)]) for x0, y0, x1, y1 in cfg.obstacles]
         for s in walls + boxes:
             s.elasticity, s.friction = 0.0, 0.5
         space.add(*walls, *boxes)

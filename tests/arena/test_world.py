@@ -115,3 +115,37 @@ def test_config_errors_name_the_field():
         ArenaConfig(obstacles=((0, 0, 9, 1),))
     with pytest.raises(ValueError, match="do not fit"):
         World(ArenaConfig(n_chargers=3, size_m=(1.0, 1.0)), np.random.default_rng(0))
+
+
+def test_rooms_are_independent_episodes_in_one_batch():
+    """A robot in room 1 moves exactly as the same robot alone (to rounding of the
+    position offset), and a camera never sees another room."""
+    from arena import camera as C
+
+    two = World(ArenaConfig(n_robots=2, n_rooms=2, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(0))
+    one = World(ArenaConfig(n_robots=1, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(1))
+    assert two.room.tolist() == [0, 1] and two.charger_room.tolist() == [0, 1]
+    offset = two.room_origin[1]
+    assert offset[0] == 3.0 + two.config.room_gap_m
+    one.x[0] = two.x[1] - np.r_[0, 0, 0, 0, 0, 0, offset]
+    one.chargers = two.chargers[1:] - offset
+    one.sync()
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        cmd = rng.uniform(-600, 600, (1, 2))
+        two.step(np.vstack([rng.uniform(-600, 600, (1, 2)), cmd]))
+        one.step(cmd)
+    assert np.allclose(two.x[1, :6], one.x[0, :6], atol=1e-9)
+    assert np.allclose(two.x[1, 6:8] - offset, one.x[0, 6:8], atol=1e-9)
+    # robot 0 looks east at its own wall; room 1's charger lies straight ahead beyond it
+    two.x[:] = 0.0
+    two.x[0, 6:8] = (2.5, 1.5)
+    two.x[1, 6:8] = offset + (2.5, 2.5)
+    two.chargers = np.array([[0.6, 2.4], offset + (0.6, 1.5)])
+    two.sync()
+    cam = C.CameraParams()
+    scales = {c: 100.0 for c in C.TARGET_COLOURS}
+    assert C.analytic_features(two, cam, scales)[0, 0, 0] == 0
+    assert C.rendered_features(two, cam, scales)[0, 0, 0] == 0
+    two.x[0, 4] = np.pi  # turned west it sees its own charger
+    assert C.analytic_features(two, cam, scales)[0, 0, 0] == 1
