@@ -13,18 +13,13 @@ from pettingzoo import ParallelEnv
 
 from agents.motor import MAX_COMMAND
 from arena import camera as cam_mod
-from arena.camera import TARGET_COLOURS, CameraParams
+from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
+from arena.camera import CameraParams
+from arena.observer import Observer
 from arena.world import SCREEN_STATES, ArenaConfig, World
 
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
-#: The thesis's substitutes for an invisible target (§6): c_x and Delta = +-0.4 with
-#: the sign of the last visible value, D = 15 dm.
-INVISIBLE_CX, INVISIBLE_D = 0.4, 15.0
-
-OBSERVATION_NAMES = ("theta", "theta_dot", "phi_dot_L", "phi_dot_R", "battery_leds", "charging") + tuple(
-    f"{c}_{k}" for c in TARGET_COLOURS for k in ("visible", "c_x", "c_y", "D", "delta")
-)
 
 
 class BalancerArena(ParallelEnv):
@@ -154,13 +149,8 @@ class BalancerArena(ParallelEnv):
         self.world = World(self.config, rng)
         self.agents = list(self.possible_agents)
         self._cycles = 0
-        n = self.config.n_robots
-        self._vision = np.zeros((n, len(TARGET_COLOURS), 6))
-        self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # signs of the last visible c_x, delta
-        self._qr = [None] * n
-        self._next_frame_s = 0.0
-        self._update_vision()
-        obs = self._observations()
+        self.observer = Observer(self.world, self.camera, self.vision, self.read_qr, self._scales)
+        obs = self.observer.observe()
         self._living = set(self.agents)
         infos = self._infos()
         return {a: obs[self.agent_name_mapping[a]] for a in self.agents}, {
@@ -192,9 +182,8 @@ class BalancerArena(ParallelEnv):
             screens[rows] = screen
         w.step(commands, screens)
         self._cycles += 1
-        if w.time_s + 1e-12 >= self._next_frame_s:
-            self._update_vision()
-        obs = self._observations()
+        self.observer.after_step()
+        obs = self.observer.observe()
         up = (np.abs(w.x[:, 2]) < math.radians(5.0)) & (np.abs(w.x[:, 3]) < math.radians(173.0))
         trunc_all = self._cycles >= self.max_cycles
         alive = w.alive.tolist()
@@ -239,50 +228,6 @@ class BalancerArena(ParallelEnv):
         return np.clip(motors, -MAX_COMMAND, MAX_COMMAND), screen
 
     # -- observation --------------------------------------------------------------
-    def _update_vision(self) -> None:
-        w = self.world
-        period = self.camera.frame_period_s
-        self._next_frame_s = (math.floor(w.time_s / period + 1e-9) + 1) * period
-        if self.vision == "analytic":
-            self._vision = cam_mod.analytic_features(w, self.camera, self._scales)
-        elif self.vision == "camera":
-            self._vision = cam_mod.rendered_features(w, self.camera, self._scales)
-        vis = self._vision
-        seen = vis[:, :, 0] > 0
-        for k, col in ((0, 1), (1, 5)):
-            vals = vis[:, :, col]
-            self._last_sign[:, :, k] = np.where(seen & (vals != 0), np.sign(vals), self._last_sign[:, :, k])
-        self._block = self._vision_block()
-        self._qr = [None] * w.n
-        if self.read_qr:
-            for i, (j, text) in cam_mod.read_all_qr(w, self.camera).items():
-                self._qr[i] = {"from": self.possible_agents[j], "text": text}
-
-    def _vision_block(self) -> np.ndarray:
-        """The vision part of the observation, with the thesis's invisible substitutes."""
-        vis = self._vision
-        n = len(vis)
-        seen = vis[:, :, 0] > 0
-        block = np.empty((n, len(TARGET_COLOURS), 5))
-        block[:, :, 0] = seen
-        block[:, :, 1] = np.where(seen, vis[:, :, 1], INVISIBLE_CX * self._last_sign[:, :, 0])
-        block[:, :, 2] = np.where(seen, vis[:, :, 2], 0.0)
-        block[:, :, 3] = np.where(seen, vis[:, :, 4], INVISIBLE_D)
-        block[:, :, 4] = np.where(seen, vis[:, :, 5], INVISIBLE_CX * self._last_sign[:, :, 1])
-        return block.reshape(n, -1)
-
-    def _observations(self) -> np.ndarray:
-        """A fresh (n, 21) array every step (the rows handed out are never overwritten)."""
-        w = self.world
-        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
-        obs[:, 0:2] = w.x[:, 2:4]
-        obs[:, 2:4] = w.wheel_rates
-        obs[:, 4] = w.batteries.leds()
-        obs[:, 4] *= 0.25
-        obs[:, 5] = w.charging
-        obs[:, 6:] = self._block
-        return obs
-
     def _infos(self) -> list[dict]:
         w = self.world
         level = w.batteries.level.tolist()
@@ -290,6 +235,7 @@ class BalancerArena(ParallelEnv):
         heading = w.x[:, 4].tolist()
         contact, diverged = w.contact.tolist(), w.diverged.tolist()
         room = w.room.tolist()
+        qr = [None if q is None else {"from": self.possible_agents[q[0]], "text": q[1]} for q in self.observer.qr]
         return [
             {
                 "room": room[i],
@@ -298,7 +244,7 @@ class BalancerArena(ParallelEnv):
                 "heading": heading[i],
                 "contact": contact[i],
                 "diverged": diverged[i],
-                "qr": self._qr[i],
+                "qr": qr[i],
             }
             for i in range(w.n)
         ]

@@ -55,7 +55,7 @@ __all__ = [
     "TARGET_COLOURS",
 ]
 
-TARGET_COLOURS = ("green", "red", "blue")
+from agents.observation import TARGET_COLOURS  # noqa: E402
 
 PHONE_WIDTH_M, PHONE_LENGTH_M, PHONE_THICK_M = 0.069, 0.134, 0.009
 SCREEN_WIDTH_M, SCREEN_LENGTH_M = 0.061, 0.102

@@ -1,0 +1,82 @@
+"""What the robots of a :class:`arena.world.World` observe: the vector of
+:mod:`agents.observation`, with vision refreshed once per camera frame.
+
+Shared by the PettingZoo environment and the batched behaviour tasks, so both see the
+same observations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+from arena import camera as cam_mod
+from arena.camera import CameraParams
+
+__all__ = ["Observer"]
+
+
+class Observer:
+    """``vision``: "camera" (rendered frames read by OpenCV), "analytic" (geometry) or
+    "none"; ``read_qr``: decode QR screens in view each frame (``qr`` holds, per robot,
+    ``(sender index, text)`` or None for the latest frame)."""
+
+    def __init__(self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr: bool = True, scales=None):
+        if vision not in ("camera", "analytic", "none"):
+            raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
+        self.world = world
+        self.camera = camera or CameraParams()
+        self.vision = vision
+        self.read_qr = bool(read_qr)
+        cfg = world.config
+        self.scales = scales or {c: cam_mod.distance_scale(self.camera, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS}
+        n = world.n
+        self.features = np.zeros((n, len(TARGET_COLOURS), 6))
+        self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # of the last visible c_x, delta
+        self.qr: list = [None] * n
+        self._next_frame_s = 0.0
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Take a camera frame now (vision features, QR codes)."""
+        w = self.world
+        period = self.camera.frame_period_s
+        self._next_frame_s = (math.floor(w.time_s / period + 1e-9) + 1) * period
+        if self.vision == "analytic":
+            self.features = cam_mod.analytic_features(w, self.camera, self.scales)
+        elif self.vision == "camera":
+            self.features = cam_mod.rendered_features(w, self.camera, self.scales)
+        vis = self.features
+        seen = vis[:, :, 0] > 0
+        for k, col in ((0, 1), (1, 5)):
+            vals = vis[:, :, col]
+            self._last_sign[:, :, k] = np.where(seen & (vals != 0), np.sign(vals), self._last_sign[:, :, k])
+        block = np.empty((w.n, len(TARGET_COLOURS), 5))
+        block[:, :, 0] = seen
+        block[:, :, 1] = np.where(seen, vis[:, :, 1], INVISIBLE_CX * self._last_sign[:, :, 0])
+        block[:, :, 2] = np.where(seen, vis[:, :, 2], 0.0)
+        block[:, :, 3] = np.where(seen, vis[:, :, 4], INVISIBLE_D)
+        block[:, :, 4] = np.where(seen, vis[:, :, 5], INVISIBLE_CX * self._last_sign[:, :, 1])
+        self._block = block.reshape(w.n, -1)
+        self.qr = [None] * w.n
+        if self.read_qr:
+            for i, got in cam_mod.read_all_qr(w, self.camera).items():
+                self.qr[i] = got
+
+    def after_step(self) -> None:
+        """Call after each world step: takes a frame when one is due."""
+        if self.world.time_s + 1e-12 >= self._next_frame_s:
+            self.refresh()
+
+    def observe(self) -> np.ndarray:
+        """A fresh (n, 21) float32 array (rows handed out earlier are never overwritten)."""
+        w = self.world
+        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        obs[:, 0:2] = w.x[:, 2:4]
+        obs[:, 2:4] = w.wheel_rates
+        obs[:, 4] = w.batteries.leds()
+        obs[:, 4] *= 0.25
+        obs[:, 5] = w.charging
+        obs[:, 6:] = self._block
+        return obs
