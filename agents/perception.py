@@ -19,9 +19,9 @@ its moments (``cv2.moments``) and returns, with ``W x H`` the frame size:
   calibration per target and camera, set so that ``D`` is the distance in dm for the
   target's reference geometry (:func:`arena.camera.distance_scale` computes it for the
   simulator's targets);
-* ``delta = 0.6 (y_L - y_R) / H``: the steering cue of the foraging task, the difference
+* ``delta = 0.3 (y_L - y_R) / H``: the steering cue of the foraging task, the difference
   in image height between the blob's leftmost and rightmost extreme points (the topmost
-  one where several share the extreme column), in [-0.6, 0.6].
+  one where several share the extreme column), in [-0.3, 0.3] as the thesis normalizes it.
 
 An invisible target is reported as ``visible = False`` with the other fields 0; the
 thesis's substitutes (``c_x = +-0.4`` with the sign of the last ``c_x``, ``D = 15``) are
@@ -144,7 +144,7 @@ def blob_features(
         0.6 * (yc / h - 0.5),
         float(area),
         distance_scale / math.sqrt(area),
-        0.6 * float(y_left - y_right) / h,
+        0.3 * float(y_left - y_right) / h,
     )
 
 

@@ -59,7 +59,7 @@ class BalancerArena(ParallelEnv):
     ## Episode End
     A robot is terminated when its battery is empty. Every remaining robot is truncated
     after ``max_cycles`` steps. ``infos[agent]`` holds ``battery_level`` (0..1),
-    ``position`` (m), ``heading`` (rad), ``contact`` (pymunk changed its motion),
+    ``position`` (m, in the robot's room), ``heading`` (rad), ``contact`` (pymunk changed its motion),
     ``diverged`` (the integration failed; the state was kept), and ``qr`` (a decoded
     payload ``{"from": agent, "text": ...}`` or None, when ``read_qr`` is on and the
     robot's camera read another robot's QR code this frame).
@@ -231,7 +231,7 @@ class BalancerArena(ParallelEnv):
     def _infos(self) -> list[dict]:
         w = self.world
         level = w.batteries.level.tolist()
-        pos = w.x[:, 6:8].tolist()
+        pos = w.local_positions().tolist()
         heading = w.x[:, 4].tolist()
         contact, diverged = w.contact.tolist(), w.diverged.tolist()
         room = w.room.tolist()

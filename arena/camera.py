@@ -529,7 +529,7 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
         f[seen, 2] = 0.6 * (cy[sel] / cam.height_px - 0.5)
         f[seen, 3] = area[sel]
         f[seen, 4] = scales[name] / np.sqrt(area[sel])
-        f[seen, 5] = 0.6 * (y_left[sel] - y_right[sel]) / cam.height_px
+        f[seen, 5] = 0.3 * (y_left[sel] - y_right[sel]) / cam.height_px
         out[robots, ci] = f
     return out
 

@@ -58,7 +58,7 @@ import numpy as np
 from agents import BalancerParams, derive_balancer, lqr
 from behaviours.standup import cpg_switching_sx
 
-__all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "TASKS"]
+__all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "ArenaLayerTask", "StandUp", "Forage", "TASKS"]
 
 
 class Task:
@@ -290,4 +290,175 @@ def _balancer_controller(dt_s: float, t_max_nm: float, obs_noise: float, q: tupl
     return ca.Function("pb_ctrl_balancer_standup", [x, noise, c, theta], [u, c_next, reward])
 
 
-TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp}
+# ----------------------------------------------------------------------------- arena robot tasks
+#: The hand-tuned balance layer the upper layers' tasks keep frozen below them: the
+#: LQR gains of the arena robot with the motor model (docs/behaviours.md) and a CPG
+#: that stands it up from its bumper.
+FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
+
+
+class ArenaLayerTask(Task):
+    """Learn one behaviour layer of a stack in the arena (thesis §3.4.3, §4).
+
+    Every episode of a batch is one robot in its own room of one :class:`World` (rooms
+    never interact), stepped together at dt = 5 ms; each episode's room is laid out from
+    its own generator. Subclasses give the layer, the layers frozen below it, the start,
+    the reward and the success criterion.
+    """
+
+    dt_s = 0.005
+    vision = "none"
+    size_m = (3.0, 3.0)
+    n_chargers = 0
+    battery_level = 1.0
+    success_starts = 4
+
+    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
+        if angle_unit not in ("rad", "deg"):
+            raise ValueError(f"angle_unit must be 'rad' or 'deg', got {angle_unit!r}")
+        self.angle_unit = angle_unit
+        if horizon is not None:
+            if int(horizon) != horizon or horizon < 1:
+                raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+            self.horizon = int(horizon)
+        spec = self.layer_class.spec
+        self.dim = spec.dim
+        self.initial_mean = np.asarray(spec.eta0, dtype=float)
+        self.initial_sigma = np.asarray(spec.sigma0, dtype=float)
+        self.initial_low = self.initial_high = self.initial_mean
+
+    def world(self, rngs) -> "World":
+        from arena.world import ArenaConfig, World
+
+        cfg = ArenaConfig(
+            n_robots=len(rngs), n_rooms=len(rngs), n_chargers=self.n_chargers, size_m=self.size_m,
+            start="lying", battery_level=self.battery_level, dt_s=self.dt_s, room_layout="exact",
+        )
+        return World(cfg, np.random.default_rng(0), room_rngs=rngs)
+
+    def stack(self, thetas):
+        raise NotImplementedError
+
+    def run(self, thetas, rngs) -> dict:
+        from arena.observer import Observer
+
+        w = self.world(rngs)
+        self.place(w, rngs)
+        w.sync()
+        obs_ = Observer(w, vision=self.vision, read_qr=False)
+        stack = self.stack(thetas)
+        stack.reset(len(thetas))
+        ret = np.zeros(len(thetas))
+        done = np.zeros(len(thetas), dtype=bool)
+        trace = np.zeros((self.horizon, len(thetas)))
+        for t in range(self.horizon):
+            obs = obs_.observe()
+            cmd = stack.act(obs)
+            w.step(cmd.motors, cmd.screen)
+            obs_.after_step()
+            r, end = self.reward(w, obs_.observe())
+            ret += np.where(done, 0.0, r)
+            done |= end
+            trace[t] = w.x[:, 2]
+        return {"returns": ret, "theta": trace, "done": done}
+
+    def place(self, world, rngs) -> None:
+        """Adjust the start poses after the world laid out its rooms (default: as laid out)."""
+
+    def _fixed_rngs(self, n_rows: int) -> list:
+        seeds = np.random.SeedSequence(12345).spawn(self.success_starts)
+        return [np.random.default_rng(seeds[k]) for _ in range(n_rows) for k in range(self.success_starts)]
+
+
+class StandUp(ArenaLayerTask):
+    """Stand up from the bumper and balance (thesis §3.4.3.1): the balance layer alone.
+
+    Reward +1 per period with ``|theta| < 5 deg`` and ``|theta_dot| < 173 deg/s``; 12 000
+    periods (60 s). Start: lying on the bumper (forward or back, from the episode's
+    generator), heading random. Thesis initialization eta0 = 0,
+    sigma0 = [100, 200, 20, 20, 20]. Success: from 4 fixed starts the robot is within
+    +-5 deg for the last 10 s of every episode."""
+
+    name = "standup"
+    horizon = 12_000
+
+    @property
+    def layer_class(self):
+        from behaviours.layers import Balance
+
+        return Balance
+
+    def stack(self, thetas):
+        from behaviours.layers import Balance, Stack
+
+        return Stack([Balance(thetas, angle_unit=self.angle_unit)])
+
+    def reward(self, world, obs):
+        up = (np.abs(world.x[:, 2]) < math.radians(5.0)) & (np.abs(world.x[:, 3]) < math.radians(173.0))
+        return up.astype(float), np.zeros(world.n, dtype=bool)
+
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        k = self.success_starts
+        out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
+        last = out["theta"][-int(10.0 / self.dt_s):]
+        ok = np.all(np.abs(last) < math.radians(5.0), axis=0)
+        return ok.reshape(len(thetas), k).all(axis=1)
+
+
+class Forage(ArenaLayerTask):
+    """Find the charger and start charging (thesis §4.2): the forage layer above a frozen
+    balance layer (:data:`FROZEN_BALANCE`), analytic vision.
+
+    Start: upright on the green circle's edge (0.44 m from the plate), heading random, the
+    battery at one LED (hungry). Reward per period while the circle is seen:
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (delta / Z_delta)^2 - 0.6 (D / Z_D)^2)`` with
+    Z_thd = 173 deg/s (the balance limit), Z_delta = 0.3 and Z_D = 10 dm (the ranges of
+    the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
+    r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. Thesis
+    stage-one initialization. Success: from 4 fixed starts, charging starts in at least 3."""
+
+    name = "forage"
+    horizon = 12_000
+    vision = "analytic"
+    n_chargers = 1
+    battery_level = 0.2
+    start_distance_m = 0.44
+
+    @property
+    def layer_class(self):
+        from behaviours.layers import Forage as ForageLayer
+
+        return ForageLayer
+
+    def stack(self, thetas):
+        from behaviours.layers import Balance, Forage as ForageLayer, Stack
+
+        return Stack([Balance(FROZEN_BALANCE), ForageLayer(thetas, angle_unit=self.angle_unit)])
+
+    def place(self, world, rngs) -> None:
+        for i, g in enumerate(rngs):
+            a = g.uniform(-np.pi, np.pi)
+            world.x[i, 6:8] = world.chargers[i] + self.start_distance_m * np.array([np.cos(a), np.sin(a)])
+            world.x[i, 2] = world.x[i, 3] = 0.0
+
+    def reward(self, world, obs):
+        from agents.observation import INDEX
+
+        seen = obs[:, INDEX["green_visible"]] > 0
+        r = np.exp(
+            -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
+            - 1.2 * (obs[:, INDEX["green_delta"]] / 0.3) ** 2
+            - 0.6 * (obs[:, INDEX["green_D"]] / 10.0) ** 2
+        )
+        charging = world.charging
+        return np.where(seen, r, 0.0) + np.where(charging, self.horizon / 3, 0.0), charging
+
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        k = self.success_starts
+        out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
+        return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3
+
+
+TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp, "standup": StandUp, "forage": Forage}

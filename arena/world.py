@@ -84,6 +84,7 @@ class ArenaConfig:
     size_m: tuple = (3.0, 3.0)
     n_rooms: int = 1  # independent copies of the floor; the robots are split evenly
     room_gap_m: float = 1.0
+    room_layout: str = "plain"  # or "exact": every room computes with the same rounding
     obstacles: tuple = ()  # axis-aligned boxes (x_min, y_min, x_max, y_max) in m
     dt_s: float = 0.005
     substeps: int = 2
@@ -124,6 +125,8 @@ class ArenaConfig:
                 fail(name, f"must be a positive number, got {v!r}")
         if not 0 <= self.battery_level <= 1:
             fail("battery_level", f"must lie in [0, 1], got {self.battery_level!r}")
+        if self.room_layout not in ("plain", "exact"):
+            fail("room_layout", f"must be 'plain' or 'exact', got {self.room_layout!r}")
         if self.start not in ("lying", "upright"):
             fail("start", f"must be 'lying' or 'upright', got {self.start!r}")
         if not 0 < self.upright_deg < 90:
@@ -140,6 +143,23 @@ class ArenaConfig:
                 or not (0 <= box[0] < box[2] <= W and 0 <= box[1] < box[3] <= H)
             ):
                 fail("obstacles", f"each obstacle is (x_min, y_min, x_max, y_max) inside the floor, got {box!r}")
+
+
+#: "exact" rooms lie in the binade [2^20, 2^21) m of both coordinates, at multiples of a
+#: power of two at least a room plus its gap: a room's coordinates are then its local
+#: ones plus high bits that never take part in rounding (the grid is 2^-32 m, 0.23 nm),
+#: so every room computes bit for bit what a room alone would.
+EXACT_BASE_M = 2.0**20
+
+
+def _room_origins(cfg: ArenaConfig) -> np.ndarray:
+    k = np.arange(cfg.n_rooms, dtype=float)
+    if cfg.room_layout == "exact":
+        pitch = 2.0 ** math.ceil(math.log2(cfg.size_m[0] + cfg.room_gap_m))
+        if cfg.n_rooms * pitch >= EXACT_BASE_M or cfg.size_m[1] >= EXACT_BASE_M:
+            raise ValueError(f"ArenaConfig: {cfg.n_rooms} exact rooms of {cfg.size_m} m do not fit the layout")
+        return np.column_stack([EXACT_BASE_M + k * pitch, np.full(cfg.n_rooms, EXACT_BASE_M)])
+    return np.column_stack([k * (cfg.size_m[0] + cfg.room_gap_m), np.zeros(cfg.n_rooms)])
 
 
 @functools.lru_cache(maxsize=None)
@@ -168,7 +188,7 @@ class World:
     control period and returns the robots that died in it.
     """
 
-    def __init__(self, config: ArenaConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: ArenaConfig, rng: np.random.Generator, room_rngs=None) -> None:
         self.config = cfg = config
         self.model = derive_balancer(cfg.robot, yaw=True)
         self.motor = DCMotor(cfg.motor)
@@ -180,14 +200,22 @@ class World:
         per_room = n // cfg.n_rooms
         #: each robot's room, and each room's south-west corner (rooms side by side in x)
         self.room = np.repeat(np.arange(cfg.n_rooms), per_room)
-        self.room_origin = np.column_stack([np.arange(cfg.n_rooms) * (cfg.size_m[0] + cfg.room_gap_m), np.zeros(cfg.n_rooms)])
+        self.room_origin = _room_origins(cfg)
         self.charger_room = np.repeat(np.arange(cfg.n_rooms), cfg.n_chargers)
-        self.chargers = np.concatenate([self._place_chargers(rng) + o for o in self.room_origin]).reshape(-1, 2)
-        self.x = np.zeros((n, 8))
-        self.x[:, 6:8] = np.concatenate([self._place_robots(rng, per_room) + o for o in self.room_origin])
-        self.x[:, 4] = rng.uniform(-np.pi, np.pi, n)
-        if cfg.start == "lying":
-            self.x[:, 2] = np.where(rng.random(n) < 0.5, -1.0, 1.0) * cfg.robot.bumper_angle_rad
+        # each room is laid out from its own generator when room_rngs is given (so a
+        # room's episode does not depend on the other rooms), else all from rng
+        gens = list(room_rngs) if room_rngs is not None else [rng] * cfg.n_rooms
+        if len(gens) != cfg.n_rooms:
+            raise ValueError(f"room_rngs must hold one generator per room ({cfg.n_rooms}), got {len(gens)}")
+        chargers, self.x = [], np.zeros((n, 8))
+        for k, (g, o) in enumerate(zip(gens, self.room_origin)):
+            chargers.append(self._place_chargers(g) + o)
+            rows = slice(k * per_room, (k + 1) * per_room)
+            self.x[rows, 6:8] = self._place_robots(g, per_room) + o
+            self.x[rows, 4] = g.uniform(-np.pi, np.pi, per_room)
+            if cfg.start == "lying":
+                self.x[rows, 2] = np.where(g.random(per_room) < 0.5, -1.0, 1.0) * cfg.robot.bumper_angle_rad
+        self.chargers = np.concatenate(chargers).reshape(-1, 2)
         self.batteries = Batteries(cfg.battery, n, cfg.battery_level)
         self.screens = np.zeros(n, dtype=int)
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
@@ -326,6 +354,10 @@ class World:
     def relative_wheel_rates(self, x: np.ndarray | None = None) -> np.ndarray:
         """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2)."""
         return (self.x if x is None else x) @ self._rates
+
+    def local_positions(self) -> np.ndarray:
+        """Each robot's position (m) in its room's frame, (n, 2)."""
+        return self.x[:, 6:8] - self.room_origin[self.room]
 
     def plate_distance(self) -> np.ndarray:
         """Distance (m) from each robot's axle floor point to the nearest plate centre."""

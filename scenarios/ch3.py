@@ -23,6 +23,8 @@ run 0 across iterations (``returns_<method>.png``, the thesis's Fig. 41).
 
 from __future__ import annotations
 
+from scenarios.schema import ScenarioError
+
 import csv
 import inspect
 import json
@@ -117,7 +119,10 @@ def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
     from arena.tasks import TASKS
 
     ex = sc.experiment
-    task = TASKS[ex.task]()
+    try:
+        task = TASKS[ex.task](**ex.task_options)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{sc.scenario.name}: experiment.task_options: {exc}") from None
     rows: list[dict] = []
     with make_executor("process" if workers > 1 else "inprocess", workers) as executor:
         for m in sc.method:

@@ -221,7 +221,7 @@ Number = Union[float, list[float]]
 
 class Ch3Experiment(BaseModel):
     model_config = _STRICT
-    task: Literal["pendulum", "cartpole", "balancer"]
+    task: Literal["pendulum", "cartpole", "balancer", "standup", "forage"]
     runs: int = Field(20, ge=1, le=1000)
     iterations: int = Field(20, ge=1, le=10_000)
     popsize: int = Field(20, ge=2, le=10_000)
@@ -229,6 +229,19 @@ class Ch3Experiment(BaseModel):
     n_starts: int = Field(1, ge=1, le=100)
     init: Literal["mean", "uniform"] = "mean"
     record_returns: bool = False  # also write every episode's return (returns.csv, Fig. 41)
+    task_options: dict[str, Union[int, float, str]] = Field(default_factory=dict, max_length=20)
+
+    @model_validator(mode="after")
+    def _task_options(self):
+        import inspect
+
+        from arena.tasks import TASKS
+
+        accepted = [p for p in inspect.signature(TASKS[self.task].__init__).parameters if p != "self"]
+        unknown = sorted(set(self.task_options) - set(accepted))
+        if unknown:
+            raise ValueError(f"task_options: {', '.join(unknown)} not accepted by task {self.task!r} (allowed: {', '.join(accepted) or 'none'})")
+        return self
 
 
 class Ch3Method(BaseModel):

@@ -25,7 +25,7 @@ def test_blob_features_on_a_drawn_rectangle():
     # a tilted blob: its left end higher in the image than its right end gives delta < 0
     img2 = _frame()
     cv2.fillPoly(img2, [np.array([[20, 30], [140, 70], [140, 90], [20, 50]])], COLOURS["green"].rgb)
-    assert blob_features(img2, COLOURS["green"], 100.0).delta == pytest.approx(0.6 * (30 - 70) / 120)
+    assert blob_features(img2, COLOURS["green"], 100.0).delta == pytest.approx(0.3 * (30 - 70) / 120)
     with pytest.raises(ValueError, match="uint8 RGB"):
         blob_features(np.zeros((4, 4)), COLOURS["green"], 1.0)
 

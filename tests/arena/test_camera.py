@@ -67,7 +67,7 @@ def test_cx_follows_the_bearing_and_D_grows_with_distance(mode):
 
 def test_analytic_and_rendered_features_agree_over_random_poses():
     """Stated tolerances (no occluders): c_x and c_y within 0.01, the charger's delta
-    within 0.05 (a small heart's extreme points are a pixel's luck, so not checked), D
+    within 0.025 (a small heart's extreme points are a pixel's luck, so not checked), D
     within 10 % for blobs of at least 400 px and 20 % from 40 px (the rasterizer fills
     boundary pixels, so rendered blobs are larger by about half their perimeter)."""
     rng = np.random.default_rng(5)
@@ -96,7 +96,7 @@ def test_analytic_and_rendered_features_agree_over_random_poses():
                     assert abs(a[0, k, 1] - r[0, k, 1]) <= 0.01
                     assert abs(a[0, k, 2] - r[0, k, 2]) <= 0.01
                     if k == GREEN:  # delta is the charger's steering cue
-                        assert abs(a[0, k, 5] - r[0, k, 5]) <= 0.05
+                        assert abs(a[0, k, 5] - r[0, k, 5]) <= 0.025
                     assert abs(a[0, k, 4] - r[0, k, 4]) <= (0.10 if area >= 400 else 0.20) * a[0, k, 4]
     assert checked > 100
 

@@ -89,3 +89,19 @@ def test_env_matches_the_batched_task(balancer):
         ret += balancer.reward(x, np.array([0.05]))[0]
         x = balancer.step(x, np.array([0.05]))
     assert total == pytest.approx(ret, rel=1e-12)
+
+
+def test_arena_layer_tasks_score_a_working_and_a_null_policy():
+    from arena.tasks import FROZEN_BALANCE, Forage, StandUp
+
+    standup = StandUp(horizon=4000)  # 20 s: the hand-tuned layer is up after about 12 s
+    r = standup.evaluate(np.array([FROZEN_BALANCE, np.zeros(5)]), np.random.default_rng(0))
+    assert r[0] > 500 and r[1] == 0.0  # the hand-tuned layer stands up; zero gains stay lying
+    # episodes do not depend on the batch they run in (one room each)
+    alone = standup.episodes(np.array([FROZEN_BALANCE]), [np.random.default_rng(4).spawn(3)[1]])
+    batch = standup.episodes(np.array([np.zeros(5), FROZEN_BALANCE, np.zeros(5)]), np.random.default_rng(4).spawn(3))
+    assert batch[1] == alone[0]  # bit for bit: rooms in the "exact" layout
+    forage = Forage(horizon=4000)
+    hand = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
+    r = forage.evaluate(np.array([hand, forage.initial_mean]), np.random.default_rng(0), n_starts=4)
+    assert r[0] > forage.horizon / 3 > r[1]  # the charging bonus is earned by the hand-written layer only

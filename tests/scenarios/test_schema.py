@@ -75,7 +75,8 @@ def test_cli_prints_one_message_and_no_traceback(tmp_path, capsys):
     assert "Traceback" not in err
     assert err.startswith("phonebots: error: ") and "sweep.controllers.0" in err and "'sine+'" in err
     assert main(["run", "no_such_scenario"]) == 2
-    assert "bundled: thesis/ch2_example" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "bundled: " in err and "thesis/ch2_example" in err and "standup" in err
     assert main(["run", str(tmp_path / "missing.toml")]) == 2
     assert "no such file" in capsys.readouterr().err
 
@@ -85,3 +86,15 @@ def test_cli_list_names_the_bundled_scenarios(capsys):
     out = capsys.readouterr().out
     for name in ("ch2_lqr_torque", "ch2_torque_spring", "ch2_frequency_spring", "ch2_example"):
         assert f"thesis/{name}" in out
+
+
+def test_task_options_are_checked_against_the_task(tmp_path):
+    from scenarios.schema import ScenarioError, load_scenario
+
+    f = tmp_path / "bad.toml"
+    f.write_text(
+        '[scenario]\nkind = "ch3"\nname = "x"\n[experiment]\ntask = "standup"\ntask_options = { speed = 3 }\n'
+        '[[method]]\nlabel = "a"\nstrategy = "ephe"\n'
+    )
+    with pytest.raises(ScenarioError, match="speed not accepted by task 'standup' \\(allowed: horizon, angle_unit\\)"):
+        load_scenario(f)

@@ -1,0 +1,279 @@
+r"""Behaviour layers and their subsumption stack (thesis §1.3, §4.1, §6), batched.
+
+Every layer acts on a batch of ``n`` robots at once. It sees the observation array
+``obs`` (n, 21) of :mod:`agents.observation` and the command coming up from the layers
+below, and returns a :class:`Command`:
+
+* ``motors`` (n, 2): wheel commands in [-1000, 1000];
+* ``screen`` (n,): screen states (0 off, 1 heart, 2 blue, 3 QR);
+* ``active`` (n,): the robots this layer drives this period.
+
+Where a layer is active, its command replaces the one from below (*suppression*); a
+layer that outputs zero motors where active *inhibits* the layers below; an inactive
+layer passes the command through. The :class:`Stack` runs the layers bottom to top, so
+a later layer has priority, and applies one explicit arbitration rule: a robot that has
+fallen (``|theta| >= theta_thre``) is driven by the survival layers only
+(``Layer.survival``). Adding a layer (the thesis's next one is collision avoidance) means
+inserting it at its priority; no other layer changes.
+
+Parameters are per robot: a layer is built with ``params`` of shape (d,) or (n, d), in
+the order of its :class:`ParamSpec`. ``spec`` names them with units and the thesis's
+``eta0``/``sigma0`` where the thesis gives them.
+
+Control laws, in the thesis's sign convention (``u_th``) and ``c = -u_th`` on our
+motors (as in chapter 3: a positive command drives the wheels forward and pitches the
+body back):
+
+* balance (§3.4.3.1, 5 parameters ``{k_th, k_thd, k_phid, omega, beta}``):
+  ``u_th = -(k_th theta + k_thd theta_dot + k_phid phi_dot)`` with ``phi_dot`` the mean
+  of the two wheels, the same command to both wheels, while ``|theta| < theta_thre``
+  (20 deg); outside, the CPG destabilizer (3.14) ``u_th = y_c`` driven by
+  ``theta_dot``;
+* approach (§3.4.3.2, 14 parameters): per wheel ``w``
+  ``u_w = -(k_th,w theta + k_thd,w theta_dot + k_phid,w phi_dot_w + ref_w + k_c,w c +
+  k_d,w (D - d_target))`` on a target colour's ``c = c_x`` (or ``delta`` for foraging)
+  and ``D``; the same CPG outside the threshold;
+* forage (§4.2): the approach law on the charger's green circle with ``c = delta`` and
+  ``d_target = 0``; active from the moment the battery shows ``low_leds`` LEDs or fewer
+  until it is full again; on the plate it passes the layer below (balance: stand still).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.motor import MAX_COMMAND
+from agents.observation import INDEX, vision_index
+
+__all__ = ["ParamSpec", "Command", "Layer", "Balance", "Approach", "Forage", "Stack", "THETA_THRE_RAD"]
+
+#: The switching threshold of the thesis's robot tasks (§6).
+THETA_THRE_RAD = math.radians(20.0)
+DT_S = 0.005
+
+_TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
+_LEDS, _CHARGING = INDEX["battery_leds"], INDEX["charging"]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    names: tuple
+    units: tuple
+    eta0: tuple
+    sigma0: tuple
+
+    def __post_init__(self) -> None:
+        if not (len(self.names) == len(self.units) == len(self.eta0) == len(self.sigma0)):
+            raise ValueError("ParamSpec: names, units, eta0 and sigma0 must have one entry per parameter")
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+
+@dataclass
+class Command:
+    motors: np.ndarray
+    screen: np.ndarray
+    active: np.ndarray
+
+    @classmethod
+    def idle(cls, n: int) -> "Command":
+        return cls(np.zeros((n, 2)), np.zeros(n, dtype=int), np.zeros(n, dtype=bool))
+
+
+class _CPG:
+    """The destabilizer (3.14) per robot, exact zero-order hold over ``dt``; ``u = y_c``."""
+
+    def __init__(self, omega, beta, dt_s: float) -> None:
+        w = np.asarray(omega, dtype=float) * dt_s
+        self.c, self.s = np.cos(w), np.sin(w)
+        beta = np.asarray(beta, dtype=float)
+        self.a = beta * dt_s * np.sinc(w / np.pi)
+        self.b = beta * dt_s * np.sin(w / 2) * np.sinc(w / (2 * np.pi))
+        self.xc = self.yc = None
+
+    def reset(self, n: int) -> None:
+        self.xc, self.yc = np.zeros(n), np.zeros(n)
+
+    def __call__(self, rate: np.ndarray) -> np.ndarray:
+        xc, yc = self.xc, self.yc
+        self.xc = xc * self.c + yc * self.s + rate * self.a
+        self.yc = -xc * self.s + yc * self.c - rate * self.b
+        return self.yc
+
+
+class Layer:
+    """Base class: ``spec``, ``params`` (n or 1, d), ``survival`` (acts when fallen)."""
+
+    spec: ParamSpec
+    survival = False
+    name = "layer"
+
+    def __init__(self, params=None, angle_unit: str = "rad") -> None:
+        if angle_unit not in ("rad", "deg"):
+            raise ValueError(f"angle_unit must be 'rad' or 'deg', got {angle_unit!r}")
+        #: the gains multiply angles and rates in this unit (the thesis's phone app may
+        #: have used degrees: docs/behaviours.md)
+        self.angle_unit = angle_unit
+        self.angle_scale = 180.0 / math.pi if angle_unit == "deg" else 1.0
+        p = np.asarray(self.spec.eta0 if params is None else params, dtype=float)
+        p = p.reshape(1, -1) if p.ndim == 1 else p
+        if p.ndim != 2 or p.shape[1] != self.spec.dim:
+            raise ValueError(f"{type(self).__name__} takes {self.spec.dim} parameters {self.spec.names}, got shape {np.shape(params)}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"{type(self).__name__} parameters must be finite")
+        self.params = p
+
+    def column(self, name: str) -> np.ndarray:
+        return self.params[:, self.spec.names.index(name)]
+
+    def reset(self, n: int) -> None:
+        if self.params.shape[0] not in (1, n):
+            raise ValueError(f"{type(self).__name__} has parameters for {self.params.shape[0]} robots, not {n}")
+
+    def act(self, obs: np.ndarray, below: Command) -> Command:
+        raise NotImplementedError
+
+
+def _drive(u_th_left, u_th_right) -> np.ndarray:
+    return np.clip(-np.stack([u_th_left, u_th_right], axis=1), -MAX_COMMAND, MAX_COMMAND)
+
+
+class Balance(Layer):
+    """Stand up and balance: linear feedback inside ``theta_thre``, the CPG outside."""
+
+    name = "balance"
+    survival = True
+    spec = ParamSpec(
+        names=("k_th", "k_thd", "k_phid", "omega", "beta"),
+        units=("cmd/rad", "cmd s/rad", "cmd s/rad", "rad/s", "cmd s/rad"),
+        eta0=(0.0, 0.0, 0.0, 0.0, 0.0),
+        sigma0=(100.0, 200.0, 20.0, 20.0, 20.0),  # thesis §6 (eta0 = 0)
+    )
+
+    def __init__(self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, angle_unit: str = "rad") -> None:
+        super().__init__(params, angle_unit)
+        self.theta_thre_rad, self.dt_s = theta_thre_rad, dt_s
+        self.cpg = _CPG(self.column("omega"), self.column("beta"), dt_s)
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.cpg.reset(n)
+
+    def act(self, obs, below):
+        a = self.angle_scale
+        th, thd = obs[:, _TH], obs[:, _THD]
+        phid = 0.5 * (obs[:, _PL] + obs[:, _PR])
+        y = self.cpg(a * thd)
+        lin = -a * (self.column("k_th") * th + self.column("k_thd") * thd + self.column("k_phid") * phid)
+        u = np.where(np.abs(th) < self.theta_thre_rad, lin, y)
+        return Command(_drive(u, u), below.screen, np.ones(len(obs), dtype=bool))
+
+
+class Approach(Layer):
+    """Approach a coloured target to a distance (the 14-parameter law of §6)."""
+
+    name = "approach"
+    spec = ParamSpec(
+        names=("k_th_L", "k_thd_L", "k_phid_L", "k_th_R", "k_thd_R", "k_phid_R", "ref_L", "ref_R",
+               "k_c_L", "k_d_L", "k_c_R", "k_d_R", "omega", "beta"),
+        units=("cmd/rad", "cmd s/rad", "cmd s/rad") * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm", "rad/s", "cmd s/rad"),
+        eta0=(250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),  # thesis §6
+        sigma0=(50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
+    )
+    cue = "c_x"
+
+    def __init__(self, params=None, colour: str = "green", d_target: float = 5.0, theta_thre_rad: float = THETA_THRE_RAD,
+                 dt_s: float = DT_S, angle_unit: str = "rad") -> None:
+        super().__init__(params, angle_unit)
+        self.colour, self.d_target = colour, float(d_target)
+        self._c, self._d = vision_index(colour, self.cue), vision_index(colour, "D")
+        self.theta_thre_rad = theta_thre_rad
+        self.cpg = _CPG(self.column("omega"), self.column("beta"), dt_s)
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.cpg.reset(n)
+
+    def command(self, obs) -> np.ndarray:
+        a = self.angle_scale
+        th, thd = a * obs[:, _TH], a * obs[:, _THD]
+        pl, pr = a * obs[:, _PL], a * obs[:, _PR]
+        c, d = obs[:, self._c], obs[:, self._d] - self.d_target
+        y = self.cpg(thd)
+        col = self.column
+        left = -(col("k_th_L") * th + col("k_thd_L") * thd + col("k_phid_L") * pl + col("ref_L") + col("k_c_L") * c + col("k_d_L") * d)
+        right = -(col("k_th_R") * th + col("k_thd_R") * thd + col("k_phid_R") * pr + col("ref_R") + col("k_c_R") * c + col("k_d_R") * d)
+        fallen = np.abs(obs[:, _TH]) >= self.theta_thre_rad
+        return _drive(np.where(fallen, y, left), np.where(fallen, y, right))
+
+    def act(self, obs, below):
+        return Command(self.command(obs), below.screen, np.ones(len(obs), dtype=bool))
+
+
+class Forage(Approach):
+    """Find a charger: the approach law on the green circle's delta, to D = 0; active
+    while hungry (from ``low_leds`` lit LEDs or fewer until full); on the plate it
+    passes the command from below."""
+
+    name = "forage"
+    cue = "delta"
+    spec = ParamSpec(
+        names=Approach.spec.names[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
+        units=Approach.spec.units,
+        eta0=(290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38),  # thesis §6, stage one
+        sigma0=(50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10),
+    )
+
+    def __init__(self, params=None, low_leds: int = 1, **kw) -> None:
+        kw.setdefault("colour", "green")
+        kw.setdefault("d_target", 0.0)
+        super().__init__(params, **kw)
+        self.low = float(low_leds) / 4.0
+        self.hungry = None
+
+    def column(self, name: str) -> np.ndarray:
+        return super().column({"k_c_L": "k_delta_L", "k_c_R": "k_delta_R"}.get(name, name))
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.hungry = np.zeros(n, dtype=bool)
+
+    def act(self, obs, below):
+        leds = obs[:, _LEDS]
+        self.hungry = (self.hungry | (leds <= self.low + 1e-9)) & (leds < 1.0 - 1e-9)
+        motors = self.command(obs)
+        active = self.hungry & (obs[:, _CHARGING] < 0.5)
+        return Command(motors, below.screen, active)
+
+
+class Stack:
+    """Layers bottom (survival) to top (goals); see the module docstring."""
+
+    def __init__(self, layers: list[Layer], theta_thre_rad: float = THETA_THRE_RAD) -> None:
+        if not layers:
+            raise ValueError("a stack needs at least one layer")
+        self.layers = list(layers)
+        self.theta_thre_rad = theta_thre_rad
+
+    def reset(self, n: int) -> None:
+        for layer in self.layers:
+            layer.reset(n)
+
+    def act(self, obs: np.ndarray) -> Command:
+        """The stack's command and ``active``: which layer (index) drives each robot."""
+        n = len(obs)
+        cmd = Command.idle(n)
+        driver = np.full(n, -1)
+        upright = np.abs(obs[:, _TH]) < self.theta_thre_rad
+        for k, layer in enumerate(self.layers):
+            out = layer.act(obs, cmd)
+            use = out.active if layer.survival else out.active & upright
+            cmd = Command(np.where(use[:, None], out.motors, cmd.motors), np.where(use, out.screen, cmd.screen), cmd.active | use)
+            driver = np.where(use, k, driver)
+        self.driver = driver
+        return cmd
