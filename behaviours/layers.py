@@ -48,7 +48,7 @@ import numpy as np
 from agents.motor import MAX_COMMAND
 from agents.observation import INDEX, vision_index
 
-__all__ = ["ParamSpec", "Command", "Layer", "Balance", "Approach", "Forage", "Stack", "THETA_THRE_RAD"]
+__all__ = ["ParamSpec", "Command", "Layer", "Balance", "Approach", "Forage", "Mate", "Stack", "THETA_THRE_RAD"]
 
 #: The switching threshold of the thesis's robot tasks (§6).
 THETA_THRE_RAD = math.radians(20.0)
@@ -79,10 +79,11 @@ class Command:
     motors: np.ndarray
     screen: np.ndarray
     active: np.ndarray
+    payloads: list | None = None  # per robot: the text a QR screen shows, or None
 
     @classmethod
     def idle(cls, n: int) -> "Command":
-        return cls(np.zeros((n, 2)), np.zeros(n, dtype=int), np.zeros(n, dtype=bool))
+        return cls(np.zeros((n, 2)), np.zeros(n, dtype=int), np.zeros(n, dtype=bool), [None] * n)
 
 
 class _CPG:
@@ -251,6 +252,118 @@ class Forage(Approach):
         return Command(motors, below.screen, active)
 
 
+class Mate(Approach):
+    """The mating handshake of thesis Table 6, for senders and receivers.
+
+    Receiver: shows the heart (1) and waits, standing (it passes the command from below);
+    when it decodes a QR code whose payload is a valid genome
+    (:func:`behaviours.genome.decode`) it records it, shows blue (2) for ``blue_s`` and is
+    done. An invalid payload is counted in ``rejected`` and it keeps waiting.
+    Sender: approaches the red heart with the approach law (``d_target`` 3 dm); at
+    ``D <= d_thre`` it stops and shows a QR code of its genome (``payload``); when it sees
+    blue the mating is complete (``completed``). If no blue comes within ``qr_timeout_s``
+    it stops showing the code, backs off for ``backoff_s`` and tries again, at most
+    ``retries`` times (then it gives up: ``failed``).
+    """
+
+    name = "mate"
+    spec = ParamSpec(
+        names=Approach.spec.names,
+        units=Approach.spec.units,
+        eta0=Forage.spec.eta0,  # thesis §6: as foraging stage one
+        sigma0=Forage.spec.sigma0,
+    )
+    RECEIVER, SENDER = 0, 1
+
+    def __init__(self, params=None, roles=None, payload=None, d_thre: float = 3.0, qr_timeout_s: float = 8.0,
+                 backoff_s: float = 1.0, retries: int = 3, blue_s: float = 2.0, **kw) -> None:
+        kw.setdefault("colour", "red")
+        kw.setdefault("d_target", 3.0)
+        super().__init__(params, **kw)
+        self.roles = None if roles is None else np.asarray(roles, dtype=int)
+        self.payload = payload
+        self.d_thre, self.qr_timeout_s, self.backoff_s = float(d_thre), float(qr_timeout_s), float(backoff_s)
+        self.retries, self.blue_s = int(retries), float(blue_s)
+        self.dt_s = kw.get("dt_s", DT_S)
+        self._blue = vision_index("blue", "visible")
+        self._red_visible = vision_index("red", "visible")
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.roles_n = np.full(n, self.SENDER) if self.roles is None else np.broadcast_to(self.roles, (n,)).copy()
+        self.state = np.zeros(n, dtype=int)  # sender: 0 approach, 1 QR shown, 2 backing off; receiver: 0 heart, 1 blue
+        self.timer = np.zeros(n)
+        self.tries = np.zeros(n, dtype=int)
+        self.completed = np.zeros(n, dtype=bool)
+        self.failed = np.zeros(n, dtype=bool)
+        self.rejected = np.zeros(n, dtype=int)
+        self.received: list = [None] * n
+        self._inbox: list = [None] * n
+
+    def receive(self, messages: list) -> None:
+        self._inbox = list(messages)
+
+    def act(self, obs, below):
+        from behaviours.genome import GenomeError, decode
+
+        n = len(obs)
+        motors = np.array(below.motors, dtype=float)
+        screen = np.array(below.screen)
+        payloads = [None] * n
+        active = ~(self.completed | self.failed)
+        approach = self.command(obs)
+        rcv = self.roles_n == self.RECEIVER
+        # receivers
+        for i in np.flatnonzero(rcv & active):
+            if self.state[i] == 0:
+                text = self._inbox[i]
+                if text is not None:
+                    try:
+                        self.received[i] = decode(text)
+                        self.state[i], self.timer[i] = 1, 0.0
+                    except GenomeError:
+                        self.rejected[i] += 1
+            if self.state[i] == 1:
+                self.timer[i] += self.dt_s
+                if self.timer[i] >= self.blue_s:
+                    self.completed[i] = True
+        screen[rcv] = np.where(self.state[rcv] == 1, 2, 1)
+        # senders
+        snd = ~rcv & active
+        near = (obs[:, self._red_visible] > 0) & (obs[:, self._d] <= self.d_thre)
+        sees_blue = obs[:, self._blue] > 0
+        for i in np.flatnonzero(snd):
+            st = self.state[i]
+            if st == 0 and near[i]:
+                self.state[i], self.timer[i] = 1, 0.0
+            elif st == 1:
+                self.timer[i] += self.dt_s
+                if sees_blue[i]:
+                    self.completed[i] = True
+                elif self.timer[i] >= self.qr_timeout_s:
+                    self.tries[i] += 1
+                    self.state[i], self.timer[i] = 2, 0.0
+                    if self.tries[i] > self.retries:
+                        self.failed[i] = True
+            elif st == 2:
+                self.timer[i] += self.dt_s
+                if self.timer[i] >= self.backoff_s:
+                    self.state[i] = 0
+        approaching = snd & (self.state == 0)
+        motors[approaching] = approach[approaching]
+        backing = snd & (self.state == 2)
+        # back off: the balancing command from below with the opposite of the approach's
+        # forward offset (ref), so the robot keeps its balance while it retreats
+        ref = 0.5 * (self.column("ref_L") + self.column("ref_R"))
+        ref = np.broadcast_to(ref, (n,))
+        motors[backing] = below.motors[backing] - ref[backing, None]
+        showing = snd & (self.state == 1)
+        screen[snd] = np.where(showing[snd], 3, 1)
+        for i in np.flatnonzero(showing):
+            payloads[i] = self.payload[i] if isinstance(self.payload, (list, tuple)) else self.payload
+        return Command(motors, screen, active, payloads)
+
+
 class Stack:
     """Layers bottom (survival) to top (goals); see the module docstring."""
 
@@ -264,16 +377,23 @@ class Stack:
         for layer in self.layers:
             layer.reset(n)
 
-    def act(self, obs: np.ndarray) -> Command:
-        """The stack's command and ``active``: which layer (index) drives each robot."""
+    def act(self, obs: np.ndarray, messages: list | None = None) -> Command:
+        """The stack's command; ``driver`` records which layer (index) drove each robot.
+        ``messages`` (per robot: a decoded QR text or None) go to layers that read them."""
         n = len(obs)
+        for layer in self.layers:
+            if hasattr(layer, "receive"):
+                layer.receive(messages if messages is not None else [None] * n)
         cmd = Command.idle(n)
         driver = np.full(n, -1)
         upright = np.abs(obs[:, _TH]) < self.theta_thre_rad
         for k, layer in enumerate(self.layers):
             out = layer.act(obs, cmd)
             use = out.active if layer.survival else out.active & upright
-            cmd = Command(np.where(use[:, None], out.motors, cmd.motors), np.where(use, out.screen, cmd.screen), cmd.active | use)
+            payloads = cmd.payloads
+            if out.payloads is not None:
+                payloads = [p if u else q for p, q, u in zip(out.payloads, payloads, use)]
+            cmd = Command(np.where(use[:, None], out.motors, cmd.motors), np.where(use, out.screen, cmd.screen), cmd.active | use, payloads)
             driver = np.where(use, k, driver)
         self.driver = driver
         return cmd
