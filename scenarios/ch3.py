@@ -115,7 +115,7 @@ def _summary(sc, rows: list[dict]) -> dict:
     return out
 
 
-def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
+def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
     from arena.tasks import TASKS
 
     ex = sc.experiment
@@ -124,7 +124,8 @@ def run(sc, out: Path, workers: int = 1, progress=None) -> dict:
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{sc.scenario.name}: experiment.task_options: {exc}") from None
     rows: list[dict] = []
-    with make_executor("process" if workers > 1 else "inprocess", workers) as executor:
+    kind = "ray" if executor == "ray" else ("process" if workers > 1 else "inprocess")
+    with make_executor(kind, workers) as executor:
         for m in sc.method:
             records = independent_runs(
                 _factory(m, task, ex.popsize, ex.init),

@@ -3,7 +3,7 @@
 ::
 
     phonebots list                         # bundled scenarios with their descriptions
-    phonebots run [NAME|FILE] [--out DIR] [--workers N] [--quiet]
+    phonebots run [NAME|FILE] [--out DIR] [--seed N] [--workers N] [--executor local|ray] [--quick] [--quiet]
 
 ``run`` without a scenario runs the default (:data:`scenarios.runner.DEFAULT_SCENARIO`).
 Errors in scenario files or parameters print one message (file, key, allowed values)
@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from scenarios.runner import DEFAULT_SCENARIO, bundled, resolve, run
+from scenarios.runner import DEFAULT_SCENARIO, _override, bundled, resolve, run
 from scenarios.schema import ScenarioError, load_scenario
 
 
@@ -35,7 +35,7 @@ def _run(args) -> int:
     from tqdm import tqdm
 
     path = resolve(args.scenario)
-    sc = load_scenario(path)
+    sc = _override(load_scenario(path), path, args.seed, args.quick)
     if sc.scenario.kind == "ch2":
         total, unit = sc.sweep.n_trials, "trial"
     elif sc.scenario.kind == "ch3":
@@ -44,7 +44,7 @@ def _run(args) -> int:
         total, unit = None, "step"
     bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
     try:
-        summary = run(str(path), args.out, args.workers, progress=bar.update)
+        summary = run(str(path), args.out, args.workers, progress=bar.update, seed=args.seed, quick=args.quick, executor=args.executor)
     finally:
         bar.close()
     out = args.out or f"results/{sc.scenario.name}"
@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     p_run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"NAME or FILE (default {DEFAULT_SCENARIO})")
     p_run.add_argument("--out", default=None, help="results folder (default results/NAME)")
     p_run.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p_run.add_argument("--seed", type=int, default=None, help="replace the learning scenario's seed")
+    p_run.add_argument("--executor", default="local", choices=("local", "ray"), help="where episodes run (ray: the optional extra)")
+    p_run.add_argument("--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     args = parser.parse_args(argv)
     try:

@@ -35,6 +35,30 @@ def bundled() -> dict[str, Path]:
     return found
 
 
+def _override(sc, path, seed, quick):
+    if seed is None and not quick:
+        return sc
+    if sc.scenario.kind != "ch3":
+        raise ScenarioError(f"{path}: --seed and --quick apply to learning (ch3) scenarios, not {sc.scenario.kind!r}")
+    ex = sc.experiment
+    update = {}
+    if seed is not None:
+        if seed < 0:
+            raise ScenarioError(f"--seed must be >= 0, got {seed}")
+        update["seed"] = int(seed)
+    if quick:
+        import inspect
+
+        from arena.tasks import TASKS
+
+        update["runs"] = min(ex.runs, 2)
+        update["iterations"] = min(ex.iterations, 3)
+        if "horizon" in inspect.signature(TASKS[ex.task].__init__).parameters:
+            horizon = min(int(ex.task_options.get("horizon", TASKS[ex.task].horizon)), 2000)
+            update["task_options"] = {**ex.task_options, "horizon": horizon}
+    return sc.model_copy(update={"experiment": ex.model_copy(update=update)})
+
+
 def resolve(name_or_path: str) -> Path:
     """A scenario file path from a bundled name or a path."""
     path = Path(name_or_path)
@@ -51,10 +75,25 @@ def resolve(name_or_path: str) -> Path:
     )
 
 
-def run(name_or_path: str, out: str | Path | None = None, workers: int | None = None, progress=None) -> dict:
-    """Validate and run a scenario; returns its summary (also written to ``out``)."""
+def run(
+    name_or_path: str,
+    out: str | Path | None = None,
+    workers: int | None = None,
+    progress=None,
+    seed: int | None = None,
+    quick: bool = False,
+    executor: str = "local",
+) -> dict:
+    """Validate and run a scenario; returns its summary (also written to ``out``).
+
+    ``seed`` replaces a learning scenario's ``experiment.seed``; ``quick`` shrinks it to
+    a smoke run (at most 2 runs of 3 iterations, episodes of at most 2000 periods where
+    the task takes a ``horizon``); ``executor`` is "local" (processes on this machine) or
+    "ray" (the optional extra)."""
     path = resolve(name_or_path)
-    sc = load_scenario(path)
+    sc = _override(load_scenario(path), path, seed, quick)
+    if executor not in ("local", "ray"):
+        raise ScenarioError(f"--executor must be local or ray, got {executor!r}")
     out = Path(out) if out is not None else Path("results") / sc.scenario.name
     if workers is None:
         workers = os.cpu_count() or 1
@@ -70,7 +109,7 @@ def run(name_or_path: str, out: str | Path | None = None, workers: int | None = 
     if kind == "ch3":
         from scenarios import ch3
 
-        return ch3.run(sc, out, workers, progress)
+        return ch3.run(sc, out, workers, progress, executor)
     if kind == "weights":
         from scenarios import weights
 

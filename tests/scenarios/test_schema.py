@@ -98,3 +98,15 @@ def test_task_options_are_checked_against_the_task(tmp_path):
     )
     with pytest.raises(ScenarioError, match="speed not accepted by task 'standup' \\(allowed: horizon, angle_unit\\)"):
         load_scenario(f)
+
+
+def test_quick_and_seed_override_a_learning_scenario(tmp_path):
+    import json
+
+    out = tmp_path / "q"
+    assert main(["run", "standup", "--quick", "--seed", "3", "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    sc = json.loads((out / "scenario.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert sc["experiment"]["seed"] == 3 and sc["experiment"]["task_options"]["horizon"] == 2000  # what ran
+    assert summary["runs"] == 2 and summary["iterations"] == 3
+    assert main(["run", "thesis/ch2_example", "--quick", "--quiet", "--out", str(tmp_path / "c")]) == 2
