@@ -21,7 +21,6 @@ from arena.world import SCREEN_STATES, ArenaConfig, World
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
 
-
 class BalancerArena(ParallelEnv):
     """Smartphone balancers in a room with chargers, batteries and cameras.
 

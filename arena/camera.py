@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from agents.observation import TARGET_COLOURS
 from agents.perception import COLOURS, NO_BLOB, Blob, blob_features_all, decode_qr, qr_modules
 from arena import _geometry
 
@@ -55,7 +56,6 @@ __all__ = [
     "TARGET_COLOURS",
 ]
 
-from agents.observation import TARGET_COLOURS  # noqa: E402
 
 PHONE_WIDTH_M, PHONE_LENGTH_M, PHONE_THICK_M = 0.069, 0.134, 0.009
 SCREEN_WIDTH_M, SCREEN_LENGTH_M = 0.061, 0.102
@@ -451,7 +451,9 @@ def _targets(world):
     rooms = _room(world)
     if len(scene.circles):
         m = len(scene.circles)
-        parts.append((np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1)), scene.circle_room))
+        parts.append(
+            (np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1)), scene.circle_room)
+        )
     r = world.config.robot.wheel_radius_m
     for state, colour in ((1, "red"), (2, "blue")):
         rows = np.flatnonzero((world.screens == state) & world.alive)

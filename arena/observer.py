@@ -22,7 +22,9 @@ class Observer:
     "none"; ``read_qr``: decode QR screens in view each frame (``qr`` holds, per robot,
     ``(sender index, text)`` or None for the latest frame)."""
 
-    def __init__(self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr: bool = True, scales=None):
+    def __init__(
+        self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr: bool = True, scales=None
+    ):
         if vision not in ("camera", "analytic", "none"):
             raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
         self.world = world
@@ -30,7 +32,9 @@ class Observer:
         self.vision = vision
         self.read_qr = bool(read_qr)
         cfg = world.config
-        self.scales = scales or {c: cam_mod.distance_scale(self.camera, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS}
+        self.scales = scales or {
+            c: cam_mod.distance_scale(self.camera, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS
+        }
         n = world.n
         self.features = np.zeros((n, len(TARGET_COLOURS), 6))
         self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # of the last visible c_x, delta

@@ -56,6 +56,11 @@ import casadi as ca
 import numpy as np
 
 from agents import BalancerParams, derive_balancer, lqr
+from agents.observation import INDEX
+from arena.observer import Observer
+from arena.world import ArenaConfig, World
+from behaviours.layers import Balance, Stack
+from behaviours.layers import Forage as ForageLayer
 from behaviours.standup import cpg_switching_sx
 
 __all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "ArenaLayerTask", "StandUp", "Forage", "TASKS"]
@@ -327,12 +332,16 @@ class ArenaLayerTask(Task):
         self.initial_sigma = np.asarray(spec.sigma0, dtype=float)
         self.initial_low = self.initial_high = self.initial_mean
 
-    def world(self, rngs) -> "World":
-        from arena.world import ArenaConfig, World
-
+    def world(self, rngs) -> World:
         cfg = ArenaConfig(
-            n_robots=len(rngs), n_rooms=len(rngs), n_chargers=self.n_chargers, size_m=self.size_m,
-            start="lying", battery_level=self.battery_level, dt_s=self.dt_s, room_layout="exact",
+            n_robots=len(rngs),
+            n_rooms=len(rngs),
+            n_chargers=self.n_chargers,
+            size_m=self.size_m,
+            start="lying",
+            battery_level=self.battery_level,
+            dt_s=self.dt_s,
+            room_layout="exact",
         )
         return World(cfg, np.random.default_rng(0), room_rngs=rngs)
 
@@ -340,8 +349,6 @@ class ArenaLayerTask(Task):
         raise NotImplementedError
 
     def run(self, thetas, rngs) -> dict:
-        from arena.observer import Observer
-
         w = self.world(rngs)
         self.place(w, rngs)
         w.sync()
@@ -384,13 +391,9 @@ class StandUp(ArenaLayerTask):
 
     @property
     def layer_class(self):
-        from behaviours.layers import Balance
-
         return Balance
 
     def stack(self, thetas):
-        from behaviours.layers import Balance, Stack
-
         return Stack([Balance(thetas, angle_unit=self.angle_unit)])
 
     def reward(self, world, obs):
@@ -401,7 +404,7 @@ class StandUp(ArenaLayerTask):
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         k = self.success_starts
         out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
-        last = out["theta"][-int(10.0 / self.dt_s):]
+        last = out["theta"][-int(10.0 / self.dt_s) :]
         ok = np.all(np.abs(last) < math.radians(5.0), axis=0)
         return ok.reshape(len(thetas), k).all(axis=1)
 
@@ -427,13 +430,9 @@ class Forage(ArenaLayerTask):
 
     @property
     def layer_class(self):
-        from behaviours.layers import Forage as ForageLayer
-
         return ForageLayer
 
     def stack(self, thetas):
-        from behaviours.layers import Balance, Forage as ForageLayer, Stack
-
         return Stack([Balance(FROZEN_BALANCE), ForageLayer(thetas, angle_unit=self.angle_unit)])
 
     def place(self, world, rngs) -> None:
@@ -443,8 +442,6 @@ class Forage(ArenaLayerTask):
             world.x[i, 2] = world.x[i, 3] = 0.0
 
     def reward(self, world, obs):
-        from agents.observation import INDEX
-
         seen = obs[:, INDEX["green_visible"]] > 0
         r = np.exp(
             -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
@@ -461,4 +458,10 @@ class Forage(ArenaLayerTask):
         return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3
 
 
-TASKS = {"pendulum": PendulumSwingUp, "cartpole": CartPole, "balancer": BalancerStandUp, "standup": StandUp, "forage": Forage}
+TASKS = {
+    "pendulum": PendulumSwingUp,
+    "cartpole": CartPole,
+    "balancer": BalancerStandUp,
+    "standup": StandUp,
+    "forage": Forage,
+}

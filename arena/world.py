@@ -306,7 +306,10 @@ class World:
         for ox, oy in self.room_origin:
             corners = ((ox, oy), (ox + W, oy), (ox + W, oy + H), (ox, oy + H))
             walls += [pymunk.Segment(static, a, b, 0.01) for a, b in zip(corners, corners[1:] + corners[:1])]
-            boxes += [pymunk.Poly(static, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1), (ox + x0, oy + y1)]) for x0, y0, x1, y1 in cfg.obstacles]
+            boxes += [
+                pymunk.Poly(static, [(ox + x0, oy + y0), (ox + x1, oy + y0), (ox + x1, oy + y1), (ox + x0, oy + y1)])
+                for x0, y0, x1, y1 in cfg.obstacles
+            ]
         for s in walls + boxes:
             s.elasticity, s.friction = 0.0, 0.5
         space.add(*walls, *boxes)

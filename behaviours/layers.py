@@ -124,7 +124,9 @@ class Layer:
         p = np.asarray(self.spec.eta0 if params is None else params, dtype=float)
         p = p.reshape(1, -1) if p.ndim == 1 else p
         if p.ndim != 2 or p.shape[1] != self.spec.dim:
-            raise ValueError(f"{type(self).__name__} takes {self.spec.dim} parameters {self.spec.names}, got shape {np.shape(params)}")
+            raise ValueError(
+                f"{type(self).__name__} takes {self.spec.dim} parameters {self.spec.names}, got shape {np.shape(params)}"
+            )
         if not np.all(np.isfinite(p)):
             raise ValueError(f"{type(self).__name__} parameters must be finite")
         self.params = p
@@ -156,7 +158,9 @@ class Balance(Layer):
         sigma0=(100.0, 200.0, 20.0, 20.0, 20.0),  # thesis §6 (eta0 = 0)
     )
 
-    def __init__(self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, angle_unit: str = "rad") -> None:
+    def __init__(
+        self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, angle_unit: str = "rad"
+    ) -> None:
         super().__init__(params, angle_unit)
         self.theta_thre_rad, self.dt_s = theta_thre_rad, dt_s
         self.cpg = _CPG(self.column("omega"), self.column("beta"), dt_s)
@@ -180,16 +184,38 @@ class Approach(Layer):
 
     name = "approach"
     spec = ParamSpec(
-        names=("k_th_L", "k_thd_L", "k_phid_L", "k_th_R", "k_thd_R", "k_phid_R", "ref_L", "ref_R",
-               "k_c_L", "k_d_L", "k_c_R", "k_d_R", "omega", "beta"),
-        units=("cmd/rad", "cmd s/rad", "cmd s/rad") * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm", "rad/s", "cmd s/rad"),
+        names=(
+            "k_th_L",
+            "k_thd_L",
+            "k_phid_L",
+            "k_th_R",
+            "k_thd_R",
+            "k_phid_R",
+            "ref_L",
+            "ref_R",
+            "k_c_L",
+            "k_d_L",
+            "k_c_R",
+            "k_d_R",
+            "omega",
+            "beta",
+        ),
+        units=("cmd/rad", "cmd s/rad", "cmd s/rad") * 2
+        + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm", "rad/s", "cmd s/rad"),
         eta0=(250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),  # thesis §6
         sigma0=(50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
     )
     cue = "c_x"
 
-    def __init__(self, params=None, colour: str = "green", d_target: float = 5.0, theta_thre_rad: float = THETA_THRE_RAD,
-                 dt_s: float = DT_S, angle_unit: str = "rad") -> None:
+    def __init__(
+        self,
+        params=None,
+        colour: str = "green",
+        d_target: float = 5.0,
+        theta_thre_rad: float = THETA_THRE_RAD,
+        dt_s: float = DT_S,
+        angle_unit: str = "rad",
+    ) -> None:
         super().__init__(params, angle_unit)
         self.colour, self.d_target = colour, float(d_target)
         self._c, self._d = vision_index(colour, self.cue), vision_index(colour, "D")
@@ -207,8 +233,22 @@ class Approach(Layer):
         c, d = obs[:, self._c], obs[:, self._d] - self.d_target
         y = self.cpg(thd)
         col = self.column
-        left = -(col("k_th_L") * th + col("k_thd_L") * thd + col("k_phid_L") * pl + col("ref_L") + col("k_c_L") * c + col("k_d_L") * d)
-        right = -(col("k_th_R") * th + col("k_thd_R") * thd + col("k_phid_R") * pr + col("ref_R") + col("k_c_R") * c + col("k_d_R") * d)
+        left = -(
+            col("k_th_L") * th
+            + col("k_thd_L") * thd
+            + col("k_phid_L") * pl
+            + col("ref_L")
+            + col("k_c_L") * c
+            + col("k_d_L") * d
+        )
+        right = -(
+            col("k_th_R") * th
+            + col("k_thd_R") * thd
+            + col("k_phid_R") * pr
+            + col("ref_R")
+            + col("k_c_R") * c
+            + col("k_d_R") * d
+        )
         fallen = np.abs(obs[:, _TH]) >= self.theta_thre_rad
         return _drive(np.where(fallen, y, left), np.where(fallen, y, right))
 
@@ -275,8 +315,18 @@ class Mate(Approach):
     )
     RECEIVER, SENDER = 0, 1
 
-    def __init__(self, params=None, roles=None, payload=None, d_thre: float = 3.0, qr_timeout_s: float = 8.0,
-                 backoff_s: float = 1.0, retries: int = 3, blue_s: float = 2.0, **kw) -> None:
+    def __init__(
+        self,
+        params=None,
+        roles=None,
+        payload=None,
+        d_thre: float = 3.0,
+        qr_timeout_s: float = 8.0,
+        backoff_s: float = 1.0,
+        retries: int = 3,
+        blue_s: float = 2.0,
+        **kw,
+    ) -> None:
         kw.setdefault("colour", "red")
         kw.setdefault("d_target", 3.0)
         super().__init__(params, **kw)
@@ -393,7 +443,12 @@ class Stack:
             payloads = cmd.payloads
             if out.payloads is not None:
                 payloads = [p if u else q for p, q, u in zip(out.payloads, payloads, use)]
-            cmd = Command(np.where(use[:, None], out.motors, cmd.motors), np.where(use, out.screen, cmd.screen), cmd.active | use, payloads)
+            cmd = Command(
+                np.where(use[:, None], out.motors, cmd.motors),
+                np.where(use, out.screen, cmd.screen),
+                cmd.active | use,
+                payloads,
+            )
             driver = np.where(use, k, driver)
         self.driver = driver
         return cmd

@@ -44,7 +44,15 @@ def _run(args) -> int:
         total, unit = None, "step"
     bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
     try:
-        summary = run(str(path), args.out, args.workers, progress=bar.update, seed=args.seed, quick=args.quick, executor=args.executor)
+        summary = run(
+            str(path),
+            args.out,
+            args.workers,
+            progress=bar.update,
+            seed=args.seed,
+            quick=args.quick,
+            executor=args.executor,
+        )
     finally:
         bar.close()
     out = args.out or f"results/{sc.scenario.name}"
@@ -59,12 +67,18 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="name the bundled scenarios")
     p_run = sub.add_parser("run", help="run a scenario file or a bundled scenario")
-    p_run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"NAME or FILE (default {DEFAULT_SCENARIO})")
+    p_run.add_argument(
+        "scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"NAME or FILE (default {DEFAULT_SCENARIO})"
+    )
     p_run.add_argument("--out", default=None, help="results folder (default results/NAME)")
     p_run.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p_run.add_argument("--seed", type=int, default=None, help="replace the learning scenario's seed")
-    p_run.add_argument("--executor", default="local", choices=("local", "ray"), help="where episodes run (ray: the optional extra)")
-    p_run.add_argument("--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes")
+    p_run.add_argument(
+        "--executor", default="local", choices=("local", "ray"), help="where episodes run (ray: the optional extra)"
+    )
+    p_run.add_argument(
+        "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes"
+    )
     p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     args = parser.parse_args(argv)
     try:

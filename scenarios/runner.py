@@ -17,7 +17,7 @@ from scenarios.schema import ScenarioError, load_scenario
 __all__ = ["DEFAULT_SCENARIO", "bundled", "resolve", "run"]
 
 #: What ``phonebots run`` runs without a scenario argument.
-DEFAULT_SCENARIO = "ch2_example"
+DEFAULT_SCENARIO = "forage_demo"
 
 
 def bundled() -> dict[str, Path]:
@@ -70,9 +70,7 @@ def resolve(name_or_path: str) -> Path:
     for key in (name_or_path, f"thesis/{name_or_path}"):
         if key in table:
             return table[key]
-    raise ScenarioError(
-        f"{name_or_path}: neither a file nor a bundled scenario (bundled: {', '.join(sorted(table))})"
-    )
+    raise ScenarioError(f"{name_or_path}: neither a file nor a bundled scenario (bundled: {', '.join(sorted(table))})")
 
 
 def run(
@@ -100,7 +98,9 @@ def run(
     if workers < 1:
         raise ScenarioError(f"--workers must be >= 1, got {workers}")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "scenario.json").write_text(json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    (out / "scenario.json").write_text(
+        json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
     kind = sc.scenario.kind
     if kind == "ch2":
         from scenarios import ch2

@@ -122,7 +122,9 @@ def test_rooms_are_independent_episodes_in_one_batch():
     position offset), and a camera never sees another room."""
     from arena import camera as C
 
-    two = World(ArenaConfig(n_robots=2, n_rooms=2, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(0))
+    two = World(
+        ArenaConfig(n_robots=2, n_rooms=2, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(0)
+    )
     one = World(ArenaConfig(n_robots=1, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(1))
     assert two.room.tolist() == [0, 1] and two.charger_room.tolist() == [0, 1]
     offset = two.room_origin[1]

@@ -51,7 +51,9 @@ def test_handshake_end_to_end_with_real_qr_codes():
 def test_a_corrupted_genome_is_rejected_and_the_sender_retries_then_gives_up():
     good = json.loads(encode(Genome("robot_1", "approach", (1.0, 2.0))))
     good["theta"][0] = 9.0  # the checksum no longer matches
-    mate = Mate(HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=json.dumps(good), qr_timeout_s=2.0, backoff_s=0.5, retries=1)
+    mate = Mate(
+        HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=json.dumps(good), qr_timeout_s=2.0, backoff_s=0.5, retries=1
+    )
     steps, _ = _run(mate, 6000)
     assert mate.rejected[0] > 0 and mate.received[0] is None and not mate.completed[0]
     assert mate.failed[1] and mate.tries[1] == 2 and not mate.completed[1]

@@ -121,10 +121,14 @@ def test_symbolic_switching_policy_equals_the_controller_classes():
     fn = ca.Function("policy", [o, c, th], list(cpg_switching_sx(o, c, th, dt, t_max)))
     rng = np.random.default_rng(3)
     n = 64
-    thetas = np.column_stack([rng.uniform(0, 2, (n, 4)), rng.uniform(10, 40, n), rng.uniform(0, 50, n), rng.uniform(0, 20, n)])
+    thetas = np.column_stack(
+        [rng.uniform(0, 2, (n, 4)), rng.uniform(10, 40, n), rng.uniform(0, 50, n), rng.uniform(0, 20, n)]
+    )
     thetas[0, 5] = 0.0  # omega = 0: the oscillator's limit is finite
     cpg = CPGOscillator(thetas[:, 5], -thetas[:, 6], dt)
-    ctrl = SwitchingController(LinearStabilizer(-thetas[:, :4]), cpg, t_max, np.radians(thetas[:, 4]), np.radians(thetas[:, 4]))
+    ctrl = SwitchingController(
+        LinearStabilizer(-thetas[:, :4]), cpg, t_max, np.radians(thetas[:, 4]), np.radians(thetas[:, 4])
+    )
     ctrl.reset(n)
     state = np.zeros((n, 2))
     seen = []
