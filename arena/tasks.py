@@ -59,8 +59,11 @@ from agents import BalancerParams, derive_balancer, lqr
 from agents.observation import INDEX
 from arena.observer import Observer
 from arena.world import ArenaConfig, World
-from behaviours.layers import Balance, Stack
+from behaviours.genome import Genome, encode
+from behaviours.layers import Approach as ApproachLayer
+from behaviours.layers import Balance, Masked, Stack
 from behaviours.layers import Forage as ForageLayer
+from behaviours.layers import Mate as MateLayer
 from behaviours.standup import cpg_switching_sx
 
 __all__ = ["Task", "PendulumSwingUp", "CartPole", "BalancerStandUp", "ArenaLayerTask", "StandUp", "Forage", "TASKS"]
@@ -332,9 +335,13 @@ class ArenaLayerTask(Task):
         self.initial_sigma = np.asarray(spec.sigma0, dtype=float)
         self.initial_low = self.initial_high = self.initial_mean
 
+    robots_per_room = 1  # the learner is each room's first robot; the others are partners
+    read_qr = False
+
     def world(self, rngs) -> World:
+        k = self.robots_per_room
         cfg = ArenaConfig(
-            n_robots=len(rngs),
+            n_robots=len(rngs) * k,
             n_rooms=len(rngs),
             n_chargers=self.n_chargers,
             size_m=self.size_m,
@@ -349,25 +356,44 @@ class ArenaLayerTask(Task):
         raise NotImplementedError
 
     def run(self, thetas, rngs) -> dict:
+        n, k = len(thetas), self.robots_per_room
         w = self.world(rngs)
         self.place(w, rngs)
         w.sync()
-        obs_ = Observer(w, vision=self.vision, read_qr=False)
+        obs_ = Observer(w, vision=self.vision, read_qr=self.read_qr)
         stack = self.stack(thetas)
-        stack.reset(len(thetas))
-        ret = np.zeros(len(thetas))
-        done = np.zeros(len(thetas), dtype=bool)
-        trace = np.zeros((self.horizon, len(thetas)))
+        stack.reset(n * k)
+        self.learners = np.arange(n) * k
+        ret = np.zeros(n)
+        done = np.zeros(n, dtype=bool)
+        trace = np.zeros((self.horizon, n))
+        window = min(self.horizon, int(round(5.0 / self.dt_s)))
+        final = np.zeros(n)
         for t in range(self.horizon):
             obs = obs_.observe()
-            cmd = stack.act(obs)
-            w.step(cmd.motors, cmd.screen)
+            messages = [None if q is None else q[1] for q in obs_.qr] if self.read_qr else None
+            cmd = stack.act(obs, messages)
+            for i, text in enumerate(cmd.payloads or ()):
+                if text is not None:
+                    w.payloads[i] = text
+            w.step(cmd.motors, self.screens(cmd.screen))
             obs_.after_step()
-            r, end = self.reward(w, obs_.observe())
+            seen = obs_.observe()[self.learners]
+            r, end = self.reward(w, seen, stack)
             ret += np.where(done, 0.0, r)
             done |= end
-            trace[t] = w.x[:, 2]
-        return {"returns": ret, "theta": trace, "done": done}
+            trace[t] = w.x[self.learners, 2]
+            if t >= self.horizon - window:
+                final += self.final_ok(seen)
+        return {"returns": ret, "theta": trace, "done": done, "final_fraction": final / window}
+
+    def final_ok(self, obs) -> np.ndarray:
+        """Whether each learner is where the task wants it, counted over the last 5 s."""
+        return np.zeros(len(obs), dtype=bool)
+
+    def screens(self, screen: np.ndarray) -> np.ndarray:
+        """The screens to show this period (default: the stack's)."""
+        return screen
 
     def place(self, world, rngs) -> None:
         """Adjust the start poses after the world laid out its rooms (default: as laid out)."""
@@ -396,9 +422,10 @@ class StandUp(ArenaLayerTask):
     def stack(self, thetas):
         return Stack([Balance(thetas, angle_unit=self.angle_unit)])
 
-    def reward(self, world, obs):
-        up = (np.abs(world.x[:, 2]) < math.radians(5.0)) & (np.abs(world.x[:, 3]) < math.radians(173.0))
-        return up.astype(float), np.zeros(world.n, dtype=bool)
+    def reward(self, world, obs, stack):
+        x = world.x[self.learners]
+        up = (np.abs(x[:, 2]) < math.radians(5.0)) & (np.abs(x[:, 3]) < math.radians(173.0))
+        return up.astype(float), np.zeros(len(x), dtype=bool)
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
@@ -441,14 +468,14 @@ class Forage(ArenaLayerTask):
             world.x[i, 6:8] = world.chargers[i] + self.start_distance_m * np.array([np.cos(a), np.sin(a)])
             world.x[i, 2] = world.x[i, 3] = 0.0
 
-    def reward(self, world, obs):
+    def reward(self, world, obs, stack):
         seen = obs[:, INDEX["green_visible"]] > 0
         r = np.exp(
             -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
             - 1.2 * (obs[:, INDEX["green_delta"]] / 0.3) ** 2
             - 0.6 * (obs[:, INDEX["green_D"]] / 10.0) ** 2
         )
-        charging = world.charging
+        charging = world.charging[self.learners]
         return np.where(seen, r, 0.0) + np.where(charging, self.horizon / 3, 0.0), charging
 
     def successes(self, thetas) -> np.ndarray:
@@ -456,6 +483,139 @@ class Forage(ArenaLayerTask):
         k = self.success_starts
         out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
         return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3
+
+
+def _approach_reward(obs, colour: str, d_target: float, z_d: float) -> np.ndarray:
+    """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c_x / Z_cx)^2 - 0.6 ((D - d) / Z_D)^2)`` with
+    Z_thd = 173 deg/s, Z_cx = 0.3 (c_x's range) and Z_D the distance cue's span."""
+    seen = obs[:, INDEX[f"{colour}_visible"]] > 0
+    r = np.exp(
+        -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
+        - 1.2 * (obs[:, INDEX[f"{colour}_c_x"]] / 0.3) ** 2
+        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
+    )
+    return np.where(seen, r, 0.0)
+
+
+class _PairTask(ArenaLayerTask):
+    """A learner and a fixed partner per room; the partner stands at the room's centre
+    facing the learner's start. Start poses (distance from the partner's screen in m,
+    the learner's heading off the line to the partner in degrees) are drawn per episode
+    from its generator (the thesis cycled them every 5 episodes)."""
+
+    robots_per_room = 2
+    vision = "analytic"
+    starts = ((1.0, 0.0),)
+
+    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
+        super().__init__(horizon, angle_unit)
+        self.forced_starts = None
+
+    def place(self, world, rngs) -> None:
+        for i, g in enumerate(rngs):
+            k = self.forced_starts[i] if self.forced_starts is not None else int(g.integers(len(self.starts)))
+            dist, off = self.starts[k]
+            a = g.uniform(-np.pi, np.pi)
+            target, learner = 2 * i + 1, 2 * i
+            centre = world.room_origin[i] + np.array(self.size_m) / 2
+            facing = np.array([math.cos(a), math.sin(a)])
+            world.x[target, :] = 0.0
+            world.x[target, 6:8], world.x[target, 4] = centre, a
+            world.x[learner, :] = 0.0
+            world.x[learner, 6:8] = centre + (dist + 0.17) * facing  # axle behind the camera and screen
+            world.x[learner, 4] = a + math.pi + math.radians(off)
+
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        k = len(self.starts)
+        self.forced_starts = [j for _ in range(len(thetas)) for j in range(k)]
+        try:
+            out = self.run(
+                np.repeat(thetas, k, axis=0), [np.random.default_rng(j) for _ in range(len(thetas)) for j in range(k)]
+            )
+        finally:
+            self.forced_starts = None
+        ok = self.succeeded(out)
+        return ok.reshape(len(thetas), k).sum(axis=1) >= k - 1
+
+
+class Approach(_PairTask):
+    """Approach a visual target (thesis §3.4.3.2): the 14-parameter approach layer on a
+    partner robot's blue figure, to D = 5 dm, above a frozen balance layer.
+
+    Starts X1..X4: 0.2 m facing it, 1 m facing it, 1 m turned 30 deg away, 1 m facing
+    away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
+    episode. 12 000 periods. Thesis initialization. Success: from each start the mean
+    policy ends (last 5 s) seeing the target at |D - 5| <= 1.5 with |c_x| <= 0.1, in at
+    least 3 of the 4 starts."""
+
+    name = "approach"
+    horizon = 12_000
+    starts = ((0.2, 0.0), (1.0, 0.0), (1.0, 30.0), (1.0, 180.0))
+
+    @property
+    def layer_class(self):
+        return ApproachLayer
+
+    def stack(self, thetas):
+        n = len(thetas)
+        params = np.repeat(thetas, 2, axis=0)
+        learner = np.tile([True, False], n)
+        layer = ApproachLayer(params, colour="blue", d_target=5.0, angle_unit=self.angle_unit)
+        return Stack([Balance(FROZEN_BALANCE), Masked(layer, learner)])
+
+    def screens(self, screen):
+        screen = screen.copy()
+        screen[1::2] = 2  # the partner shows the blue figure
+        return screen
+
+    def reward(self, world, obs, stack):
+        stop = (obs[:, INDEX["blue_visible"]] > 0) & (obs[:, INDEX["blue_D"]] <= 1.0)
+        return _approach_reward(obs, "blue", 5.0, 5.0), stop
+
+    def final_ok(self, obs) -> np.ndarray:
+        seen = obs[:, INDEX["blue_visible"]] > 0
+        return seen & (np.abs(obs[:, INDEX["blue_D"]] - 5.0) <= 1.5) & (np.abs(obs[:, INDEX["blue_c_x"]]) <= 0.1)
+
+    def succeeded(self, out) -> np.ndarray:
+        return out["final_fraction"] >= 0.8
+
+
+class Mate(_PairTask):
+    """Mate with a fixed receiver (thesis §4.3): the sender's mate layer (the approach law
+    to D = 3 dm on the receiver's heart, then the QR handshake) above a frozen balance
+    layer; the receiver runs the mate layer's receiver role.
+
+    Start: 1 m from the receiver, facing it (or turned 10 or 20 deg). Reward: the approach
+    reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 when the
+    mating completes, which ends the episode. T = 3000 (15 s). Thesis initialization
+    (as foraging stage one). Success: the mean policy completes from at least 3 of 4
+    starts."""
+
+    name = "mate"
+    horizon = 3000
+    read_qr = True
+    starts = ((1.0, 0.0), (1.0, 10.0), (1.0, -20.0), (0.8, 20.0))
+
+    @property
+    def layer_class(self):
+        return MateLayer
+
+    def stack(self, thetas):
+        n = len(thetas)
+        params = np.repeat(thetas, 2, axis=0)
+        roles = np.tile([MateLayer.SENDER, MateLayer.RECEIVER], n)
+        payloads = [encode(Genome(f"robot_{j}", "mate", tuple(float(v) for v in thetas[j // 2]))) for j in range(2 * n)]
+        self._mate = MateLayer(params, roles=roles, payload=payloads, angle_unit=self.angle_unit)
+        return Stack([Balance(FROZEN_BALANCE), self._mate])
+
+    def reward(self, world, obs, stack):
+        done = self._mate.completed[self.learners]
+        return _approach_reward(obs, "red", 3.0, 10.0) + np.where(done, 2 * self.horizon / 3, 0.0), done
+
+    def succeeded(self, out) -> np.ndarray:
+        return out["done"]
 
 
 TASKS = {

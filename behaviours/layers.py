@@ -48,7 +48,18 @@ import numpy as np
 from agents.motor import MAX_COMMAND
 from agents.observation import INDEX, vision_index
 
-__all__ = ["ParamSpec", "Command", "Layer", "Balance", "Approach", "Forage", "Mate", "Stack", "THETA_THRE_RAD"]
+__all__ = [
+    "ParamSpec",
+    "Command",
+    "Layer",
+    "Balance",
+    "Approach",
+    "Forage",
+    "Mate",
+    "Masked",
+    "Stack",
+    "THETA_THRE_RAD",
+]
 
 #: The switching threshold of the thesis's robot tasks (§6).
 THETA_THRE_RAD = math.radians(20.0)
@@ -412,6 +423,25 @@ class Mate(Approach):
         for i in np.flatnonzero(showing):
             payloads[i] = self.payload[i] if isinstance(self.payload, (list, tuple)) else self.payload
         return Command(motors, screen, active, payloads)
+
+
+class Masked(Layer):
+    """Another layer restricted to some robots (``mask``): elsewhere it is inactive."""
+
+    def __init__(self, layer: Layer, mask) -> None:
+        self.layer, self.mask = layer, np.asarray(mask, dtype=bool)
+        self.name, self.survival, self.spec = f"{layer.name}[masked]", layer.survival, layer.spec
+        if hasattr(layer, "receive"):
+            self.receive = layer.receive
+
+    def reset(self, n: int) -> None:
+        if self.mask.shape != (n,):
+            raise ValueError(f"Masked: the mask has shape {self.mask.shape}, the batch {n} robots")
+        self.layer.reset(n)
+
+    def act(self, obs, below):
+        out = self.layer.act(obs, below)
+        return Command(out.motors, out.screen, out.active & self.mask, out.payloads)
 
 
 class Stack:

@@ -221,7 +221,7 @@ Number = Union[float, list[float]]
 
 class Ch3Experiment(BaseModel):
     model_config = _STRICT
-    task: Literal["pendulum", "cartpole", "balancer", "standup", "forage"]
+    task: Literal["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate"]
     runs: int = Field(20, ge=1, le=1000)
     iterations: int = Field(20, ge=1, le=10_000)
     popsize: int = Field(20, ge=2, le=10_000)

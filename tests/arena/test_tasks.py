@@ -105,3 +105,27 @@ def test_arena_layer_tasks_score_a_working_and_a_null_policy():
     hand = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
     r = forage.evaluate(np.array([hand, forage.initial_mean]), np.random.default_rng(0), n_starts=4)
     assert r[0] > forage.horizon / 3 > r[1]  # the charging bonus is earned by the hand-written layer only
+
+
+HAND_APPROACH = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
+
+
+def test_mate_task_hand_written_sender_completes_the_handshake():
+    from arena.tasks import Mate
+
+    task = Mate()
+    ok = task.successes(np.array([HAND_APPROACH, task.initial_mean]))
+    assert ok.tolist() == [True, False]
+    r = task.evaluate(np.array([HAND_APPROACH]), np.random.default_rng(0), n_starts=2)
+    assert r[0] > 2 * task.horizon / 3  # the mating bonus
+
+
+def test_approach_task_sees_the_target_only_when_facing_it():
+    from arena.tasks import Approach
+
+    task = Approach(horizon=600)
+    still = np.array(HAND_APPROACH, dtype=float)
+    still[6:12] = 0.0  # balance only: no drive, no steering
+    task.forced_starts = [1, 3]  # 1 m facing the partner, 1 m facing away
+    out = task.run(np.array([still, still]), [np.random.default_rng(0), np.random.default_rng(1)])
+    assert out["returns"][0] > 100 and out["returns"][1] == 0.0
