@@ -364,6 +364,24 @@ class Mate(Approach):
     def receive(self, messages: list) -> None:
         self._inbox = list(messages)
 
+    def rearm(self, rows, roles) -> None:
+        """Make robots ``rows`` ready for a new mating in the given roles."""
+        rows = np.asarray(rows, dtype=int)
+        self.roles_n[rows] = roles
+        self.state[rows], self.timer[rows], self.tries[rows] = 0, 0.0, 0
+        self.completed[rows] = self.failed[rows] = False
+        for i in rows:
+            self.received[i] = None
+
+    def set_params(self, rows, values) -> None:
+        """Replace some robots' parameters (a genome adopted); the CPG follows."""
+        if self.params.shape[0] == 1:
+            self.params = np.repeat(self.params, len(self.roles_n), axis=0)
+        self.params[np.asarray(rows, dtype=int)] = values
+        old_x, old_y = self.cpg.xc, self.cpg.yc
+        self.cpg = _CPG(self.column("omega"), self.column("beta"), self.dt_s)
+        self.cpg.xc, self.cpg.yc = old_x, old_y
+
     def act(self, obs, below):
         from behaviours.genome import GenomeError, decode
 

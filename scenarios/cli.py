@@ -40,6 +40,8 @@ def _run(args) -> int:
         total, unit = sc.sweep.n_trials, "trial"
     elif sc.scenario.kind == "ch3":
         total, unit = sc.experiment.iterations * len(sc.method), "iteration"
+    elif sc.scenario.kind == "population":
+        total, unit = int(round(sc.world.minutes * 60)), "sim-s"
     else:
         total, unit = None, "step"
     bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)

@@ -183,3 +183,20 @@ def weights_figure(out: Path, R, table: dict) -> Path:
     ax.legend(fontsize=8)
     path = _save(fig, out / "weights.png")
     return path
+
+
+def population_figure(out: Path, metrics: list) -> Path:
+    """Alive robots, mean battery, and cumulative charges and matings over time."""
+    m = np.asarray(metrics, dtype=float).reshape(-1, 8)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    t = m[:, 0] / 60
+    axes[0].plot(t, m[:, 1], "k-")
+    axes[0].set(xlabel="time (min)", ylabel="robots alive")
+    axes[1].plot(t, m[:, 2], "k-")
+    axes[1].set(xlabel="time (min)", ylabel="mean battery level", ylim=(0, 1.05))
+    axes[2].plot(t, m[:, 4], "g-", label="charges")
+    axes[2].plot(t, m[:, 5], "b--", label="handshakes attempted")
+    axes[2].plot(t, m[:, 6], "r-", label="matings completed")
+    axes[2].set(xlabel="time (min)", ylabel="cumulative count")
+    axes[2].legend(fontsize=8)
+    return _save(fig, out / "population.png")

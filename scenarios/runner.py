@@ -114,4 +114,8 @@ def run(
         from scenarios import weights
 
         return weights.run(sc, out)
+    if kind == "population":
+        from scenarios import population
+
+        return population.run(sc, out, progress)
     raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")  # pragma: no cover - schema guards

@@ -111,7 +111,7 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, strict=False)
 
 class Meta(BaseModel):
     model_config = _STRICT
-    kind: Literal["ch2", "ch3", "weights"]
+    kind: Literal["ch2", "ch3", "weights", "population"]
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
 
@@ -324,8 +324,45 @@ class WeightsScenario(BaseModel):
     thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
 
 
-Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario]
-_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario}
+class PopulationWorld(BaseModel):
+    model_config = _STRICT
+    n_robots: int = Field(8, ge=2, le=200)
+    n_chargers: int = Field(3, ge=1, le=50)
+    size_m: tuple[float, float] = (4.0, 4.0)
+    minutes: float = Field(5.0, gt=0, le=600)
+    battery_wh: float = Field(0.1, gt=0, le=100)  # small, so that robots get hungry in minutes
+    battery_level: float = Field(1.0, gt=0, le=1)
+    vision: Literal["analytic", "camera"] = "analytic"
+    hungry_leds: int = Field(2, ge=1, le=3)  # forage from this many lit LEDs or fewer
+    seed: int = Field(0, ge=0)
+
+    @field_validator("size_m")
+    @classmethod
+    def _size(cls, v):
+        if not all(math.isfinite(x) and 1.0 <= x <= 100.0 for x in v):
+            raise ValueError("each side must lie in [1, 100] m")
+        return v
+
+
+class PopulationGenome(BaseModel):
+    model_config = _STRICT
+    rule: Literal["adopt", "mix", "record"] = "mix"  # what a receiver does with a genome
+    spread: float = Field(0.05, ge=0, le=1)  # initial relative perturbation of the genes
+    cooldown_s: float = Field(10.0, ge=0, le=600)  # after a mating, before the next
+
+
+class PopulationScenario(BaseModel):
+    """A population living in one room: forage when hungry, mate when fed."""
+
+    model_config = _STRICT
+    scenario: Meta
+    world: PopulationWorld = Field(default_factory=PopulationWorld)
+    genome: PopulationGenome = Field(default_factory=PopulationGenome)
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+
+Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario]
+_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario}
 
 
 def _format_error(source: str, err: ValidationError) -> str:
