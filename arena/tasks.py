@@ -624,4 +624,6 @@ TASKS = {
     "balancer": BalancerStandUp,
     "standup": StandUp,
     "forage": Forage,
+    "approach": Approach,
+    "mate": Mate,
 }

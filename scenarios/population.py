@@ -32,7 +32,7 @@ from agents.battery import BatteryParams
 from arena.observer import Observer
 from arena.tasks import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
-from behaviours.genome import Genome, GenomeError, decode, encode
+from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack
 
 #: The hand-written genes the population starts from (docs/behaviours.md).
