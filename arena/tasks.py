@@ -422,6 +422,10 @@ class StandUp(ArenaLayerTask):
     def stack(self, thetas):
         return Stack([Balance(thetas, angle_unit=self.angle_unit)])
 
+    def bundle_layers(self, theta):
+        """The learned stack as bundle layers (:mod:`behaviours.bundle`)."""
+        return [("balance", list(theta), {"angle_unit": self.angle_unit})]
+
     def reward(self, world, obs, stack):
         x = world.x[self.learners]
         up = (np.abs(x[:, 2]) < math.radians(5.0)) & (np.abs(x[:, 3]) < math.radians(173.0))
@@ -461,6 +465,9 @@ class Forage(ArenaLayerTask):
 
     def stack(self, thetas):
         return Stack([Balance(FROZEN_BALANCE), ForageLayer(thetas, angle_unit=self.angle_unit)])
+
+    def bundle_layers(self, theta):
+        return [("balance", list(FROZEN_BALANCE), {}), ("forage", list(theta), {"angle_unit": self.angle_unit})]
 
     def place(self, world, rngs) -> None:
         for i, g in enumerate(rngs):
@@ -565,6 +572,10 @@ class Approach(_PairTask):
         layer = ApproachLayer(params, colour="blue", d_target=5.0, angle_unit=self.angle_unit)
         return Stack([Balance(FROZEN_BALANCE), Masked(layer, learner)])
 
+    def bundle_layers(self, theta):
+        options = {"angle_unit": self.angle_unit, "colour": "blue", "d_target": 5.0}
+        return [("balance", list(FROZEN_BALANCE), {}), ("approach", list(theta), options)]
+
     def screens(self, screen):
         screen = screen.copy()
         screen[1::2] = 2  # the partner shows the blue figure
@@ -609,6 +620,9 @@ class Mate(_PairTask):
         payloads = [encode(Genome(f"robot_{j}", "mate", tuple(float(v) for v in thetas[j // 2]))) for j in range(2 * n)]
         self._mate = MateLayer(params, roles=roles, payload=payloads, angle_unit=self.angle_unit)
         return Stack([Balance(FROZEN_BALANCE), self._mate])
+
+    def bundle_layers(self, theta):
+        return [("balance", list(FROZEN_BALANCE), {}), ("mate", list(theta), {"angle_unit": self.angle_unit})]
 
     def reward(self, world, obs, stack):
         done = self._mate.completed[self.learners]

@@ -44,7 +44,10 @@ def independent_runs(
     ``make_strategy(run, init_rng, rng)`` builds run ``run``'s strategy: ``init_rng`` is
     the run's generator for its initialization (e.g. a random initial mean), ``rng`` the
     one to hand the strategy as its ``seed`` (it also seeds the episodes). With
-    ``keep_returns`` each record also holds the batch's returns (``returns``).
+    ``keep_returns`` each record also holds the batch's returns (``returns``). Every
+    record holds the run's distribution mean after that iteration (``mean``).
+    ``progress(1, info)`` is called after each iteration with the episodes so far and the
+    batch's best and mean return.
     """
     executor = executor or InProcess()
     seqs = np.random.SeedSequence(seed).spawn(n_runs)
@@ -61,10 +64,10 @@ def independent_runs(
         success = problem.successes(means) if hasattr(problem, "successes") else np.zeros(n_runs, dtype=bool)
         if it > 0:
             for r in range(n_runs):
-                records[-n_runs + r].update(eval_return=float(eval_ret[r]), success=bool(success[r]))
+                records[-n_runs + r].update(eval_return=float(eval_ret[r]), success=bool(success[r]), mean=means[r].tolist())
         else:
             for r in range(n_runs):
-                records.append({"run": r, "iteration": 0, "episodes": 0, "return_mean": None, "return_std": None, "eval_return": float(eval_ret[r]), "success": bool(success[r]), "discarded": 0, "degenerate": ""})
+                records.append({"run": r, "iteration": 0, "episodes": 0, "return_mean": None, "return_std": None, "eval_return": float(eval_ret[r]), "success": bool(success[r]), "discarded": 0, "degenerate": "", "mean": means[r].tolist()})
         if it == iterations:
             break
         batches = [s.ask() for s in strategies]
@@ -94,5 +97,5 @@ def independent_runs(
                 }
             )
         if progress:
-            progress(1)
+            progress(1, {"episodes": int(episodes.sum()), "best": float(returns.max()), "mean": float(returns.mean())})
     return records

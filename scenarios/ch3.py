@@ -166,6 +166,21 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
                 for j, value in enumerate(r.get("returns", [])):
                     w.writerow([r["task"], r["method"], r["run"], r["iteration"], j, f"{value:.10g}"])
     summary = _summary(sc, rows)
+    if hasattr(task, "bundle_layers"):
+        # the learned stack of the best run (final evaluation return over methods and runs)
+        from behaviours.bundle import bundle_dict, write_bundle
+
+        final = [r for r in rows if r["iteration"] == ex.iterations]
+        best = max(final, key=lambda r: r["eval_return"])
+        source = {
+            "scenario": sc.scenario.name,
+            "method": best["method"],
+            "run": best["run"],
+            "eval_return": best["eval_return"],
+            "success": best["success"],
+        }
+        write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
+        summary["bundle"] = source
     (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     from scenarios import plots
 

@@ -45,12 +45,18 @@ def _run(args) -> int:
     else:
         total, unit = None, "step"
     bar = tqdm(total=total, unit=unit, desc=sc.scenario.name, disable=args.quiet, file=sys.stderr)
+
+    def progress(n=1, info=None):
+        bar.update(n)
+        if info:
+            bar.set_postfix({k: (f"{v:.1f}" if isinstance(v, float) else v) for k, v in info.items()}, refresh=False)
+
     try:
         summary = run(
             str(path),
             args.out,
             args.workers,
-            progress=bar.update,
+            progress=progress,
             seed=args.seed,
             quick=args.quick,
             executor=args.executor,

@@ -109,4 +109,8 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert sc["experiment"]["seed"] == 3 and sc["experiment"]["task_options"]["horizon"] == 2000  # what ran
     assert summary["runs"] == 2 and summary["iterations"] == 3
+    from behaviours.bundle import read_bundle, stack_from_bundle
+
+    bundle = read_bundle(out / "bundle.json")  # the best run's learned stack
+    assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
     assert main(["run", "thesis/ch2_example", "--quick", "--quiet", "--out", str(tmp_path / "c")]) == 2
