@@ -16,6 +16,7 @@ from arena import camera as cam_mod
 from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
 from arena.camera import CameraParams
 from arena.observer import Observer
+from arena.render import top_down
 from arena.world import SCREEN_STATES, ArenaConfig, World
 
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
@@ -258,48 +259,7 @@ class BalancerArena(ParallelEnv):
         if self.render_mode is None:
             gym.logger.warn("render() without render_mode; pass render_mode='rgb_array'")
             return None
-        w = self.world
-        cfg = self.config
-        W, H = cfg.size_m
-        s = scale_px_per_m
-        total_w = cfg.n_rooms * W + (cfg.n_rooms - 1) * cfg.room_gap_m
-        img = np.empty((int(round(H * s)), int(round(total_w * s)), 3), dtype=np.uint8)
-        img[:] = (30, 30, 30)
-
-        def px(p):
-            return (int(round(p[0] * s)), int(round((H - p[1]) * s)))
-
-        for ox, oy in w.room_origin:
-            cv2.rectangle(img, px((ox, oy + H)), px((ox + W, oy)), cam_mod.FLOOR_RGB, -1)
-            cv2.rectangle(img, px((ox, oy + H)), px((ox + W, oy)), cam_mod.WALL_RGB, max(1, int(s * 0.02)))
-
-        for c in w.chargers:
-            cv2.circle(img, px(c), int(round(cfg.charger_radius_m * s)), cam_mod.COLOURS["green"].rgb, -1, cv2.LINE_AA)
-            cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), cam_mod.PLATE_RGB, -1, cv2.LINE_AA)
-        for ox, oy in w.room_origin:
-            for x0, y0, x1, y1 in cfg.obstacles:
-                cv2.rectangle(img, px((ox + x0, oy + y1)), px((ox + x1, oy + y0)), cam_mod.OBSTACLE_RGB, -1)
-        screen_rgb = {
-            0: (20, 20, 20),
-            1: cam_mod.COLOURS["red"].rgb,
-            2: cam_mod.COLOURS["blue"].rgb,
-            3: (250, 250, 250),
-        }
-        r = cfg.footprint_radius_m
-        for i in range(w.n):
-            p = w.x[i, 6:8]
-            body = (70, 70, 70) if w.alive[i] else (40, 40, 40)
-            cv2.circle(img, px(p), max(2, int(round(r * s))), body, -1, cv2.LINE_AA)
-            head = p + r * np.array([math.cos(w.x[i, 4]), math.sin(w.x[i, 4])])
-            cv2.line(
-                img,
-                px(p),
-                px(head),
-                screen_rgb[int(w.screens[i])] if w.alive[i] else body,
-                max(1, int(s * 0.02)),
-                cv2.LINE_AA,
-            )
-        return img
+        return top_down(self.world, scale_px_per_m)
 
     def close(self) -> None:
         self.world = None

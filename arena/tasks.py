@@ -355,7 +355,24 @@ class ArenaLayerTask(Task):
     def stack(self, thetas):
         raise NotImplementedError
 
-    def run(self, thetas, rngs) -> dict:
+    def record(self, theta, path, seed: int = 0, fps: float = 5.0, scale_px_per_m: float = 150.0):
+        """Write a GIF of one episode of ``theta``: the room from above with the
+        learner's camera frame as an inset."""
+        from arena import camera as cam_mod
+        from arena.render import top_down, with_inset, write_gif
+
+        frames = []
+        every = max(1, int(round(1.0 / (fps * self.dt_s))))
+        cam = cam_mod.CameraParams()
+
+        def grab(t, world):
+            if t % every == 0:
+                frames.append(with_inset(top_down(world, scale_px_per_m, rooms=[0]), cam_mod.render(world, 0, cam), scale=1))
+
+        self.run(np.atleast_2d(np.asarray(theta, dtype=float)), [np.random.default_rng(seed)], on_step=grab)
+        return write_gif(frames, path, fps)
+
+    def run(self, thetas, rngs, on_step=None) -> dict:
         n, k = len(thetas), self.robots_per_room
         w = self.world(rngs)
         self.place(w, rngs)
@@ -385,6 +402,8 @@ class ArenaLayerTask(Task):
             trace[t] = w.x[self.learners, 2]
             if t >= self.horizon - window:
                 final += self.final_ok(seen)
+            if on_step is not None:
+                on_step(t, w)
         return {"returns": ret, "theta": trace, "done": done, "final_fraction": final / window}
 
     def final_ok(self, obs) -> np.ndarray:

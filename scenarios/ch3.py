@@ -181,6 +181,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
         }
         write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
         summary["bundle"] = source
+        task.record(best["mean"], out / "best_episode.gif", seed=ex.seed)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     from scenarios import plots
 

@@ -113,4 +113,5 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
 
     bundle = read_bundle(out / "bundle.json")  # the best run's learned stack
     assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
+    assert (out / "best_episode.gif").stat().st_size > 1000  # the best run's episode, from above
     assert main(["run", "thesis/ch2_example", "--quick", "--quiet", "--out", str(tmp_path / "c")]) == 2
