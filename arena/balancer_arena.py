@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import math
 
-import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
