@@ -16,10 +16,11 @@ it is charged again (``alive`` only goes from True to False).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+from agents.params import check_numbers
 
 __all__ = ["BatteryParams", "Batteries", "LED_PINS"]
 
@@ -35,12 +36,8 @@ class BatteryParams:
     charge_w: float = 3.5
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"BatteryParams.{f.name} must be a finite number >= 0, got {value!r}")
-        if self.capacity_wh <= 0:
-            raise ValueError(f"BatteryParams.capacity_wh must be > 0, got {self.capacity_wh!r}")
+        check_numbers(self, [f.name for f in fields(self)], strict=False)
+        check_numbers(self, ["capacity_wh"])
         if not 0 < self.converter_efficiency <= 1:
             raise ValueError(
                 f"BatteryParams.converter_efficiency must lie in (0, 1], got {self.converter_efficiency!r}"

@@ -40,10 +40,11 @@ Public API::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+from agents.params import check_numbers
 
 __all__ = ["MotorParams", "DCMotor", "MAX_COMMAND"]
 
@@ -62,10 +63,7 @@ class MotorParams:
     torque_limit_nm: float = 0.15
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"MotorParams.{f.name} must be a finite number > 0, got {value!r}")
+        check_numbers(self, [f.name for f in fields(self)])
 
 
 class DCMotor:

@@ -44,7 +44,22 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-__all__ = ["BalancerParams", "PARAM_NAMES"]
+__all__ = ["BalancerParams", "PARAM_NAMES", "check_numbers"]
+
+
+def check_numbers(obj, names, *, minimum: float = 0.0, strict: bool = True, integer: bool = False) -> None:
+    """Raise ``ValueError("<Class>.<field> must be ...")`` unless every named field of a
+    config object is a finite number (an integer when ``integer``) above ``minimum``
+    (or at least it, when not ``strict``). The one validation the config classes share."""
+    kind = "an integer" if integer else "a finite number"
+    bound = f"{'>' if strict else '>='} {minimum:g}"
+    for name in names:
+        v = getattr(obj, name)
+        ok = not isinstance(v, bool) and isinstance(v, int if integer else (int, float))
+        ok = ok and math.isfinite(v) and (v > minimum if strict else v >= minimum)
+        if not ok:
+            raise ValueError(f"{type(obj).__name__}.{name} must be {kind} {bound}, got {v!r}")
+
 
 _POSITIVE = {
     "body_mass_kg",

@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from agents.observation import TARGET_COLOURS
+from agents.params import check_numbers
 from agents.perception import COLOURS, NO_BLOB, Blob, blob_features_all, decode_qr, qr_modules
 from arena import _geometry
 
@@ -86,16 +87,13 @@ class CameraParams:
     view_range_m: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("width_px", "height_px", "qr_width_px", "qr_height_px"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 8:
-                raise ValueError(f"CameraParams.{name} must be an integer >= 8, got {v!r}")
+        check_numbers(
+            self, ("width_px", "height_px", "qr_width_px", "qr_height_px"), minimum=8, strict=False, integer=True
+        )
+        check_numbers(self, ("frame_period_s", "mount_m", "qr_max_range_m", "view_range_m"))
+        check_numbers(self, ("qr_blur_px",), strict=False)
         if not 1.0 <= self.fov_deg <= 170.0:
             raise ValueError(f"CameraParams.fov_deg must lie in [1, 170], got {self.fov_deg!r}")
-        for name in ("frame_period_s", "mount_m", "qr_max_range_m", "view_range_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"CameraParams.{name} must be positive, got {v!r}")
 
     def focal_px(self, width_px: int | None = None) -> float:
         return (width_px or self.width_px) / 2 / math.tan(math.radians(self.fov_deg) / 2)

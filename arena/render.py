@@ -74,5 +74,7 @@ def write_gif(frames: list[np.ndarray], path, fps: float = 10.0) -> Path:
         raise ValueError("no frames to write")
     images = [Image.fromarray(f) for f in frames]
     path = Path(path)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0, optimize=True)
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0, optimize=True
+    )
     return path

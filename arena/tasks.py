@@ -367,7 +367,9 @@ class ArenaLayerTask(Task):
 
         def grab(t, world):
             if t % every == 0:
-                frames.append(with_inset(top_down(world, scale_px_per_m, rooms=[0]), cam_mod.render(world, 0, cam), scale=1))
+                frames.append(
+                    with_inset(top_down(world, scale_px_per_m, rooms=[0]), cam_mod.render(world, 0, cam), scale=1)
+                )
 
         self.run(np.atleast_2d(np.asarray(theta, dtype=float)), [np.random.default_rng(seed)], on_step=grab)
         return write_gif(frames, path, fps)

@@ -60,6 +60,7 @@ import pymunk
 import pymunk.batch as pmb
 
 from agents import BalancerParams, derive_balancer
+from agents.params import check_numbers
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
 
@@ -104,25 +105,21 @@ class ArenaConfig:
         def fail(name, msg):
             raise ValueError(f"ArenaConfig.{name}: {msg}")
 
-        for name in ("n_robots", "n_chargers", "substeps", "n_rooms"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name != "n_chargers" else 0):
-                fail(name, f"must be an integer >= {1 if name != 'n_chargers' else 0}, got {v!r}")
+        check_numbers(self, ("n_robots", "substeps", "n_rooms"), minimum=1, strict=False, integer=True)
+        check_numbers(self, ("n_chargers",), strict=False, integer=True)
         if len(self.size_m) != 2 or not all(
             isinstance(s, (int, float)) and math.isfinite(s) and s > 0 for s in self.size_m
         ):
             fail("size_m", f"must be two positive lengths, got {self.size_m!r}")
-        for name in (
+        names = (
             "dt_s",
             "charger_radius_m",
             "plate_radius_m",
             "footprint_radius_m",
             "wall_height_m",
             "obstacle_height_m",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                fail(name, f"must be a positive number, got {v!r}")
+        )
+        check_numbers(self, names)
         if not 0 <= self.battery_level <= 1:
             fail("battery_level", f"must lie in [0, 1], got {self.battery_level!r}")
         if self.room_layout not in ("plain", "exact"):
