@@ -9,9 +9,13 @@ Public API::
     E = m.energy(x)
 """
 
-from agents.control import ctrb, dlqr, identify, is_controllable, lqr
-from agents.model import PLANAR_STATE, YAW_STATE, BalancerModel, derive_balancer
-from agents.params import PARAM_NAMES, BalancerParams
+import importlib
+
+_NAMES = {
+    **{n: "agents.control" for n in ("ctrb", "dlqr", "identify", "is_controllable", "lqr")},
+    **{n: "agents.model" for n in ("PLANAR_STATE", "YAW_STATE", "BalancerModel", "derive_balancer")},
+    **{n: "agents.params" for n in ("PARAM_NAMES", "BalancerParams")},
+}
 
 __all__ = [
     "BalancerParams",
@@ -26,3 +30,11 @@ __all__ = [
     "is_controllable",
     "identify",
 ]
+
+
+def __getattr__(name):
+    # imported on first use (PEP 562): pure-Python submodules such as agents.observation
+    # load without numpy or casadi (the phone runtime imports them)
+    if name in _NAMES:
+        return getattr(importlib.import_module(_NAMES[name]), name)
+    raise AttributeError(f"module 'agents' has no attribute {name!r}")

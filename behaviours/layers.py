@@ -47,6 +47,7 @@ import numpy as np
 
 from agents.motor import MAX_COMMAND
 from agents.observation import INDEX, vision_index
+from behaviours.bundle_format import LAYER_PARAMS
 
 __all__ = [
     "ParamSpec",
@@ -163,7 +164,7 @@ class Balance(Layer):
     name = "balance"
     survival = True
     spec = ParamSpec(
-        names=("k_th", "k_thd", "k_phid", "omega", "beta"),
+        names=LAYER_PARAMS["balance"],
         units=("cmd/rad", "cmd s/rad", "cmd s/rad", "rad/s", "cmd s/rad"),
         eta0=(0.0, 0.0, 0.0, 0.0, 0.0),
         sigma0=(100.0, 200.0, 20.0, 20.0, 20.0),  # thesis §6 (eta0 = 0)
@@ -195,22 +196,7 @@ class Approach(Layer):
 
     name = "approach"
     spec = ParamSpec(
-        names=(
-            "k_th_L",
-            "k_thd_L",
-            "k_phid_L",
-            "k_th_R",
-            "k_thd_R",
-            "k_phid_R",
-            "ref_L",
-            "ref_R",
-            "k_c_L",
-            "k_d_L",
-            "k_c_R",
-            "k_d_R",
-            "omega",
-            "beta",
-        ),
+        names=LAYER_PARAMS["approach"],
         units=("cmd/rad", "cmd s/rad", "cmd s/rad") * 2
         + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm", "rad/s", "cmd s/rad"),
         eta0=(250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),  # thesis §6
@@ -275,7 +261,7 @@ class Forage(Approach):
     name = "forage"
     cue = "delta"
     spec = ParamSpec(
-        names=Approach.spec.names[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
+        names=LAYER_PARAMS["forage"],
         units=Approach.spec.units,
         eta0=(290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38),  # thesis §6, stage one
         sigma0=(50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10),
@@ -319,7 +305,7 @@ class Mate(Approach):
 
     name = "mate"
     spec = ParamSpec(
-        names=Approach.spec.names,
+        names=LAYER_PARAMS["mate"],
         units=Approach.spec.units,
         eta0=Forage.spec.eta0,  # thesis §6: as foraging stage one
         sigma0=Forage.spec.sigma0,

@@ -43,7 +43,9 @@ def test_bad_bundles_are_rejected_with_the_key(tmp_path, change, message):
 
 def test_files_that_are_not_bundles(tmp_path):
     f = tmp_path / "x.json"
-    f.write_text('{"format": "phonebots-bundle", "version": 1, "layers": [{"type": "balance", "params": [NaN, 0, 0, 0, 0]}]}')
+    f.write_text(
+        '{"format": "phonebots-bundle", "version": 1, "layers": [{"type": "balance", "params": [NaN, 0, 0, 0, 0]}]}'
+    )
     with pytest.raises(BundleError, match="non-finite number NaN"):
         read_bundle(f)
     f.write_text("not json")
@@ -54,3 +56,12 @@ def test_files_that_are_not_bundles(tmp_path):
         read_bundle(f)
     with pytest.raises(BundleError, match="cannot read"):
         read_bundle(tmp_path / "missing.json")
+
+
+def test_a_changed_bundle_fails_its_hash(tmp_path):
+    data = bundle_dict([("balance", BAL, {})])
+    data["layers"][0]["params"][0] = 1.0  # changed after it was written
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps(data))
+    with pytest.raises(BundleError, match="hash does not match"):
+        read_bundle(f)

@@ -1,0 +1,114 @@
+"""The behaviour-bundle format, in pure Python (no numpy): the layer types and their
+parameter names, the options each accepts, and the validation of an untrusted bundle.
+:mod:`behaviours.bundle` (simulator side) and :mod:`hw.runtime` (phone side) share it.
+See :mod:`behaviours.bundle` for the format.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+
+from agents.observation import INDEX as OBS_INDEX
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "MAX_BYTES",
+    "LAYER_PARAMS",
+    "OPTIONS",
+    "BundleError",
+    "check_bundle",
+    "content_hash",
+    "OBS_INDEX",
+]
+
+FORMAT, VERSION = "phonebots-bundle", 1
+MAX_BYTES = 1_000_000
+
+_APPROACH = (
+    "k_th_L",
+    "k_thd_L",
+    "k_phid_L",
+    "k_th_R",
+    "k_thd_R",
+    "k_phid_R",
+    "ref_L",
+    "ref_R",
+    "k_c_L",
+    "k_d_L",
+    "k_c_R",
+    "k_d_R",
+    "omega",
+    "beta",
+)
+#: each layer type's parameters, in order (behaviours.layers' ParamSpec names)
+LAYER_PARAMS = {
+    "balance": ("k_th", "k_thd", "k_phid", "omega", "beta"),
+    "approach": _APPROACH,
+    "forage": _APPROACH[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
+    "mate": _APPROACH,
+}
+#: options each layer type accepts from a bundle, with their types
+OPTIONS = {
+    "balance": {"angle_unit": str},
+    "approach": {"angle_unit": str, "colour": str, "d_target": float},
+    "forage": {"angle_unit": str, "low_leds": int},
+    "mate": {"angle_unit": str, "d_thre": float, "qr_timeout_s": float, "retries": int},
+}
+
+
+class BundleError(ValueError):
+    """A bundle file or dict that is not a valid behaviour bundle."""
+
+
+def content_hash(data: dict) -> str:
+    """SHA-256 of the canonical JSON of the layers and the source (the hash field excluded)."""
+    body = {k: data[k] for k in ("format", "version", "layers", "source") if k in data}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()
+
+
+def check_bundle(data) -> None:
+    """Raise :class:`BundleError` naming the first problem of an untrusted bundle."""
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise BundleError(f"format must be {FORMAT!r}")
+    if data.get("version") != VERSION:
+        raise BundleError(f"unsupported version {data.get('version')!r} (this phonebots reads {VERSION})")
+    extra = set(data) - {"format", "version", "layers", "source", "hash"}
+    if extra:
+        raise BundleError(f"unknown keys {sorted(extra)}")
+    layers = data.get("layers")
+    if not isinstance(layers, list) or not 1 <= len(layers) <= 16:
+        raise BundleError("layers must be a list of 1 to 16 layers")
+    for k, layer in enumerate(layers):
+        where = f"layers.{k}"
+        if not isinstance(layer, dict) or set(layer) - {"type", "params", "options"} or "type" not in layer:
+            raise BundleError(f"{where}: a layer is {{type, params, options}}")
+        t = layer["type"]
+        if t not in LAYER_PARAMS:
+            raise BundleError(f"{where}.type: {t!r} is not a layer (allowed: {', '.join(LAYER_PARAMS)})")
+        params = layer.get("params")
+        dim = len(LAYER_PARAMS[t])
+        if not isinstance(params, list) or len(params) != dim:
+            raise BundleError(f"{where}.params: {t} takes {dim} numbers")
+        for j, v in enumerate(params):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or abs(v) > 1e9:
+                raise BundleError(f"{where}.params.{j}: must be a finite number of size at most 1e9, got {v!r}")
+        options = layer.get("options", {})
+        if not isinstance(options, dict):
+            raise BundleError(f"{where}.options: must be a table")
+        for key, value in options.items():
+            kind = OPTIONS[t].get(key)
+            if kind is None:
+                raise BundleError(f"{where}.options.{key}: unknown (allowed: {', '.join(OPTIONS[t])})")
+            numeric = kind is float and isinstance(value, (int, float)) and not isinstance(value, bool)
+            ok = numeric or (isinstance(value, kind) and not isinstance(value, bool))
+            if not ok or (isinstance(value, float) and not math.isfinite(value)):
+                raise BundleError(f"{where}.options.{key}: must be {kind.__name__}, got {value!r}")
+        if options.get("angle_unit", "rad") not in ("rad", "deg"):
+            raise BundleError(f"{where}.options.angle_unit: must be 'rad' or 'deg'")
+    if not isinstance(data.get("source", {}), dict):
+        raise BundleError("source must be a table")
+    if "hash" in data and data["hash"] != content_hash(data):
+        raise BundleError("hash does not match the content: the bundle was changed or truncated")

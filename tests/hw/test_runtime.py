@@ -1,0 +1,74 @@
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from arena.observer import Observer
+from arena.tasks import FROZEN_BALANCE
+from arena.world import ArenaConfig, World
+from behaviours.bundle import bundle_dict, stack_from_bundle
+from hw.runtime import Runtime, Safety
+
+FORAGE = [7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000]
+BUNDLE = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("forage", FORAGE, {"low_leds": 1})])
+
+
+def test_the_runtime_imports_no_numpy_casadi_or_opencv():
+    code = "import sys, hw.runtime; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_runtime_commands_equal_the_simulator_stack_on_the_same_observations():
+    """A forage episode in the arena, from lying: the pure-Python runtime, fed the same
+    observations, commands what the batched stack commands (to 1e-9)."""
+    w = World(
+        ArenaConfig(n_robots=1, n_chargers=1, size_m=(3.0, 3.0), start="lying", battery_level=0.2),
+        np.random.default_rng(3),
+    )
+    obs = Observer(w, vision="analytic", read_qr=False)
+    stack = stack_from_bundle(BUNDLE)
+    stack.reset(1)
+    rt = Runtime(BUNDLE)
+    worst, moving = 0.0, 0
+    for _ in range(3000):
+        o = obs.observe()
+        sim = stack.act(o).motors[0]
+        ours = rt.command([float(v) for v in o[0]])
+        worst = max(worst, abs(sim[0] - ours[0]), abs(sim[1] - ours[1]))
+        moving += abs(sim[0] - sim[1]) > 1.0  # the forage layer steered
+        w.step(np.array([sim]))
+        obs.after_step()
+    assert worst <= 1e-9 and moving > 100
+
+
+def _obs(theta=0.0, **kw):
+    from agents.observation import INDEX, OBSERVATION_NAMES
+
+    o = [0.0] * len(OBSERVATION_NAMES)
+    o[INDEX["theta"]] = theta
+    o[INDEX["battery_leds"]] = 1.0
+    for k, v in kw.items():
+        o[INDEX[k]] = v
+    return o
+
+
+def test_safety_stops_the_motors():
+    rt = Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {})]), safety=Safety(max_slew=200.0))
+    tick = rt.step(_obs(0.05), stamp_s=0.0, now_s=0.001)
+    assert tick.motors == (200.0, 200.0) and tick.stopped == ""  # slew-limited from 0
+    assert rt.step(_obs(0.05), 0.005, 0.006).motors == pytest.approx((7694 * 0.05, 7694 * 0.05))  # within the slew
+    assert rt.step(_obs(0.05), stamp_s=0.0, now_s=0.03).stopped == "stale sensors"
+    assert rt.last == (0.0, 0.0)  # off at once, not slew-limited
+    assert rt.step(_obs(0.05), stamp_s=0.09, now_s=0.09).stopped == "stalled loop"  # 60 ms since the last tick
+    assert rt.step(_obs(math.radians(85)), 0.095, 0.095).stopped == "fallen"
+    ap = Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("approach", FORAGE, {"colour": "blue"})]))
+    assert ap.step(_obs(0.0, blue_visible=1.0, blue_D=0.8), 0.0, 0.0).stopped == "forced stop at D <= 1"
+    assert ap.step(_obs(0.0, blue_visible=1.0, blue_D=4.0), 0.005, 0.005).stopped == ""
+
+
+def test_the_runtime_refuses_bundles_it_cannot_run():
+    with pytest.raises(ValueError, match="does not run these layers yet: mate"):
+        Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", FORAGE, {})]))
