@@ -1,0 +1,263 @@
+r"""The IOIO-OTG wire protocol (the subset the robot needs), the thesis's pin map, motor
+commands to pins, and quadrature decoding. Pure Python: it runs on the phone.
+
+Host to board (every message is an opcode byte and its arguments; multi-byte numbers
+little-endian), from the IOIO protocol definition:
+
+=====================  ======  =====================================================
+message                opcode  arguments
+=====================  ======  =====================================================
+hard reset             0x00    ``'I' 'O' 'I' 'O'``
+soft reset             0x01    —
+check interface        0x02    8-byte interface id
+set pin digital out    0x03    ``pin << 2 | value << 1 | open_drain``
+set digital out level  0x04    ``pin << 2 | level``
+set pin digital in     0x05    ``pin << 2 | pull`` (0 floating, 1 up, 2 down)
+set change notify      0x06    ``pin << 2 | enable``
+set pin PWM            0x08    ``pin & 0x3F``, ``enable << 7 | pwm``
+set PWM duty cycle     0x09    ``pwm << 2 | fraction``, 2-byte duty
+set PWM period         0x0A    ``(scale & 2) << 6 | pwm << 1 | (scale & 1)``, 2-byte period
+=====================  ======  =====================================================
+
+PWM clock scales are encoded 1x → 0, 8x → 3, 64x → 2, 256x → 1; the period register
+counts ``16 MHz / scale / f - 1``.
+
+Board to host (:class:`Decoder`): establish connection (0x00, ``'IOIO'``, 8-byte hardware,
+bootloader and firmware ids), soft reset (0x01), check-interface response (0x02, bit 0:
+supported), digital input status (0x04, ``pin << 2 | level``) and the change-notify echo
+(0x06, ``pin << 2 | enable``). Any other byte is a protocol error: the decoder raises
+:class:`ProtocolError` and the caller soft-closes (a robot must not guess at commands).
+
+Pin map (thesis Table 1): left wheel In1 = 10, In2 = 11, PWM = 12, encoder A/B = 36/37;
+right wheel In1 = 5, In2 = 6, PWM = 7, encoder A/B = 34/35; battery LEDs on 22-25.
+A motor command ``c`` in [-1000, 1000] drives the TB6593FNG as In1/In2 = (1, 0) forward,
+(0, 1) backward, (0, 0) stop, with PWM duty ``|c| / 1000`` of the period.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "ProtocolError",
+    "Decoder",
+    "Quadrature",
+    "PINS",
+    "hard_reset",
+    "soft_reset",
+    "check_interface",
+    "set_pin_digital_out",
+    "set_digital_out_level",
+    "set_pin_digital_in",
+    "set_change_notify",
+    "set_pin_pwm",
+    "set_pwm_duty_cycle",
+    "set_pwm_period",
+    "pwm_period_for",
+    "motor_setup",
+    "motor_command",
+]
+
+NUM_PINS = 48
+NUM_PWM = 9
+_SCALES = {1: 0, 8: 3, 64: 2, 256: 1}
+CLOCK_HZ = 16_000_000
+
+#: thesis Table 1 (and §4.2.1 for the battery LEDs)
+PINS = {
+    "left": {"in1": 10, "in2": 11, "pwm": 12, "enc_a": 36, "enc_b": 37, "pwm_module": 0},
+    "right": {"in1": 5, "in2": 6, "pwm": 7, "enc_a": 34, "enc_b": 35, "pwm_module": 1},
+    "battery_leds": (22, 23, 24, 25),
+}
+
+
+class ProtocolError(ValueError):
+    """A byte stream or an argument that the protocol does not allow."""
+
+
+def _pin(pin: int) -> int:
+    if isinstance(pin, bool) or not isinstance(pin, int) or not 0 <= pin < NUM_PINS:
+        raise ProtocolError(f"pin must be an integer in [0, {NUM_PINS}), got {pin!r}")
+    return pin
+
+
+def _pwm(num: int) -> int:
+    if isinstance(num, bool) or not isinstance(num, int) or not 0 <= num < NUM_PWM:
+        raise ProtocolError(f"PWM module must be an integer in [0, {NUM_PWM}), got {num!r}")
+    return num
+
+
+def _u16(v: int, name: str) -> bytes:
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 0xFFFF:
+        raise ProtocolError(f"{name} must be an integer in [0, 65535], got {v!r}")
+    return bytes((v & 0xFF, v >> 8))
+
+
+def hard_reset() -> bytes:
+    return b"\x00IOIO"
+
+
+def soft_reset() -> bytes:
+    return b"\x01"
+
+
+def check_interface(interface_id: bytes) -> bytes:
+    if not isinstance(interface_id, (bytes, bytearray)) or len(interface_id) != 8:
+        raise ProtocolError("the interface id must be exactly 8 bytes")
+    return b"\x02" + bytes(interface_id)
+
+
+def set_pin_digital_out(pin: int, value: bool, open_drain: bool = False) -> bytes:
+    return bytes((0x03, _pin(pin) << 2 | (2 if value else 0) | (1 if open_drain else 0)))
+
+
+def set_digital_out_level(pin: int, level: bool) -> bytes:
+    return bytes((0x04, _pin(pin) << 2 | (1 if level else 0)))
+
+
+def set_pin_digital_in(pin: int, pull: str = "floating") -> bytes:
+    codes = {"floating": 0, "up": 1, "down": 2}
+    if pull not in codes:
+        raise ProtocolError(f"pull must be one of {sorted(codes)}, got {pull!r}")
+    return bytes((0x05, _pin(pin) << 2 | codes[pull]))
+
+
+def set_change_notify(pin: int, enable: bool) -> bytes:
+    return bytes((0x06, _pin(pin) << 2 | (1 if enable else 0)))
+
+
+def set_pin_pwm(pin: int, pwm: int, enable: bool = True) -> bytes:
+    return bytes((0x08, _pin(pin) & 0x3F, (0x80 if enable else 0) | _pwm(pwm)))
+
+
+def set_pwm_duty_cycle(pwm: int, duty: int, fraction: int = 0) -> bytes:
+    if isinstance(fraction, bool) or not isinstance(fraction, int) or not 0 <= fraction <= 3:
+        raise ProtocolError(f"fraction must be 0..3, got {fraction!r}")
+    return bytes((0x09, _pwm(pwm) << 2 | fraction)) + _u16(duty, "duty")
+
+
+def set_pwm_period(pwm: int, period: int, scale: int = 1) -> bytes:
+    if scale not in _SCALES:
+        raise ProtocolError(f"scale must be one of {sorted(_SCALES)}, got {scale!r}")
+    enc = _SCALES[scale]
+    return bytes((0x0A, (enc & 2) << 6 | _pwm(pwm) << 1 | (enc & 1))) + _u16(period, "period")
+
+
+def pwm_period_for(freq_hz: float) -> tuple[int, int]:
+    """``(period, scale)`` for a PWM frequency: the smallest scale whose period fits."""
+    for scale in (1, 8, 64, 256):
+        period = round(CLOCK_HZ / scale / freq_hz) - 1
+        if 0 <= period <= 0xFFFF:
+            return period, scale
+    raise ProtocolError(f"no PWM period fits {freq_hz!r} Hz")
+
+
+def motor_setup(freq_hz: float = 1000.0) -> bytes:
+    """Open both wheels' direction pins (low) and PWM outputs (duty 0)."""
+    period, scale = pwm_period_for(freq_hz)
+    out = b""
+    for side in ("left", "right"):
+        p = PINS[side]
+        out += set_pin_digital_out(p["in1"], False) + set_pin_digital_out(p["in2"], False)
+        out += set_pin_pwm(p["pwm"], p["pwm_module"]) + set_pwm_period(p["pwm_module"], period, scale)
+        out += set_pwm_duty_cycle(p["pwm_module"], 0)
+        out += set_pin_digital_in(p["enc_a"]) + set_change_notify(p["enc_a"], True)
+        out += set_pin_digital_in(p["enc_b"]) + set_change_notify(p["enc_b"], True)
+    return out
+
+
+def motor_command(side: str, command: float, period: int) -> bytes:
+    """Direction pins and PWM duty for a command in [-1000, 1000] (clipped; NaN refused)."""
+    if side not in ("left", "right"):
+        raise ProtocolError(f"side must be 'left' or 'right', got {side!r}")
+    if not isinstance(command, (int, float)) or isinstance(command, bool) or not math.isfinite(command):
+        raise ProtocolError(f"a motor command must be a finite number, got {command!r}")
+    c = max(-1000.0, min(1000.0, float(command)))
+    p = PINS[side]
+    forward, backward = c > 0, c < 0
+    duty = round(abs(c) / 1000.0 * period)
+    return (
+        set_digital_out_level(p["in1"], forward)
+        + set_digital_out_level(p["in2"], backward)
+        + set_pwm_duty_cycle(p["pwm_module"], duty)
+    )
+
+
+class Decoder:
+    """Incremental decoder of the board's messages; ``feed(bytes)`` returns the complete
+    messages as tuples, keeps a partial one for the next call, and raises
+    :class:`ProtocolError` on an unknown opcode or a bad magic."""
+
+    _LENGTHS = {0x00: 28, 0x01: 0, 0x02: 1, 0x04: 1, 0x06: 1}
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[tuple]:
+        self._buf += data
+        out = []
+        while self._buf:
+            op = self._buf[0]
+            if op not in self._LENGTHS:
+                raise ProtocolError(f"unexpected opcode 0x{op:02x} from the board")
+            need = 1 + self._LENGTHS[op]
+            if len(self._buf) < need:
+                break
+            msg, self._buf = bytes(self._buf[:need]), self._buf[need:]
+            if op == 0x00:
+                if msg[1:5] != b"IOIO":
+                    raise ProtocolError("bad establish-connection magic")
+                out.append(("established", msg[5:13], msg[13:21], msg[21:29]))
+            elif op == 0x01:
+                out.append(("soft_reset",))
+            elif op == 0x02:
+                out.append(("interface", bool(msg[1] & 1)))
+            elif op == 0x04:
+                out.append(("digital_in", msg[1] >> 2, bool(msg[1] & 1)))
+            else:
+                out.append(("change_notify", msg[1] >> 2, bool(msg[1] & 1)))
+        return out
+
+
+class Quadrature:
+    """Quadrature decoding of encoder channel levels into counts, wheel angle and speed.
+
+    ``update(a, b, t_s)`` takes the levels after an edge; a valid transition adds ±1 count
+    (the Gray sequence AB = 00, 01, 11, 10, that is B leading A, counts up; which way that
+    turns the wheel is a wiring fact to check once), an impossible one (both channels
+    changed: a missed edge) is counted in ``errors`` and ignored. ``counts_per_rev`` is the wheel's (measure it:
+    turn the wheel once by hand and read ``count``)."""
+
+    _STEP = {(0, 1): 1, (1, 3): 1, (3, 2): 1, (2, 0): 1, (1, 0): -1, (3, 1): -1, (2, 3): -1, (0, 2): -1}
+
+    def __init__(self, counts_per_rev: int = 1920) -> None:
+        if not isinstance(counts_per_rev, int) or counts_per_rev <= 0:
+            raise ValueError(f"counts_per_rev must be a positive integer, got {counts_per_rev!r}")
+        self.counts_per_rev = counts_per_rev
+        self.state = None
+        self.count = 0
+        self.errors = 0
+        self._t = None
+        self.speed_rad_s = 0.0
+        self._last_count, self._last_t = 0, None
+
+    def update(self, a: bool, b: bool, t_s: float) -> None:
+        s = (1 if a else 0) << 1 | (1 if b else 0)
+        if self.state is not None and s != self.state:
+            step = self._STEP.get((self.state, s))
+            if step is None:
+                self.errors += 1
+            else:
+                self.count += step
+        self.state = s
+        if self._last_t is None:
+            self._last_t = t_s
+        elif t_s - self._last_t >= 0.005:
+            self.speed_rad_s = (
+                (self.count - self._last_count) * 2 * math.pi / self.counts_per_rev / (t_s - self._last_t)
+            )
+            self._last_count, self._last_t = self.count, t_s
+
+    @property
+    def angle_rad(self) -> float:
+        return self.count * 2 * math.pi / self.counts_per_rev
