@@ -378,42 +378,38 @@ class Mate(Approach):
         active = ~(self.completed | self.failed)
         approach = self.command(obs)
         rcv = self.roles_n == self.RECEIVER
-        # receivers
-        for i in np.flatnonzero(rcv & active):
-            if self.state[i] == 0:
-                text = self._inbox[i]
-                if text is not None:
-                    try:
-                        self.received[i] = decode(text)
-                        self.state[i], self.timer[i] = 1, 0.0
-                    except GenomeError:
-                        self.rejected[i] += 1
-            if self.state[i] == 1:
-                self.timer[i] += self.dt_s
-                if self.timer[i] >= self.blue_s:
-                    self.completed[i] = True
+        # receivers: a message is decoded where one arrived (rare); the rest is array logic
+        waiting = rcv & active & (self.state == 0)
+        for i in np.flatnonzero(waiting):
+            text = self._inbox[i]
+            if text is not None:
+                try:
+                    self.received[i] = decode(text)
+                    self.state[i], self.timer[i] = 1, -self.dt_s  # the timer starts below
+                except GenomeError:
+                    self.rejected[i] += 1
+        blue = rcv & active & (self.state == 1)
+        self.timer[blue] += self.dt_s
+        self.completed |= blue & (self.timer >= self.blue_s)
         screen[rcv] = np.where(self.state[rcv] == 1, 2, 1)
-        # senders
+        # senders: approach (0) -> QR shown (1) -> backing off (2) -> approach, as arrays
         snd = ~rcv & active
         near = (obs[:, self._red_visible] > 0) & (obs[:, self._d] <= self.d_thre)
         sees_blue = obs[:, self._blue] > 0
-        for i in np.flatnonzero(snd):
-            st = self.state[i]
-            if st == 0 and near[i]:
-                self.state[i], self.timer[i] = 1, 0.0
-            elif st == 1:
-                self.timer[i] += self.dt_s
-                if sees_blue[i]:
-                    self.completed[i] = True
-                elif self.timer[i] >= self.qr_timeout_s:
-                    self.tries[i] += 1
-                    self.state[i], self.timer[i] = 2, 0.0
-                    if self.tries[i] > self.retries:
-                        self.failed[i] = True
-            elif st == 2:
-                self.timer[i] += self.dt_s
-                if self.timer[i] >= self.backoff_s:
-                    self.state[i] = 0
+        st = self.state.copy()
+        start = snd & (st == 0) & near
+        shown = snd & (st == 1)
+        self.timer[shown] += self.dt_s
+        self.completed |= shown & sees_blue
+        timeout = shown & ~sees_blue & (self.timer >= self.qr_timeout_s)
+        self.tries[timeout] += 1
+        self.failed |= timeout & (self.tries > self.retries)
+        back = snd & (st == 2)
+        self.timer[back] += self.dt_s
+        resume = back & (self.timer >= self.backoff_s)
+        self.state[start], self.timer[start] = 1, 0.0
+        self.state[timeout], self.timer[timeout] = 2, 0.0
+        self.state[resume] = 0
         approaching = snd & (self.state == 0)
         motors[approaching] = approach[approaching]
         backing = snd & (self.state == 2)
