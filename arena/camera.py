@@ -122,6 +122,14 @@ def camera_poses(x: np.ndarray, wheel_radius_m: float, cam: CameraParams):
     return centre, np.stack([-lat, -b, f], axis=1)
 
 
+def screen_frames(x: np.ndarray, wheel_radius_m: float):
+    """Screen centres (n, 3), just in front of the phone's front face, with the robots'
+    lateral and body axes and the screens' normals (n, 3 each)."""
+    h, lat, b, f = _frames(x)
+    axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
+    return axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f, lat, b, f
+
+
 def _circle(cx, cy, r, k, z=0.0):
     a = np.linspace(0, 2 * np.pi, k, endpoint=False)
     return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a), np.full(k, z)])
@@ -434,9 +442,8 @@ def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots
 def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[np.ndarray, np.ndarray]:
     """The heart (red) or blue square on the screens of robots x (m, 8): vertices
     (m, k, 3) and the screens' normals (m, 3)."""
-    h, lat, b, f = _frames(x)
-    axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
-    sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 7e-4) * f
+    sc, lat, b, f = screen_frames(x, wheel_radius_m)
+    sc = sc + 2e-4 * f  # the figure just in front of the screen
     uv = FIGURES[colour] * SCREEN_WIDTH_M
     return sc[:, None, :] + uv[None, :, :1] * lat[:, None, :] + uv[None, :, 1:2] * b[:, None, :], f
 
@@ -589,9 +596,7 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     F = cam.focal_px(Wq)
     centre, R = camera_poses(world.x[i : i + 1], world.config.robot.wheel_radius_m, cam)
     C, Rm = centre[0], R[0]
-    h, lat, b, f = (a[0] for a in _frames(world.x[j : j + 1]))
-    axle = np.array([world.x[j, 6], world.x[j, 7], world.config.robot.wheel_radius_m])
-    sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f
+    sc, lat, b, f = (a[0] for a in screen_frames(world.x[j : j + 1], world.config.robot.wheel_radius_m))
     if np.dot(C - sc, f) <= 0 or np.linalg.norm(C - sc) > cam.qr_max_range_m:
         return None
     side = SCREEN_WIDTH_M  # a square code as wide as the screen, centred on it
@@ -633,9 +638,7 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
         return []
     r = world.config.robot.wheel_radius_m
     C, R = camera_poses(world.x[receivers], r, cam)
-    h, lat, b, f = _frames(world.x[senders])
-    axle = np.column_stack([world.x[senders, 6], world.x[senders, 7], np.full(senders.size, r)])
-    sc = axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f
+    sc, lat, b, f = screen_frames(world.x[senders], r)
     rel = sc[None, :, :] - C[:, None, :]  # (receivers, senders, 3)
     X = np.einsum("rsj,rij->rsi", rel, R)
     F = cam.focal_px()

@@ -303,6 +303,23 @@ def _balancer_controller(dt_s: float, t_max_nm: float, obs_noise: float, q: tupl
 #: LQR gains of the arena robot with the motor model (docs/behaviours.md) and a CPG
 #: that stands it up from its bumper.
 FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
+#: The hand-written 14 genes of the approach-shaped layers (forage, approach, mate): the
+#: balance gains per wheel, a forward offset, steering on the cue (docs/behaviours.md).
+HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+
+
+def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x") -> np.ndarray:
+    """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c / Z_c)^2 - 0.6 ((D - d) / Z_D)^2)`` with
+    Z_thd = 173 deg/s, the steering cue c (c_x, or delta for foraging) over Z_c = 0.3
+    (its range) and Z_D the distance cue's span."""
+    seen = obs[:, INDEX[f"{colour}_visible"]] > 0
+    r = np.exp(
+        -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
+        - 1.2 * (obs[:, INDEX[f"{colour}_{cue}"]] / 0.3) ** 2
+        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
+    )
+    return np.where(seen, r, 0.0)
 
 
 class ArenaLayerTask(Task):
@@ -497,33 +514,15 @@ class Forage(ArenaLayerTask):
             world.x[i, 2] = world.x[i, 3] = 0.0
 
     def reward(self, world, obs, stack):
-        seen = obs[:, INDEX["green_visible"]] > 0
-        r = np.exp(
-            -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
-            - 1.2 * (obs[:, INDEX["green_delta"]] / 0.3) ** 2
-            - 0.6 * (obs[:, INDEX["green_D"]] / 10.0) ** 2
-        )
         charging = world.charging[self.learners]
-        return np.where(seen, r, 0.0) + np.where(charging, self.horizon / 3, 0.0), charging
+        r = _approach_reward(obs, "green", 0.0, 10.0, cue="delta")
+        return r + np.where(charging, self.horizon / 3, 0.0), charging
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         k = self.success_starts
         out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
         return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3
-
-
-def _approach_reward(obs, colour: str, d_target: float, z_d: float) -> np.ndarray:
-    """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
-    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c_x / Z_cx)^2 - 0.6 ((D - d) / Z_D)^2)`` with
-    Z_thd = 173 deg/s, Z_cx = 0.3 (c_x's range) and Z_D the distance cue's span."""
-    seen = obs[:, INDEX[f"{colour}_visible"]] > 0
-    r = np.exp(
-        -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
-        - 1.2 * (obs[:, INDEX[f"{colour}_c_x"]] / 0.3) ** 2
-        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
-    )
-    return np.where(seen, r, 0.0)
 
 
 class _PairTask(ArenaLayerTask):

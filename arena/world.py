@@ -377,7 +377,6 @@ class World:
         cfg = self.config
         alive = self.batteries.alive
         everyone = self._n_alive == self.n
-        idx = None if everyone else np.flatnonzero(alive)
         if screens is not None:
             self.screens = (
                 np.array(screens, dtype=int)
@@ -401,7 +400,7 @@ class World:
                 self.motor_w[dead] = 0.0
             if rejected.any():
                 self.diverged |= rejected > 0
-            self.x = self._contacts(x_old, x_new, idx)
+            self.x = self._contacts(x_old, x_new)
             energy = memory[:, 0]
         else:
             energy = self.batteries.energy_j
@@ -419,7 +418,7 @@ class World:
         self.steps += 1
         return died
 
-    def _contacts(self, x_old, x_new, idx) -> np.ndarray:
+    def _contacts(self, x_old, x_new) -> np.ndarray:
         """pymunk moves every living robot's body by the model's proposal and resolves
         contacts; see the module docstring."""
         rows, cols, nb = self._order, self._pose_cols, len(self._order)

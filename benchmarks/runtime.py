@@ -20,12 +20,12 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 import numpy as np  # noqa: E402
 
 from arena.observer import Observer  # noqa: E402
-from arena.tasks import FROZEN_BALANCE  # noqa: E402
+from arena.tasks import FROZEN_BALANCE, HAND_GENES  # noqa: E402
 from arena.world import ArenaConfig, World  # noqa: E402
 from behaviours.bundle import bundle_dict, stack_from_bundle  # noqa: E402
 from hw.runtime import Runtime  # noqa: E402
 
-GENES = [7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000]
+GENES = list(HAND_GENES)
 
 
 def main() -> None:

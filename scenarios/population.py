@@ -31,12 +31,13 @@ import numpy as np
 from agents.battery import BatteryParams
 from arena.observer import Observer
 from arena.tasks import FROZEN_BALANCE
+from arena.tasks import HAND_GENES as _HAND
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack
 
 #: The hand-written genes the population starts from (docs/behaviours.md).
-HAND_GENES = np.array([7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000], dtype=float)
+HAND_GENES = np.array(_HAND)
 
 
 def _diversity(genes: np.ndarray, alive: np.ndarray) -> float:
