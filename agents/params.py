@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-__all__ = ["BalancerParams", "PARAM_NAMES", "check_numbers"]
+__all__ = ["BalancerParams", "PARAM_NAMES", "ARENA_ROBOT", "check_numbers"]
 
 
 def check_numbers(obj, names, *, minimum: float = 0.0, strict: bool = True, integer: bool = False) -> None:
@@ -169,3 +169,8 @@ class BalancerParams:
 
 #: Order of the numeric parameter vector handed to the casadi functions: the fields'.
 PARAM_NAMES = tuple(f.name for f in fields(BalancerParams))
+
+#: The robot of the thesis's learning experiments (§6): spring 0.8869 N/mm, resting
+#: angle 25 deg; bumper friction 0.4. The arena's robots and the hardware-in-the-loop
+#: simulator's robot.
+ARENA_ROBOT = BalancerParams(spring_n_per_m=886.9, bumper_angle_rad=math.radians(25.0), bumper_friction=0.4)

@@ -60,15 +60,12 @@ import pymunk
 import pymunk.batch as pmb
 
 from agents import BalancerParams, derive_balancer
-from agents.params import check_numbers
+from agents.params import ARENA_ROBOT, check_numbers
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
 
 __all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES"]
 
-#: The robot of the thesis's learning experiments (§6): spring 0.8869 N/mm, resting
-#: angle 25 deg; bumper friction 0.4 for the arena.
-ARENA_ROBOT = BalancerParams(spring_n_per_m=886.9, bumper_angle_rad=math.radians(25.0), bumper_friction=0.4)
 
 SCREEN_STATES = ("off", "heart", "blue", "qr")
 

@@ -17,6 +17,7 @@ set change notify      0x06    ``pin << 2 | enable``
 set pin PWM            0x08    ``pin & 0x3F``, ``enable << 7 | pwm``
 set PWM duty cycle     0x09    ``pwm << 2 | fraction``, 2-byte duty
 set PWM period         0x0A    ``(scale & 2) << 6 | pwm << 1 | (scale & 1)``, 2-byte period
+soft close             0x1D    — (the board answers with the same byte and drops the link)
 =====================  ======  =====================================================
 
 PWM clock scales are encoded 1x → 0, 8x → 3, 64x → 2, 256x → 1; the period register
@@ -25,8 +26,13 @@ counts ``16 MHz / scale / f - 1``.
 Board to host (:class:`Decoder`): establish connection (0x00, ``'IOIO'``, 8-byte hardware,
 bootloader and firmware ids), soft reset (0x01), check-interface response (0x02, bit 0:
 supported), digital input status (0x04, ``pin << 2 | level``) and the change-notify echo
-(0x06, ``pin << 2 | enable``). Any other byte is a protocol error: the decoder raises
-:class:`ProtocolError` and the caller soft-closes (a robot must not guess at commands).
+(0x06, ``pin << 2 | enable``) and soft close (0x1D). Any other byte is a protocol error:
+the decoder raises :class:`ProtocolError` and the caller soft-closes (a robot must not
+guess at commands).
+
+The board's side (:class:`HostDecoder`, :func:`establish_connection`,
+:func:`report_digital_in`, :func:`check_interface_response`) is what the
+hardware-in-the-loop simulator (:mod:`hw.hil`) speaks: the same table read the other way.
 
 Pin map (thesis Table 1): left wheel In1 = 10, In2 = 11, PWM = 12, encoder A/B = 36/37;
 right wheel In1 = 5, In2 = 6, PWM = 7, encoder A/B = 34/35; battery LEDs on 22-25.
@@ -56,6 +62,11 @@ __all__ = [
     "pwm_period_for",
     "motor_setup",
     "motor_command",
+    "soft_close",
+    "HostDecoder",
+    "establish_connection",
+    "report_digital_in",
+    "check_interface_response",
 ]
 
 NUM_PINS = 48
@@ -99,6 +110,10 @@ def hard_reset() -> bytes:
 
 def soft_reset() -> bytes:
     return b"\x01"
+
+
+def soft_close() -> bytes:
+    return b"\x1d"
 
 
 def check_interface(interface_id: bytes) -> bytes:
@@ -188,7 +203,7 @@ class Decoder:
     messages as tuples, keeps a partial one for the next call, and raises
     :class:`ProtocolError` on an unknown opcode or a bad magic."""
 
-    _LENGTHS = {0x00: 28, 0x01: 0, 0x02: 1, 0x04: 1, 0x06: 1}
+    _LENGTHS = {0x00: 28, 0x01: 0, 0x02: 1, 0x04: 1, 0x06: 1, 0x1D: 0}
 
     def __init__(self) -> None:
         self._buf = bytearray()
@@ -214,34 +229,112 @@ class Decoder:
                 out.append(("interface", bool(msg[1] & 1)))
             elif op == 0x04:
                 out.append(("digital_in", msg[1] >> 2, bool(msg[1] & 1)))
+            elif op == 0x1D:
+                out.append(("soft_close",))
             else:
                 out.append(("change_notify", msg[1] >> 2, bool(msg[1] & 1)))
         return out
 
 
+# ----------------------------------------------------------------------------- board side
+def establish_connection(hardware: bytes, bootloader: bytes, firmware: bytes) -> bytes:
+    for name, v in (("hardware", hardware), ("bootloader", bootloader), ("firmware", firmware)):
+        if not isinstance(v, (bytes, bytearray)) or len(v) != 8:
+            raise ProtocolError(f"the {name} id must be exactly 8 bytes")
+    return b"\x00IOIO" + bytes(hardware) + bytes(bootloader) + bytes(firmware)
+
+
+def check_interface_response(supported: bool) -> bytes:
+    return bytes((0x02, 1 if supported else 0))
+
+
+def report_digital_in(pin: int, level: bool) -> bytes:
+    return bytes((0x04, _pin(pin) << 2 | (1 if level else 0)))
+
+
+class HostDecoder:
+    """The board's incremental decoder of the host's messages (the module table):
+    ``feed(bytes)`` returns complete messages as tuples, ``("pwm_duty", pwm, duty,
+    fraction)``, ``("digital_out_level", pin, level)`` and so on, keeps a partial one,
+    and raises :class:`ProtocolError` on an opcode outside the table or a bad argument
+    (a pin beyond 47, a PWM module beyond 8, the hard reset's magic)."""
+
+    _LENGTHS = {0x00: 4, 0x01: 0, 0x02: 8, 0x03: 1, 0x04: 1, 0x05: 1, 0x06: 1, 0x08: 2, 0x09: 3, 0x0A: 3, 0x1D: 0}
+    _SCALE_OF = {v: k for k, v in _SCALES.items()}
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[tuple]:
+        self._buf += data
+        out = []
+        while self._buf:
+            op = self._buf[0]
+            if op not in self._LENGTHS:
+                raise ProtocolError(f"unexpected opcode 0x{op:02x} from the host")
+            need = 1 + self._LENGTHS[op]
+            if len(self._buf) < need:
+                break
+            m, self._buf = bytes(self._buf[:need]), self._buf[need:]
+            out.append(self._message(op, m))
+        return out
+
+    def _message(self, op: int, m: bytes) -> tuple:
+        if op == 0x00:
+            if m[1:5] != b"IOIO":
+                raise ProtocolError("bad hard-reset magic")
+            return ("hard_reset",)
+        if op == 0x01:
+            return ("soft_reset",)
+        if op == 0x02:
+            return ("check_interface", m[1:9])
+        if op == 0x1D:
+            return ("soft_close",)
+        if op in (0x03, 0x04, 0x05, 0x06):
+            pin, low = _pin(m[1] >> 2), m[1] & 3
+            if op == 0x03:
+                return ("digital_out", pin, bool(low & 2), bool(low & 1))
+            if op == 0x04:
+                return ("digital_out_level", pin, bool(low & 1))
+            if op == 0x05:
+                if low == 3:
+                    raise ProtocolError("pull code 3 is not defined")
+                return ("digital_in", pin, ("floating", "up", "down")[low])
+            return ("change_notify", pin, bool(low & 1))
+        if op == 0x08:
+            return ("pin_pwm", _pin(m[1] & 0x3F), _pwm(m[2] & 0x7F), bool(m[2] & 0x80))
+        if op == 0x09:
+            return ("pwm_duty", _pwm(m[1] >> 2), m[2] | m[3] << 8, m[1] & 3)
+        enc = (m[1] >> 6) & 2 | (m[1] & 1)
+        return ("pwm_period", _pwm((m[1] >> 1) & 0x1F), m[2] | m[3] << 8, self._SCALE_OF[enc])
+
+
 class Quadrature:
     """Quadrature decoding of encoder channel levels into counts, wheel angle and speed.
 
-    ``update(a, b, t_s)`` takes the levels after an edge; a valid transition adds ±1 count
+    ``update(a, b)`` takes the levels after an edge; a valid transition adds ±1 count
     (the Gray sequence AB = 00, 01, 11, 10, that is B leading A, counts up; which way that
     turns the wheel is a wiring fact to check once), an impossible one (both channels
-    changed: a missed edge) is counted in ``errors`` and ignored. ``counts_per_rev`` is the wheel's (measure it:
-    turn the wheel once by hand and read ``count``)."""
+    changed: a missed edge) is counted in ``errors`` and ignored. ``sample(t_s)``, once
+    per control tick, sets ``speed_rad_s`` to the counts since the previous sample over
+    the time between them (a window shorter than ``min_window_s`` keeps the last
+    speed). ``counts_per_rev`` is the wheel's (measure it: turn the wheel once by hand
+    and read ``count``)."""
 
     _STEP = {(0, 1): 1, (1, 3): 1, (3, 2): 1, (2, 0): 1, (1, 0): -1, (3, 1): -1, (2, 3): -1, (0, 2): -1}
 
-    def __init__(self, counts_per_rev: int = 1920) -> None:
-        if not isinstance(counts_per_rev, int) or counts_per_rev <= 0:
+    def __init__(self, counts_per_rev: int = 1920, min_window_s: float = 0.004) -> None:
+        if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, int) or counts_per_rev <= 0:
             raise ValueError(f"counts_per_rev must be a positive integer, got {counts_per_rev!r}")
         self.counts_per_rev = counts_per_rev
+        self.min_window_s = min_window_s
         self.state = None
         self.count = 0
         self.errors = 0
-        self._t = None
         self.speed_rad_s = 0.0
         self._last_count, self._last_t = 0, None
 
-    def update(self, a: bool, b: bool, t_s: float) -> None:
+    def update(self, a: bool, b: bool) -> None:
         s = (1 if a else 0) << 1 | (1 if b else 0)
         if self.state is not None and s != self.state:
             step = self._STEP.get((self.state, s))
@@ -250,13 +343,14 @@ class Quadrature:
             else:
                 self.count += step
         self.state = s
+
+    def sample(self, t_s: float) -> float:
         if self._last_t is None:
-            self._last_t = t_s
-        elif t_s - self._last_t >= 0.005:
-            self.speed_rad_s = (
-                (self.count - self._last_count) * 2 * math.pi / self.counts_per_rev / (t_s - self._last_t)
-            )
             self._last_count, self._last_t = self.count, t_s
+        elif t_s - self._last_t >= self.min_window_s:
+            self.speed_rad_s = (self.count - self._last_count) * 2 * math.pi / self.counts_per_rev / (t_s - self._last_t)
+            self._last_count, self._last_t = self.count, t_s
+        return self.speed_rad_s
 
     @property
     def angle_rad(self) -> float:

@@ -131,7 +131,7 @@ class Safety:
     """The runtime's limits (module docstring)."""
 
     def __init__(
-        self, stale_s=0.02, stall_s=0.02, fall_cutoff_rad=math.radians(80.0), max_command=1000.0, max_slew=200.0
+        self, stale_s=0.012, stall_s=0.02, fall_cutoff_rad=math.radians(80.0), max_command=1000.0, max_slew=200.0
     ):
         self.stale_s, self.stall_s, self.fall_cutoff_rad = stale_s, stall_s, fall_cutoff_rad
         self.max_command, self.max_slew = max_command, max_slew

@@ -1,0 +1,492 @@
+r"""Hardware in the loop: a simulated IOIO board and robot, spoken to over loopback TCP.
+
+The phone program (:class:`hw.phone.PhoneLoop` with :class:`hw.runtime.Runtime`) runs
+unmodified; only its IMU and the far end of its board link are simulated.
+
+* :class:`SimRobot`, the body: the foundation's yaw model (:func:`agents.derive_balancer`,
+  the arena's robot :data:`agents.params.ARENA_ROBOT`) integrated with RK4 in steps of
+  at most ``physics_dt_s`` (1 ms), its wheel torques from :class:`agents.motor.DCMotor`
+  of the commands the board's pins express. Quadrature encoders on the relative wheel
+  angles ``phi_i - theta`` (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per
+  turn. The phone's IMU: samples every 5-6 ms (uniform intervals), tilt with bias
+  ``tilt_bias_rad`` and white noise ``tilt_noise_rad``, gyro with bias and noise.
+* :class:`SimBoard`, the IOIO: a TCP server on 127.0.0.1 that sends the
+  establish-connection message, answers the interface check, keeps the pin state from
+  :class:`hw.ioio.HostDecoder`'s messages, drives the motors (TB6593FNG: In1/In2 give
+  the sign, the PWM duty over the period the magnitude) and reports every encoder edge
+  on a change-notify pin as a digital-input message. A soft close, a protocol error
+  or a dropped connection resets every pin (motors off), as the firmware does.
+* :func:`run_hil`, the harness, in simulated time: events at the phone's ticks
+  (5 ms apart with Gaussian jitter), the watchdog's 1 ms polls and injected faults;
+  between events the board integrates the robot. Bytes really cross the loopback
+  socket; the harness waits for them to arrive before the other side acts, so a run
+  is deterministic for a seed.
+
+Fault injection (``faults``, each at a time ``t_s``): ``stall`` (the phone's tick thread
+blocks for ``duration_s``), ``drop_link`` (the connection breaks), ``corrupt`` (the
+board sends a byte outside the protocol) and ``stale_imu`` (the IMU stops
+delivering). Each fault's ``motors_off_after_s`` is the time from the fault to the
+moment the board's both motor commands are 0.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents import derive_balancer
+from agents.motor import DCMotor, MotorParams
+from agents.params import ARENA_ROBOT, BalancerParams
+from hw import ioio
+from hw.phone import ImuSample, PhoneConfig, PhoneLoop
+from hw.runtime import Runtime, Safety
+from hw.telemetry import Telemetry
+from hw.transport import LinkLost, TcpLink
+
+__all__ = ["ImuNoise", "SimRobot", "SimBoard", "HilResult", "run_hil", "FAULTS"]
+
+FAULTS = ("stall", "drop_link", "corrupt", "stale_imu")
+_GRAY = ((0, 0), (0, 1), (1, 1), (1, 0))
+SUPPORTED_INTERFACES = (b"IOIO0003", b"IOIO0004", b"IOIO0005")
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """The simulated phone IMU (defaults: a phone-grade MEMS unit, assumptions)."""
+
+    period_min_s: float = 0.005
+    period_max_s: float = 0.006
+    tilt_noise_rad: float = 0.002
+    tilt_bias_rad: float = 0.003
+    gyro_noise_rad_s: float = 0.02
+    gyro_bias_rad_s: float = 0.01
+
+
+class SimRobot:
+    """The simulated body, motors, encoders and IMU (module docstring)."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        params: BalancerParams = ARENA_ROBOT,
+        motor: MotorParams | None = None,
+        start: str = "lying",
+        imu: ImuNoise | None = None,
+        physics_dt_s: float = 0.001,
+        counts_per_rev: int = 1920,
+    ) -> None:
+        self.params, self.rng = params, rng
+        self.model = derive_balancer(params, yaw=True)
+        self.motor = DCMotor(motor)
+        self.half = params.wheel_separation_m / (2 * params.wheel_radius_m)
+        self.x = np.zeros(8)
+        if start == "lying":
+            self.x[2] = (1.0 if rng.random() < 0.5 else -1.0) * params.bumper_angle_rad
+        elif start != "upright":
+            raise ValueError(f"start must be 'lying' or 'upright', got {start!r}")
+        self.t = 0.0
+        self.dt = physics_dt_s
+        self.commands = np.zeros(2)
+        self.cpr = counts_per_rev
+        self.counts = [0, 0]
+        self.imu_noise = imu or ImuNoise()
+        self.imu_bias = (self.imu_noise.tilt_bias_rad, self.imu_noise.gyro_bias_rad_s)
+        self.imu_samples: list[ImuSample] = []
+        self.imu_on = True
+        self._next_imu = rng.uniform(0.0, self.imu_noise.period_max_s)
+        self.trace_t: list[float] = []
+        self.trace_theta: list[float] = []
+
+    def rel_angles(self) -> tuple[float, float]:
+        x = self.x
+        return x[0] - self.half * x[4] - x[2], x[0] + self.half * x[4] - x[2]
+
+    def _sample_imu(self, t: float) -> None:
+        n = self.imu_noise
+        theta = self.x[2] + self.imu_bias[0] + n.tilt_noise_rad * self.rng.standard_normal()
+        rate = self.x[3] + self.imu_bias[1] + n.gyro_noise_rad_s * self.rng.standard_normal()
+        self.imu_samples.append(ImuSample(float(theta), float(rate), t))
+        self._next_imu = t + self.rng.uniform(n.period_min_s, n.period_max_s)
+
+    def latest(self, now_s: float):
+        """The phone's IMU reading: the newest sample taken at or before ``now_s``."""
+        s = self.imu_samples
+        return s[-1] if s and s[-1].stamp_s <= now_s else (s[-2] if len(s) > 1 else None)
+
+    def advance(self, t_end: float) -> list[tuple[int, int]]:
+        """Integrate to ``t_end``; returns the encoder edges in order, as
+        ``(wheel, channel, new level)``."""
+        edges = []
+        while self.t < t_end - 1e-12:
+            h = min(self.dt, t_end - self.t)
+            if self.imu_on and self._next_imu <= self.t + h:
+                h = max(self._next_imu - self.t, 1e-9)
+            x = self.x
+            rel_rate = np.array([x[1] - self.half * x[5] - x[3], x[1] + self.half * x[5] - x[3]])
+            tau = self.motor.torque(self.commands, rel_rate)
+            self.x = self.model.step(x, tau, h, 1)
+            self.t += h
+            if not np.all(np.isfinite(self.x)):
+                raise FloatingPointError(f"the simulated robot's state is not finite at t = {self.t:.3f} s")
+            for k, ang in enumerate(self.rel_angles()):
+                c = math.floor(ang / (2 * math.pi) * self.cpr)
+                while c != self.counts[k]:
+                    old = self.counts[k]
+                    self.counts[k] += 1 if c > old else -1
+                    a0, _ = _GRAY[old % 4]
+                    a1, b1 = _GRAY[self.counts[k] % 4]
+                    edges.append((k, 0, a1) if a0 != a1 else (k, 1, b1))
+            if self.imu_on and self.t >= self._next_imu - 1e-12:
+                self._sample_imu(self.t)
+            self.trace_t.append(self.t)
+            self.trace_theta.append(float(self.x[2]))
+        return edges
+
+    def levels(self, wheel: int) -> tuple[int, int]:
+        return _GRAY[self.counts[wheel] % 4]
+
+
+class SimBoard:
+    """The simulated IOIO-OTG (module docstring): ``accept()``, then ``pump()`` to
+    take the host's bytes and ``advance(t)`` to move the robot and report edges."""
+
+    def __init__(self, robot: SimRobot, battery_leds: int = 4) -> None:
+        self.robot = robot
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self.link: TcpLink | None = None
+        self.decoder = ioio.HostDecoder()
+        self.battery_leds = battery_leds
+        self.corrupt_next = False
+        self.closed_reason = ""
+        self.off_since: float | None = 0.0
+        self._reset_pins()
+
+    def _reset_pins(self) -> None:
+        self.levels: dict[int, bool] = {}
+        self.notify: set[int] = set()
+        self.pwm_of_pin: dict[int, int] = {}
+        self.duty: dict[int, int] = {}
+        self.period: dict[int, int] = {}
+        self._apply_motors()
+
+    def accept(self, timeout_s: float = 5.0) -> None:
+        self.server.settimeout(timeout_s)
+        sock, _ = self.server.accept()
+        self.link = TcpLink(sock)
+        self.link.send(ioio.establish_connection(b"SPRK0020", b"IOIO0400", b"IOIO0507"))
+
+    def _input_level(self, pin: int) -> bool:
+        for k, side in enumerate(("left", "right")):
+            p = ioio.PINS[side]
+            if pin in (p["enc_a"], p["enc_b"]):
+                return bool(self.robot.levels(k)[0 if pin == p["enc_a"] else 1])
+        leds = ioio.PINS["battery_leds"]
+        if pin in leds:
+            return leds.index(pin) < self.battery_leds
+        return False
+
+    def _command(self, side: str) -> float:
+        p = ioio.PINS[side]
+        in1, in2 = self.levels.get(p["in1"], False), self.levels.get(p["in2"], False)
+        pwm = self.pwm_of_pin.get(p["pwm"])
+        if pwm is None or in1 == in2 or not self.period.get(pwm):
+            return 0.0
+        frac = min(1.0, self.duty.get(pwm, 0) / self.period[pwm])
+        return 1000.0 * frac * (1.0 if in1 else -1.0)
+
+    def _apply_motors(self) -> None:
+        c = np.array([self._command("left"), self._command("right")])
+        self.robot.commands = c
+        if np.all(c == 0):
+            if self.off_since is None:
+                self.off_since = self.robot.t
+        else:
+            self.off_since = None
+
+    def close(self, reason: str) -> None:
+        """Drop the connection and reset every pin (motors off)."""
+        if self.link is not None:
+            self.link.close()
+        self.closed_reason = self.closed_reason or reason
+        self._reset_pins()
+
+    def pump(self, expect_total: int | None = None, timeout_s: float = 2.0) -> None:
+        """Take the host's bytes; with ``expect_total``, wait until that many have come."""
+        if self.link is None or self.link.closed:
+            return
+        out = b""
+        try:
+            while True:
+                data = self.link.receive(0.0 if expect_total is None else timeout_s)
+                for msg in self.decoder.feed(data):
+                    out += self._handle(msg)
+                    if self.link.closed:
+                        return
+                if expect_total is None or self.link.bytes_received >= expect_total or not data:
+                    break
+            if out:
+                self.link.send(out)
+        except ioio.ProtocolError as exc:
+            self.close(f"protocol error: {exc}")
+        except LinkLost as exc:
+            self.close(f"link lost: {exc}")
+
+    def _handle(self, msg: tuple) -> bytes:
+        kind = msg[0]
+        if kind == "check_interface":
+            return ioio.check_interface_response(msg[1] in SUPPORTED_INTERFACES)
+        if kind == "digital_out":
+            self.levels[msg[1]] = msg[2]
+        elif kind == "digital_out_level":
+            self.levels[msg[1]] = msg[2]
+        elif kind == "digital_in":
+            self.levels.pop(msg[1], None)
+        elif kind == "change_notify":
+            if msg[2]:
+                self.notify.add(msg[1])
+                self._apply_motors()
+                return ioio.report_digital_in(msg[1], self._input_level(msg[1]))
+            self.notify.discard(msg[1])
+        elif kind == "pin_pwm":
+            if msg[3]:
+                self.pwm_of_pin[msg[1]] = msg[2]
+            else:
+                self.pwm_of_pin.pop(msg[1], None)
+        elif kind == "pwm_period":
+            self.period[msg[1]] = msg[2] + 1
+        elif kind == "pwm_duty":
+            self.duty[msg[1]] = msg[2]
+        elif kind in ("soft_reset", "hard_reset"):
+            self._reset_pins()
+        elif kind == "soft_close":
+            try:
+                self.link.send(ioio.soft_close())
+            except LinkLost:
+                pass
+            self.close("soft close")
+            return b""
+        self._apply_motors()
+        return b""
+
+    def advance(self, t_end: float) -> None:
+        """Integrate the robot to ``t_end`` and report the encoder edges."""
+        edges = self.robot.advance(t_end)
+        if self.link is None or self.link.closed:
+            return
+        out = bytearray()
+        for wheel, ch, level in edges:
+            p = ioio.PINS[("left", "right")[wheel]]
+            pin = p["enc_a"] if ch == 0 else p["enc_b"]
+            if pin in self.notify:
+                out += ioio.report_digital_in(pin, bool(level))
+        if self.corrupt_next:
+            out += b"\x7f"
+            self.corrupt_next = False
+        if out:
+            try:
+                self.link.send(bytes(out))
+            except LinkLost as exc:
+                self.close(f"link lost: {exc}")
+
+
+class _SyncedLink:
+    """The phone's end of the loopback link in the harness: a receive first waits for
+    every byte the board has sent so far (simulated time stands still meanwhile)."""
+
+    def __init__(self, link: TcpLink, board: SimBoard) -> None:
+        self.inner, self.board = link, board
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def send(self, data: bytes) -> None:
+        self.inner.send(data)
+
+    def receive(self, timeout_s: float = 0.0) -> bytes:
+        out = b""
+        board = self.board.link
+        want = board.bytes_sent if board is not None else 0
+        while True:
+            try:
+                data = self.inner.receive(0.0 if self.inner.bytes_received >= want else 2.0)
+            except LinkLost:
+                if out:
+                    return out
+                raise
+            out += data
+            if self.inner.bytes_received >= want or not data:
+                return out
+
+
+@dataclass
+class HilResult:
+    """The outcome of a hardware-in-the-loop run (times in simulated seconds)."""
+
+    duration_s: float
+    stood_up_at_s: float | None
+    balanced_s: float
+    max_tilt_after_stand_deg: float
+    last10_within_5deg: bool
+    success: bool
+    ticks: int
+    phone_fault: str
+    board_closed: str
+    faults: list = field(default_factory=list)
+    tick_compute_us: dict = field(default_factory=dict)
+    telemetry: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        out = {k: v for k, v in self.__dict__.items() if k != "telemetry"}
+        return out
+
+
+def _check_faults(faults) -> list[dict]:
+    out = []
+    for f in faults or ():
+        if not isinstance(f, dict) or f.get("kind") not in FAULTS:
+            raise ValueError(f"a fault is a dict with kind in {FAULTS}, got {f!r}")
+        t = f.get("t_s")
+        if not (isinstance(t, (int, float)) and math.isfinite(t) and t >= 0):
+            raise ValueError(f"fault {f['kind']}: t_s must be a finite time >= 0, got {t!r}")
+        out.append({"kind": f["kind"], "t_s": float(t), "duration_s": float(f.get("duration_s", 0.1))})
+    return sorted(out, key=lambda f: f["t_s"])
+
+
+def run_hil(
+    bundle: dict,
+    seconds: float = 60.0,
+    seed: int = 0,
+    start: str = "lying",
+    stand_within_s: float = 30.0,
+    dt_s: float = 0.005,
+    tick_jitter_s: float = 0.0003,
+    faults=None,
+    imu: ImuNoise | None = None,
+    safety: Safety | None = None,
+    excite: float = 0.0,
+    keep_telemetry: bool = False,
+    telemetry_stream=None,
+) -> HilResult:
+    """Stand the simulated robot up with ``bundle``'s stack over the real protocol.
+
+    The robot stands up when it stays within +-5 deg for 1 s (from the start of that
+    second); the run lasts until ``seconds`` of balancing after that, or
+    ``stand_within_s + seconds`` at most. Success: it stood up
+    within ``stand_within_s``, never touched its bumper again, and kept within
+    +-5 deg over the last 10 s. ``excite`` adds a random step to each wheel's command
+    (uniform in +-``excite``, new every 50 ms, independent per wheel) for
+    identification runs (:mod:`hw.identify`). With faults the run stops 0.5 s after
+    the last one."""
+    rng = np.random.default_rng(seed)
+    faults = _check_faults(faults)
+    robot = SimRobot(rng, start=start, imu=imu)
+    board = SimBoard(robot)
+    link = TcpLink.connect("127.0.0.1", board.port)
+    board.accept()
+    runtime = Runtime(bundle, dt_s=dt_s, safety=safety)
+    if excite:
+        runtime = _Excited(runtime, excite, np.random.default_rng(seed + 1))
+    telem = Telemetry(stream=telemetry_stream, keep=keep_telemetry)
+    phone = PhoneLoop(runtime, _SyncedLink(link, board), robot, config=PhoneConfig(), telemetry=telem)
+    phone.connect(between=lambda: board.pump())
+    board.pump(expect_total=phone.link.bytes_sent)
+
+    theta0 = robot.params.bumper_angle_rad
+    limit = stand_within_s + seconds
+    if faults:
+        limit = min(limit, faults[-1]["t_s"] + faults[-1]["duration_s"] + 0.5)
+    t, next_tick, next_poll = 0.0, 0.0, 0.001
+    stood, within_since, touched, max_after = None, None, False, 0.0
+    blocked_until = -1.0
+    pending = list(faults)
+    records = []
+    while t < limit - 1e-12:
+        t = min(next_tick, next_poll, pending[0]["t_s"] if pending else math.inf, limit)
+        board.advance(t)
+        while pending and pending[0]["t_s"] <= t + 1e-12:
+            f = pending.pop(0)
+            f["off_before"] = board.off_since is not None
+            records.append(f)
+            if f["kind"] == "stall":
+                blocked_until = t + f["duration_s"]
+            elif f["kind"] == "drop_link":
+                link.sock.shutdown(socket.SHUT_RDWR)
+                board.pump()
+            elif f["kind"] == "corrupt":
+                board.corrupt_next = True
+            else:
+                robot.imu_on = False
+        if t >= next_tick - 1e-12:
+            if t >= blocked_until:
+                phone.tick(t)
+                board.pump(expect_total=phone.link.bytes_sent if not phone.link.closed else None)
+            next_tick = t + max(0.0005, dt_s + tick_jitter_s * rng.standard_normal())
+        if t >= next_poll - 1e-12:
+            if phone.watchdog(t):
+                board.pump(expect_total=phone.link.bytes_sent)
+            next_poll = t + 0.001
+        th = abs(robot.x[2])
+        if stood is None:
+            if th >= math.radians(5.0):
+                within_since = None
+            elif within_since is None:
+                within_since = t
+            elif t - within_since >= 1.0:  # within +-5 deg for 1 s: standing
+                stood = within_since
+                limit = min(limit, stood + seconds) if not faults else limit
+        else:
+            max_after = max(max_after, th)
+            touched = touched or th >= theta0 - 1e-9
+        for f in records:
+            if "motors_off_after_s" not in f and board.off_since is not None and not f["off_before"]:
+                f["motors_off_after_s"] = max(0.0, board.off_since - f["t_s"])
+        if stood is None and t > stand_within_s:
+            break
+    phone.close()
+    board.close("end of run")
+    board.server.close()
+    tt, th = np.asarray(robot.trace_t), np.abs(np.asarray(robot.trace_theta))
+    last10 = bool(len(tt) and np.all(th[tt >= tt[-1] - 10.0] < math.radians(5.0)))
+    balanced = 0.0 if stood is None else t - stood
+    for f in records:
+        f.pop("off_before", None)
+        f.setdefault("motors_off_after_s", None)
+    return HilResult(
+        duration_s=t,
+        stood_up_at_s=stood,
+        balanced_s=balanced,
+        max_tilt_after_stand_deg=math.degrees(max_after),
+        last10_within_5deg=last10,
+        success=bool(stood is not None and stood <= stand_within_s and not touched and last10 and balanced >= seconds - 1e-6),
+        ticks=runtime.ticks,
+        phone_fault=phone.fault,
+        board_closed=board.closed_reason,
+        faults=records,
+        tick_compute_us={k: v * 1e6 for k, v in runtime.jitter_percentiles().items()},
+        telemetry=telem.records,
+    )
+
+
+class _Excited:
+    """A runtime whose commands carry a random step per wheel (identification)."""
+
+    def __init__(self, runtime: Runtime, amplitude: float, rng: np.random.Generator) -> None:
+        self.inner, self.amplitude, self.rng = runtime, amplitude, rng
+        self.offset, self.next_change = (0.0, 0.0), 0.0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def step(self, obs, stamp_s, now_s):
+        if now_s >= self.next_change:
+            self.offset = tuple(self.rng.uniform(-self.amplitude, self.amplitude, 2))
+            self.next_change = now_s + 0.05
+        tick = self.inner.step(obs, stamp_s, now_s)
+        if not tick.stopped:
+            m = tuple(max(-1000.0, min(1000.0, c + o)) for c, o in zip(tick.motors, self.offset))
+            tick.motors = m
+        return tick

@@ -1,0 +1,227 @@
+r"""The phone side of a robot: IOIO handshake, sensors, the runtime, motor commands.
+
+:class:`PhoneLoop` is the program that runs on the Android phone (pure Python: no
+numpy, casadi or OpenCV here). Each control tick, at ``now_s``:
+
+1. read what the board sent (:class:`hw.ioio.Decoder`): encoder edges into
+   :class:`hw.ioio.Quadrature` (left A/B on pins 36/37, right on 34/35) and the battery
+   LED inputs (pins 22-25);
+2. take the latest IMU sample (``imu.latest(now_s)`` → :class:`ImuSample` or ``None``:
+   the phone's tilt in rad and gyro rate in rad/s with the sensor's timestamp) and the
+   other senses (``senses(now_s)`` → observation entries by name: vision features from
+   the camera pipeline, ``charging`` from Android's battery manager);
+3. assemble the observation vector of :mod:`agents.observation` (wheel speeds are
+   encoder speeds, relative to the body, as in the simulator), run
+   :meth:`hw.runtime.Runtime.step` (the stack and its safety limits), and write both
+   wheels' direction pins and PWM duty (:func:`hw.ioio.motor_command`);
+4. append a telemetry record (:mod:`hw.telemetry`).
+
+Faults and how each one turns the motors off:
+
+* a **stalled loop** (the tick thread blocked): :meth:`PhoneLoop.watchdog`, run from a
+  separate thread every millisecond, writes zero duty when no tick has run for
+  ``watchdog_s`` (15 ms: three missed 5 ms ticks);
+* **stale sensors**: the runtime stops the motors when the IMU sample is older than its
+  ``stale_s``;
+* a **corrupt packet** from the board (a byte the protocol does not allow): motors off,
+  soft close, the loop ends (``PhoneLoop.fault``);
+* a **lost link**: the loop ends; the board resets its pins when its connection drops.
+"""
+
+from __future__ import annotations
+
+import math
+
+from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+from hw import ioio
+from hw.runtime import Runtime
+from hw.transport import LinkLost
+
+__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation"]
+
+
+class ImuSample:
+    """One IMU reading: ``theta`` (rad, + leaning forward), ``theta_dot`` (rad/s) and the
+    sensor's timestamp ``stamp_s`` on the loop's clock."""
+
+    __slots__ = ("theta", "theta_dot", "stamp_s")
+
+    def __init__(self, theta: float, theta_dot: float, stamp_s: float) -> None:
+        self.theta, self.theta_dot, self.stamp_s = theta, theta_dot, stamp_s
+
+
+class PhoneConfig:
+    """Calibration and wiring the phone needs (defaults: the thesis's robot, Table 1).
+
+    ``encoder_signs``: +1 or -1 per wheel so that forward rolling counts up (a wiring
+    fact, checked once by rolling the robot forward by hand)."""
+
+    def __init__(
+        self,
+        counts_per_rev: int = 1920,
+        pwm_freq_hz: float = 1000.0,
+        interface_id: bytes = b"IOIO0003",
+        encoder_signs: tuple = (1, 1),
+        watchdog_s: float = 0.015,
+    ) -> None:
+        if any(s not in (1, -1) for s in encoder_signs) or len(encoder_signs) != 2:
+            raise ValueError(f"encoder_signs must be two of +1/-1, got {encoder_signs!r}")
+        if not (isinstance(watchdog_s, (int, float)) and 0 < watchdog_s < 1):
+            raise ValueError(f"watchdog_s must be in (0, 1) s, got {watchdog_s!r}")
+        self.counts_per_rev, self.pwm_freq_hz, self.interface_id = counts_per_rev, pwm_freq_hz, interface_id
+        self.encoder_signs, self.watchdog_s = tuple(encoder_signs), watchdog_s
+        self.period, self.scale = ioio.pwm_period_for(pwm_freq_hz)
+
+
+def invisible_observation() -> list:
+    """An observation with every target unseen (the thesis's substitutes, §6)."""
+    o = [0.0] * len(OBSERVATION_NAMES)
+    for c in TARGET_COLOURS:
+        o[INDEX[f"{c}_c_x"]] = INVISIBLE_CX
+        o[INDEX[f"{c}_delta"]] = INVISIBLE_CX
+        o[INDEX[f"{c}_D"]] = INVISIBLE_D
+    return o
+
+
+class PhoneLoop:
+    """One robot's phone program over a board link (module docstring)."""
+
+    def __init__(self, runtime: Runtime, link, imu, senses=None, config: PhoneConfig | None = None, telemetry=None):
+        self.runtime, self.link, self.imu = runtime, link, imu
+        self.senses = senses
+        self.config = cfg = config or PhoneConfig()
+        self.telemetry = telemetry
+        self.decoder = ioio.Decoder()
+        self.wheels = {side: ioio.Quadrature(cfg.counts_per_rev) for side in ("left", "right")}
+        self._enc_pins = {}
+        for side in ("left", "right"):
+            p = ioio.PINS[side]
+            self._enc_pins[p["enc_a"]] = (side, 0)
+            self._enc_pins[p["enc_b"]] = (side, 1)
+        self._levels = {side: [False, False] for side in ("left", "right")}
+        self.leds = dict.fromkeys(ioio.PINS["battery_leds"], False)
+        self.established = None
+        self.fault = ""
+        self.running = False
+        self.last_tick_s = None
+        self.watchdog_stops = 0
+        self._watchdog_fired = False
+        self._obs = invisible_observation()
+
+    # ------------------------------------------------------------------ connection
+    def connect(self, timeout_s: float = 5.0, between=None) -> None:
+        """The IOIO handshake: wait for the board's establish-connection message, check
+        the protocol interface, then set up the motor, encoder and LED pins.
+        ``between()`` is called while waiting (the HIL harness pumps its board there)."""
+        waited, step = 0.0, 0.0 if between else 0.01
+        supported = None
+        sent_check = False
+        while supported is None:
+            if between:
+                between()
+            for msg in self.decoder.feed(self.link.receive(step)):
+                if msg[0] == "established":
+                    self.established = msg[1:]
+                elif msg[0] == "interface":
+                    supported = msg[1]
+                else:
+                    self._handle(msg)
+            if self.established and not sent_check:
+                self.link.send(ioio.check_interface(self.config.interface_id))
+                sent_check = True
+            waited += step if step else 0.001
+            if waited > timeout_s:
+                raise LinkLost(f"no IOIO handshake within {timeout_s} s")
+        if not supported:
+            self.link.send(ioio.soft_close())
+            raise LinkLost(f"the board does not support interface {self.config.interface_id!r}")
+        setup = ioio.motor_setup(self.config.pwm_freq_hz)
+        for pin in ioio.PINS["battery_leds"]:
+            setup += ioio.set_pin_digital_in(pin, "down") + ioio.set_change_notify(pin, True)
+        self.link.send(setup)
+        self.running = True
+
+    def _handle(self, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == "digital_in":
+            pin, level = msg[1], msg[2]
+            if pin in self._enc_pins:
+                side, ch = self._enc_pins[pin]
+                lv = self._levels[side]
+                lv[ch] = level
+                self.wheels[side].update(lv[0], lv[1])
+            elif pin in self.leds:
+                self.leds[pin] = level
+        elif kind == "soft_close":
+            raise LinkLost("the board closed the connection")
+
+    # ------------------------------------------------------------------ control
+    def _fail(self, reason: str) -> None:
+        self.fault = reason
+        self.running = False
+        try:
+            self.link.send(self._motor_bytes(0.0, 0.0) + ioio.soft_close())
+        except LinkLost:
+            pass
+        self.link.close()
+
+    def _motor_bytes(self, left: float, right: float) -> bytes:
+        period = self.config.period
+        return ioio.motor_command("left", left, period) + ioio.motor_command("right", right, period)
+
+    def tick(self, now_s: float):
+        """One control tick (module docstring); returns the runtime's
+        :class:`hw.runtime.Tick`, or ``None`` once the loop has ended."""
+        if not self.running:
+            return None
+        try:
+            for msg in self.decoder.feed(self.link.receive(0.0)):
+                self._handle(msg)
+        except ioio.ProtocolError as exc:
+            self._fail(f"corrupt packet: {exc}")
+            return None
+        except LinkLost as exc:
+            self.fault, self.running = f"link lost: {exc}", False
+            return None
+        o = self._obs
+        sample = self.imu.latest(now_s)
+        stamp = -math.inf
+        if sample is not None:
+            o[INDEX["theta"]], o[INDEX["theta_dot"]], stamp = sample.theta, sample.theta_dot, sample.stamp_s
+        sl, sr = self.config.encoder_signs
+        o[INDEX["phi_dot_L"]] = sl * self.wheels["left"].sample(now_s)
+        o[INDEX["phi_dot_R"]] = sr * self.wheels["right"].sample(now_s)
+        o[INDEX["battery_leds"]] = sum(self.leds.values()) / 4.0
+        if self.senses is not None:
+            for name, value in self.senses(now_s).items():
+                o[INDEX[name]] = float(value)
+        tick = self.runtime.step(o, stamp, now_s)
+        try:
+            self.link.send(self._motor_bytes(*tick.motors))
+        except LinkLost as exc:
+            self.fault, self.running = f"link lost: {exc}", False
+            return None
+        self.last_tick_s = now_s
+        self._watchdog_fired = False
+        if self.telemetry is not None:
+            self.telemetry.record(now_s, stamp, o, tick)
+        return tick
+
+    def watchdog(self, now_s: float) -> bool:
+        """Motors off when no tick has run for ``watchdog_s``; True when it fired now."""
+        if not self.running or self._watchdog_fired or self.last_tick_s is None:
+            return False
+        if now_s - self.last_tick_s <= self.config.watchdog_s:
+            return False
+        self._watchdog_fired = True
+        self.watchdog_stops += 1
+        try:
+            self.link.send(self._motor_bytes(0.0, 0.0))
+        except LinkLost as exc:
+            self.fault, self.running = f"link lost: {exc}", False
+        return True
+
+    def close(self) -> None:
+        """Motors off and soft close (the normal end of a run)."""
+        if self.running:
+            self._fail("")
