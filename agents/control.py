@@ -111,12 +111,14 @@ def dlqr(A, B, Q=None, R=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return K, S, E
 
 
-def identify(X, U) -> tuple[np.ndarray, np.ndarray]:
+def identify(X, U, valid=None) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``(A, B)`` of ``x_{t+1} = A x_t + B u_t`` from a log (eq. 2.3).
 
     ``X``: states, shape ``(T, n)``, one row per time step; ``U``: inputs, shape ``(T,)``
-    or ``(T, m)`` (the last input is unused: nothing follows it). The log must excite
-    every direction: ``Z Z'`` of full rank, else ``ValueError``.
+    or ``(T, m)`` (the last input is unused: nothing follows it). ``valid`` (optional,
+    ``T - 1`` booleans) keeps only the transitions ``t -> t + 1`` it marks (a log with
+    gaps: the motors were stopped, a tick was missed). The log must excite every
+    direction: ``Z Z'`` of full rank, else ``ValueError``.
     """
     X = np.asarray(X, dtype=float)
     U = np.asarray(U, dtype=float)
@@ -129,12 +131,18 @@ def identify(X, U) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("X and U must be finite")
     n, m = X.shape[1], U.shape[1]
     Z = np.hstack([X[:-1], U[:-1]])  # rows are z_t' = [x_t', u_t']
+    X_next = X[1:]
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if valid.shape != (X.shape[0] - 1,):
+            raise ValueError(f"valid must hold {X.shape[0] - 1} booleans, got shape {valid.shape}")
+        Z, X_next = Z[valid], X_next[valid]
     if Z.shape[0] < n + m or np.linalg.matrix_rank(Z) < n + m:
         raise ValueError(
             f"the log does not excite all {n + m} directions of [x, u] "
             f"({Z.shape[0]} samples, rank {np.linalg.matrix_rank(Z)})"
         )
     # X_T' = Z' C'  ->  C' = lstsq(Z', X_T'), the minimizer of eq. (2.3).
-    Ct, *_ = np.linalg.lstsq(Z, X[1:], rcond=None)
+    Ct, *_ = np.linalg.lstsq(Z, X_next, rcond=None)
     C = Ct.T
     return C[:, :n], C[:, n:]

@@ -352,6 +352,22 @@ class BalancerModel:
         return np.array(A), np.array(B)
 
 
+def custom_step_backend(step: ca.Function):
+    """A batched backend (compiled C, or numpy replay) for a step function with the
+    model's signature ``(x, u, p, h) -> x_next`` (one RK4 step of the yaw or planar
+    state), with the same bumper-crossing split as the model's own step: for callers
+    that put more physics inside the derivative (the HIL robot's motors,
+    :mod:`hw.hil`). ``backend.step(x, u, p, h, substeps)`` on ``(n, .)`` arrays."""
+    key = ("custom", step.name(), str(step))
+    if key not in _CUSTOM:
+        functions = {"step": step}
+        _CUSTOM[key] = (functions, _compiled.backend(functions))
+    return _CUSTOM[key][1]
+
+
+_CUSTOM: dict = {}
+
+
 def derive_balancer(
     params: BalancerParams | None = None, yaw: bool = False, backend: str | None = None
 ) -> BalancerModel:

@@ -19,6 +19,9 @@ __all__ = [
     "LAYER_PARAMS",
     "OPTIONS",
     "BundleError",
+    "CALIBRATION",
+    "DEFAULT_CALIBRATION",
+    "calibration",
     "check_bundle",
     "content_hash",
     "OBS_INDEX",
@@ -58,14 +61,77 @@ OPTIONS = {
     "mate": {"angle_unit": str, "d_thre": float, "qr_timeout_s": float, "retries": int},
 }
 
+#: the robot's calibration a bundle carries: section -> key -> (type, min, max, default).
+#: ``motor``: encoder counts per wheel turn, the PWM frequency, the encoder signs that
+#: make forward count up, the command limit; ``imu``: offsets subtracted from the tilt
+#: and the gyro rate (read them with the robot held upright and still); ``camera``:
+#: the frame the perception runs on; ``thresholds``: the runtime's safety limits
+#: (:class:`hw.runtime.Safety`).
+CALIBRATION = {
+    "motor": {
+        "counts_per_rev": (int, 1, 1_000_000, 1920),
+        "pwm_freq_hz": (float, 10.0, 100_000.0, 1000.0),
+        "encoder_sign_L": (int, -1, 1, 1),
+        "encoder_sign_R": (int, -1, 1, 1),
+        "max_command": (float, 1.0, 1000.0, 1000.0),
+    },
+    "imu": {
+        "tilt_offset_rad": (float, -0.5, 0.5, 0.0),
+        "gyro_offset_rad_s": (float, -1.0, 1.0, 0.0),
+    },
+    "camera": {
+        "width_px": (int, 16, 4096, 160),
+        "height_px": (int, 16, 4096, 120),
+        "fov_deg": (float, 10.0, 170.0, 60.0),
+        "frame_period_s": (float, 0.001, 1.0, 0.03),
+    },
+    "thresholds": {
+        "fall_cutoff_deg": (float, 30.0, 90.0, 80.0),
+        "forced_stop_dm": (float, 0.0, 15.0, 1.0),
+        "stale_s": (float, 0.001, 0.5, 0.012),
+        "stall_s": (float, 0.001, 0.5, 0.02),
+        "watchdog_s": (float, 0.001, 0.5, 0.015),
+        "max_slew": (float, 1.0, 2000.0, 200.0),
+    },
+}
+DEFAULT_CALIBRATION = {sec: {k: spec[3] for k, spec in keys.items()} for sec, keys in CALIBRATION.items()}
+
+
+def calibration(data: dict) -> dict:
+    """A (checked) bundle's calibration with every key filled in from the defaults."""
+    given = data.get("calibration", {})
+    return {sec: {**DEFAULT_CALIBRATION[sec], **given.get(sec, {})} for sec in CALIBRATION}
+
+
+def _check_calibration(cal) -> None:
+    if not isinstance(cal, dict):
+        raise BundleError("calibration must be a table")
+    for sec, keys in cal.items():
+        if sec not in CALIBRATION:
+            raise BundleError(f"calibration.{sec}: unknown (allowed: {', '.join(CALIBRATION)})")
+        if not isinstance(keys, dict):
+            raise BundleError(f"calibration.{sec}: must be a table")
+        for key, value in keys.items():
+            spec = CALIBRATION[sec].get(key)
+            if spec is None:
+                raise BundleError(f"calibration.{sec}.{key}: unknown (allowed: {', '.join(CALIBRATION[sec])})")
+            kind, lo, hi, _ = spec
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if kind is int and not (isinstance(value, int) and not isinstance(value, bool)):
+                raise BundleError(f"calibration.{sec}.{key}: must be an integer, got {value!r}")
+            if not number or not math.isfinite(value) or not lo <= value <= hi:
+                raise BundleError(f"calibration.{sec}.{key}: must be a number in [{lo}, {hi}], got {value!r}")
+            if key.startswith("encoder_sign") and value not in (-1, 1):
+                raise BundleError(f"calibration.{sec}.{key}: must be -1 or 1, got {value!r}")
+
 
 class BundleError(ValueError):
     """A bundle file or dict that is not a valid behaviour bundle."""
 
 
 def content_hash(data: dict) -> str:
-    """SHA-256 of the canonical JSON of the layers and the source (the hash field excluded)."""
-    body = {k: data[k] for k in ("format", "version", "layers", "source") if k in data}
+    """SHA-256 of the canonical JSON of everything but the hash field."""
+    body = {k: data[k] for k in ("format", "version", "layers", "calibration", "source") if k in data}
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()
 
 
@@ -75,7 +141,7 @@ def check_bundle(data) -> None:
         raise BundleError(f"format must be {FORMAT!r}")
     if data.get("version") != VERSION:
         raise BundleError(f"unsupported version {data.get('version')!r} (this phonebots reads {VERSION})")
-    extra = set(data) - {"format", "version", "layers", "source", "hash"}
+    extra = set(data) - {"format", "version", "layers", "calibration", "source", "hash"}
     if extra:
         raise BundleError(f"unknown keys {sorted(extra)}")
     layers = data.get("layers")
@@ -108,6 +174,7 @@ def check_bundle(data) -> None:
                 raise BundleError(f"{where}.options.{key}: must be {kind.__name__}, got {value!r}")
         if options.get("angle_unit", "rad") not in ("rad", "deg"):
             raise BundleError(f"{where}.options.angle_unit: must be 'rad' or 'deg'")
+    _check_calibration(data.get("calibration", {}))
     if not isinstance(data.get("source", {}), dict):
         raise BundleError("source must be a table")
     if "hash" in data and data["hash"] != content_hash(data):

@@ -6,7 +6,9 @@ unmodified; only its IMU and the far end of its board link are simulated.
 * :class:`SimRobot`, the body: the foundation's yaw model (:func:`agents.derive_balancer`,
   the arena's robot :data:`agents.params.ARENA_ROBOT`) integrated with RK4 in steps of
   at most ``physics_dt_s`` (1 ms), its wheel torques from :class:`agents.motor.DCMotor`
-  of the commands the board's pins express. Quadrature encoders on the relative wheel
+  of the commands the board's pins express, evaluated inside each RK4 stage (the
+  wheels' back-EMF time constant is about 6 ms, close to the control period, so a
+  torque held over a step would misstate it; the arena holds it over its period). Quadrature encoders on the relative wheel
   angles ``phi_i - theta`` (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per
   turn. The phone's IMU: samples every 5-6 ms (uniform intervals), tilt with bias
   ``tilt_bias_rad`` and white noise ``tilt_noise_rad``, gyro with bias and noise.
@@ -31,6 +33,7 @@ moment the board's both motor commands are 0.
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 from dataclasses import dataclass, field
@@ -41,7 +44,7 @@ from agents import derive_balancer
 from agents.motor import DCMotor, MotorParams
 from agents.params import ARENA_ROBOT, BalancerParams
 from hw import ioio
-from hw.phone import ImuSample, PhoneConfig, PhoneLoop
+from hw.phone import ImuSample, PhoneLoop
 from hw.runtime import Runtime, Safety
 from hw.telemetry import Telemetry
 from hw.transport import LinkLost, TcpLink
@@ -65,6 +68,34 @@ class ImuNoise:
     gyro_bias_rad_s: float = 0.01
 
 
+@functools.lru_cache(maxsize=None)
+def _physics(motor: MotorParams, half: float):
+    """The backend of one RK4 step of the body with its motors inside the derivative:
+    the torque follows the wheel's relative speed within the step (the motor's
+    electrical time constant is neglected, the wheel's mechanical one, about 6 ms, is
+    not). Compiled like the model (:mod:`agents._compiled`, with its bumper-crossing
+    split), numpy replay without a compiler."""
+    import casadi as ca
+
+    from agents.model import custom_step_backend
+
+    f = derive_balancer(yaw=True).functions["f"]  # parameters are its third input
+    x, c, h = ca.SX.sym("x", 8), ca.SX.sym("c", 2), ca.SX.sym("h")
+    p = ca.SX.sym("p", f.nnz_in(2))
+    m = DCMotor(motor)
+
+    def rhs(s):
+        tau_l = m.equations(c[0], s[1] - half * s[5] - s[3], ca.fmin, ca.fmax)[0]
+        tau_r = m.equations(c[1], s[1] + half * s[5] - s[3], ca.fmin, ca.fmax)[0]
+        return f(s, ca.vertcat(tau_l, tau_r), p)
+
+    k1 = rhs(x)
+    k2 = rhs(x + h / 2 * k1)
+    k3 = rhs(x + h / 2 * k2)
+    k4 = rhs(x + h * k3)
+    return custom_step_backend(ca.Function("pb_hil_step", [x, c, p, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]))
+
+
 class SimRobot:
     """The simulated body, motors, encoders and IMU (module docstring)."""
 
@@ -79,9 +110,10 @@ class SimRobot:
         counts_per_rev: int = 1920,
     ) -> None:
         self.params, self.rng = params, rng
-        self.model = derive_balancer(params, yaw=True)
         self.motor = DCMotor(motor)
         self.half = params.wheel_separation_m / (2 * params.wheel_radius_m)
+        self._p = np.asarray([params.vector()], dtype=float)
+        self._backend = _physics(self.motor.params, self.half)
         self.x = np.zeros(8)
         if start == "lying":
             self.x[2] = (1.0 if rng.random() < 0.5 else -1.0) * params.bumper_angle_rad
@@ -124,10 +156,7 @@ class SimRobot:
             h = min(self.dt, t_end - self.t)
             if self.imu_on and self._next_imu <= self.t + h:
                 h = max(self._next_imu - self.t, 1e-9)
-            x = self.x
-            rel_rate = np.array([x[1] - self.half * x[5] - x[3], x[1] + self.half * x[5] - x[3]])
-            tau = self.motor.torque(self.commands, rel_rate)
-            self.x = self.model.step(x, tau, h, 1)
+            self.x = self._backend.step(self.x.reshape(1, 8), self.commands.reshape(1, 2), self._p, h, 1)[0]
             self.t += h
             if not np.all(np.isfinite(self.x)):
                 raise FloatingPointError(f"the simulated robot's state is not finite at t = {self.t:.3f} s")
@@ -391,7 +420,7 @@ def run_hil(
     if excite:
         runtime = _Excited(runtime, excite, np.random.default_rng(seed + 1))
     telem = Telemetry(stream=telemetry_stream, keep=keep_telemetry)
-    phone = PhoneLoop(runtime, _SyncedLink(link, board), robot, config=PhoneConfig(), telemetry=telem)
+    phone = PhoneLoop(runtime, _SyncedLink(link, board), robot, telemetry=telem)
     phone.connect(between=lambda: board.pump())
     board.pump(expect_total=phone.link.bytes_sent)
 
@@ -447,6 +476,7 @@ def run_hil(
         if stood is None and t > stand_within_s:
             break
     phone.close()
+    board.pump(expect_total=link.bytes_sent if not link.closed else None)
     board.close("end of run")
     board.server.close()
     tt, th = np.asarray(robot.trace_t), np.abs(np.asarray(robot.trace_theta))

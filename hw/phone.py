@@ -34,6 +34,7 @@ import math
 
 from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
 from hw import ioio
+from behaviours.bundle_format import calibration
 from hw.runtime import Runtime
 from hw.transport import LinkLost
 
@@ -54,7 +55,12 @@ class PhoneConfig:
     """Calibration and wiring the phone needs (defaults: the thesis's robot, Table 1).
 
     ``encoder_signs``: +1 or -1 per wheel so that forward rolling counts up (a wiring
-    fact, checked once by rolling the robot forward by hand)."""
+    fact, checked once by rolling the robot forward by hand); the IMU offsets are
+    subtracted from each reading. ``extrapolate_imu``: carry the latest IMU sample
+    (0-6 ms old) forward to the tick, ``theta + a theta_dot + a^2 theta_ddot / 2`` and
+    ``theta_dot + a theta_ddot`` with ``a`` its age (at most ``extrapolate_max_s``) and
+    ``theta_ddot`` the gyro's difference over the last two samples.
+    :meth:`from_bundle` reads the calibration from a bundle."""
 
     def __init__(
         self,
@@ -63,6 +69,10 @@ class PhoneConfig:
         interface_id: bytes = b"IOIO0003",
         encoder_signs: tuple = (1, 1),
         watchdog_s: float = 0.015,
+        tilt_offset_rad: float = 0.0,
+        gyro_offset_rad_s: float = 0.0,
+        extrapolate_imu: bool = False,
+        extrapolate_max_s: float = 0.01,
     ) -> None:
         if any(s not in (1, -1) for s in encoder_signs) or len(encoder_signs) != 2:
             raise ValueError(f"encoder_signs must be two of +1/-1, got {encoder_signs!r}")
@@ -70,7 +80,24 @@ class PhoneConfig:
             raise ValueError(f"watchdog_s must be in (0, 1) s, got {watchdog_s!r}")
         self.counts_per_rev, self.pwm_freq_hz, self.interface_id = counts_per_rev, pwm_freq_hz, interface_id
         self.encoder_signs, self.watchdog_s = tuple(encoder_signs), watchdog_s
+        self.tilt_offset_rad, self.gyro_offset_rad_s = tilt_offset_rad, gyro_offset_rad_s
+        self.extrapolate_imu, self.extrapolate_max_s = extrapolate_imu, extrapolate_max_s
         self.period, self.scale = ioio.pwm_period_for(pwm_freq_hz)
+
+    @classmethod
+    def from_bundle(cls, bundle: dict, interface_id: bytes = b"IOIO0003") -> PhoneConfig:
+        """The phone's settings from a (checked) bundle's calibration."""
+        cal = calibration(bundle)
+        m, imu = cal["motor"], cal["imu"]
+        return cls(
+            counts_per_rev=m["counts_per_rev"],
+            pwm_freq_hz=m["pwm_freq_hz"],
+            interface_id=interface_id,
+            encoder_signs=(m["encoder_sign_L"], m["encoder_sign_R"]),
+            watchdog_s=cal["thresholds"]["watchdog_s"],
+            tilt_offset_rad=imu["tilt_offset_rad"],
+            gyro_offset_rad_s=imu["gyro_offset_rad_s"],
+        )
 
 
 def invisible_observation() -> list:
@@ -89,7 +116,7 @@ class PhoneLoop:
     def __init__(self, runtime: Runtime, link, imu, senses=None, config: PhoneConfig | None = None, telemetry=None):
         self.runtime, self.link, self.imu = runtime, link, imu
         self.senses = senses
-        self.config = cfg = config or PhoneConfig()
+        self.config = cfg = config or PhoneConfig.from_bundle(runtime.bundle)
         self.telemetry = telemetry
         self.decoder = ioio.Decoder()
         self.wheels = {side: ioio.Quadrature(cfg.counts_per_rev) for side in ("left", "right")}
@@ -107,6 +134,8 @@ class PhoneLoop:
         self.watchdog_stops = 0
         self._watchdog_fired = False
         self._obs = invisible_observation()
+        self._last_sample = None
+        self._accel = 0.0
 
     # ------------------------------------------------------------------ connection
     def connect(self, timeout_s: float = 5.0, between=None) -> None:
@@ -187,7 +216,19 @@ class PhoneLoop:
         sample = self.imu.latest(now_s)
         stamp = -math.inf
         if sample is not None:
-            o[INDEX["theta"]], o[INDEX["theta_dot"]], stamp = sample.theta, sample.theta_dot, sample.stamp_s
+            last = self._last_sample
+            if sample is not last:
+                if last is not None and sample.stamp_s > last.stamp_s:
+                    self._accel = (sample.theta_dot - last.theta_dot) / (sample.stamp_s - last.stamp_s)
+                self._last_sample = sample
+            theta = sample.theta - self.config.tilt_offset_rad
+            rate = sample.theta_dot - self.config.gyro_offset_rad_s
+            stamp = sample.stamp_s
+            if self.config.extrapolate_imu:
+                age = max(0.0, min(now_s - stamp, self.config.extrapolate_max_s))
+                theta += age * rate + 0.5 * age * age * self._accel
+                rate += age * self._accel
+            o[INDEX["theta"]], o[INDEX["theta_dot"]] = theta, rate
         sl, sr = self.config.encoder_signs
         o[INDEX["phi_dot_L"]] = sl * self.wheels["left"].sample(now_s)
         o[INDEX["phi_dot_R"]] = sr * self.wheels["right"].sample(now_s)

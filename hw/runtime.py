@@ -7,16 +7,23 @@ a decoded QR text) and returns the motor commands and the screen state.
 
 The layers compute what :mod:`behaviours.layers` computes, one robot at a time (the
 same laws, signs and CPG zero-order hold; tested to 1e-9 on the same observations).
-Supported now: balance, approach, forage (the mate layer runs in the simulator only).
+All four layer types run: balance, approach, forage and mate (the handshake's genome
+is decoded by :mod:`behaviours.genome`, pure Python too).
 
 Safety, applied after the stack on every tick:
 
-* **stale or stalled**: the snapshot is older than ``stale_s`` (20 ms), or the previous
-  tick was more than ``stall_s`` (20 ms) ago → motors off;
+* **stale or stalled**: the snapshot is older than ``stale_s`` (12 ms: a 5-6 ms IMU
+  sample missed twice; with a 5 ms tick the motors are off within 20 ms of the last
+  sample), or the previous tick was more than ``stall_s`` (20 ms) ago → motors off (a
+  stalled tick thread cannot do this itself: :meth:`hw.phone.PhoneLoop.watchdog` does);
 * **fall cutoff**: ``|theta| > fall_cutoff_rad`` (80 deg: lying beyond the bumper) → off;
-* **forced stop** (thesis §6): an approach layer's target seen at ``D <= 1`` dm → off;
+* **forced stop** (thesis §6): an approach layer's target seen at ``D <= forced_stop_dm``
+  (1 dm) → off;
 * **limits**: every command within ±``max_command`` and changing by at most
   ``max_slew`` per tick.
+
+The bundle's ``calibration.thresholds`` and ``motor.max_command`` set these
+(:class:`Safety`); a ``safety`` argument overrides them.
 """
 
 from __future__ import annotations
@@ -24,7 +31,10 @@ from __future__ import annotations
 import math
 import time
 
-from behaviours.bundle_format import LAYER_PARAMS, OBS_INDEX, check_bundle
+from behaviours.bundle_format import LAYER_PARAMS, OBS_INDEX, calibration, check_bundle
+from behaviours.genome import Genome, GenomeError
+from behaviours.genome import decode as decode_genome
+from behaviours.genome import encode as encode_genome
 
 __all__ = ["Runtime", "Safety", "Tick"]
 
@@ -67,7 +77,7 @@ class _Layer:
 class _Balance(_Layer):
     survival = True
 
-    def act(self, obs, below):
+    def act(self, obs, below, message):
         a, p = self.scale, self.p
         th, thd = obs[_TH], obs[_THD]
         phid = 0.5 * (obs[_PL] + obs[_PR])
@@ -75,7 +85,7 @@ class _Balance(_Layer):
         lin = -a * (p["k_th"] * th + p["k_thd"] * thd + p["k_phid"] * phid)
         u = lin if abs(th) < THETA_THRE_RAD else y
         c = _clip(-u, 1000.0)
-        return (c, c), True
+        return (c, c), below[1], True, below[2]
 
 
 class _Approach(_Layer):
@@ -104,8 +114,8 @@ class _Approach(_Layer):
             left = right = y
         return _clip(-left, 1000.0), _clip(-right, 1000.0)
 
-    def act(self, obs, below):
-        return self.command(obs), True
+    def act(self, obs, below, message):
+        return self.command(obs), below[1], True, below[2]
 
 
 class _Forage(_Approach):
@@ -117,68 +127,167 @@ class _Forage(_Approach):
         self.low = float(options.get("low_leds", 1)) / 4.0
         self.hungry = False
 
-    def act(self, obs, below):
+    def act(self, obs, below, message):
         leds = obs[_LEDS]
         self.hungry = (self.hungry or leds <= self.low + 1e-9) and leds < 1.0 - 1e-9
         motors = self.command(obs)
-        return motors, self.hungry and obs[_CHARGING] < 0.5
+        return motors, below[1], self.hungry and obs[_CHARGING] < 0.5, below[2]
 
 
-_KINDS = {"balance": _Balance, "approach": _Approach, "forage": _Forage}
+class _Mate(_Approach):
+    """The handshake of thesis Table 6, as :class:`behaviours.layers.Mate` runs it for
+    one robot: a receiver shows the heart until a valid genome arrives (``message``: the
+    text the phone's QR decoder read), then blue for ``blue_s``; a sender approaches the
+    heart, shows its genome's QR code at ``D <= d_thre``, completes on seeing blue, backs
+    off and retries on a timeout."""
+
+    BLUE_S, BACKOFF_S = 2.0, 1.0
+
+    def __init__(self, kind, params, options, dt_s, role="sender", payload=None) -> None:
+        options = {"colour": "red", "d_target": 3.0, **options}
+        super().__init__(kind, params, options, dt_s)
+        if role not in ("sender", "receiver"):
+            raise ValueError(f"a mate role is 'sender' or 'receiver', got {role!r}")
+        self.receiver = role == "receiver"
+        self.payload = payload
+        self.dt_s = dt_s
+        self.d_thre = float(options.get("d_thre", 3.0))
+        self.qr_timeout_s = float(options.get("qr_timeout_s", 8.0))
+        self.retries = int(options.get("retries", 3))
+        self.iblue = OBS_INDEX["blue_visible"]
+        self.state, self.timer, self.tries = 0, 0.0, 0
+        self.completed = self.failed = False
+        self.rejected, self.received = 0, None
+
+    def act(self, obs, below, message):
+        active = not (self.completed or self.failed)
+        approach = self.command(obs)
+        if self.receiver:
+            if active and self.state == 0 and message is not None:
+                try:
+                    self.received = decode_genome(message)
+                    self.state, self.timer = 1, -self.dt_s
+                except GenomeError:
+                    self.rejected += 1
+            if active and self.state == 1:
+                self.timer += self.dt_s
+                self.completed = self.timer >= self.BLUE_S
+            return below[0], 2 if self.state == 1 else 1, active, below[2]
+        motors = below[0]
+        if active:
+            st = self.state
+            if st == 0 and obs[self.ivisible] > 0 and obs[self.idist] <= self.d_thre:
+                self.state, self.timer = 1, 0.0
+            elif st == 1:
+                self.timer += self.dt_s
+                if obs[self.iblue] > 0:
+                    self.completed = True
+                elif self.timer >= self.qr_timeout_s:
+                    self.tries += 1
+                    self.failed = self.tries > self.retries
+                    self.state, self.timer = 2, 0.0
+            elif st == 2:
+                self.timer += self.dt_s
+                if self.timer >= self.BACKOFF_S:
+                    self.state = 0
+            if self.state == 0:
+                motors = approach
+            elif self.state == 2:  # back off: balance from below minus the forward offset
+                ref = 0.5 * (self.p["ref_L"] + self.p["ref_R"])
+                motors = (below[0][0] - ref, below[0][1] - ref)
+        showing = active and self.state == 1
+        return motors, 3 if showing else 1, active, self.payload if showing else None
+
+
+_KINDS = {"balance": _Balance, "approach": _Approach, "forage": _Forage, "mate": _Mate}
 
 
 class Safety:
-    """The runtime's limits (module docstring)."""
+    """The runtime's limits (module docstring); a bundle's ``calibration.thresholds``
+    sets them (:meth:`from_bundle`)."""
 
     def __init__(
-        self, stale_s=0.012, stall_s=0.02, fall_cutoff_rad=math.radians(80.0), max_command=1000.0, max_slew=200.0
+        self,
+        stale_s=0.012,
+        stall_s=0.02,
+        fall_cutoff_rad=math.radians(80.0),
+        max_command=1000.0,
+        max_slew=200.0,
+        forced_stop_dm=1.0,
     ):
         self.stale_s, self.stall_s, self.fall_cutoff_rad = stale_s, stall_s, fall_cutoff_rad
-        self.max_command, self.max_slew = max_command, max_slew
+        self.max_command, self.max_slew, self.forced_stop_dm = max_command, max_slew, forced_stop_dm
+
+    @classmethod
+    def from_bundle(cls, bundle: dict) -> Safety:
+        cal = calibration(bundle)
+        th = cal["thresholds"]
+        return cls(
+            stale_s=th["stale_s"],
+            stall_s=th["stall_s"],
+            fall_cutoff_rad=math.radians(th["fall_cutoff_deg"]),
+            max_command=cal["motor"]["max_command"],
+            max_slew=th["max_slew"],
+            forced_stop_dm=th["forced_stop_dm"],
+        )
 
 
 class Tick:
-    """One tick's outcome: ``motors`` (left, right), ``screen``, ``stopped`` (a safety
+    """One tick's outcome: ``motors`` (left, right), ``screen`` (0 off, 1 heart, 2 blue,
+    3 QR), ``payload`` (the text a QR screen shows, else None), ``stopped`` (a safety
     reason, or '')."""
 
-    __slots__ = ("motors", "screen", "stopped")
+    __slots__ = ("motors", "screen", "stopped", "payload")
 
-    def __init__(self, motors, screen, stopped) -> None:
-        self.motors, self.screen, self.stopped = motors, screen, stopped
+    def __init__(self, motors, screen, stopped, payload=None) -> None:
+        self.motors, self.screen, self.stopped, self.payload = motors, screen, stopped, payload
 
 
 class Runtime:
-    """A bundle's stack, one robot, one tick at a time."""
+    """A bundle's stack, one robot, one tick at a time. ``role`` is the mate layer's
+    (``"sender"`` or ``"receiver"``), ``robot_id`` names the genome a sender shows: the
+    mate layer's own parameters (:mod:`behaviours.genome`)."""
 
-    def __init__(self, bundle: dict, dt_s: float = 0.005, safety: Safety | None = None) -> None:
+    def __init__(
+        self,
+        bundle: dict,
+        dt_s: float = 0.005,
+        safety: Safety | None = None,
+        role: str = "sender",
+        robot_id: str = "robot_0",
+    ) -> None:
         check_bundle(bundle)
-        unsupported = [layer["type"] for layer in bundle["layers"] if layer["type"] not in _KINDS]
-        if unsupported:
-            raise ValueError(f"the phone runtime does not run these layers yet: {', '.join(unsupported)}")
         self.dt_s = dt_s
-        self.layers = [
-            _KINDS[layer["type"]](layer["type"], layer["params"], layer.get("options", {}), dt_s)
-            for layer in bundle["layers"]
-        ]
-        self.safety = safety or Safety()
+        self.bundle = bundle
+        self.layers = []
+        for layer in bundle["layers"]:
+            kind, params, options = layer["type"], layer["params"], layer.get("options", {})
+            if kind == "mate":
+                text = encode_genome(Genome(robot_id, "mate", tuple(float(v) for v in params)))
+                self.layers.append(_Mate(kind, params, options, dt_s, role=role, payload=text))
+            else:
+                self.layers.append(_KINDS[kind](kind, params, options, dt_s))
+        self.safety = safety or Safety.from_bundle(bundle)
         self.last = (0.0, 0.0)
         self.last_tick_s = None
         self.ticks = 0
         self.durations: list[float] = []
 
-    def command(self, obs: list) -> tuple:
-        """The stack's motor commands for one observation (before the safety limits):
-        layers bottom to top, a later active layer replacing the command, and only the
-        survival layers acting on a fallen robot, as :class:`behaviours.layers.Stack`."""
-        motors, upright = (0.0, 0.0), abs(obs[_TH]) < THETA_THRE_RAD
+    def command(self, obs: list, message: str | None = None) -> tuple:
+        """The stack's ``(motors, screen, payload)`` for one observation (before the
+        safety limits): layers bottom to top, a later active layer replacing the
+        command, and only the survival layers acting on a fallen robot, as
+        :class:`behaviours.layers.Stack`. ``message``: a QR text decoded this tick."""
+        out, upright = ((0.0, 0.0), 0, None), abs(obs[_TH]) < THETA_THRE_RAD
         for layer in self.layers:
-            out, active = layer.act(obs, motors)
+            motors, screen, active, payload = layer.act(obs, out, message)
             if active and (layer.survival or upright):
-                motors = out
-        return motors
+                out = (motors, screen, payload)
+        return out
 
-    def step(self, obs: list, stamp_s: float, now_s: float) -> Tick:
-        """Commands for the snapshot ``obs`` taken at ``stamp_s``, at time ``now_s``."""
+    def step(self, obs: list, stamp_s: float, now_s: float, message: str | None = None) -> Tick:
+        """Commands for the snapshot ``obs`` taken at ``stamp_s``, at time ``now_s``;
+        ``message`` is a QR text the phone decoded from this tick's camera frame."""
         t0 = time.perf_counter()
         sf = self.safety
         stopped = ""
@@ -187,14 +296,14 @@ class Runtime:
         elif self.last_tick_s is not None and now_s - self.last_tick_s > sf.stall_s:
             stopped = "stalled loop"
         self.last_tick_s = now_s
-        motors = self.command(obs)
+        motors, screen, payload = self.command(obs, message)
         if not stopped and abs(obs[_TH]) > sf.fall_cutoff_rad:
             stopped = "fallen"
         if not stopped:
             for layer in self.layers:
-                if isinstance(layer, _Approach) and not isinstance(layer, _Forage):
-                    if obs[layer.ivisible] > 0 and obs[layer.idist] <= 1.0:
-                        stopped = "forced stop at D <= 1"
+                if type(layer) is _Approach:
+                    if obs[layer.ivisible] > 0 and obs[layer.idist] <= sf.forced_stop_dm:
+                        stopped = f"forced stop at D <= {sf.forced_stop_dm:g}"
         if stopped:
             motors = (0.0, 0.0)
         lim, slew = sf.max_command, sf.max_slew
@@ -205,7 +314,7 @@ class Runtime:
         self.last = motors
         self.ticks += 1
         self.durations.append(time.perf_counter() - t0)
-        return Tick(motors, 0, stopped)
+        return Tick(motors, screen, stopped, payload)
 
     def jitter_percentiles(self) -> dict:
         """Tick computation time percentiles (s) over the run so far."""

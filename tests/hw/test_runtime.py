@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arena.observer import Observer
-from arena.tasks import FROZEN_BALANCE
+from arena.tasks import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.bundle import bundle_dict, stack_from_bundle
 from hw.runtime import Runtime, Safety
@@ -36,7 +36,7 @@ def test_runtime_commands_equal_the_simulator_stack_on_the_same_observations():
     for _ in range(3000):
         o = obs.observe()
         sim = stack.act(o).motors[0]
-        ours = rt.command([float(v) for v in o[0]])
+        ours = rt.command([float(v) for v in o[0]])[0]
         worst = max(worst, abs(sim[0] - ours[0]), abs(sim[1] - ours[1]))
         moving += abs(sim[0] - sim[1]) > 1.0  # the forage layer steered
         w.step(np.array([sim]))
@@ -69,6 +69,43 @@ def test_safety_stops_the_motors():
     assert ap.step(_obs(0.0, blue_visible=1.0, blue_D=4.0), 0.005, 0.005).stopped == ""
 
 
-def test_the_runtime_refuses_bundles_it_cannot_run():
-    with pytest.raises(ValueError, match="does not run these layers yet: mate"):
-        Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", FORAGE, {})]))
+def test_the_mate_layer_equals_the_simulator_handshake():
+    """A sender and a receiver, each fed a scripted observation sequence (the heart
+    coming near, blue appearing; a corrupted then a valid QR text): the runtime's
+    motors, screens and payloads equal the simulator stack's at every tick, and both
+    complete the handshake."""
+    from agents.observation import INDEX
+    from behaviours.genome import Genome, encode
+    from behaviours.layers import Balance, Mate, Stack
+
+    mate_genes = list(HAND_GENES)
+    bundle = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", mate_genes, {"qr_timeout_s": 0.5})])
+    good = encode(Genome("robot_9", "mate", tuple(mate_genes)))
+    for role, code in (("sender", 1), ("receiver", 0)):
+        sim_layer = Mate(mate_genes, roles=[code], payload=encode(Genome("robot_0", "mate", tuple(mate_genes))), qr_timeout_s=0.5)
+        stack = Stack([Balance(FROZEN_BALANCE), sim_layer])
+        stack.reset(1)
+        rt = Runtime(bundle, role=role, robot_id="robot_0")
+        screens = set()
+        for k in range(1000):
+            o = _obs(0.01 * math.sin(k / 30), theta_dot=0.2 * math.cos(k / 30), phi_dot_L=0.5, phi_dot_R=0.4)
+            d = max(1.5, 8.0 - k * 0.02)  # the heart comes near
+            o[INDEX["red_visible"]], o[INDEX["red_D"]], o[INDEX["red_c_x"]] = 1.0, d, 0.05
+            o[INDEX["blue_visible"]] = 1.0 if k >= 700 else 0.0  # blue late, after two timeouts
+            msg = good[:-3] + "}}}" if k == 100 else (good if k == 200 else None)
+            sim = stack.act(np.array([o]), [msg])
+            motors, screen, payload = rt.command(o, msg)
+            assert motors == pytest.approx(tuple(sim.motors[0]), abs=1e-9), (role, k)
+            assert screen == int(sim.screen[0]) and payload == sim.payloads[0], (role, k)
+            screens.add(screen)
+        layer = rt.layers[1]
+        assert layer.completed and bool(sim_layer.completed[0])
+        if role == "receiver":
+            assert layer.rejected == 1 and layer.received.id == "robot_9" and screens == {1, 2, 0}
+        else:
+            assert layer.tries == 2 and 3 in screens  # timed out twice, then completed on blue
+
+
+def test_the_runtime_refuses_bad_roles():
+    with pytest.raises(ValueError, match="'sender' or 'receiver'"):
+        Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", list(HAND_GENES), {})]), role="boss")

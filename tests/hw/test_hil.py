@@ -1,0 +1,69 @@
+import math
+
+import pytest
+
+from arena.tasks import FROZEN_BALANCE
+from behaviours.bundle import bundle_dict
+from hw import hil
+
+BALANCE = bundle_dict([("balance", list(FROZEN_BALANCE), {})])
+
+
+def test_hil_stands_the_robot_up_and_balances_60_s_over_the_protocol():
+    r = hil.run_hil(BALANCE, seconds=60.0, seed=0)
+    assert r.success, r.summary()
+    assert r.stood_up_at_s < 15.0
+    assert r.balanced_s == pytest.approx(60.0, abs=0.01)
+    assert r.max_tilt_after_stand_deg < 5.0 and r.last10_within_5deg
+    assert r.phone_fault == "" and r.ticks > 12_000
+    assert r.board_closed == "soft close"  # the phone closed the link at the end
+
+
+@pytest.mark.parametrize(
+    "kind, phone_fault, board_closed",
+    [
+        ("stall", "", "soft close"),
+        ("drop_link", "link lost", "link lost"),
+        ("corrupt", "corrupt packet: unexpected opcode 0x7f from the board", "soft close"),
+        ("stale_imu", "", "soft close"),
+    ],
+)
+def test_each_fault_turns_the_motors_off_within_20_ms(kind, phone_fault, board_closed):
+    for seed, t_fault in ((0, 1.0), (1, 1.0013), (2, 1.0031)):
+        r = hil.run_hil(BALANCE, seconds=2.0, seed=seed, start="upright", faults=[{"kind": kind, "t_s": t_fault}])
+        (f,) = r.faults
+        assert f["motors_off_after_s"] is not None and f["motors_off_after_s"] <= 0.020, (kind, seed, f)
+        assert r.phone_fault.startswith(phone_fault) and r.board_closed.startswith(board_closed)
+
+
+def test_a_stalled_loop_resumes_after_the_watchdog_stop():
+    r = hil.run_hil(BALANCE, seconds=3.0, seed=0, start="upright", faults=[{"kind": "stall", "t_s": 1.0, "duration_s": 0.05}])
+    assert r.faults[0]["motors_off_after_s"] <= 0.020
+    assert r.phone_fault == "" and r.max_tilt_after_stand_deg < 10.0  # it caught itself again
+
+
+def test_bad_fault_specs_are_refused():
+    with pytest.raises(ValueError, match="kind in"):
+        hil.run_hil(BALANCE, seconds=1.0, faults=[{"kind": "meteor", "t_s": 1.0}])
+    with pytest.raises(ValueError, match="t_s must be a finite time"):
+        hil.run_hil(BALANCE, seconds=1.0, faults=[{"kind": "stall", "t_s": math.nan}])
+
+
+def test_the_board_simulator_encodes_encoder_edges_in_gray_order():
+    import numpy as np
+
+    robot = hil.SimRobot(np.random.default_rng(0), start="upright")
+    robot.commands = np.array([800.0, -800.0])  # spin in place: left forward, right back
+    edges = robot.advance(0.2)
+    from hw.ioio import Quadrature
+
+    q = [Quadrature(1920), Quadrature(1920)]
+    for w in q:
+        w.update(0, 0)  # count 0 is AB = 00
+    for wheel, ch, level in edges:
+        a, b = q[wheel].state >> 1 & 1, q[wheel].state & 1
+        q[wheel].update(level if ch == 0 else a, level if ch == 1 else b)
+    assert q[0].errors == 0 and q[1].errors == 0
+    assert q[0].count == robot.counts[0] > 50 and q[1].count == robot.counts[1] < -50
+    rel = robot.rel_angles()
+    assert q[0].angle_rad == pytest.approx(rel[0], abs=2 * math.pi / 1920)
