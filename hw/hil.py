@@ -36,6 +36,8 @@ from __future__ import annotations
 import functools
 import math
 import socket
+import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,7 +51,7 @@ from hw.runtime import Runtime, Safety
 from hw.telemetry import Telemetry
 from hw.transport import LinkLost, TcpLink
 
-__all__ = ["ImuNoise", "SimRobot", "SimBoard", "HilResult", "run_hil", "FAULTS"]
+__all__ = ["ImuNoise", "SimRobot", "SimBoard", "HilResult", "run_hil", "run_hil_realtime", "FAULTS"]
 
 FAULTS = ("stall", "drop_link", "corrupt", "stale_imu")
 _GRAY = ((0, 0), (0, 1), (1, 1), (1, 0))
@@ -520,3 +522,75 @@ class _Excited:
             m = tuple(max(-1000.0, min(1000.0, c + o)) for c, o in zip(tick.motors, self.offset))
             tick.motors = m
         return tick
+
+
+class _BoardThread:
+    """The simulated board in real time: integrate to the wall clock and answer the
+    host every half millisecond, in its own thread."""
+
+    def __init__(self, board: SimBoard, clock) -> None:
+        self.board, self.clock = board, clock
+        self.stop = threading.Event()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="phonebots-sim-board", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                self.board.advance(self.clock())
+                self.board.pump()
+                time.sleep(0.0005)
+        except BaseException as exc:  # reported by the caller, never lost in the thread
+            self.error = exc
+
+
+def run_hil_realtime(
+    bundle: dict,
+    seconds: float = 10.0,
+    seed: int = 0,
+    start: str = "upright",
+    imu: ImuNoise | None = None,
+    telemetry_stream=None,
+    stop=None,
+) -> dict:
+    """The phone loop (:meth:`hw.phone.PhoneLoop.run`) against the simulated board in
+    real time: the board in its own thread, the watchdog in another, the same loopback
+    protocol. For the loop's timing on this machine (lateness and period percentiles)
+    and for ``phonebots phone --hil``; the outcome is what the wall clock allowed."""
+    rng = np.random.default_rng(seed)
+    robot = SimRobot(rng, start=start, imu=imu)
+    board = SimBoard(robot)
+    t0 = time.monotonic()
+
+    def clock():
+        return time.monotonic() - t0
+
+    link = TcpLink.connect("127.0.0.1", board.port)
+    board.accept()
+    runner = _BoardThread(board, clock)
+    runner.thread.start()
+    runtime = Runtime(bundle)
+    phone = PhoneLoop(runtime, link, robot, telemetry=Telemetry(stream=telemetry_stream, keep=False))
+    try:
+        phone.connect(timeout_s=5.0)
+        timing = phone.run(seconds, clock=clock, stop=stop)
+        phone.close()
+    finally:
+        time.sleep(0.01)
+        runner.stop.set()
+        runner.thread.join(timeout=2.0)
+        board.close("end of run")
+        board.server.close()
+    if runner.error is not None:
+        raise runner.error
+    th = np.abs(np.asarray(robot.trace_theta))
+    return {
+        "seconds": clock(),
+        "ticks": timing["ticks"],
+        "lateness_ms": {k: v * 1e3 for k, v in timing["lateness_s"].items()},
+        "period_ms": {k: v * 1e3 for k, v in timing["period_s"].items()},
+        "tick_compute_us": {k: v * 1e6 for k, v in runtime.jitter_percentiles().items()},
+        "max_tilt_deg": float(np.degrees(th.max())) if len(th) else 0.0,
+        "phone_fault": phone.fault,
+        "watchdog_stops": phone.watchdog_stops,
+    }

@@ -31,6 +31,8 @@ Faults and how each one turns the motors off:
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
 from hw import ioio
@@ -136,6 +138,7 @@ class PhoneLoop:
         self._obs = invisible_observation()
         self._last_sample = None
         self._accel = 0.0
+        self._send_lock = threading.Lock()  # the tick and the watchdog threads both send
 
     # ------------------------------------------------------------------ connection
     def connect(self, timeout_s: float = 5.0, between=None) -> None:
@@ -189,7 +192,8 @@ class PhoneLoop:
         self.fault = reason
         self.running = False
         try:
-            self.link.send(self._motor_bytes(0.0, 0.0) + ioio.soft_close())
+            with self._send_lock:
+                self.link.send(self._motor_bytes(0.0, 0.0) + ioio.soft_close())
         except LinkLost:
             pass
         self.link.close()
@@ -198,9 +202,10 @@ class PhoneLoop:
         period = self.config.period
         return ioio.motor_command("left", left, period) + ioio.motor_command("right", right, period)
 
-    def tick(self, now_s: float):
-        """One control tick (module docstring); returns the runtime's
-        :class:`hw.runtime.Tick`, or ``None`` once the loop has ended."""
+    def tick(self, now_s: float, message: str | None = None):
+        """One control tick (module docstring); ``message`` is a QR text decoded from
+        the camera since the last tick. Returns the runtime's :class:`hw.runtime.Tick`,
+        or ``None`` once the loop has ended."""
         if not self.running:
             return None
         try:
@@ -236,9 +241,10 @@ class PhoneLoop:
         if self.senses is not None:
             for name, value in self.senses(now_s).items():
                 o[INDEX[name]] = float(value)
-        tick = self.runtime.step(o, stamp, now_s)
+        tick = self.runtime.step(o, stamp, now_s, message)
         try:
-            self.link.send(self._motor_bytes(*tick.motors))
+            with self._send_lock:
+                self.link.send(self._motor_bytes(*tick.motors))
         except LinkLost as exc:
             self.fault, self.running = f"link lost: {exc}", False
             return None
@@ -257,7 +263,8 @@ class PhoneLoop:
         self._watchdog_fired = True
         self.watchdog_stops += 1
         try:
-            self.link.send(self._motor_bytes(0.0, 0.0))
+            with self._send_lock:
+                self.link.send(self._motor_bytes(0.0, 0.0))
         except LinkLost as exc:
             self.fault, self.running = f"link lost: {exc}", False
         return True
@@ -266,3 +273,48 @@ class PhoneLoop:
         """Motors off and soft close (the normal end of a run)."""
         if self.running:
             self._fail("")
+
+    def run(self, seconds: float, clock=time.monotonic, stop=None) -> dict:
+        """The fixed-rate loop in real time: a tick every ``runtime.dt_s`` on
+        ``clock`` (drift-free: tick k is due at ``t0 + k dt``), the watchdog in its own
+        thread every millisecond, until ``seconds`` pass, ``stop`` (a
+        ``threading.Event``) is set or the loop ends on a fault. Returns the tick
+        timing: lateness and period percentiles (s) and the number of ticks."""
+        dt = self.runtime.dt_s
+        done = threading.Event()
+
+        def watch():
+            while not done.is_set():
+                self.watchdog(clock())
+                time.sleep(0.001)
+
+        watcher = threading.Thread(target=watch, name="phonebots-watchdog", daemon=True)
+        watcher.start()
+        t0 = clock()
+        late, starts, k = [], [], 0
+        try:
+            while self.running and clock() - t0 < seconds and not (stop is not None and stop.is_set()):
+                due = t0 + k * dt
+                wait = due - clock()
+                if wait > 0:
+                    time.sleep(wait)
+                now = clock()
+                late.append(now - due)
+                starts.append(now)
+                self.tick(now)
+                k += 1
+                if now - due > 10 * dt:  # far behind (the process was suspended): re-anchor
+                    t0, k = now, 1
+        finally:
+            done.set()
+            watcher.join(timeout=1.0)
+        periods = sorted(b - a for a, b in zip(starts, starts[1:]))
+        late.sort()
+        return {"ticks": len(starts), "lateness_s": _percentiles(late), "period_s": _percentiles(periods)}
+
+
+def _percentiles(values: list) -> dict:
+    if not values:
+        return {}
+    pick = lambda q: values[min(len(values) - 1, int(q * (len(values) - 1)))]  # noqa: E731
+    return {"p50": pick(0.5), "p90": pick(0.9), "p99": pick(0.99), "max": values[-1]}

@@ -4,6 +4,7 @@
 
     phonebots list                         # bundled scenarios with their descriptions
     phonebots run [NAME|FILE] [--out DIR] [--seed N] [--workers N] [--executor local|ray] [--quick] [--quiet]
+    phonebots hil BUNDLE | identify LOG --bundle B | deploy BUNDLE --to HOST | phone --hil   (hw.cli)
 
 ``run`` without a scenario runs the default (:data:`scenarios.runner.DEFAULT_SCENARIO`).
 Errors in scenario files or parameters print one message (file, key, allowed values)
@@ -16,6 +17,7 @@ import argparse
 import json
 import sys
 
+from hw import cli as hw_cli
 from scenarios.runner import DEFAULT_SCENARIO, _override, bundled, resolve, run
 from scenarios.schema import ScenarioError, load_scenario
 
@@ -71,7 +73,7 @@ def _run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="phonebots", description="Smartphone balancer robots: run scenarios.")
+    parser = argparse.ArgumentParser(prog="phonebots", description="Smartphone balancer robots: run scenarios, check and deploy bundles.")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="name the bundled scenarios")
     p_run = sub.add_parser("run", help="run a scenario file or a bundled scenario")
@@ -88,15 +90,21 @@ def main(argv: list[str] | None = None) -> int:
         "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes"
     )
     p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
+    hw_cli.add_parsers(sub)
     args = parser.parse_args(argv)
     try:
         if args.command == "list":
             return _list()
+        if args.command in hw_cli.COMMANDS:
+            return hw_cli.run(args)
         return _run(args)
     except ScenarioError as exc:
         print(f"phonebots: error: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:  # bad parameters from validated objects, e.g. BalancerParams
+        print(f"phonebots: error: {exc}", file=sys.stderr)
+        return 2
+    except (RuntimeError, OSError) as exc:  # a refused push, a lost link, an unreadable file
         print(f"phonebots: error: {exc}", file=sys.stderr)
         return 2
 
