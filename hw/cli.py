@@ -92,7 +92,9 @@ def _hil(args) -> int:
     stream = open(args.telemetry, "w", encoding="utf-8") if args.telemetry else None
     try:
         if args.realtime:
-            out = run_hil_realtime(bundle, seconds=args.seconds, seed=args.seed, start=args.start, telemetry_stream=stream)
+            out = run_hil_realtime(
+                bundle, seconds=args.seconds, seed=args.seed, start=args.start, telemetry_stream=stream
+            )
             print(json.dumps(out, indent=2))
             return 0 if not out["phone_fault"] else 1
         result = run_hil(
@@ -161,8 +163,7 @@ def _phone(args) -> int:
 
     if not args.hil:
         raise ValueError(
-            "on a phone, run hw.phone.PhoneLoop with your IOIO link and IMU (docs/deploy.md); "
-            "on this machine use --hil"
+            "on a phone, run hw.phone.PhoneLoop with your IOIO link and IMU (docs/deploy.md); on this machine use --hil"
         )
     from hw.hil import run_hil_realtime
 

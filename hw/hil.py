@@ -493,7 +493,9 @@ def run_hil(
         balanced_s=balanced,
         max_tilt_after_stand_deg=math.degrees(max_after),
         last10_within_5deg=last10,
-        success=bool(stood is not None and stood <= stand_within_s and not touched and last10 and balanced >= seconds - 1e-6),
+        success=bool(
+            stood is not None and stood <= stand_within_s and not touched and last10 and balanced >= seconds - 1e-6
+        ),
         ticks=runtime.ticks,
         phone_fault=phone.fault,
         board_closed=board.closed_reason,
@@ -508,16 +510,16 @@ class _Excited:
 
     def __init__(self, runtime: Runtime, amplitude: float, rng: np.random.Generator) -> None:
         self.inner, self.amplitude, self.rng = runtime, amplitude, rng
-        self.offset, self.next_change = (0.0, 0.0), 0.0
+        self.offset, self.next_change, self.hold_s = (0.0, 0.0), 0.0, 0.05
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
-    def step(self, obs, stamp_s, now_s):
+    def step(self, obs, stamp_s, now_s, message=None):
         if now_s >= self.next_change:
             self.offset = tuple(self.rng.uniform(-self.amplitude, self.amplitude, 2))
-            self.next_change = now_s + 0.05
-        tick = self.inner.step(obs, stamp_s, now_s)
+            self.next_change = now_s + self.hold_s
+        tick = self.inner.step(obs, stamp_s, now_s, message)
         if not tick.stopped:
             m = tuple(max(-1000.0, min(1000.0, c + o)) for c, o in zip(tick.motors, self.offset))
             tick.motors = m

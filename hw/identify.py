@@ -40,7 +40,7 @@ from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.bundle import bundle_dict
 from behaviours.bundle_format import check_bundle
 
-__all__ = ["identify_log", "model_ab", "retune", "relative_error", "sampled_maps", "DEFAULT_Q", "DEFAULT_R"]
+__all__ = ["identify_log", "model_ab", "retune", "relative_error", "zoh", "DEFAULT_Q", "DEFAULT_R"]
 
 #: dlqr weights on [theta, theta_dot, phi_dot_L, phi_dot_R] and on the command: the
 #: arena robot's hand-tuned LQR weights (docs/behaviours.md) carried to this state
@@ -56,53 +56,98 @@ def _arrays(records: list[dict]):
     return X, U, t, running
 
 
-def sampled_maps(F: np.ndarray, G: np.ndarray, dt_s: float):
-    """``(A, B, Phi, Gamma, Lambda)`` of the continuous model ``x' = F x + G u`` sampled
-    every ``dt_s`` with the input held, when the last two states (the wheel speeds) are
-    measured as their averages over the period ending at the sample (what encoder counts
-    give):  ``y_{t+1} = Phi y_t + Gamma u_t + Lambda u_{t-1}`` exactly."""
-    n = F.shape[0]
-    M = np.zeros((3 * n, 3 * n))
-    M[:n, :n], M[:n, n : 2 * n], M[n : 2 * n, 2 * n :] = F, np.eye(n), np.eye(n)
-    E = scipy.linalg.expm(M * dt_s)
-    A, I1, I2 = E[:n, :n], E[:n, n : 2 * n], E[:n, 2 * n :]  # e^{F dt}, its integral, its double integral
-    B = I1 @ G
-    # the average of x over the next period: (I1 x_t + I2 G u_t) / dt; y_t holds the
-    # previous period's: y_t = Ny x_t + Nu u_{t-1}
-    Ainv = np.linalg.inv(A)
-    Ny = np.vstack([np.eye(n)[:2], (I1 @ Ainv / dt_s)[2:]])
-    Nu = np.vstack([np.zeros((2, G.shape[1])), ((I2 @ G - I1 @ Ainv @ B) / dt_s)[2:]])
-    Phi = Ny @ A @ np.linalg.inv(Ny)
-    return A, B, Phi, Ny @ B + Nu, -Phi @ Nu
+def zoh(F: np.ndarray, G: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of ``x' = F x + G u`` sampled every ``dt_s`` with the input held."""
+    n, m = F.shape[0], G.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = F * dt_s, G * dt_s
+    E = scipy.linalg.expm(M)
+    return E[:n, :n], E[:n, n:]
 
 
 def _structured(p: np.ndarray):
     """The robot's continuous model from 15 numbers: theta' = theta_dot; the pitch
     acceleration and each wheel's speed depend on theta, the wheel speeds and the
     commands, not on theta_dot (friction and back-EMF act on the relative speeds)."""
-    a1, a2l, a2r, a3l, a3r, a4l, a4r, a5l, a5r, g1l, g1r, g2l, g2r, g3l, g3r = p
+    a1, a2l, a2r, a3l, a3r, a4l, a4r, a5l, a5r, g1l, g1r, g2l, g2r, g3l, g3r = p[:15]
     F = np.array([[0, 1, 0, 0], [a1, 0, a2l, a2r], [a3l, 0, a4l, a5l], [a3r, 0, a5r, a4r]], dtype=float)
     G = np.array([[0, 0], [g1l, g1r], [g2l, g3l], [g3r, g2r]], dtype=float) * 1e-3
     return F, G
 
 
+def _flows(F: np.ndarray, tau: np.ndarray, kinds: tuple) -> list[np.ndarray]:
+    """Per time ``tau`` (array): ``E = e^{F tau}``, ``I1 = int_0^tau e^{F s} ds`` and
+    ``I2 = int_0^tau int_0^s e^{F r} dr ds``, by the eigenvectors of F."""
+    lam, V = np.linalg.eig(F.astype(complex))
+    Vi = np.linalg.inv(V)
+    z = lam[None, :] * tau[:, None]
+    small = np.abs(z) < 1e-6
+    zs = np.where(small, 1.0, z)
+    e = np.exp(z)
+    out = []
+    for kind in kinds:
+        if kind == "E":
+            d = e
+        elif kind == "I1":
+            d = np.where(small, 1 + z / 2 + z * z / 6, (e - 1) / zs) * tau[:, None]
+        else:
+            d = np.where(small, 0.5 + z / 6 + z * z / 24, (e - 1 - z) / zs**2) * (tau**2)[:, None]
+        out.append(np.real((V[None] * d[:, None, :]) @ Vi))
+    return out
+
+
+def _measurement(F, G, age, d_prev):
+    """How tick k's logged ``y_k`` relates to the state ``x_k`` at the tick:
+    ``y_k = N_k x_k + M1_k u_{k-1} + M2_k u_{k-2} + bias``. The tilt and rate are the IMU
+    sample taken ``age`` before the tick (under ``u_{k-1}``, and ``u_{k-2}`` before the
+    previous tick when the sample is older than ``d_prev``, the last tick interval); the
+    wheel speeds are the encoders' averages over that interval."""
+    e, r = np.minimum(age, d_prev), np.maximum(age - d_prev, 0.0)
+    (E_a,) = _flows(F, -age, ("E",))
+    (I1_e,) = _flows(F, e, ("I1",))
+    (E_r,) = _flows(F, -r, ("E",))
+    (I1_r,) = _flows(F, r, ("I1",))
+    (E_d,) = _flows(F, -d_prev, ("E",))
+    I1_d, I2_d = _flows(F, d_prev, ("I1", "I2"))
+    n = len(age)
+    N, M1, M2 = np.empty((n, 4, 4)), np.empty((n, 4, 2)), np.zeros((n, 4, 2))
+    N[:, :2] = E_a[:, :2]
+    M1[:, :2] = -(E_a @ (I1_e @ G))[:, :2]
+    M2[:, :2] = -(E_r @ (I1_r @ G))[:, :2]
+    inv_d = 1.0 / d_prev[:, None, None]
+    W = I1_d @ E_d * inv_d  # the interval's mean state from the state at its end
+    N[:, 2:] = W[:, 2:]
+    M1[:, 2:] = ((I2_d @ G) * inv_d - W @ (I1_d @ G))[:, 2:]
+    return N, M1, M2, I1_d, E_d
+
+
+#: instrument lags of the ``sampled`` method: ticks k-2 .. k-8 (the noise at k-1, k, k+1
+#: cannot reach them: one IMU sample spans at most two ticks, a count error two periods)
+_LAGS = range(2, 9)
+
+
 def identify_log(records: list[dict], dt_s: float | None = None, method: str = "sampled") -> dict:
-    """``{"A", "B", "dt_s", "transitions", "method"}`` from telemetry records.
+    """``{"A", "B", "dt_s", "transitions", "method", ...}`` from telemetry records.
 
     ``method="eq2.3"`` is the thesis's least squares on ``[theta, theta_dot, phi_dot_L,
-    phi_dot_R]`` as logged. It is biased on a robot whose wheel speed settles within
-    one period (ours: about 6 ms against 5 ms), because an encoder gives the period's
-    average speed, not the speed at the tick, and the quantized counts make the
-    regressors noisy.
+    phi_dot_R]`` as logged. It is badly biased on this robot (docs/deploy.md):
 
-    ``method="sampled"`` (default) fits the same ``(A, B)`` through the sampled model
-    of :func:`sampled_maps`, in two stages: (1) the exact input-output relation
-    ``y_{t+1} = Phi y_t + Gamma u_t + Lambda u_{t-1} + c`` by instrumental variables
-    (instruments ``y_{t-2}, y_{t-3}, u_{t-2}, u_{t-3}, 1``: the count quantization
-    and IMU noise in ``y_t`` do not reach them, so the estimate is not biased toward
-    zero as least squares is; ``c`` absorbs the IMU bias); (2) the 15 physical numbers
-    of :func:`_structured` whose sampled maps best reproduce stage 1's predictions,
-    then ``(A, B)`` of that continuous model sampled with a zero-order hold.
+    * the wheel speed settles within about one period (time constant about 6 ms against
+      the 5 ms tick), and an encoder gives the period's *average* speed, not the speed at
+      the tick;
+    * the IMU sample is 0-6 ms old at the tick (its own 5-6 ms clock);
+    * the quantized counts and the IMU noise make the regressors noisy, which biases
+      least squares toward zero.
+
+    ``method="sampled"`` (default) fits the continuous model of :func:`_structured` (15
+    numbers, plus the IMU's tilt and rate biases) so that it predicts each logged
+    ``y_{k+1}`` from ``y_k`` and the commands with the log's own timing: every tick
+    interval as it was, each IMU sample at its timestamp, the wheel speeds as interval
+    averages (:func:`_measurement`). The noise in ``y_k`` is handled by instrumental
+    variables: the fit makes the prediction errors uncorrelated with the log ``2 .. 8``
+    ticks earlier (a generalized method of moments with identity weights). ``(A, B)``
+    are then the fitted model sampled with a zero-order hold over ``dt_s`` (default: the
+    log's median tick interval), the same coordinates as eq. 2.3.
     """
     if method not in ("sampled", "eq2.3"):
         raise ValueError(f"method must be 'sampled' or 'eq2.3', got {method!r}")
@@ -113,41 +158,70 @@ def identify_log(records: list[dict], dt_s: float | None = None, method: str = "
     dt = float(np.median(gaps)) if dt_s is None else float(dt_s)
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"the control period must be positive, got {dt!r}")
-    ok = running[:-1] & running[1:] & (np.abs(gaps - dt) <= 0.5 * dt)  # transition t -> t+1
     if method == "eq2.3":
+        ok = running[:-1] & running[1:] & (np.abs(gaps - dt) <= 0.5 * dt)
         A, B = identify(X, U, valid=ok)
         return {"A": A, "B": B, "dt_s": dt, "transitions": int(ok.sum()), "method": method}
-    # rows t = 3 .. T-2 need transitions t-3 .. t+1 all valid
-    T = len(X)
-    idx = np.arange(3, T - 1)
-    good = ok[idx] & ok[idx - 1] & ok[idx - 2] & ok[idx - 3]
-    idx = idx[good]
-    if len(idx) < 200:
-        raise ValueError(f"only {len(idx)} usable stretches of 5 running ticks in the log (need 200)")
-    one = np.ones((len(idx), 1))
-    Z = np.hstack([X[idx], U[idx], U[idx - 1], one])
-    inst = np.hstack([X[idx - 2], X[idx - 3], U[idx - 2], U[idx - 3], one])
-    Y = X[idx + 1]
-    if np.linalg.matrix_rank(inst) < inst.shape[1] or np.linalg.matrix_rank(Z) < Z.shape[1]:
+    stamp = np.array([np.nan if r.get("stamp") is None else r["stamp"] for r in records], dtype=float)
+    age = t - stamp
+    lag = max(_LAGS)
+    k = np.arange(lag, len(X) - 1)
+    ok = np.ones(len(k), dtype=bool)
+    for j in range(0, lag + 1):
+        ok &= running[k - j]
+    ok &= running[k + 1] & np.isfinite(age[k]) & np.isfinite(age[k + 1])
+    ok &= (gaps[k - 1] > 0.5 * dt) & (gaps[k] > 0.5 * dt) & (age[k] >= 0) & (age[k + 1] >= 0)
+    ok &= (age[k] <= gaps[k - 1] + gaps[k - 2]) & (age[k + 1] <= gaps[k] + gaps[k - 1])
+    k = k[ok]
+    if len(k) < 500:
+        raise ValueError(f"only {len(k)} usable ticks in the log (need 500 running ticks with IMU stamps)")
+    inst = np.hstack([X[k - j] for j in _LAGS] + [U[k - j] for j in _LAGS] + [np.ones((len(k), 1))])
+    if np.linalg.matrix_rank(inst) < inst.shape[1]:
         raise ValueError("the log does not excite every direction of [x, u] (log with an excitation)")
-    Zhat = inst @ np.linalg.lstsq(inst, Z, rcond=None)[0]
-    theta_hat = np.linalg.lstsq(Zhat, Y, rcond=None)[0].T  # (4, 9)
-    target = Z @ theta_hat.T
-    scale = np.maximum(Y.std(axis=0), 1e-9)
-    c_hat = theta_hat[:, -1]
+    inst_scale = inst.std(axis=0)
+    inst_scale[-1] = 1.0
+    inst = inst / inst_scale
+    Y = X[k + 1]
+    y_scale = np.maximum(Y.std(axis=0), 1e-9)
+    need = np.unique(np.concatenate([k, k + 1]))
+    at = np.searchsorted(need, k)
+    at1 = np.searchsorted(need, k + 1)
+    age_n, dprev_n = age[need], gaps[need - 1]
 
-    def residual(p):
+    def predict(p):
         F, G = _structured(p)
-        _, _, Phi, Gam, Lam = sampled_maps(F, G, dt)
-        pred = Z[:, :8] @ np.hstack([Phi, Gam, Lam]).T + c_hat
-        return ((pred - target) / scale).ravel()
+        bias = np.array([p[15] * 1e-3, p[16] * 1e-3, 0.0, 0.0])
+        N, M1, M2, I1_d, E_back = _measurement(F, G, age_n, dprev_n)
+        rhs = X[k] - bias - np.einsum("nij,nj->ni", M1[at], U[k - 1]) - np.einsum("nij,nj->ni", M2[at], U[k - 2])
+        x_k = np.linalg.solve(N[at], rhs[..., None])[..., 0]
+        # across interval k: x_{k+1} = e^{F d_k} x_k + I1(d_k) G u_k (tick k+1's flows)
+        x_next = np.linalg.solve(E_back[at1], x_k[..., None])[..., 0] + np.einsum("nij,nj->ni", I1_d[at1] @ G, U[k])
+        return (
+            np.einsum("nij,nj->ni", N[at1], x_next)
+            + np.einsum("nij,nj->ni", M1[at1], U[k])
+            + np.einsum("nij,nj->ni", M2[at1], U[k - 1])
+            + bias
+        )
+
+    def moments(p):
+        return (inst.T @ ((Y - predict(p)) / y_scale) / len(k)).ravel()
 
     # start: a pendulum falling at ~10 rad/s, wheels settling at ~100 /s, unit gains
-    p0 = np.array([100, 10, 10, -100, -100, -100, -100, 10, 10, -1, -1, 10, 10, -1, -1], dtype=float)
-    sol = scipy.optimize.least_squares(residual, p0, x_scale="jac", max_nfev=5000)
+    p0 = np.array([100, 10, 10, -100, -100, -100, -100, 10, 10, -1, -1, 10, 10, -1, -1, 0, 0], dtype=float)
+    sol = scipy.optimize.least_squares(moments, p0, x_scale="jac", max_nfev=2000)
     F, G = _structured(sol.x)
-    A, B, *_ = sampled_maps(F, G, dt)
-    return {"A": A, "B": B, "F": F, "G": G, "dt_s": dt, "transitions": len(idx), "method": method}
+    A, B = zoh(F, G, dt)
+    return {
+        "A": A,
+        "B": B,
+        "F": F,
+        "G": G,
+        "imu_bias": (sol.x[15] * 1e-3, sol.x[16] * 1e-3),
+        "dt_s": dt,
+        "transitions": len(k),
+        "method": method,
+        "converged": bool(sol.success),
+    }
 
 
 def model_ab(params: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None, dt_s: float = 0.005):
@@ -170,12 +244,7 @@ def model_ab(params: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = N
     keep = [1, 2, 3, 5]  # phi_dot, theta, theta_dot, psi_dot
     P = np.zeros((8, 4))
     P[keep] = np.linalg.inv(T[:, keep])
-    Fr, Gr = T @ F @ P, T @ G
-    n, mm = Fr.shape[0], Gr.shape[1]
-    M = np.zeros((n + mm, n + mm))
-    M[:n, :n], M[:n, n:] = Fr * dt_s, Gr * dt_s
-    E = scipy.linalg.expm(M)
-    return E[:n, :n], E[:n, n:]
+    return zoh(T @ F @ P, T @ G, dt_s)
 
 
 def relative_error(est: np.ndarray, true: np.ndarray) -> float:

@@ -348,7 +348,9 @@ class Quadrature:
         if self._last_t is None:
             self._last_count, self._last_t = self.count, t_s
         elif t_s - self._last_t >= self.min_window_s:
-            self.speed_rad_s = (self.count - self._last_count) * 2 * math.pi / self.counts_per_rev / (t_s - self._last_t)
+            self.speed_rad_s = (
+                (self.count - self._last_count) * 2 * math.pi / self.counts_per_rev / (t_s - self._last_t)
+            )
             self._last_count, self._last_t = self.count, t_s
         return self.speed_rad_s
 

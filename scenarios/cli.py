@@ -73,7 +73,9 @@ def _run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="phonebots", description="Smartphone balancer robots: run scenarios, check and deploy bundles.")
+    parser = argparse.ArgumentParser(
+        prog="phonebots", description="Smartphone balancer robots: run scenarios, check and deploy bundles."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="name the bundled scenarios")
     p_run = sub.add_parser("run", help="run a scenario file or a bundled scenario")

@@ -37,7 +37,9 @@ def test_each_fault_turns_the_motors_off_within_20_ms(kind, phone_fault, board_c
 
 
 def test_a_stalled_loop_resumes_after_the_watchdog_stop():
-    r = hil.run_hil(BALANCE, seconds=3.0, seed=0, start="upright", faults=[{"kind": "stall", "t_s": 1.0, "duration_s": 0.05}])
+    r = hil.run_hil(
+        BALANCE, seconds=3.0, seed=0, start="upright", faults=[{"kind": "stall", "t_s": 1.0, "duration_s": 0.05}]
+    )
     assert r.faults[0]["motors_off_after_s"] <= 0.020
     assert r.phone_fault == "" and r.max_tilt_after_stand_deg < 10.0  # it caught itself again
 

@@ -82,7 +82,9 @@ def test_the_mate_layer_equals_the_simulator_handshake():
     bundle = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", mate_genes, {"qr_timeout_s": 0.5})])
     good = encode(Genome("robot_9", "mate", tuple(mate_genes)))
     for role, code in (("sender", 1), ("receiver", 0)):
-        sim_layer = Mate(mate_genes, roles=[code], payload=encode(Genome("robot_0", "mate", tuple(mate_genes))), qr_timeout_s=0.5)
+        sim_layer = Mate(
+            mate_genes, roles=[code], payload=encode(Genome("robot_0", "mate", tuple(mate_genes))), qr_timeout_s=0.5
+        )
         stack = Stack([Balance(FROZEN_BALANCE), sim_layer])
         stack.reset(1)
         rt = Runtime(bundle, role=role, robot_id="robot_0")
