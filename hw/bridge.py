@@ -96,6 +96,24 @@ def _send_json(sock: socket.socket, obj: dict) -> None:
     sock.sendall((json.dumps(obj, separators=(",", ":")) + "\n").encode())
 
 
+def _close_gracefully(conn: socket.socket, drain_s: float = 0.5, limit: int = MAX_BYTES + MAX_HEADER) -> None:
+    """Close after the reply has left: stop sending, then read and discard what the
+    client still sends (closing with unread bytes would reset the connection and could
+    destroy the reply before the client reads it)."""
+    try:
+        conn.shutdown(socket.SHUT_WR)
+        conn.settimeout(drain_s)
+        seen = 0
+        while seen < limit:
+            chunk = conn.recv(65536)
+            if not chunk:
+                break
+            seen += len(chunk)
+    except OSError:
+        pass
+    conn.close()
+
+
 def _reject_constant(name):
     raise BundleError(f"non-finite number {name}")
 
@@ -163,7 +181,7 @@ class BundleReceiver:
             _send_json(conn, {"ok": False, "error": reason})
         except OSError:
             pass
-        conn.close()
+        _close_gracefully(conn)
 
     def handle(self, conn: socket.socket) -> None:
         """One request (module docstring)."""
@@ -279,8 +297,11 @@ def push_bundle(host: str, port: int, token: str, body: bytes, timeout_s: float 
     _check_token(token)
     sock, nonce = _connect(host, port, timeout_s)
     with sock:
-        _send_json(sock, {"op": "push", "size": len(body), "mac": mac_for(token, "push", nonce, body)})
-        sock.sendall(body)
+        try:
+            _send_json(sock, {"op": "push", "size": len(body), "mac": mac_for(token, "push", nonce, body)})
+            sock.sendall(body)
+        except OSError:
+            pass  # the phone stopped reading: its reply says why
         return _reply(sock)
 
 
