@@ -37,7 +37,7 @@ import time
 from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
 from hw import ioio
 from behaviours.bundle_format import calibration
-from hw.runtime import Runtime
+from hw.runtime import Runtime, percentiles
 from hw.transport import LinkLost
 
 __all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation"]
@@ -308,13 +308,5 @@ class PhoneLoop:
         finally:
             done.set()
             watcher.join(timeout=1.0)
-        periods = sorted(b - a for a, b in zip(starts, starts[1:]))
-        late.sort()
-        return {"ticks": len(starts), "lateness_s": _percentiles(late), "period_s": _percentiles(periods)}
-
-
-def _percentiles(values: list) -> dict:
-    if not values:
-        return {}
-    pick = lambda q: values[min(len(values) - 1, int(q * (len(values) - 1)))]  # noqa: E731
-    return {"p50": pick(0.5), "p90": pick(0.9), "p99": pick(0.99), "max": values[-1]}
+        periods = [b - a for a, b in zip(starts, starts[1:])]
+        return {"ticks": len(starts), "lateness_s": percentiles(late), "period_s": percentiles(periods)}

@@ -36,7 +36,7 @@ from behaviours.genome import Genome, GenomeError
 from behaviours.genome import decode as decode_genome
 from behaviours.genome import encode as encode_genome
 
-__all__ = ["Runtime", "Safety", "Tick"]
+__all__ = ["Runtime", "Safety", "Tick", "percentiles"]
 
 THETA_THRE_RAD = math.radians(20.0)
 _TH, _THD, _PL, _PR = OBS_INDEX["theta"], OBS_INDEX["theta_dot"], OBS_INDEX["phi_dot_L"], OBS_INDEX["phi_dot_R"]
@@ -318,8 +318,13 @@ class Runtime:
 
     def jitter_percentiles(self) -> dict:
         """Tick computation time percentiles (s) over the run so far."""
-        d = sorted(self.durations)
-        if not d:
-            return {}
-        pick = lambda q: d[min(len(d) - 1, int(q * (len(d) - 1)))]  # noqa: E731
-        return {"p50": pick(0.5), "p90": pick(0.9), "p99": pick(0.99), "max": d[-1]}
+        return percentiles(self.durations)
+
+
+def percentiles(values) -> dict:
+    """``{p50, p90, p99, max}`` of a list of numbers (empty: ``{}``)."""
+    d = sorted(values)
+    if not d:
+        return {}
+    pick = lambda q: d[min(len(d) - 1, int(q * (len(d) - 1)))]  # noqa: E731
+    return {"p50": pick(0.5), "p90": pick(0.9), "p99": pick(0.99), "max": d[-1]}

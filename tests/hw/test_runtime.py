@@ -15,8 +15,9 @@ FORAGE = [7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000
 BUNDLE = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("forage", FORAGE, {"low_leds": 1})])
 
 
-def test_the_runtime_imports_no_numpy_casadi_or_opencv():
-    code = "import sys, hw.runtime; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
+def test_the_phone_side_imports_no_numpy_casadi_or_opencv():
+    modules = "hw.runtime, hw.phone, hw.ioio, hw.transport, hw.telemetry, hw.bridge"
+    code = f"import sys, {modules}; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
