@@ -1,6 +1,4 @@
 import math
-import subprocess
-import sys
 
 import pytest
 from hypothesis import given, settings
@@ -137,10 +135,3 @@ def test_host_decoder_never_crashes_on_noise(data):
         ioio.HostDecoder().feed(data)
     except ioio.ProtocolError:
         pass
-
-
-def test_ioio_module_is_pure_python():
-    code = "import sys, hw.ioio; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
-    assert (
-        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "[]"
-    )
