@@ -11,6 +11,7 @@ import json
 import math
 
 from agents.observation import INDEX as OBS_INDEX
+from agents.observation import TARGET_COLOURS
 
 __all__ = [
     "FORMAT",
@@ -129,6 +130,16 @@ class BundleError(ValueError):
     """A bundle file or dict that is not a valid behaviour bundle."""
 
 
+#: the numeric options' ranges (distances in dm, times in s)
+OPTION_RANGES = {
+    "d_target": (0.0, 15.0),
+    "low_leds": (0, 4),
+    "d_thre": (0.1, 15.0),
+    "qr_timeout_s": (0.1, 600.0),
+    "retries": (0, 100),
+}
+
+
 def content_hash(data: dict) -> str:
     """SHA-256 of the canonical JSON of everything but the hash field."""
     body = {k: data[k] for k in ("format", "version", "layers", "calibration", "source") if k in data}
@@ -152,7 +163,7 @@ def check_bundle(data) -> None:
         if not isinstance(layer, dict) or set(layer) - {"type", "params", "options"} or "type" not in layer:
             raise BundleError(f"{where}: a layer is {{type, params, options}}")
         t = layer["type"]
-        if t not in LAYER_PARAMS:
+        if not isinstance(t, str) or t not in LAYER_PARAMS:
             raise BundleError(f"{where}.type: {t!r} is not a layer (allowed: {', '.join(LAYER_PARAMS)})")
         params = layer.get("params")
         dim = len(LAYER_PARAMS[t])
@@ -174,6 +185,11 @@ def check_bundle(data) -> None:
                 raise BundleError(f"{where}.options.{key}: must be {kind.__name__}, got {value!r}")
         if options.get("angle_unit", "rad") not in ("rad", "deg"):
             raise BundleError(f"{where}.options.angle_unit: must be 'rad' or 'deg'")
+        if "colour" in options and options["colour"] not in TARGET_COLOURS:
+            raise BundleError(f"{where}.options.colour: must be one of {', '.join(TARGET_COLOURS)}")
+        for key, (lo, hi) in OPTION_RANGES.items():
+            if key in options and not lo <= options[key] <= hi:
+                raise BundleError(f"{where}.options.{key}: must be in [{lo}, {hi}], got {options[key]!r}")
     _check_calibration(data.get("calibration", {}))
     if not isinstance(data.get("source", {}), dict):
         raise BundleError("source must be a table")

@@ -65,3 +65,79 @@ def test_a_changed_bundle_fails_its_hash(tmp_path):
     f.write_text(json.dumps(data))
     with pytest.raises(BundleError, match="hash does not match"):
         read_bundle(f)
+
+
+# ---------------------------------------------------------------- property-based fuzzing
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from behaviours.bundle_format import content_hash  # noqa: E402
+
+MAT = [7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0]
+GOOD = bundle_dict([("balance", BAL, {}), ("forage", FOR, {"low_leds": 1}), ("mate", MAT, {"retries": 2})])
+GOOD_TEXT = json.dumps(GOOD, indent=2).encode()
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+    max_leaves=8,
+)
+
+
+def _paths(node, prefix=()):
+    yield prefix
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _paths(v, prefix + (i,))
+
+
+PATHS = [p for p in _paths(GOOD) if p and p[0] != "hash"]
+
+
+def _read(tmp_path, raw: bytes):
+    f = tmp_path / "fuzz.json"
+    f.write_bytes(raw)
+    try:
+        return read_bundle(f)
+    except BundleError:
+        return None
+
+
+@settings(max_examples=150, deadline=None)
+@given(cut=st.integers(0, len(GOOD_TEXT) - 1), pos=st.integers(0, len(GOOD_TEXT) - 1), byte=st.integers(0, 255))
+def test_truncated_or_flipped_bundles_are_refused_or_unchanged(tmp_path_factory, cut, pos, byte):
+    tmp = tmp_path_factory.mktemp("fuzz")
+    got = _read(tmp, GOOD_TEXT[:cut])
+    assert got is None or got == GOOD  # only a cut in trailing whitespace can pass
+    flipped = bytearray(GOOD_TEXT)
+    flipped[pos] = byte
+    got = _read(tmp, bytes(flipped))
+    assert got is None or got == GOOD  # a flip that passes changed only whitespace
+
+
+@settings(max_examples=200, deadline=None)
+@given(where=st.sampled_from(PATHS), value=JSON_VALUES)
+def test_rehashed_mutations_never_crash_and_what_passes_runs(tmp_path_factory, where, value):
+    """An attacker who recomputes the hash: a mutated bundle is refused with a
+    BundleError, or it is a bundle the simulator and the phone runtime can both run."""
+    from agents.observation import OBSERVATION_NAMES
+    from hw.runtime import Runtime
+
+    data = json.loads(GOOD_TEXT)
+    node = data
+    for key in where[:-1]:
+        node = node[key]
+    node[where[-1]] = value
+    try:
+        data["hash"] = content_hash(data)
+    except (ValueError, TypeError):
+        return  # not even serializable as strict JSON: nothing to send
+    got = _read(tmp_path_factory.mktemp("fuzz"), json.dumps(data).encode())
+    if got is None:
+        return
+    stack_from_bundle(got)
+    rt = Runtime(got)
+    tick = rt.step([0.01] * len(OBSERVATION_NAMES), 0.0, 0.0)
+    assert all(abs(m) <= 1000.0 for m in tick.motors)
