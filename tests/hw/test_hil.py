@@ -1,18 +1,26 @@
 import math
+from pathlib import Path
 
 import pytest
 
 from arena.tasks import FROZEN_BALANCE
-from behaviours.bundle import bundle_dict
+from behaviours.bundle import bundle_dict, read_bundle
 from hw import hil
 
 BALANCE = bundle_dict([("balance", list(FROZEN_BALANCE), {})])
 
 
-def test_hil_stands_the_robot_up_and_balances_60_s_over_the_protocol():
-    r = hil.run_hil(BALANCE, seconds=60.0, seed=0)
+#: the best run of ``phonebots run standup`` (seed 0): "EPHE-AB-mean, sigma0 from LQR",
+#: run 4, learned by the thesis's criterion (tests/data/README.md)
+LEARNED = Path(__file__).parent.parent / "data" / "standup_learned.json"
+
+
+def test_hil_stands_the_robot_up_with_the_learned_bundle_and_balances_60_s():
+    bundle = read_bundle(LEARNED)
+    assert bundle["source"]["scenario"] == "standup" and bundle["source"]["success"]
+    r = hil.run_hil(bundle, seconds=60.0, seed=0)
     assert r.success, r.summary()
-    assert r.stood_up_at_s < 15.0
+    assert r.stood_up_at_s < 5.0
     assert r.balanced_s == pytest.approx(60.0, abs=0.01)
     assert r.max_tilt_after_stand_deg < 5.0 and r.last10_within_5deg
     assert r.phone_fault == "" and r.ticks > 12_000
