@@ -9,7 +9,11 @@ numpy, casadi or OpenCV here). Each control tick, at ``now_s``:
 2. take the latest IMU sample (``imu.latest(now_s)`` → :class:`ImuSample` or ``None``:
    the phone's tilt in rad and gyro rate in rad/s with the sensor's timestamp) and the
    other senses (``senses(now_s)`` → observation entries by name: vision features from
-   the camera pipeline, ``charging`` from Android's battery manager);
+   the camera pipeline, ``charging`` from Android's battery manager) and a QR text
+   decoded since the last tick (``qr(now_s)`` → str or None). On a phone with OpenCV the
+   camera thread fills both from each 30 ms frame with :func:`agents.perception.
+   blob_features_all` and :func:`agents.perception.decode_qr`; the control path
+   itself imports neither;
 3. assemble the observation vector of :mod:`agents.observation` (wheel speeds are
    encoder speeds, relative to the body, as in the simulator), run
    :meth:`hw.runtime.Runtime.step` (the stack and its safety limits), and write both
@@ -115,9 +119,11 @@ def invisible_observation() -> list:
 class PhoneLoop:
     """One robot's phone program over a board link (module docstring)."""
 
-    def __init__(self, runtime: Runtime, link, imu, senses=None, config: PhoneConfig | None = None, telemetry=None):
+    def __init__(
+        self, runtime: Runtime, link, imu, senses=None, config: PhoneConfig | None = None, telemetry=None, qr=None
+    ):
         self.runtime, self.link, self.imu = runtime, link, imu
-        self.senses = senses
+        self.senses, self.qr = senses, qr
         self.config = cfg = config or PhoneConfig.from_bundle(runtime.bundle)
         self.telemetry = telemetry
         self.decoder = ioio.Decoder()
@@ -241,6 +247,8 @@ class PhoneLoop:
         if self.senses is not None:
             for name, value in self.senses(now_s).items():
                 o[INDEX[name]] = float(value)
+        if message is None and self.qr is not None:
+            message = self.qr(now_s)
         tick = self.runtime.step(o, stamp, now_s, message)
         try:
             with self._send_lock:

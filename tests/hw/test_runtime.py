@@ -112,3 +112,33 @@ def test_the_mate_layer_equals_the_simulator_handshake():
 def test_the_runtime_refuses_bad_roles():
     with pytest.raises(ValueError, match="'sender' or 'receiver'"):
         Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", list(HAND_GENES), {})]), role="boss")
+
+
+def test_the_phone_loop_passes_decoded_qr_texts_to_the_mate_layer():
+    from behaviours.genome import Genome, encode
+    from hw.phone import ImuSample, PhoneLoop
+
+    class Link:  # a board that sends nothing and takes everything
+        closed, sent = False, b""
+
+        def send(self, data):
+            self.sent += data
+
+        def receive(self, timeout_s=0.0):
+            return b""
+
+        def close(self):
+            self.closed = True
+
+    class Imu:
+        def latest(self, now_s):
+            return ImuSample(0.0, 0.0, now_s)
+
+    texts = {3: "not a genome", 5: encode(Genome("robot_7", "mate", tuple(HAND_GENES)))}
+    bundle = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", list(HAND_GENES), {})])
+    phone = PhoneLoop(Runtime(bundle, role="receiver"), Link(), Imu(), qr=lambda t: texts.get(round(t / 0.005)))
+    phone.running = True  # no handshake with this board
+    screens = [phone.tick(k * 0.005).screen for k in range(8)]
+    assert screens == [1, 1, 1, 1, 1, 2, 2, 2]  # heart; the bad text is refused; blue after the genome
+    mate = phone.runtime.layers[1]
+    assert mate.rejected == 1 and mate.received.id == "robot_7"
