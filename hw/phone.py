@@ -39,8 +39,8 @@ import threading
 import time
 
 from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
-from hw import ioio
 from behaviours.bundle_format import calibration
+from hw import ioio
 from hw.runtime import Runtime, percentiles
 from hw.transport import LinkLost
 
