@@ -31,12 +31,18 @@ import numpy as np  # noqa: E402
 import arena  # noqa: E402
 
 
+#: at least this many env steps per measurement (50 camera frames at 30 ms): with fewer,
+#: the few 8 ms QR decodes a run happens to meet decide the rate (200 robots with cameras
+#: step about 14 times a second, so 3 s alone measured 1.26-1.97 x for the same code)
+MIN_STEPS = 300
+
+
 def _throughput(env, make_actions, seconds: float) -> float:
     env.reset(seed=0)
     pool = [make_actions(env, k) for k in range(50)]
     steps = agent_steps = 0
     t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    while time.perf_counter() - t0 < seconds or steps < MIN_STEPS:
         if not env.agents:
             env.reset(seed=steps)
         acts = pool[steps % len(pool)]
