@@ -198,12 +198,14 @@ def motor_command(side: str, command: float, period: int) -> bytes:
     )
 
 
-class Decoder:
-    """Incremental decoder of the board's messages; ``feed(bytes)`` returns the complete
-    messages as tuples, keeps a partial one for the next call, and raises
-    :class:`ProtocolError` on an unknown opcode or a bad magic."""
+class _StreamDecoder:
+    """An incremental decoder of one direction's messages: ``feed(bytes)`` returns the
+    complete messages as tuples (``_message``), keeps a partial one for the next call,
+    and raises :class:`ProtocolError` on an opcode outside ``_LENGTHS`` (argument bytes
+    per opcode) or a bad argument."""
 
-    _LENGTHS = {0x00: 28, 0x01: 0, 0x02: 1, 0x04: 1, 0x06: 1, 0x1D: 0}
+    _LENGTHS: dict[int, int] = {}
+    _FROM = ""
 
     def __init__(self) -> None:
         self._buf = bytearray()
@@ -214,26 +216,38 @@ class Decoder:
         while self._buf:
             op = self._buf[0]
             if op not in self._LENGTHS:
-                raise ProtocolError(f"unexpected opcode 0x{op:02x} from the board")
+                raise ProtocolError(f"unexpected opcode 0x{op:02x} from the {self._FROM}")
             need = 1 + self._LENGTHS[op]
             if len(self._buf) < need:
                 break
             msg, self._buf = bytes(self._buf[:need]), self._buf[need:]
-            if op == 0x00:
-                if msg[1:5] != b"IOIO":
-                    raise ProtocolError("bad establish-connection magic")
-                out.append(("established", msg[5:13], msg[13:21], msg[21:29]))
-            elif op == 0x01:
-                out.append(("soft_reset",))
-            elif op == 0x02:
-                out.append(("interface", bool(msg[1] & 1)))
-            elif op == 0x04:
-                out.append(("digital_in", msg[1] >> 2, bool(msg[1] & 1)))
-            elif op == 0x1D:
-                out.append(("soft_close",))
-            else:
-                out.append(("change_notify", msg[1] >> 2, bool(msg[1] & 1)))
+            out.append(self._message(op, msg))
         return out
+
+    def _message(self, op: int, msg: bytes) -> tuple:
+        raise NotImplementedError
+
+
+class Decoder(_StreamDecoder):
+    """The host's decoder of the board's messages (module docstring)."""
+
+    _LENGTHS = {0x00: 28, 0x01: 0, 0x02: 1, 0x04: 1, 0x06: 1, 0x1D: 0}
+    _FROM = "board"
+
+    def _message(self, op: int, msg: bytes) -> tuple:
+        if op == 0x00:
+            if msg[1:5] != b"IOIO":
+                raise ProtocolError("bad establish-connection magic")
+            return ("established", msg[5:13], msg[13:21], msg[21:29])
+        if op == 0x01:
+            return ("soft_reset",)
+        if op == 0x02:
+            return ("interface", bool(msg[1] & 1))
+        if op == 0x04:
+            return ("digital_in", msg[1] >> 2, bool(msg[1] & 1))
+        if op == 0x1D:
+            return ("soft_close",)
+        return ("change_notify", msg[1] >> 2, bool(msg[1] & 1))
 
 
 # ----------------------------------------------------------------------------- board side
@@ -252,7 +266,7 @@ def report_digital_in(pin: int, level: bool) -> bytes:
     return bytes((0x04, _pin(pin) << 2 | (1 if level else 0)))
 
 
-class HostDecoder:
+class HostDecoder(_StreamDecoder):
     """The board's incremental decoder of the host's messages (the module table):
     ``feed(bytes)`` returns complete messages as tuples, ``("pwm_duty", pwm, duty,
     fraction)``, ``("digital_out_level", pin, level)`` and so on, keeps a partial one,
@@ -260,24 +274,8 @@ class HostDecoder:
     (a pin beyond 47, a PWM module beyond 8, the hard reset's magic)."""
 
     _LENGTHS = {0x00: 4, 0x01: 0, 0x02: 8, 0x03: 1, 0x04: 1, 0x05: 1, 0x06: 1, 0x08: 2, 0x09: 3, 0x0A: 3, 0x1D: 0}
+    _FROM = "host"
     _SCALE_OF = {v: k for k, v in _SCALES.items()}
-
-    def __init__(self) -> None:
-        self._buf = bytearray()
-
-    def feed(self, data: bytes) -> list[tuple]:
-        self._buf += data
-        out = []
-        while self._buf:
-            op = self._buf[0]
-            if op not in self._LENGTHS:
-                raise ProtocolError(f"unexpected opcode 0x{op:02x} from the host")
-            need = 1 + self._LENGTHS[op]
-            if len(self._buf) < need:
-                break
-            m, self._buf = bytes(self._buf[:need]), self._buf[need:]
-            out.append(self._message(op, m))
-        return out
 
     def _message(self, op: int, m: bytes) -> tuple:
         if op == 0x00:
