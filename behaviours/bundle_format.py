@@ -54,12 +54,19 @@ LAYER_PARAMS = {
     "forage": _APPROACH[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
     "mate": _APPROACH,
 }
-#: options each layer type accepts from a bundle, with their types
+_UNIT = (str, ("rad", "deg"))
+#: options each layer type accepts from a bundle: key -> (int or float, min, max) or
+#: (str, allowed values); distances in dm, times in s (the layers hold the defaults)
 OPTIONS = {
-    "balance": {"angle_unit": str},
-    "approach": {"angle_unit": str, "colour": str, "d_target": float},
-    "forage": {"angle_unit": str, "low_leds": int},
-    "mate": {"angle_unit": str, "d_thre": float, "qr_timeout_s": float, "retries": int},
+    "balance": {"angle_unit": _UNIT},
+    "approach": {"angle_unit": _UNIT, "colour": (str, TARGET_COLOURS), "d_target": (float, 0.0, 15.0)},
+    "forage": {"angle_unit": _UNIT, "low_leds": (int, 0, 4)},
+    "mate": {
+        "angle_unit": _UNIT,
+        "d_thre": (float, 0.1, 15.0),
+        "qr_timeout_s": (float, 0.1, 600.0),
+        "retries": (int, 0, 100),
+    },
 }
 
 #: the robot's calibration a bundle carries: section -> key -> (type, min, max, default).
@@ -104,40 +111,42 @@ def calibration(data: dict) -> dict:
     return {sec: {**DEFAULT_CALIBRATION[sec], **given.get(sec, {})} for sec in CALIBRATION}
 
 
+def _check_table(where: str, table, spec: dict) -> None:
+    """Every key of ``table`` known to ``spec`` and its value of the kind and in the
+    range or set the spec gives; a :class:`BundleError` naming the first that is not."""
+    if not isinstance(table, dict):
+        raise BundleError(f"{where}: must be a table")
+    for key, value in table.items():
+        entry = spec.get(key)
+        if entry is None:
+            raise BundleError(f"{where}.{key}: unknown (allowed: {', '.join(spec)})")
+        kind = entry[0]
+        if kind is str:
+            if value not in entry[1]:
+                raise BundleError(f"{where}.{key}: must be one of {', '.join(entry[1])}, got {value!r}")
+            continue
+        lo, hi = entry[1], entry[2]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BundleError(f"{where}.{key}: must be a number in [{lo}, {hi}], got {value!r}")
+        if kind is int and not isinstance(value, int):
+            raise BundleError(f"{where}.{key}: must be an integer, got {value!r}")
+        if not math.isfinite(value) or not lo <= value <= hi:
+            raise BundleError(f"{where}.{key}: must be a number in [{lo}, {hi}], got {value!r}")
+        if key.startswith("encoder_sign") and value not in (-1, 1):
+            raise BundleError(f"{where}.{key}: must be -1 or 1, got {value!r}")
+
+
 def _check_calibration(cal) -> None:
     if not isinstance(cal, dict):
         raise BundleError("calibration must be a table")
     for sec, keys in cal.items():
         if sec not in CALIBRATION:
             raise BundleError(f"calibration.{sec}: unknown (allowed: {', '.join(CALIBRATION)})")
-        if not isinstance(keys, dict):
-            raise BundleError(f"calibration.{sec}: must be a table")
-        for key, value in keys.items():
-            spec = CALIBRATION[sec].get(key)
-            if spec is None:
-                raise BundleError(f"calibration.{sec}.{key}: unknown (allowed: {', '.join(CALIBRATION[sec])})")
-            kind, lo, hi, _ = spec
-            number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if kind is int and not (isinstance(value, int) and not isinstance(value, bool)):
-                raise BundleError(f"calibration.{sec}.{key}: must be an integer, got {value!r}")
-            if not number or not math.isfinite(value) or not lo <= value <= hi:
-                raise BundleError(f"calibration.{sec}.{key}: must be a number in [{lo}, {hi}], got {value!r}")
-            if key.startswith("encoder_sign") and value not in (-1, 1):
-                raise BundleError(f"calibration.{sec}.{key}: must be -1 or 1, got {value!r}")
+        _check_table(f"calibration.{sec}", keys, CALIBRATION[sec])
 
 
 class BundleError(ValueError):
     """A bundle file or dict that is not a valid behaviour bundle."""
-
-
-#: the numeric options' ranges (distances in dm, times in s)
-OPTION_RANGES = {
-    "d_target": (0.0, 15.0),
-    "low_leds": (0, 4),
-    "d_thre": (0.1, 15.0),
-    "qr_timeout_s": (0.1, 600.0),
-    "retries": (0, 100),
-}
 
 
 def content_hash(data: dict) -> str:
@@ -172,24 +181,7 @@ def check_bundle(data) -> None:
         for j, v in enumerate(params):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or abs(v) > 1e9:
                 raise BundleError(f"{where}.params.{j}: must be a finite number of size at most 1e9, got {v!r}")
-        options = layer.get("options", {})
-        if not isinstance(options, dict):
-            raise BundleError(f"{where}.options: must be a table")
-        for key, value in options.items():
-            kind = OPTIONS[t].get(key)
-            if kind is None:
-                raise BundleError(f"{where}.options.{key}: unknown (allowed: {', '.join(OPTIONS[t])})")
-            numeric = kind is float and isinstance(value, (int, float)) and not isinstance(value, bool)
-            ok = numeric or (isinstance(value, kind) and not isinstance(value, bool))
-            if not ok or (isinstance(value, float) and not math.isfinite(value)):
-                raise BundleError(f"{where}.options.{key}: must be {kind.__name__}, got {value!r}")
-        if options.get("angle_unit", "rad") not in ("rad", "deg"):
-            raise BundleError(f"{where}.options.angle_unit: must be 'rad' or 'deg'")
-        if "colour" in options and options["colour"] not in TARGET_COLOURS:
-            raise BundleError(f"{where}.options.colour: must be one of {', '.join(TARGET_COLOURS)}")
-        for key, (lo, hi) in OPTION_RANGES.items():
-            if key in options and not lo <= options[key] <= hi:
-                raise BundleError(f"{where}.options.{key}: must be in [{lo}, {hi}], got {options[key]!r}")
+        _check_table(f"{where}.options", layer.get("options", {}), OPTIONS[t])
     _check_calibration(data.get("calibration", {}))
     if not isinstance(data.get("source", {}), dict):
         raise BundleError("source must be a table")

@@ -27,7 +27,7 @@ def test_round_trip_builds_the_stack(tmp_path):
         (lambda d: d["layers"][0].update(params=[1.0]), "layers.0.params: balance takes 5 numbers"),
         (lambda d: d["layers"][1]["params"].__setitem__(3, 1e12), "layers.1.params.3: must be a finite number"),
         (lambda d: d["layers"][1]["options"].update(speed=3), "layers.1.options.speed: unknown"),
-        (lambda d: d["layers"][1]["options"].update(low_leds="two"), "layers.1.options.low_leds: must be int"),
+        (lambda d: d["layers"][1]["options"].update(low_leds="two"), r"layers.1.options.low_leds: must be a number in \[0, 4\], got 'two'"),
         (lambda d: d.update(extra=1), "unknown keys"),
         (lambda d: d.update(layers=[]), "1 to 16 layers"),
     ],

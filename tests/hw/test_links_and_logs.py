@@ -106,7 +106,8 @@ def test_bundle_calibration_is_validated_and_used():
         ({"motor": {"encoder_sign_L": 0}}, "must be -1 or 1"),
         ({"thresholds": {"stale_s": 5.0}}, r"calibration.thresholds.stale_s: must be a number in \[0.001, 0.5\]"),
         ({"imu": {"tilt_offset_rad": float("nan")}}, "tilt_offset_rad: must be a number"),
-        ({"camera": {"width_px": True}}, "width_px: must be an integer"),
+        ({"camera": {"width_px": True}}, r"width_px: must be a number in \[16, 4096\], got True"),
+        ({"camera": {"width_px": 160.5}}, "width_px: must be an integer"),
     ]
     for cal, msg in bad:
         with pytest.raises(BundleError, match=msg):
