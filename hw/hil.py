@@ -8,9 +8,9 @@ unmodified; only its IMU and the far end of its board link are simulated.
   at most ``physics_dt_s`` (1 ms), its wheel torques from :class:`agents.motor.DCMotor`
   of the commands the board's pins express, evaluated inside each RK4 stage (the
   wheels' back-EMF time constant is about 6 ms, close to the control period, so a
-  torque held over a step would misstate it; the arena holds it over its period). Quadrature encoders on the relative wheel
-  angles ``phi_i - theta`` (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per
-  turn. The phone's IMU: samples every 5-6 ms (uniform intervals), tilt with bias
+  torque held over a step would misstate it; the arena holds it over its period).
+  Quadrature encoders on the relative wheel angles ``phi_i - theta``
+  (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU: samples every 5-6 ms (uniform intervals), tilt with bias
   ``tilt_bias_rad`` and white noise ``tilt_noise_rad``, gyro with bias and noise.
 * :class:`SimBoard`, the IOIO: a TCP server on 127.0.0.1 that sends the
   establish-connection message, answers the interface check, keeps the pin state from
