@@ -151,7 +151,7 @@ class PhoneLoop:
         """The IOIO handshake: wait for the board's establish-connection message, check
         the protocol interface, then set up the motor, encoder and LED pins.
         ``between()`` is called while waiting (the HIL harness pumps its board there)."""
-        waited, step = 0.0, 0.0 if between else 0.01
+        deadline, step = time.monotonic() + timeout_s, 0.0 if between else 0.01
         supported = None
         sent_check = False
         while supported is None:
@@ -167,8 +167,7 @@ class PhoneLoop:
             if self.established and not sent_check:
                 self.link.send(ioio.check_interface(self.config.interface_id))
                 sent_check = True
-            waited += step if step else 0.001
-            if waited > timeout_s:
+            if time.monotonic() > deadline:
                 raise LinkLost(f"no IOIO handshake within {timeout_s} s")
         if not supported:
             self.link.send(ioio.soft_close())

@@ -77,3 +77,24 @@ def test_the_board_simulator_encodes_encoder_edges_in_gray_order():
     assert q[0].count == robot.counts[0] > 50 and q[1].count == robot.counts[1] < -50
     rel = robot.rel_angles()
     assert q[0].angle_rad == pytest.approx(rel[0], abs=2 * math.pi / 1920)
+
+
+def test_the_handshake_refuses_an_unsupported_interface_and_a_silent_board():
+    import numpy as np
+
+    from hw.phone import PhoneConfig, PhoneLoop
+    from hw.runtime import Runtime
+    from hw.transport import LinkLost, TcpLink
+
+    board = hil.SimBoard(hil.SimRobot(np.random.default_rng(0)))
+    link = TcpLink.connect("127.0.0.1", board.port)
+    board.accept()
+    phone = PhoneLoop(Runtime(BALANCE), link, board.robot, config=PhoneConfig(interface_id=b"IOIO9999"))
+    with pytest.raises(LinkLost, match="does not support interface"):
+        phone.connect(timeout_s=2.0, between=board.pump)
+    board.close("test")
+    silent = hil.SimBoard(hil.SimRobot(np.random.default_rng(0)))  # accepts, never speaks
+    link = TcpLink.connect("127.0.0.1", silent.port)
+    with pytest.raises(LinkLost, match="no IOIO handshake within 0.2 s"):
+        PhoneLoop(Runtime(BALANCE), link, silent.robot).connect(timeout_s=0.2)
+    silent.server.close()
