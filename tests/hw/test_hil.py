@@ -98,3 +98,96 @@ def test_the_handshake_refuses_an_unsupported_interface_and_a_silent_board():
     with pytest.raises(LinkLost, match="no IOIO handshake within 0.2 s"):
         PhoneLoop(Runtime(BALANCE), link, silent.robot).connect(timeout_s=0.2)
     silent.server.close()
+
+
+def test_the_real_time_loop_balances_with_its_watchdog_thread():
+    r = hil.run_hil_realtime(BALANCE, seconds=2.0, seed=0, start="upright")
+    assert r["phone_fault"] == "" and r["max_tilt_deg"] < 5.0
+    assert 350 <= r["ticks"] <= 401  # 200 Hz on the wall clock
+    assert 4.5 < r["period_ms"]["p50"] < 5.5
+
+
+def test_phone_and_deploy_commands_end_to_end(tmp_path):
+    """``phonebots phone --hil`` in one process, ``deploy`` with telemetry from another:
+    the pushed bundle runs, telemetry comes back, a wrong token is refused."""
+    import json
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    from behaviours.bundle import write_bundle
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "PHONEBOTS_TOKEN": "a-test-token-of-some-length"}
+    cli = [sys.executable, "-m", "scenarios"]
+    phone = subprocess.Popen(
+        cli
+        + [
+            "phone",
+            "--hil",
+            "--bundle",
+            str(tmp_path / "phone.json"),
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--seconds",
+            "12",
+        ],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        write_bundle(tmp_path / "b.json", BALANCE)
+        for _ in range(100):
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        log = tmp_path / "log.ndjson"
+        deploy = [
+            *cli,
+            "deploy",
+            str(tmp_path / "b.json"),
+            "--to",
+            f"127.0.0.1:{port}",
+            "--telemetry",
+            str(log),
+            "--seconds",
+            "3",
+        ]
+        done = subprocess.run(deploy, env=env, capture_output=True, text=True, timeout=30)
+        assert done.returncode == 0, done.stderr
+        records = [json.loads(x) for x in log.read_text().splitlines()]
+        assert len(records) > 300 and {"t", "theta", "u_L", "stopped"} <= set(records[-1])
+        assert (tmp_path / "phone.json").read_text() == (tmp_path / "b.json").read_text()
+        wrong = subprocess.run(
+            deploy[:7], env={**env, "PHONEBOTS_TOKEN": "not-the-right-token!"}, capture_output=True, text=True
+        )
+        assert wrong.returncode == 2 and "unauthenticated: wrong mac" in wrong.stderr
+    finally:
+        phone.kill()
+        phone.wait()
+
+
+def test_the_hil_command_exit_codes(tmp_path, capsys):
+    import json
+
+    from behaviours.bundle import write_bundle
+    from scenarios.cli import main
+
+    write_bundle(tmp_path / "good.json", BALANCE)
+    assert main(["hil", str(tmp_path / "good.json"), "--start", "upright", "--seconds", "11"]) == 0
+    assert json.loads(capsys.readouterr().out)["success"] is True
+    write_bundle(tmp_path / "limp.json", bundle_dict([("balance", [0.0] * 5, {})]))  # never stands up
+    assert main(["hil", str(tmp_path / "limp.json"), "--seconds", "5"]) == 1
+    assert json.loads(capsys.readouterr().out)["stood_up_at_s"] is None
+    assert main(["hil", str(tmp_path / "good.json"), "--start", "upright", "--fault", "stall@1"]) == 0
+    assert main(["hil", str(tmp_path / "good.json"), "--fault", "meteor@1"]) == 2
+    assert "kind in" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{}")
+    assert main(["hil", str(tmp_path / "bad.json")]) == 2
