@@ -314,6 +314,10 @@ class _RobotParts:
         self.wheel_centres = m.wheels.mean(axis=2)  # (n, 2, 3)
         self.face_normals, self.face_centres = m.face_normals, m.faces.mean(axis=2)
         self.f, self.screen_centre = m.f, m.screen_centre
+        # a bounding sphere per robot, for culling against a camera's view
+        pts = parts.reshape(n, -1, 3)
+        self.centre = pts.mean(axis=1)
+        self.radius = np.sqrt(((pts - self.centre[:, None, :]) ** 2).sum(axis=2).max(axis=1))
 
 
 _NEAR_PLANE = [(np.array([0.0, 0.0, 1.0]), NEAR_M)]
@@ -371,6 +375,14 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     dist = np.hypot(rel[:, 0], rel[:, 1])
     ahead = rel @ Rm[2, :2] > -0.2
     sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i) & (rooms == mine))
+    if sel.size:
+        # only robots whose bounding sphere reaches into the view's left-right wedge (a
+        # margin of 2 px): the others would be clipped away entirely
+        rel3 = parts.centre[sel] - C
+        xc, zc, rad = rel3 @ Rm[0], rel3 @ Rm[2], parts.radius[sel]
+        t = (W / 2 + 2) / F
+        s = math.sqrt(1 + t * t)
+        sel = sel[((xc - t * zc) / s <= rad) & ((-xc - t * zc) / s <= rad) & (zc >= -rad)]
     items = [
         (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
         for k, (q, _, nrm) in enumerate(scene.boxes)
