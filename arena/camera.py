@@ -258,6 +258,7 @@ class StaticScene:
         self.stacked_room = np.array(rooms, dtype=int)
         self.stacked_normals = np.array([nrm for _, _, nrm in flat]).reshape(-1, 3)
         self.stacked_centres = np.array([q.mean(axis=0) for q, _, _ in flat]).reshape(-1, 3)
+        self.stacked_radius = np.sqrt(((self.stacked[0] - self.stacked_centres[:, None]) ** 2).sum(-1).max(axis=1))
 
 
 def _room(world) -> np.ndarray:
@@ -321,6 +322,26 @@ class _RobotParts:
 
 
 _NEAR_PLANE = [(np.array([0.0, 0.0, 1.0]), NEAR_M)]
+_BACKGROUNDS: dict = {}
+
+
+def _backgrounds(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whole sky and floor frames to copy rows from (faster than broadcasting a colour)."""
+    if (H, W) not in _BACKGROUNDS:
+        sky, floor = np.empty((H, W, 3), dtype=np.uint8), np.empty((H, W, 3), dtype=np.uint8)
+        sky[:], floor[:] = SKY_RGB, FLOOR_RGB
+        _BACKGROUNDS[(H, W)] = (sky, floor)
+    return _BACKGROUNDS[(H, W)]
+
+
+def _in_wedge(centres: np.ndarray, radii: np.ndarray, C, R, W: int, F: float) -> np.ndarray:
+    """Which bounding spheres reach into the camera's left-right wedge (a 2 px margin)
+    and are not wholly behind it: the rest would be clipped away entirely."""
+    rel = centres - C
+    xc, zc = rel @ R[0], rel @ R[2]
+    t = (W / 2 + 2) / F
+    s = math.sqrt(1 + t * t)
+    return ((xc - t * zc) / s <= radii) & ((-xc - t * zc) / s <= radii) & (zc >= -radii)
 
 
 def _project(P: np.ndarray, C, R, F, w, h) -> tuple[list[np.ndarray], np.ndarray]:
@@ -346,16 +367,18 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     C, Rm = centre[0], R[0]
     W, H, F = cam.width_px, cam.height_px, cam.focal_px()
     img = np.empty((H, W, 3), dtype=np.uint8)
-    img[:] = SKY_RGB
     # the floor: everything below the horizon (the room is closed, the walls cover the rest)
     theta = world.x[i, 2]
     horizon = H / 2 - F * math.tan(theta) - 0.5
-    img[max(0, min(H, int(math.ceil(horizon)))) :] = FLOOR_RGB
+    row = max(0, min(H, int(math.ceil(horizon))))
+    sky, floor = _backgrounds(H, W)
+    img[:row], img[row:] = sky[:row], floor[row:]
     scene = _static(world)
     rooms = _room(world)
     mine = rooms[i]
     stat, colours = scene.stacked
     here = np.flatnonzero(scene.stacked_room == mine)
+    here = here[_in_wedge(scene.stacked_centres[here], scene.stacked_radius[here], C, Rm, W, F)]
     drawn, idx = _project(stat[here], C, Rm, F, W, H)
     idx = here[idx]
     facing = np.einsum("kj,kj->k", scene.stacked_normals[idx], C - scene.stacked_centres[idx]) > 0
@@ -375,14 +398,7 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
     dist = np.hypot(rel[:, 0], rel[:, 1])
     ahead = rel @ Rm[2, :2] > -0.2
     sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i) & (rooms == mine))
-    if sel.size:
-        # only robots whose bounding sphere reaches into the view's left-right wedge (a
-        # margin of 2 px): the others would be clipped away entirely
-        rel3 = parts.centre[sel] - C
-        xc, zc, rad = rel3 @ Rm[0], rel3 @ Rm[2], parts.radius[sel]
-        t = (W / 2 + 2) / F
-        s = math.sqrt(1 + t * t)
-        sel = sel[((xc - t * zc) / s <= rad) & ((-xc - t * zc) / s <= rad) & (zc >= -rad)]
+    sel = sel[_in_wedge(parts.centre[sel], parts.radius[sel], C, Rm, W, F)]
     items = [
         (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
         for k, (q, _, nrm) in enumerate(scene.boxes)
@@ -396,15 +412,16 @@ def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -
         order[:, 0], order[:, 7] = far, 1 - far
         order[:, 1:7] = np.arange(2, 8)
         order[:, 8], order[:, 9] = 8, 9
-        P = np.take_along_axis(parts.parts[sel], order[:, :, None, None], axis=1)
-        col = np.take_along_axis(parts.colour[sel], order, axis=1)
+        flat = (sel[:, None] * 10 + order).ravel()  # (robot, part) rows in drawing order
+        P = parts.parts.reshape(-1, K_PAD, 3)[flat]
+        col = parts.colour.reshape(-1)[flat].reshape(sel.size, 10)
         vis = np.ones((sel.size, 10), dtype=bool)
         face_vis = np.einsum("mkj,mkj->mk", parts.face_normals[sel], C - parts.face_centres[sel]) > 0
         vis[:, 1:7] = face_vis
         screen_vis = np.einsum("mj,mj->m", parts.f[sel], C - parts.screen_centre[sel]) > 0
         vis[:, 8] = screen_vis
         vis[:, 9] = screen_vis & parts.has_figure[sel]
-        drawn_r, idx_r = _project(P.reshape(-1, K_PAD, 3), C, Rm, F, W, H)
+        drawn_r, idx_r = _project(P, C, Rm, F, W, H)
         keep = vis.reshape(-1)[idx_r]
         per_robot: dict[int, list] = {}
         for poly, k, ok in zip(drawn_r, idx_r, keep):
