@@ -369,6 +369,7 @@ class HilResult:
     faults: list = field(default_factory=list)
     tick_compute_us: dict = field(default_factory=dict)
     telemetry: list = field(default_factory=list)
+    diverged: str = ""  # why the simulation stopped, if its state stopped being finite
 
     def summary(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "telemetry"}
@@ -432,12 +433,17 @@ def run_hil(
         limit = min(limit, faults[-1]["t_s"] + faults[-1]["duration_s"] + 0.5)
     t, next_tick, next_poll = 0.0, 0.0, 0.001
     stood, within_since, touched, max_after = None, None, False, 0.0
+    diverged = ""
     blocked_until = -1.0
     pending = list(faults)
     records = []
     while t < limit - 1e-12:
         t = min(next_tick, next_poll, pending[0]["t_s"] if pending else math.inf, limit)
-        board.advance(t)
+        try:
+            board.advance(t)
+        except FloatingPointError as exc:  # flagged in the result, never passed on
+            diverged = str(exc)
+            break
         while pending and pending[0]["t_s"] <= t + 1e-12:
             f = pending.pop(0)
             f["off_before"] = board.off_since is not None
@@ -494,7 +500,12 @@ def run_hil(
         max_tilt_after_stand_deg=math.degrees(max_after),
         last10_within_5deg=last10,
         success=bool(
-            stood is not None and stood <= stand_within_s and not touched and last10 and balanced >= seconds - 1e-6
+            not diverged
+            and stood is not None
+            and stood <= stand_within_s
+            and not touched
+            and last10
+            and balanced >= seconds - 1e-6
         ),
         ticks=runtime.ticks,
         phone_fault=phone.fault,
@@ -502,6 +513,7 @@ def run_hil(
         faults=records,
         tick_compute_us={k: v * 1e6 for k, v in runtime.jitter_percentiles().items()},
         telemetry=telem.records,
+        diverged=diverged,
     )
 
 

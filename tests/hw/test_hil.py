@@ -191,3 +191,18 @@ def test_the_hil_command_exit_codes(tmp_path, capsys):
     assert "kind in" in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{}")
     assert main(["hil", str(tmp_path / "bad.json")]) == 2
+
+
+def test_a_diverging_simulation_is_flagged_not_raised(monkeypatch):
+    import numpy as np
+
+    real = hil.SimRobot.advance
+
+    def poisoned(self, t_end):
+        if t_end > 0.5:
+            self.x[2] = np.nan  # what a blown-up integration leaves
+        return real(self, t_end)
+
+    monkeypatch.setattr(hil.SimRobot, "advance", poisoned)
+    r = hil.run_hil(BALANCE, seconds=2.0, seed=0, start="upright")
+    assert not r.success and "not finite" in r.diverged and r.duration_s < 0.6
