@@ -96,7 +96,7 @@ def _hil(args) -> int:
                 bundle, seconds=args.seconds, seed=args.seed, start=args.start, telemetry_stream=stream
             )
             print(json.dumps(out, indent=2))
-            return 0 if not out["phone_fault"] else 1
+            return 0 if not (out["phone_fault"] or out["diverged"]) else 1
         result = run_hil(
             bundle,
             seconds=args.seconds,

@@ -595,7 +595,7 @@ def run_hil_realtime(
         runner.thread.join(timeout=2.0)
         board.close("end of run")
         board.server.close()
-    if runner.error is not None:
+    if runner.error is not None and not isinstance(runner.error, FloatingPointError):
         raise runner.error
     th = np.abs(np.asarray(robot.trace_theta))
     return {
@@ -607,4 +607,5 @@ def run_hil_realtime(
         "max_tilt_deg": float(np.degrees(th.max())) if len(th) else 0.0,
         "phone_fault": phone.fault,
         "watchdog_stops": phone.watchdog_stops,
+        "diverged": str(runner.error) if runner.error is not None else "",
     }
