@@ -556,6 +556,7 @@ class _BoardThread:
                 time.sleep(0.0005)
         except BaseException as exc:  # reported by the caller, never lost in the thread
             self.error = exc
+            self.board.close(f"simulation stopped: {exc}")  # the phone sees the link drop
 
 
 def run_hil_realtime(
