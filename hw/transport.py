@@ -43,6 +43,23 @@ class _Link:
         if self.closed:
             raise LinkLost("the link is closed")
 
+    def _send_all(self, write, waitable, data: bytes, what: str) -> None:
+        """Write all of ``data`` with ``write`` (which may take part of it), waiting on
+        ``waitable`` while it would block."""
+        self._check_open()
+        view = memoryview(data)
+        while view:
+            try:
+                n = write(view)
+            except BlockingIOError:
+                select.select([], [waitable], [], 1.0)
+                continue
+            except OSError as exc:
+                self.close()
+                raise LinkLost(f"{what} failed: {exc}") from None
+            view = view[n:]
+            self.bytes_sent += n
+
 
 class TcpLink(_Link):
     """A TCP byte stream; ``TcpLink.connect(host, port)`` or around an accepted socket."""
@@ -62,19 +79,7 @@ class TcpLink(_Link):
         return cls(sock)
 
     def send(self, data: bytes) -> None:
-        self._check_open()
-        view = memoryview(data)
-        while view:
-            try:
-                n = self.sock.send(view)
-            except BlockingIOError:
-                select.select([], [self.sock], [], 1.0)
-                continue
-            except OSError as exc:
-                self.close()
-                raise LinkLost(f"send failed: {exc}") from None
-            view = view[n:]
-            self.bytes_sent += n
+        self._send_all(self.sock.send, self.sock, data, "send")
 
     def receive(self, timeout_s: float = 0.0) -> bytes:
         self._check_open()
@@ -132,19 +137,7 @@ class SerialLink(_Link):
         termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
 
     def send(self, data: bytes) -> None:
-        self._check_open()
-        view = memoryview(data)
-        while view:
-            try:
-                n = os.write(self.fd, view)
-            except BlockingIOError:
-                select.select([], [self.fd], [], 1.0)
-                continue
-            except OSError as exc:
-                self.close()
-                raise LinkLost(f"serial write failed: {exc}") from None
-            view = view[n:]
-            self.bytes_sent += n
+        self._send_all(lambda view: os.write(self.fd, view), self.fd, data, "serial write")
 
     def receive(self, timeout_s: float = 0.0) -> bytes:
         self._check_open()
