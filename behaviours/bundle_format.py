@@ -18,6 +18,7 @@ __all__ = [
     "VERSION",
     "MAX_BYTES",
     "LAYER_PARAMS",
+    "MATE_DEFAULTS",
     "OPTIONS",
     "BundleError",
     "CALIBRATION",
@@ -54,6 +55,11 @@ LAYER_PARAMS = {
     "forage": _APPROACH[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
     "mate": _APPROACH,
 }
+#: the mate handshake's timings and thresholds (thesis Table 6), shared by the simulator's
+#: layer and the phone runtime: D at which the sender shows its code (dm), how long it
+#: waits for blue and backs off (s), its retries, and how long the receiver shows blue
+MATE_DEFAULTS = {"d_thre": 3.0, "qr_timeout_s": 8.0, "backoff_s": 1.0, "retries": 3, "blue_s": 2.0}
+
 _UNIT = (str, ("rad", "deg"))
 #: options each layer type accepts from a bundle: key -> (int or float, min, max) or
 #: (str, allowed values); distances in dm, times in s (the layers hold the defaults)

@@ -47,7 +47,7 @@ import numpy as np
 
 from agents.motor import MAX_COMMAND
 from agents.observation import INDEX, vision_index
-from behaviours.bundle_format import LAYER_PARAMS
+from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS
 
 __all__ = [
     "ParamSpec",
@@ -317,11 +317,11 @@ class Mate(Approach):
         params=None,
         roles=None,
         payload=None,
-        d_thre: float = 3.0,
-        qr_timeout_s: float = 8.0,
-        backoff_s: float = 1.0,
-        retries: int = 3,
-        blue_s: float = 2.0,
+        d_thre: float = MATE_DEFAULTS["d_thre"],
+        qr_timeout_s: float = MATE_DEFAULTS["qr_timeout_s"],
+        backoff_s: float = MATE_DEFAULTS["backoff_s"],
+        retries: int = MATE_DEFAULTS["retries"],
+        blue_s: float = MATE_DEFAULTS["blue_s"],
         **kw,
     ) -> None:
         kw.setdefault("colour", "red")

@@ -6,12 +6,14 @@ State and input of the identified model (the thesis's 4-state model, per wheel):
     u_t = [u_L, u_R]                                   (motor commands, ±1000)
     x_{t+1} = A x_t + B u_t
 
-:func:`identify_log` fits ``(A, B)`` by eq. (2.3) (:func:`agents.control.identify`) on
-the transitions of a telemetry log (:mod:`hw.telemetry`) whose both ticks ran the
-motors and lie one control period apart (within 50 %). Balancing alone moves both
-wheels together, so ``u_L`` and ``u_R`` are collinear and eq. (2.3) is singular; log
-with an excitation (``phonebots hil --excite 300``, or the same random steps added on
-the robot) so that every direction is seen.
+:func:`identify_log` fits ``(A, B)`` from a telemetry log (:mod:`hw.telemetry`): by
+default with the log's exact timing (``method="sampled"``: IMU sample ages, encoder
+interval averages, every tick interval, instrumental variables), or by the thesis's
+eq. (2.3) on the log as written (``method="eq2.3"``, :func:`agents.control.identify`),
+which is biased on this robot (docs/deploy.md). Balancing alone moves both wheels
+together, so ``u_L`` and ``u_R`` are collinear and the fit is singular; log with an
+excitation (``phonebots hil --excite 600``, or the same random steps added on the robot)
+so that every direction is seen.
 
 :func:`retune` computes discrete LQR gains (:func:`agents.control.dlqr`) for the
 common-mode input (both wheels the same command, ``B_c = B[:, 0] + B[:, 1]``), with

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 
-from behaviours.bundle_format import LAYER_PARAMS, OBS_INDEX, calibration, check_bundle
+from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS, OBS_INDEX, calibration, check_bundle
 from behaviours.genome import Genome, GenomeError
 from behaviours.genome import decode as decode_genome
 from behaviours.genome import encode as encode_genome
@@ -141,7 +141,7 @@ class _Mate(_Approach):
     heart, shows its genome's QR code at ``D <= d_thre``, completes on seeing blue, backs
     off and retries on a timeout."""
 
-    BLUE_S, BACKOFF_S = 2.0, 1.0
+    BLUE_S, BACKOFF_S = MATE_DEFAULTS["blue_s"], MATE_DEFAULTS["backoff_s"]
 
     def __init__(self, kind, params, options, dt_s, role="sender", payload=None) -> None:
         options = {"colour": "red", "d_target": 3.0, **options}
@@ -151,9 +151,9 @@ class _Mate(_Approach):
         self.receiver = role == "receiver"
         self.payload = payload
         self.dt_s = dt_s
-        self.d_thre = float(options.get("d_thre", 3.0))
-        self.qr_timeout_s = float(options.get("qr_timeout_s", 8.0))
-        self.retries = int(options.get("retries", 3))
+        self.d_thre = float(options.get("d_thre", MATE_DEFAULTS["d_thre"]))
+        self.qr_timeout_s = float(options.get("qr_timeout_s", MATE_DEFAULTS["qr_timeout_s"]))
+        self.retries = int(options.get("retries", MATE_DEFAULTS["retries"]))
         self.iblue = OBS_INDEX["blue_visible"]
         self.state, self.timer, self.tries = 0, 0.0, 0
         self.completed = self.failed = False
