@@ -110,8 +110,14 @@ def blob_features(
 ) -> Blob:
     """The largest blob of ``colour`` in an RGB frame; see the module docstring."""
     image_rgb = _check(image_rgb)
-    h, w = image_rgb.shape[:2]
-    mask = colour.mask(image_rgb, hsv)
+    return _largest_blob(colour.mask(image_rgb, hsv), distance_scale, min_area_px)
+
+
+def _largest_blob(mask: np.ndarray, distance_scale: float, min_area_px: float) -> Blob:
+    """The features of the largest external contour of a binary mask."""
+    h, w = mask.shape[:2]
+    if not cv2.countNonZero(mask):
+        return NO_BLOB
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     best, best_area = None, 0.0
     for c in contours:
@@ -152,7 +158,7 @@ def blob_features_all(image_rgb: np.ndarray, colours, distance_scales, min_area_
     """:func:`blob_features` for several colours of one frame (one HSV conversion)."""
     image_rgb = _check(image_rgb)
     hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
-    return [blob_features(image_rgb, c, a, min_area_px, hsv) for c, a in zip(colours, distance_scales)]
+    return [_largest_blob(c.mask(image_rgb, hsv), a, min_area_px) for c, a in zip(colours, distance_scales)]
 
 
 def qr_modules(text: str, quiet_zone: int = 4) -> np.ndarray:

@@ -334,20 +334,23 @@ def _backgrounds(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
     return _BACKGROUNDS[(H, W)]
 
 
-def _in_wedge(centres: np.ndarray, radii: np.ndarray, C, R, W: int, F: float) -> np.ndarray:
-    """Which bounding spheres reach into the camera's left-right wedge (a 2 px margin)
-    and are not wholly behind it: the rest would be clipped away entirely."""
-    rel = centres - C
-    xc, zc = rel @ R[0], rel @ R[2]
+def _in_wedge(rel: np.ndarray, radii: np.ndarray, R: np.ndarray, W: int, F: float) -> np.ndarray:
+    """Which bounding spheres (centres ``rel`` (p, 3) relative to their cameras, whose
+    rotations are ``R`` (p, 3, 3)) reach into the camera's left-right wedge (a 2 px
+    margin) and are not wholly behind it: the rest would be clipped away entirely."""
+    xc, zc = np.einsum("pj,pj->p", rel, R[:, 0]), np.einsum("pj,pj->p", rel, R[:, 2])
     t = (W / 2 + 2) / F
     s = math.sqrt(1 + t * t)
     return ((xc - t * zc) / s <= radii) & ((-xc - t * zc) / s <= radii) & (zc >= -radii)
 
 
-def _project(P: np.ndarray, C, R, F, w, h) -> tuple[list[np.ndarray], np.ndarray]:
-    """Polygons (m, k, 3) in world coordinates to OpenCV fillPoly point arrays (shift 4,
-    pixel centres at integers); returns the arrays of the visible ones and their indices."""
-    uv, count, _ = _geometry.polygons(P, np.zeros(len(P), dtype=np.int64), C[None], R[None], _NEAR_PLANE, F, w, h)
+def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F, w, h):
+    """Polygons (p, k, 3) in world coordinates, polygon ``j`` seen by camera
+    ``cam_of[j]`` (centres ``C`` (m, 3), rotations ``R`` (m, 3, 3)), to OpenCV fillPoly
+    points (shift 4, pixel centres at integers): ``pts`` (p, cap, 2) int32, ``count``
+    (p,) vertices after the near-plane clip, and ``show`` (p,): the polygon reaches into
+    the frame."""
+    uv, count, _ = _geometry.polygons(P, cam_of, C, R, _NEAR_PLANE, F, w, h)
     has = count >= 3
     big = np.inf
     cols = np.arange(uv.shape[1])[None, :] < count[:, None]
@@ -355,106 +358,122 @@ def _project(P: np.ndarray, C, R, F, w, h) -> tuple[list[np.ndarray], np.ndarray
     show = has & (np.where(cols, u, -big).max(axis=1) >= -1) & (np.where(cols, u, big).min(axis=1) <= w)
     show &= (np.where(cols, v, -big).max(axis=1) >= -1) & (np.where(cols, v, big).min(axis=1) <= h)
     pts = np.round(np.stack([np.clip(u, -8 * w, 9 * w), np.clip(v, -8 * h, 9 * h)], axis=-1) * 16).astype(np.int32)
-    idx = np.flatnonzero(show)
-    return [pts[j, : count[j]] for j in idx], idx
+    return pts, count, show
+
+
+def _fill_runs(img, polys, colours, palette) -> None:
+    """fillPoly each run of consecutive polygons of one colour in one call."""
+    run, run_colour = [], None
+    for poly, c in zip(polys, colours):
+        if c != run_colour and run:
+            cv2.fillPoly(img, run, tuple(int(v) for v in palette[run_colour]), cv2.LINE_8, 4)
+            run = []
+        run.append(poly)
+        run_colour = c
+    if run:
+        cv2.fillPoly(img, run, tuple(int(v) for v in palette[run_colour]), cv2.LINE_8, 4)
+
+
+def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = None) -> dict[int, np.ndarray]:
+    """The camera frames of ``robots``: every (camera, polygon) pair of all the cameras
+    is culled, clipped and projected in one batch; then each frame is painted."""
+    robots = np.asarray(robots, dtype=int).reshape(-1)
+    if robots.size == 0:
+        return {}
+    robot = world.config.robot
+    parts = parts or _RobotParts(world)
+    n = world.n
+    W, H, F = cam.width_px, cam.height_px, cam.focal_px()
+    Cs, Rs = camera_poses(world.x[robots], robot.wheel_radius_m, cam)
+    scene = _static(world)
+    rooms = _room(world)
+    mine = rooms[robots]
+    # the static scene: own room, in the wedge, facing the camera; in the scene's order
+    stat, stat_colour = scene.stacked
+    sc, sj = np.nonzero(scene.stacked_room[None, :] == mine[:, None])
+    keep = _in_wedge(scene.stacked_centres[sj] - Cs[sc], scene.stacked_radius[sj], Rs[sc], W, F)
+    sc, sj = sc[keep], sj[keep]
+    keep = np.einsum("kj,kj->k", scene.stacked_normals[sj], Cs[sc] - scene.stacked_centres[sj]) > 0
+    sc, sj = sc[keep], sj[keep]
+    s_pts, s_count, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H)
+    s_bounds = np.searchsorted(sc, np.arange(len(robots) + 1))
+    # other robots of the room within view range, not behind, in the wedge
+    rel = world.x[None, :, 6:8] - Cs[:, None, :2]  # (cameras, robots, 2)
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    ahead = np.einsum("mnj,mj->mn", rel, Rs[:, 2, :2]) > -0.2
+    ok = (
+        (dist < cam.view_range_m)
+        & ahead
+        & (np.arange(n)[None, :] != robots[:, None])
+        & (rooms[None, :] == mine[:, None])
+    )
+    pc, pr = np.nonzero(ok)
+    keep = _in_wedge(parts.centre[pr] - Cs[pc], parts.radius[pr], Rs[pc], W, F)
+    pc, pr = pc[keep], pr[keep]
+    p = pc.size
+    if p:
+        # per (camera, robot): far wheel, front faces, near wheel, screen and figure when facing
+        Cp = Cs[pc]
+        wd = np.linalg.norm(parts.wheel_centres[pr] - Cp[:, None, :], axis=2)
+        far = np.argmax(wd, axis=1)
+        order = np.empty((p, 10), dtype=int)
+        order[:, 0], order[:, 7] = far, 1 - far
+        order[:, 1:7] = np.arange(2, 8)
+        order[:, 8], order[:, 9] = 8, 9
+        flat = (pr[:, None] * 10 + order).ravel()  # (pair, part) rows in drawing order
+        r_col = parts.colour.reshape(-1)[flat].reshape(p, 10)
+        vis = np.ones((p, 10), dtype=bool)
+        vis[:, 1:7] = np.einsum("mkj,mkj->mk", parts.face_normals[pr], Cp[:, None, :] - parts.face_centres[pr]) > 0
+        screen_vis = np.einsum("mj,mj->m", parts.f[pr], Cp - parts.screen_centre[pr]) > 0
+        vis[:, 8] = screen_vis
+        vis[:, 9] = screen_vis & parts.has_figure[pr]
+        r_pts, r_count, r_show = _project(parts.parts.reshape(-1, K_PAD, 3)[flat], np.repeat(pc, 10), Cs, Rs, F, W, H)
+        r_keep = (vis.reshape(-1) & r_show).reshape(p, 10)
+        r_any = r_keep.any(axis=1)
+    r_bounds = np.searchsorted(pc, np.arange(len(robots) + 1))
+    sky, floor = _backgrounds(H, W)
+    frames = {}
+    for c, i in enumerate(robots):
+        C, Rm = Cs[c], Rs[c]
+        img = np.empty((H, W, 3), dtype=np.uint8)
+        # the floor: everything below the horizon (the room is closed, the walls cover the rest)
+        horizon = H / 2 - F * math.tan(world.x[i, 2]) - 0.5
+        row = max(0, min(H, int(math.ceil(horizon))))
+        img[:row], img[row:] = sky[:row], floor[row:]
+        rows = [q for q in range(s_bounds[c], s_bounds[c + 1]) if s_show[q]]
+        _fill_runs(img, [s_pts[q, : s_count[q]] for q in rows], stat_colour[sj[rows]], scene.palette)
+        # obstacles and robots, far to near
+        items = [
+            (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
+            for k, (q, _, nrm) in enumerate(scene.boxes)
+            if scene.box_room[k] == mine[c] and np.dot(nrm, C - q.mean(axis=0)) > 0
+        ]
+        items += [(float(dist[c, pr[q]]), q) for q in range(r_bounds[c], r_bounds[c + 1]) if r_any[q]]
+        items.sort(key=lambda t: -t[0])
+        for _, key in items:
+            if key < 0:
+                pts, count, show = _project(
+                    _pad(scene.boxes[-1 - key][0][None], K_PAD), np.zeros(1, int), C[None], Rm[None], F, W, H
+                )
+                if show[0]:
+                    cv2.fillPoly(img, [pts[0, : count[0]]], OBSTACLE_RGB, cv2.LINE_8, 4)
+                continue
+            base = key * 10
+            ks = np.flatnonzero(r_keep[key])
+            _fill_runs(img, [r_pts[base + k, : r_count[base + k]] for k in ks], r_col[key, ks], _PALETTE)
+        frames[int(i)] = img
+    return frames
 
 
 def render(world, i: int, cam: CameraParams, parts: _RobotParts | None = None) -> np.ndarray:
     """Robot ``i``'s camera frame, an (H, W, 3) uint8 RGB image."""
-    robot = world.config.robot
-    parts = parts or _RobotParts(world)
-    centre, R = camera_poses(world.x[i : i + 1], robot.wheel_radius_m, cam)
-    C, Rm = centre[0], R[0]
-    W, H, F = cam.width_px, cam.height_px, cam.focal_px()
-    img = np.empty((H, W, 3), dtype=np.uint8)
-    # the floor: everything below the horizon (the room is closed, the walls cover the rest)
-    theta = world.x[i, 2]
-    horizon = H / 2 - F * math.tan(theta) - 0.5
-    row = max(0, min(H, int(math.ceil(horizon))))
-    sky, floor = _backgrounds(H, W)
-    img[:row], img[row:] = sky[:row], floor[row:]
-    scene = _static(world)
-    rooms = _room(world)
-    mine = rooms[i]
-    stat, colours = scene.stacked
-    here = np.flatnonzero(scene.stacked_room == mine)
-    here = here[_in_wedge(scene.stacked_centres[here], scene.stacked_radius[here], C, Rm, W, F)]
-    drawn, idx = _project(stat[here], C, Rm, F, W, H)
-    idx = here[idx]
-    facing = np.einsum("kj,kj->k", scene.stacked_normals[idx], C - scene.stacked_centres[idx]) > 0
-    run, run_colour = [], None
-    for poly, k, ok in zip(drawn, idx, facing):
-        if not ok:
-            continue
-        if colours[k] != run_colour and run:
-            cv2.fillPoly(img, run, tuple(int(c) for c in scene.palette[run_colour]), cv2.LINE_8, 4)
-            run = []
-        run.append(poly)
-        run_colour = colours[k]
-    if run:
-        cv2.fillPoly(img, run, tuple(int(c) for c in scene.palette[run_colour]), cv2.LINE_8, 4)
-    # obstacles and robots, far to near; robots beyond view_range_m are not drawn
-    rel = world.x[:, 6:8] - C[:2]
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    ahead = rel @ Rm[2, :2] > -0.2
-    sel = np.flatnonzero((dist < cam.view_range_m) & ahead & (np.arange(world.n) != i) & (rooms == mine))
-    sel = sel[_in_wedge(parts.centre[sel], parts.radius[sel], C, Rm, W, F)]
-    items = [
-        (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
-        for k, (q, _, nrm) in enumerate(scene.boxes)
-        if scene.box_room[k] == mine and np.dot(nrm, C - q.mean(axis=0)) > 0
-    ]
-    if sel.size:
-        # per robot: far wheel, front faces, near wheel, screen and figure when facing
-        wd = np.linalg.norm(parts.wheel_centres[sel] - C, axis=2)
-        far = np.argmax(wd, axis=1)
-        order = np.empty((sel.size, 10), dtype=int)
-        order[:, 0], order[:, 7] = far, 1 - far
-        order[:, 1:7] = np.arange(2, 8)
-        order[:, 8], order[:, 9] = 8, 9
-        flat = (sel[:, None] * 10 + order).ravel()  # (robot, part) rows in drawing order
-        P = parts.parts.reshape(-1, K_PAD, 3)[flat]
-        col = parts.colour.reshape(-1)[flat].reshape(sel.size, 10)
-        vis = np.ones((sel.size, 10), dtype=bool)
-        face_vis = np.einsum("mkj,mkj->mk", parts.face_normals[sel], C - parts.face_centres[sel]) > 0
-        vis[:, 1:7] = face_vis
-        screen_vis = np.einsum("mj,mj->m", parts.f[sel], C - parts.screen_centre[sel]) > 0
-        vis[:, 8] = screen_vis
-        vis[:, 9] = screen_vis & parts.has_figure[sel]
-        drawn_r, idx_r = _project(P, C, Rm, F, W, H)
-        keep = vis.reshape(-1)[idx_r]
-        per_robot: dict[int, list] = {}
-        for poly, k, ok in zip(drawn_r, idx_r, keep):
-            if ok:
-                per_robot.setdefault(int(k) // 10, []).append((poly, int(col.reshape(-1)[k])))
-        for r, j in enumerate(sel):
-            if r in per_robot:
-                items.append((float(dist[j]), r))
-    items.sort(key=lambda t: -t[0])
-    for _, key in items:
-        if key < 0:
-            q = scene.boxes[-1 - key][0]
-            polys, _ = _project(_pad(q[None], K_PAD), C, Rm, F, W, H)
-            if polys:
-                cv2.fillPoly(img, polys, OBSTACLE_RGB, cv2.LINE_8, 4)
-            continue
-        run, run_colour = [], None
-        for poly, c in per_robot[key]:
-            if c != run_colour and run:
-                cv2.fillPoly(img, run, tuple(int(v) for v in _PALETTE[run_colour]), cv2.LINE_8, 4)
-                run = []
-            run.append(poly)
-            run_colour = c
-        if run:
-            cv2.fillPoly(img, run, tuple(int(v) for v in _PALETTE[run_colour]), cv2.LINE_8, 4)
-    return img
+    return _render_many(world, [i], cam, parts)[int(i)]
 
 
 def camera_frames(world, cam: CameraParams, robots=None) -> dict[int, np.ndarray]:
     """Rendered frames of the given robots (default: every living robot)."""
     robots = np.flatnonzero(world.alive) if robots is None else robots
-    parts = _RobotParts(world)
-    return {int(i): render(world, int(i), cam, parts) for i in robots}
+    return _render_many(world, robots, cam)
 
 
 def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
