@@ -37,6 +37,7 @@ are returned as text, never evaluated; the mating layer validates them.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -113,12 +114,15 @@ def blob_features(
     return _largest_blob(colour.mask(image_rgb, hsv), distance_scale, min_area_px)
 
 
-def _largest_blob(mask: np.ndarray, distance_scale: float, min_area_px: float) -> Blob:
-    """The features of the largest external contour of a binary mask."""
-    h, w = mask.shape[:2]
+def _largest_blob(mask: np.ndarray, distance_scale: float, min_area_px: float, frame=None, origin=(0, 0)) -> Blob:
+    """The features of the largest external contour of a binary mask; ``mask`` may be
+    the window at ``origin`` (x, y) of a frame of shape ``frame`` that holds every pixel
+    of the colour."""
+    h, w = (frame or mask.shape)[:2]
+    x0, y0 = origin
     if not cv2.countNonZero(mask):
         return NO_BLOB
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0))
     best, best_area = None, 0.0
     for c in contours:
         m = cv2.moments(c)
@@ -133,13 +137,14 @@ def _largest_blob(mask: np.ndarray, distance_scale: float, min_area_px: float) -
         region = mask  # the only blob: its pixels are the mask's
     else:
         region = np.zeros_like(mask)
-        cv2.drawContours(region, [c], -1, 255, thickness=-1)
+        cv2.drawContours(region, [c], -1, 255, thickness=-1, offset=(-x0, -y0))
         region = cv2.bitwise_and(region, mask)
     m = cv2.moments(region, binaryImage=True)
     area = m["m00"]
     if area < min_area_px:
         return NO_BLOB
-    xc, yc = m["m10"] / area + 0.5, m["m01"] / area + 0.5  # pixel centres
+    # pixel centres; the moments are sums of integers, so shifting them is exact
+    xc, yc = (m["m10"] + x0 * area) / area + 0.5, (m["m01"] + y0 * area) / area + 0.5
     pts = c[:, 0, :]
     x_min, x_max = pts[:, 0].min(), pts[:, 0].max()
     y_left = pts[pts[:, 0] == x_min, 1].min()
@@ -154,11 +159,33 @@ def _largest_blob(mask: np.ndarray, distance_scale: float, min_area_px: float) -
     )
 
 
+@functools.lru_cache(maxsize=32)
+def _spanning_box(colours: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The HSV box spanning all the colours' boxes (lower, upper corners)."""
+    boxes = [box for c in colours for box in c.hsv_boxes]
+    lo = np.array([min(b[0][ch] for b in boxes) for ch in range(3)], dtype=np.uint8)
+    hi = np.array([max(b[1][ch] for b in boxes) for ch in range(3)], dtype=np.uint8)
+    return lo, hi
+
+
 def blob_features_all(image_rgb: np.ndarray, colours, distance_scales, min_area_px: float = 2.0) -> list[Blob]:
-    """:func:`blob_features` for several colours of one frame (one HSV conversion)."""
+    """:func:`blob_features` for several colours of one frame (one HSV conversion).
+
+    Each colour is thresholded only inside the bounding rectangle of the pixels that lie
+    in the box spanning all the colours' boxes; no pixel outside it can be in any box, so
+    the masks are the same as on the whole frame."""
     image_rgb = _check(image_rgb)
+    colours = tuple(colours)
+    if not any(c.hsv_boxes for c in colours):
+        return [NO_BLOB] * len(colours)
     hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
-    return [_largest_blob(c.mask(image_rgb, hsv), a, min_area_px) for c, a in zip(colours, distance_scales)]
+    x, y, w, h = cv2.boundingRect(cv2.inRange(hsv, *_spanning_box(colours)))
+    if w == 0 or h == 0:
+        return [NO_BLOB] * len(colours)
+    roi = hsv[y : y + h, x : x + w]
+    return [
+        _largest_blob(c.mask(None, roi), a, min_area_px, hsv.shape, (x, y)) for c, a in zip(colours, distance_scales)
+    ]
 
 
 def qr_modules(text: str, quiet_zone: int = 4) -> np.ndarray:
