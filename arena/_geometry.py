@@ -11,7 +11,8 @@ For each polygon ``p`` (``k`` vertices in world coordinates) seen by camera ``c`
 4. the clipped polygon's area (shoelace), centroid, and the heights ``v`` of its leftmost
    and rightmost vertices (the topmost where several lie within 1e-6 px of the extreme).
 
-:func:`polygons` runs it in C (compiled once with the system compiler, cached like the
+:func:`points` turns the projected polygons into OpenCV ``fillPoly`` points.
+Both run in C (compiled once with the system compiler, cached like the
 model, :func:`agents._compiled.compile_source`) or, without a compiler, in numpy; both
 give the same numbers (tested to 1e-9).
 """
@@ -26,7 +27,7 @@ import numpy as np
 
 from agents import _compiled
 
-__all__ = ["polygons", "backend_name"]
+__all__ = ["polygons", "points", "backend_name"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -108,6 +109,33 @@ int pb_polygons(long n, long k, const double* verts, const long* cam_of, const d
   }
   return 0;
 }
+
+/* Fill-polygon points of projected polygons: pts = round(16 clip(uv - 1/2)) (OpenCV's
+   shift of 4 bits, pixel centres at integers; u clipped to [-8W, 9W], v to [-8H, 9H]),
+   show = at least 3 vertices and the bounding box reaches into [-1, W] x [-1, H]. */
+void pb_points(long n, long cap, const double* uv, const long* count, double W, double H,
+               int* pts, unsigned char* show) {
+  long p, i;
+  for (p = 0; p < n; ++p) {
+    double umin = INFINITY, umax = -INFINITY, vmin = INFINITY, vmax = -INFINITY;
+    for (i = 0; i < cap; ++i) {
+      double u = uv[2 * (p * cap + i)] - 0.5, v = uv[2 * (p * cap + i) + 1] - 0.5;
+      if (i < count[p]) {
+        if (u < umin) umin = u;
+        if (u > umax) umax = u;
+        if (v < vmin) vmin = v;
+        if (v > vmax) vmax = v;
+      }
+      if (u < -8 * W) u = -8 * W;
+      if (u > 9 * W) u = 9 * W;
+      if (v < -8 * H) v = -8 * H;
+      if (v > 9 * H) v = 9 * H;
+      pts[2 * (p * cap + i)] = (int)nearbyint(u * 16);
+      pts[2 * (p * cap + i) + 1] = (int)nearbyint(v * 16);
+    }
+    show[p] = count[p] >= 3 && umax >= -1 && umin <= W && vmax >= -1 && vmin <= H;
+  }
+}
 """
 
 _LIB = None
@@ -125,7 +153,10 @@ def _lib():
                 fn.restype = ctypes.c_int
                 L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
                 fn.argtypes = [L, L, P, P, P, L, P, D, D, D, L, P, P, P, P]
-                _LIB = fn
+                pts = lib.pb_points
+                pts.restype = None
+                pts.argtypes = [L, L, P, P, D, D, P, P]
+                _LIB = (fn, pts)
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
     return _LIB
@@ -146,7 +177,7 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, force_nu
     n, k = verts.shape[:2]
     cap = 2 * k + 4 * len(planes) + 4
     pl = np.array([[*nv, d] for nv, d in planes], dtype=float).reshape(-1, 4)
-    fn = None if force_numpy else _lib()
+    fn = None if force_numpy or _lib() is None else _lib()[0]
     if fn is None or n == 0:
         return _polygons_numpy(verts, np.asarray(cam_of), C, R, planes, F, W, H, cap)
     cams = np.ascontiguousarray(
@@ -178,7 +209,33 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, force_nu
     return uv, count, stats
 
 
+def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: bool = False):
+    """OpenCV ``fillPoly`` points of projected polygons (``uv``, ``count`` from
+    :func:`polygons`): ``pts`` (n, cap, 2) int32, ``round(16 (uv - 1/2))`` for a shift of
+    4 bits with pixel centres at integers (u clipped to [-8W, 9W], v to [-8H, 9H]), and
+    ``show`` (n,): at least 3 vertices and a bounding box reaching into [-1, W] x [-1, H]."""
+    n, cap = uv.shape[:2]
+    if force_numpy or _lib() is None or n == 0:
+        return _points_numpy(uv, count, W, H)
+    uv = np.ascontiguousarray(uv, dtype=float)
+    count = np.ascontiguousarray(count, dtype=np.int64)
+    pts = np.empty((n, cap, 2), dtype=np.int32)
+    show = np.empty(n, dtype=np.uint8)
+    _lib()[1](n, cap, uv.ctypes.data, count.ctypes.data, W, H, pts.ctypes.data, show.ctypes.data)
+    return pts, show.view(bool)
+
+
 # ---------------------------------------------------------------- numpy fallback
+def _points_numpy(uv, count, W, H):
+    cols = np.arange(uv.shape[1])[None, :] < count[:, None]
+    u, v = uv[..., 0] - 0.5, uv[..., 1] - 0.5
+    show = count >= 3
+    show &= (np.where(cols, u, -np.inf).max(axis=1) >= -1) & (np.where(cols, u, np.inf).min(axis=1) <= W)
+    show &= (np.where(cols, v, -np.inf).max(axis=1) >= -1) & (np.where(cols, v, np.inf).min(axis=1) <= H)
+    pts = np.round(np.stack([np.clip(u, -8 * W, 9 * W), np.clip(v, -8 * H, 9 * H)], axis=-1) * 16).astype(np.int32)
+    return pts, show
+
+
 def _clip_planes(P: np.ndarray, valid: np.ndarray, planes) -> tuple[np.ndarray, np.ndarray]:
     """Vectorized Sutherland-Hodgman over polygons (m, k, 3) with vertex masks: each
     stage keeps the inside vertices, inserts the edge intersections and compacts the

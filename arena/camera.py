@@ -149,62 +149,6 @@ FIGURES = {"red": 0.9 * _heart_uv(), "blue": 0.8 * _SQUARE}
 _WHEEL_ANGLES = np.linspace(0, 2 * np.pi, 10, endpoint=False)
 
 
-class RobotMeshes:
-    """Every robot's polygons at one instant, as arrays over robots.
-
-    ``faces`` (n, 6, 4, 3) and ``face_normals`` (n, 6, 3): the phone slab; ``wheels``
-    (n, 2, 10, 3); ``screen`` (n, 4, 3) with normal ``f`` (n, 3) and centre ``screen_centre``
-    (n, 3); ``figure(colour, rows)`` the heart or blue square on those robots' screens.
-    """
-
-    def __init__(self, x: np.ndarray, wheel_radius_m: float, wheel_sep_m: float) -> None:
-        h, lat, b, f = _frames(x)
-        n = len(x)
-        self.lat, self.b, self.f = lat, b, f
-        axle = np.column_stack([x[:, 6], x[:, 7], np.full(n, wheel_radius_m)])
-        hw, ht, L = PHONE_WIDTH_M / 2, PHONE_THICK_M / 2, PHONE_LENGTH_M
-        centre = axle + (L / 2) * b
-        faces, normals = [], []
-        for normal, half, u, hu, v, hv in (
-            (f, ht, lat, hw, b, L / 2),
-            (-f, ht, lat, hw, b, L / 2),
-            (lat, hw, f, ht, b, L / 2),
-            (-lat, hw, f, ht, b, L / 2),
-            (b, L / 2, lat, hw, f, ht),
-            (-b, L / 2, lat, hw, f, ht),
-        ):
-            c = centre + half * normal
-            faces.append(
-                np.stack([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v], axis=1)
-            )
-            normals.append(normal)
-        self.faces = np.stack(faces, axis=1)
-        self.face_normals = np.stack(normals, axis=1)
-        ring = np.cos(_WHEEL_ANGLES)[None, :, None] * h[:, None, :] + np.sin(_WHEEL_ANGLES)[None, :, None] * np.array(
-            [0.0, 0.0, 1.0]
-        )
-        self.wheels = np.stack(
-            [
-                axle[:, None, :] + side * (wheel_sep_m / 2 + 0.008) * lat[:, None, :] + wheel_radius_m * ring
-                for side in (-1, 1)
-            ],
-            axis=1,
-        )
-        self.screen_centre = centre + (ht + 5e-4) * f
-        self.screen = self._on_screen(_SQUARE, SCREEN_WIDTH_M, SCREEN_LENGTH_M, slice(None))
-
-    def _on_screen(self, uv, scale_u, scale_v, rows, lift=0.0):
-        sc = self.screen_centre[rows] + lift * self.f[rows]
-        return (
-            sc[:, None, :]
-            + uv[None, :, :1] * scale_u * self.lat[rows][:, None, :]
-            + uv[None, :, 1:2] * scale_v * self.b[rows][:, None, :]
-        )
-
-    def figure(self, colour: str, rows) -> np.ndarray:
-        return self._on_screen(FIGURES[colour], SCREEN_WIDTH_M, SCREEN_WIDTH_M, rows, lift=2e-4)
-
-
 def _box_polygons(box, height, inward=False):
     """Side faces (and top) of an axis-aligned box with outward (or inward) normals."""
     x0, y0, x1, y1 = box
@@ -288,37 +232,85 @@ def _pad(polys: np.ndarray, k: int = K_PAD) -> np.ndarray:
     return np.concatenate([polys, np.repeat(polys[..., -1:, :], k - m, axis=-2)], axis=-2) if m < k else polys
 
 
+def _body_templates() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slab's six faces, the screen and the three figure choices (none: the screen
+    again, the heart, the blue square) as coefficients on each robot's (f, lat, b) axes
+    from its axle, padded to K_PAD vertices: ``parts`` (7, K_PAD, 3), ``figures``
+    (3, K_PAD, 3); and the faces' normals (6, 3)."""
+    hw, ht, L = PHONE_WIDTH_M / 2, PHONE_THICK_M / 2, PHONE_LENGTH_M
+    F_, S_, B_ = np.eye(3)
+    centre = (L / 2) * B_
+    faces, normals = [], []
+    for normal, half, u, hu, v, hv in (
+        (F_, ht, S_, hw, B_, L / 2),
+        (-F_, ht, S_, hw, B_, L / 2),
+        (S_, hw, F_, ht, B_, L / 2),
+        (-S_, hw, F_, ht, B_, L / 2),
+        (B_, L / 2, S_, hw, F_, ht),
+        (-B_, L / 2, S_, hw, F_, ht),
+    ):
+        c = centre + half * normal
+        faces.append(
+            _pad(np.array([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v]))
+        )
+        normals.append(normal)
+    screen_centre = centre + (ht + 5e-4) * F_
+
+    def on_screen(uv, scale_v, lift=0.0):
+        return _pad(screen_centre + lift * F_ + uv[:, :1] * SCREEN_WIDTH_M * S_ + uv[:, 1:2] * scale_v * B_)
+
+    screen = on_screen(_SQUARE, SCREEN_LENGTH_M)
+    figures = np.array(
+        [screen, on_screen(FIGURES["red"], SCREEN_WIDTH_M, 2e-4), on_screen(FIGURES["blue"], SCREEN_WIDTH_M, 2e-4)]
+    )
+    return np.array([*faces, screen]), figures, np.array(normals)
+
+
+_BODY_PARTS, _FIGURE_PARTS, _FACE_NORMALS = _body_templates()
+_SCREEN_CENTRE = np.array([PHONE_THICK_M / 2 + 5e-4, 0.0, PHONE_LENGTH_M / 2])  # on (f, lat, b)
+
+
 class _RobotParts:
     """Every robot's ten drawable parts, padded: slots 0-1 the wheels, 2-7 the slab's
-    faces, 8 the screen, 9 its figure (heart or blue square; an empty slot otherwise)."""
+    faces, 8 the screen, 9 its figure (heart or blue square; an empty slot otherwise).
+
+    The slab, screen and figure are fixed coefficients on the robot's (f, lat, b) axes
+    (:func:`_body_templates`), the wheels on its (h, lat, z) axes (the wheels do not tilt
+    with the body); one batched product per group places them all."""
 
     def __init__(self, world) -> None:
         robot = world.config.robot
-        m = RobotMeshes(world.x, robot.wheel_radius_m, robot.wheel_separation_m)
-        n = world.n
+        x = world.x
+        n = len(x)
+        h, lat, b, f = _frames(x)
+        axle = np.column_stack([x[:, 6], x[:, 7], np.full(n, robot.wheel_radius_m)])
+        body_axes = np.stack([f, lat, b], axis=1)  # (n, 3, 3): rows f, lat, b
+        up = np.broadcast_to([0.0, 0.0, 1.0], h.shape)
+        wheel_axes = np.stack([h, lat, up], axis=1)
+        s, r = robot.wheel_separation_m / 2 + 0.008, robot.wheel_radius_m
+        ring = np.column_stack([r * np.cos(_WHEEL_ANGLES), np.zeros(10), r * np.sin(_WHEEL_ANGLES)])
+        wheel_tpl = np.array([_pad(ring + [0.0, side * s, 0.0]) for side in (-1, 1)])  # (2, K_PAD, 3)
+        state = np.asarray(world.screens)
+        figure = np.where(state == 1, 1, np.where(state == 2, 2, 0))
         parts = np.empty((n, 10, K_PAD, 3))
-        parts[:, 0:2] = _pad(m.wheels)
-        parts[:, 2:8] = _pad(m.faces)
-        parts[:, 8] = _pad(m.screen)
+        parts[:, 0:2] = (wheel_tpl.reshape(1, -1, 3) @ wheel_axes).reshape(n, 2, K_PAD, 3)
+        parts[:, 2:9] = (_BODY_PARTS.reshape(1, -1, 3) @ body_axes).reshape(n, 7, K_PAD, 3)
+        parts[:, 9] = _FIGURE_PARTS[figure] @ body_axes
+        parts += axle[:, None, None, :]
         colour = np.empty((n, 10), dtype=int)
         colour[:, 0:2], colour[:, 2:8] = _WHEEL, _BODY
-        state = world.screens
         colour[:, 8] = np.where(state == 3, _QR, _OFF)
         colour[:, 9] = np.where(state == 1, _RED, _BLUE)
-        has_figure = (state == 1) | (state == 2)
-        parts[:, 9] = parts[:, 8]
-        for st, name in ((1, "red"), (2, "blue")):
-            rows = np.flatnonzero(state == st)
-            if rows.size:
-                parts[rows, 9] = _pad(m.figure(name, rows))
-        self.parts, self.colour, self.has_figure = parts, colour, has_figure
-        self.wheel_centres = m.wheels.mean(axis=2)  # (n, 2, 3)
-        self.face_normals, self.face_centres = m.face_normals, m.faces.mean(axis=2)
-        self.f, self.screen_centre = m.f, m.screen_centre
-        # a bounding sphere per robot, for culling against a camera's view
-        pts = parts.reshape(n, -1, 3)
-        self.centre = pts.mean(axis=1)
-        self.radius = np.sqrt(((pts - self.centre[:, None, :]) ** 2).sum(axis=2).max(axis=1))
+        self.parts, self.colour, self.has_figure = parts, colour, figure > 0
+        self.wheel_centres = axle[:, None, :] + np.array([-s, s])[None, :, None] * lat[:, None, :]  # (n, 2, 3)
+        self.face_normals = _FACE_NORMALS[None] @ body_axes
+        self.face_centres = axle[:, None, :] + _BODY_PARTS[:6, :4].mean(axis=1)[None] @ body_axes
+        self.f, self.screen_centre = f, axle + _SCREEN_CENTRE @ body_axes
+        # a bounding sphere per robot around the slab's centre, for culling: the slab's
+        # corners, and the wheels' rims, which lie within sqrt(s^2 + r^2) of the axle
+        self.centre = axle + (PHONE_LENGTH_M / 2) * b
+        corner = np.sqrt((PHONE_WIDTH_M / 2) ** 2 + (PHONE_THICK_M / 2 + 5e-4) ** 2 + (PHONE_LENGTH_M / 2) ** 2)
+        self.radius = np.full(n, max(corner, math.hypot(s, r) + PHONE_LENGTH_M / 2) + 1e-6)
 
 
 _NEAR_PLANE = [(np.array([0.0, 0.0, 1.0]), NEAR_M)]
@@ -351,13 +343,7 @@ def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F,
     (p,) vertices after the near-plane clip, and ``show`` (p,): the polygon reaches into
     the frame."""
     uv, count, _ = _geometry.polygons(P, cam_of, C, R, _NEAR_PLANE, F, w, h)
-    has = count >= 3
-    big = np.inf
-    cols = np.arange(uv.shape[1])[None, :] < count[:, None]
-    u, v = uv[..., 0] - 0.5, uv[..., 1] - 0.5
-    show = has & (np.where(cols, u, -big).max(axis=1) >= -1) & (np.where(cols, u, big).min(axis=1) <= w)
-    show &= (np.where(cols, v, -big).max(axis=1) >= -1) & (np.where(cols, v, big).min(axis=1) <= h)
-    pts = np.round(np.stack([np.clip(u, -8 * w, 9 * w), np.clip(v, -8 * h, 9 * h)], axis=-1) * 16).astype(np.int32)
+    pts, show = _geometry.points(uv, count, w, h)
     return pts, count, show
 
 
@@ -734,7 +720,6 @@ __all__ += [
     "qr_candidates",
     "read_all_qr",
     "camera_poses",
-    "RobotMeshes",
     "Blob",
     "NO_BLOB",
 ]

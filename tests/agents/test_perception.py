@@ -45,3 +45,21 @@ def test_qr_round_trip_and_rejection():
     assert decode_qr(np.full((50, 50), 255, np.uint8)) is None
     with pytest.raises(ValueError, match="non-empty string"):
         qr_modules("")
+
+
+def test_blob_features_all_equals_each_colour_on_the_whole_frame():
+    """blob_features_all thresholds only a window of the frame; the blobs must be those of
+    each colour's full-frame mask (random frames of palette rectangles and noise)."""
+    from agents.perception import blob_features_all
+
+    rng = np.random.default_rng(3)
+    colours = list(COLOURS.values())
+    for _ in range(60):
+        img = rng.integers(0, 256, (48, 64, 3)).astype(np.uint8) // 4  # dark noise, in no box
+        for _ in range(rng.integers(0, 4)):
+            c = colours[rng.integers(len(colours))]
+            x, y = rng.integers(0, 60), rng.integers(0, 44)
+            img[y : y + rng.integers(1, 20), x : x + rng.integers(1, 20)] = c.rgb
+        got = blob_features_all(img, colours, [7.0] * 3)
+        want = [blob_features(img, c, 7.0) for c in colours]
+        assert [b.as_array().tolist() for b in got] == [b.as_array().tolist() for b in want]

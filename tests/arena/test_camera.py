@@ -161,6 +161,14 @@ def test_compiled_and_numpy_polygon_kernels_agree():
     seen = a[1] >= 3
     assert 50 < seen.sum() < n  # some clipped away, some kept
     assert np.allclose(a[2][seen], b[2][seen], rtol=1e-9, atol=1e-9)
+    # fillPoly points: equal, and some polygons shown, some not, some clamped
+    near = _geometry.polygons(verts, cam_of, C, R, planes[:1], F, 160, 120)
+    pa, sa = _geometry.points(near[0], near[1], 160, 120)
+    pb, sb = _geometry.points(near[0], near[1], 160, 120, force_numpy=True)
+    assert np.array_equal(sa, sb) and 0 < sa.sum() < n
+    for j in range(n):
+        assert np.array_equal(pa[j, : near[1][j]], pb[j, : near[1][j]])
+    assert (np.abs(pa) == 16 * 9 * 160).any() or (pa == -16 * 8 * 160).any()
     # a square fully in view: area and centroid by hand
     sq = np.array([[[-0.1, -0.1, 1.0], [0.1, -0.1, 1.0], [0.1, 0.1, 1.0], [-0.1, 0.1, 1.0]]])
     _, cnt, st = _geometry.polygons(sq, [0], np.zeros((1, 3)), np.eye(3)[None], planes, F, 160, 120)
