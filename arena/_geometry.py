@@ -57,9 +57,11 @@ static long clip(const double* a, long m, double* b, const double* pl, long cap)
   return o;
 }
 
-/* verts: n x k x 3; cam_of: n; cams: n_cam x 12 (C, then R row-major); planes: n_pl x 4.
-   Out: uv n x cap x 2, count n, stats n x 5 (area, cx, cy, v_left, v_right). */
-int pb_polygons(long n, long k, const double* verts, const long* cam_of, const double* cams,
+/* verts: n x k x 3, of which polygon p uses its first nv[p]; cam_of: n; cams: n_cam x 12
+   (C, then R row-major); planes: n_pl x 4.
+   Out: uv n x cap x 2 (the first count[p] rows set), count n, stats n x 5 (area, cx, cy,
+   v_left, v_right). */
+int pb_polygons(long n, long k, const double* verts, const long* nv, const long* cam_of, const double* cams,
                 long n_pl, const double* planes, double F, double W, double H, long cap,
                 double* uv, long* count, double* stats, double* work) {
   long p, i, j;
@@ -68,9 +70,9 @@ int pb_polygons(long n, long k, const double* verts, const long* cam_of, const d
   for (p = 0; p < n; ++p) {
     const double* cm = cams + 12 * cam_of[p];
     const double* R = cm + 3;
-    long m = k;
+    long m = nv[p];
     double area = 0, sx = 0, sy = 0, xmin = INFINITY, xmax = -INFINITY, yl = INFINITY, yr = INFINITY;
-    for (i = 0; i < k; ++i) {
+    for (i = 0; i < m; ++i) {
       const double* v = verts + 3 * (p * k + i);
       double d0 = v[0] - cm[0], d1 = v[1] - cm[1], d2 = v[2] - cm[2];
       A[3 * i] = R[0] * d0 + R[1] * d1 + R[2] * d2;
@@ -118,14 +120,12 @@ void pb_points(long n, long cap, const double* uv, const long* count, double W, 
   long p, i;
   for (p = 0; p < n; ++p) {
     double umin = INFINITY, umax = -INFINITY, vmin = INFINITY, vmax = -INFINITY;
-    for (i = 0; i < cap; ++i) {
+    for (i = 0; i < count[p]; ++i) {
       double u = uv[2 * (p * cap + i)] - 0.5, v = uv[2 * (p * cap + i) + 1] - 0.5;
-      if (i < count[p]) {
-        if (u < umin) umin = u;
-        if (u > umax) umax = u;
-        if (v < vmin) vmin = v;
-        if (v > vmax) vmax = v;
-      }
+      if (u < umin) umin = u;
+      if (u > umax) umax = u;
+      if (v < vmin) vmin = v;
+      if (v > vmax) vmax = v;
       if (u < -8 * W) u = -8 * W;
       if (u > 9 * W) u = 9 * W;
       if (v < -8 * H) v = -8 * H;
@@ -152,7 +152,7 @@ def _lib():
                 fn = lib.pb_polygons
                 fn.restype = ctypes.c_int
                 L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
-                fn.argtypes = [L, L, P, P, P, L, P, D, D, D, L, P, P, P, P]
+                fn.argtypes = [L, L, P, P, P, P, L, P, D, D, D, L, P, P, P, P]
                 pts = lib.pb_points
                 pts.restype = None
                 pts.argtypes = [L, L, P, P, D, D, P, P]
@@ -166,32 +166,37 @@ def backend_name() -> str:
     return "compiled" if _lib() is not None else "numpy"
 
 
-def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, force_numpy: bool = False):
+def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=None, force_numpy: bool = False):
     """Clip and project polygons (see the module docstring).
 
-    ``verts`` (n, k, 3), ``cam_of`` (n,) camera index of each polygon, ``C`` (n_cam, 3),
+    ``verts`` (n, k, 3), of which polygon ``j`` uses its first ``nverts[j]`` (default
+    all k), ``cam_of`` (n,) camera index of each polygon, ``C`` (n_cam, 3),
     ``R`` (n_cam, 3, 3), ``planes`` a list of ``(normal (3,), offset)``. Returns ``uv``
-    (n, cap, 2), ``count`` (n,) vertices after clipping and ``stats`` (n, 5): area (px^2),
+    (n, cap, 2) (polygon ``j``'s first ``count[j]`` rows), ``count`` (n,) vertices after clipping and ``stats`` (n, 5): area (px^2),
     centroid u, v, and the heights v of the leftmost and rightmost vertices."""
     verts = np.ascontiguousarray(verts, dtype=float)
     n, k = verts.shape[:2]
     cap = 2 * k + 4 * len(planes) + 4
     pl = np.array([[*nv, d] for nv, d in planes], dtype=float).reshape(-1, 4)
+    nverts = np.full(n, k, dtype=np.int64) if nverts is None else np.ascontiguousarray(nverts, dtype=np.int64)
+    if n and not (nverts.min() >= 0 and nverts.max() <= k):
+        raise ValueError(f"nverts must lie in [0, {k}]")
     fn = None if force_numpy or _lib() is None else _lib()[0]
     if fn is None or n == 0:
-        return _polygons_numpy(verts, np.asarray(cam_of), C, R, planes, F, W, H, cap)
+        return _polygons_numpy(verts, nverts, np.asarray(cam_of), C, R, planes, F, W, H, cap)
     cams = np.ascontiguousarray(
         np.concatenate([np.asarray(C, dtype=float).reshape(-1, 3), np.asarray(R, dtype=float).reshape(-1, 9)], axis=1)
     )
     cam_of = np.ascontiguousarray(cam_of, dtype=np.int64)
-    uv = np.zeros((n, cap, 2))
-    count = np.zeros(n, dtype=np.int64)
-    stats = np.zeros((n, 5))
+    uv = np.empty((n, cap, 2))
+    count = np.empty(n, dtype=np.int64)
+    stats = np.empty((n, 5))
     work = np.empty(6 * cap)
     if fn(
         n,
         k,
         verts.ctypes.data,
+        nverts.ctypes.data,
         cam_of.ctypes.data,
         cams.ctypes.data,
         len(pl),
@@ -219,7 +224,7 @@ def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: b
         return _points_numpy(uv, count, W, H)
     uv = np.ascontiguousarray(uv, dtype=float)
     count = np.ascontiguousarray(count, dtype=np.int64)
-    pts = np.empty((n, cap, 2), dtype=np.int32)
+    pts = np.zeros((n, cap, 2), dtype=np.int32)
     show = np.empty(n, dtype=np.uint8)
     _lib()[1](n, cap, uv.ctypes.data, count.ctypes.data, W, H, pts.ctypes.data, show.ctypes.data)
     return pts, show.view(bool)
@@ -264,7 +269,7 @@ def _clip_planes(P: np.ndarray, valid: np.ndarray, planes) -> tuple[np.ndarray, 
     return P, valid
 
 
-def _polygons_numpy(verts, cam_of, C, R, planes, F, W, H, cap):
+def _polygons_numpy(verts, nverts, cam_of, C, R, planes, F, W, H, cap):
     n = len(verts)
     uv_out = np.zeros((n, cap, 2))
     count = np.zeros(n, dtype=np.int64)
@@ -273,7 +278,7 @@ def _polygons_numpy(verts, cam_of, C, R, planes, F, W, H, cap):
         return uv_out, count, stats
     C, R = np.asarray(C, dtype=float).reshape(-1, 3), np.asarray(R, dtype=float).reshape(-1, 3, 3)
     X = np.einsum("pij,pkj->pki", R[cam_of], verts - C[cam_of][:, None, :])
-    P, valid = _clip_planes(X, np.ones(X.shape[:2], dtype=bool), planes)
+    P, valid = _clip_planes(X, np.arange(X.shape[1])[None, :] < nverts[:, None], planes)
     m = valid.sum(axis=1)
     with np.errstate(all="ignore"):
         z = np.where(valid, P[..., 2], 1.0)

@@ -36,6 +36,7 @@ and a Gaussian blur of 0.8 px for the lens.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -83,6 +84,9 @@ class CameraParams:
     qr_width_px: int = 1280
     qr_height_px: int = 960
     qr_max_range_m: float = 0.6  # no decode beyond 0.45 m in `python -m arena.qr_range`
+    #: no decode is attempted where the screen is turned further than this from the
+    #: receiver (the normal against the line of sight); docs/arena.md: none beyond 57°
+    qr_max_angle_deg: float = 70.0
     qr_blur_px: float = 0.8
     view_range_m: float = 5.0
 
@@ -94,6 +98,8 @@ class CameraParams:
         check_numbers(self, ("qr_blur_px",), strict=False)
         if not 1.0 <= self.fov_deg <= 170.0:
             raise ValueError(f"CameraParams.fov_deg must lie in [1, 170], got {self.fov_deg!r}")
+        if not 0.0 < self.qr_max_angle_deg <= 90.0:
+            raise ValueError(f"CameraParams.qr_max_angle_deg must lie in (0, 90], got {self.qr_max_angle_deg!r}")
 
     def focal_px(self, width_px: int | None = None) -> float:
         return (width_px or self.width_px) / 2 / math.tan(math.radians(self.fov_deg) / 2)
@@ -104,30 +110,36 @@ def _frames(x: np.ndarray):
     """Heading h, lateral s, body axis b and optical axis f (n, 3) of states x (n, 8)."""
     psi, theta = x[:, 4], x[:, 2]
     c, s = np.cos(psi), np.sin(psi)
-    zero = np.zeros_like(psi)
-    h = np.stack([c, s, zero], axis=1)
-    lat = np.stack([-s, c, zero], axis=1)
-    z = np.array([0.0, 0.0, 1.0])
-    b = np.sin(theta)[:, None] * h + np.cos(theta)[:, None] * z
-    f = np.cos(theta)[:, None] * h - np.sin(theta)[:, None] * z
+    ct, st = np.cos(theta), np.sin(theta)
+    h, lat, b, f = np.empty((4, len(x), 3))
+    h[:, 0], h[:, 1], h[:, 2] = c, s, 0.0
+    lat[:, 0], lat[:, 1], lat[:, 2] = -s, c, 0.0
+    b[:, 0], b[:, 1], b[:, 2] = st * c, st * s, ct
+    f[:, 0], f[:, 1], f[:, 2] = ct * c, ct * s, -st
     return h, lat, b, f
+
+
+def _axles(x: np.ndarray, wheel_radius_m: float) -> np.ndarray:
+    axle = np.empty((len(x), 3))
+    axle[:, :2], axle[:, 2] = x[:, 6:8], wheel_radius_m
+    return axle
 
 
 def camera_poses(x: np.ndarray, wheel_radius_m: float, cam: CameraParams):
     """Camera centres (n, 3) and rotations (n, 3, 3) whose rows are the camera axes
     (right, down, forward)."""
     h, lat, b, f = _frames(x)
-    axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
-    centre = axle + cam.mount_m * b + (PHONE_THICK_M / 2 + 1e-3) * f
-    return centre, np.stack([-lat, -b, f], axis=1)
+    centre = _axles(x, wheel_radius_m) + cam.mount_m * b + (PHONE_THICK_M / 2 + 1e-3) * f
+    R = np.empty((len(x), 3, 3))
+    R[:, 0], R[:, 1], R[:, 2] = -lat, -b, f
+    return centre, R
 
 
 def screen_frames(x: np.ndarray, wheel_radius_m: float):
     """Screen centres (n, 3), just in front of the phone's front face, with the robots'
     lateral and body axes and the screens' normals (n, 3 each)."""
     h, lat, b, f = _frames(x)
-    axle = np.column_stack([x[:, 6], x[:, 7], np.full(len(x), wheel_radius_m)])
-    return axle + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f, lat, b, f
+    return _axles(x, wheel_radius_m) + (PHONE_LENGTH_M / 2) * b + (PHONE_THICK_M / 2 + 5e-4) * f, lat, b, f
 
 
 def _circle(cx, cy, r, k, z=0.0):
@@ -199,6 +211,7 @@ class StaticScene:
         self.palette = np.array([rgb for _, rgb, _ in flat], dtype=np.uint8).reshape(-1, 3)
         k = 48
         self.stacked = (np.array([_pad(q, k) for q, _, _ in flat]).reshape(-1, k, 3), np.arange(len(flat)))
+        self.stacked_nverts = np.array([len(q) for q, _, _ in flat], dtype=np.int64)
         self.stacked_room = np.array(rooms, dtype=int)
         self.stacked_normals = np.array([nrm for _, _, nrm in flat]).reshape(-1, 3)
         self.stacked_centres = np.array([q.mean(axis=0) for q, _, _ in flat]).reshape(-1, 3)
@@ -270,6 +283,14 @@ _BODY_PARTS, _FIGURE_PARTS, _FACE_NORMALS = _body_templates()
 _SCREEN_CENTRE = np.array([PHONE_THICK_M / 2 + 5e-4, 0.0, PHONE_LENGTH_M / 2])  # on (f, lat, b)
 
 
+@functools.lru_cache(maxsize=8)
+def _wheel_template(s: float, r: float) -> np.ndarray:
+    """The two wheels' rims (2, K_PAD, 3) on a robot's (h, lat, z) axes from its axle:
+    radius ``r``, ``s`` to either side."""
+    ring = np.column_stack([r * np.cos(_WHEEL_ANGLES), np.zeros(10), r * np.sin(_WHEEL_ANGLES)])
+    return np.array([_pad(ring + [0.0, side * s, 0.0]) for side in (-1, 1)])
+
+
 class _RobotParts:
     """Every robot's ten drawable parts, padded: slots 0-1 the wheels, 2-7 the slab's
     faces, 8 the screen, 9 its figure (heart or blue square; an empty slot otherwise).
@@ -283,13 +304,13 @@ class _RobotParts:
         x = world.x
         n = len(x)
         h, lat, b, f = _frames(x)
-        axle = np.column_stack([x[:, 6], x[:, 7], np.full(n, robot.wheel_radius_m)])
-        body_axes = np.stack([f, lat, b], axis=1)  # (n, 3, 3): rows f, lat, b
-        up = np.broadcast_to([0.0, 0.0, 1.0], h.shape)
-        wheel_axes = np.stack([h, lat, up], axis=1)
+        axle = _axles(x, robot.wheel_radius_m)
+        body_axes = np.empty((n, 3, 3))  # rows f, lat, b
+        body_axes[:, 0], body_axes[:, 1], body_axes[:, 2] = f, lat, b
+        wheel_axes = np.empty((n, 3, 3))  # rows h, lat, z
+        wheel_axes[:, 0], wheel_axes[:, 1], wheel_axes[:, 2] = h, lat, (0.0, 0.0, 1.0)
         s, r = robot.wheel_separation_m / 2 + 0.008, robot.wheel_radius_m
-        ring = np.column_stack([r * np.cos(_WHEEL_ANGLES), np.zeros(10), r * np.sin(_WHEEL_ANGLES)])
-        wheel_tpl = np.array([_pad(ring + [0.0, side * s, 0.0]) for side in (-1, 1)])  # (2, K_PAD, 3)
+        wheel_tpl = _wheel_template(s, r)
         state = np.asarray(world.screens)
         figure = np.where(state == 1, 1, np.where(state == 2, 2, 0))
         parts = np.empty((n, 10, K_PAD, 3))
@@ -302,6 +323,10 @@ class _RobotParts:
         colour[:, 8] = np.where(state == 3, _QR, _OFF)
         colour[:, 9] = np.where(state == 1, _RED, _BLUE)
         self.parts, self.colour, self.has_figure = parts, colour, figure > 0
+        nverts = np.empty((n, 10), dtype=np.int64)  # each part's own vertices
+        nverts[:, 0:2], nverts[:, 2:9] = 10, 4
+        nverts[:, 9] = np.where(figure == 1, len(FIGURES["red"]), 4)
+        self.nverts = nverts
         self.wheel_centres = axle[:, None, :] + np.array([-s, s])[None, :, None] * lat[:, None, :]  # (n, 2, 3)
         self.face_normals = _FACE_NORMALS[None] @ body_axes
         self.face_centres = axle[:, None, :] + _BODY_PARTS[:6, :4].mean(axis=1)[None] @ body_axes
@@ -336,13 +361,13 @@ def _in_wedge(rel: np.ndarray, radii: np.ndarray, R: np.ndarray, W: int, F: floa
     return ((xc - t * zc) / s <= radii) & ((-xc - t * zc) / s <= radii) & (zc >= -radii)
 
 
-def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F, w, h):
+def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F, w, h, nverts=None):
     """Polygons (p, k, 3) in world coordinates, polygon ``j`` seen by camera
     ``cam_of[j]`` (centres ``C`` (m, 3), rotations ``R`` (m, 3, 3)), to OpenCV fillPoly
     points (shift 4, pixel centres at integers): ``pts`` (p, cap, 2) int32, ``count``
     (p,) vertices after the near-plane clip, and ``show`` (p,): the polygon reaches into
     the frame."""
-    uv, count, _ = _geometry.polygons(P, cam_of, C, R, _NEAR_PLANE, F, w, h)
+    uv, count, _ = _geometry.polygons(P, cam_of, C, R, _NEAR_PLANE, F, w, h, nverts)
     pts, show = _geometry.points(uv, count, w, h)
     return pts, count, show
 
@@ -381,7 +406,7 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
     sc, sj = sc[keep], sj[keep]
     keep = np.einsum("kj,kj->k", scene.stacked_normals[sj], Cs[sc] - scene.stacked_centres[sj]) > 0
     sc, sj = sc[keep], sj[keep]
-    s_pts, s_count, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H)
+    s_pts, s_count, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H, scene.stacked_nverts[sj])
     s_bounds = np.searchsorted(sc, np.arange(len(robots) + 1))
     # other robots of the room within view range, not behind, in the wedge
     rel = world.x[None, :, 6:8] - Cs[:, None, :2]  # (cameras, robots, 2)
@@ -413,7 +438,9 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
         screen_vis = np.einsum("mj,mj->m", parts.f[pr], Cp - parts.screen_centre[pr]) > 0
         vis[:, 8] = screen_vis
         vis[:, 9] = screen_vis & parts.has_figure[pr]
-        r_pts, r_count, r_show = _project(parts.parts.reshape(-1, K_PAD, 3)[flat], np.repeat(pc, 10), Cs, Rs, F, W, H)
+        r_pts, r_count, r_show = _project(
+            parts.parts.reshape(-1, K_PAD, 3)[flat], np.repeat(pc, 10), Cs, Rs, F, W, H, parts.nverts.reshape(-1)[flat]
+        )
         r_keep = (vis.reshape(-1) & r_show).reshape(p, 10)
         r_any = r_keep.any(axis=1)
     r_bounds = np.searchsorted(pc, np.arange(len(robots) + 1))
@@ -484,7 +511,8 @@ def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[n
 
 def _targets(world):
     """All coloured target polygons padded to one vertex count: colour index (m,),
-    owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3), room (m,)."""
+    owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3), room (m,) and each
+    polygon's own vertex count (m,)."""
     scene = _static(world)
     parts = []
     rooms = _room(world)
@@ -509,6 +537,7 @@ def _targets(world):
         np.concatenate(padded),
         np.concatenate([p[3] for p in parts]),
         np.concatenate([p[4] for p in parts]),
+        np.concatenate([np.full(len(p[0]), p[2].shape[1], dtype=np.int64) for p in parts]),
     )
 
 
@@ -522,7 +551,7 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     targets = _targets(world)
     if targets is None:
         return out
-    colour, owner, V, normals, target_room = targets
+    colour, owner, V, normals, target_room, nverts = targets
     C, R = camera_poses(world.x[robots], world.config.robot.wheel_radius_m, cam)
     F = cam.focal_px()
     tx, ty = (cam.width_px / 2) / F, (cam.height_px / 2) / F
@@ -549,7 +578,7 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     cam_i, tgt_j = np.nonzero(ok)
     if cam_i.size == 0:
         return out
-    _, _, st = _geometry.polygons(V[tgt_j], cam_i, C, R, planes, F, cam.width_px, cam.height_px)
+    _, _, st = _geometry.polygons(V[tgt_j], cam_i, C, R, planes, F, cam.width_px, cam.height_px, nverts[tgt_j])
     area, cx, cy, y_left, y_right = st.T
     pair_colour = colour[tgt_j]
     for ci, name in enumerate(TARGET_COLOURS):
@@ -665,7 +694,8 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
 def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, int]]:
     """(receiver, sender) pairs, nearest first per receiver, where a QR screen could be
     read: the sender shows a QR code, its screen centre lies in the receiver's field of
-    view within ``qr_max_range_m`` and the screen faces the receiver."""
+    view within ``qr_max_range_m`` and the screen faces the receiver, turned at most
+    ``qr_max_angle_deg`` from the line of sight."""
     senders = np.flatnonzero((world.screens == 3) & world.alive)
     receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers)
     if senders.size == 0 or receivers.size == 0:
@@ -683,7 +713,8 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
             & (np.abs(X[..., 1] / X[..., 2]) < cam.height_px / 2 / F)
         )
     dist = np.linalg.norm(rel, axis=2)
-    facing = np.einsum("sj,rsj->rs", f, -rel) > 0
+    cos_min = max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0)
+    facing = np.einsum("sj,rsj->rs", f, -rel) > cos_min * dist
     rooms = _room(world)
     ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
     ok &= rooms[receivers][:, None] == rooms[senders][None, :]

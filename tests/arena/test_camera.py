@@ -136,6 +136,19 @@ def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on():
     assert C.read_qr(_qr_pair(0.3, 180.0), 0, CAM) is None  # facing away
 
 
+def test_qr_decode_is_not_attempted_beyond_the_angle_limit():
+    """Screens turned further than qr_max_angle_deg from the line of sight are not
+    candidates; the screen centre is slightly off the receiver's axis, so the limit
+    applies to the angle between the normal and the line of sight."""
+    near_limit, beyond = _qr_pair(0.3, 60.0), _qr_pair(0.3, 75.0)
+    assert C.qr_candidates(near_limit, CAM) == [(0, 1)]
+    assert C.qr_candidates(beyond, CAM) == []
+    wide = C.CameraParams(qr_max_angle_deg=90.0)
+    assert C.qr_candidates(beyond, wide) == [(0, 1)] and C.read_qr(beyond, 0, wide) is None
+    with pytest.raises(ValueError, match="qr_max_angle_deg"):
+        C.CameraParams(qr_max_angle_deg=0.0)
+
+
 def test_compiled_and_numpy_polygon_kernels_agree():
     from arena import _geometry
 
