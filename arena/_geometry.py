@@ -114,7 +114,8 @@ int pb_polygons(long n, long k, const double* verts, const long* nv, const long*
 
 /* Fill-polygon points of projected polygons: pts = round(16 clip(uv - 1/2)) (OpenCV's
    shift of 4 bits, pixel centres at integers; u clipped to [-8W, 9W], v to [-8H, 9H]),
-   show = at least 3 vertices and the bounding box reaches into [-1, W] x [-1, H]. */
+   the rows past count[p] repeating the last vertex (zero-length edges, which fillPoly
+   skips); show = at least 3 vertices and the bounding box reaches into [-1, W] x [-1, H]. */
 void pb_points(long n, long cap, const double* uv, const long* count, double W, double H,
                int* pts, unsigned char* show) {
   long p, i;
@@ -132,6 +133,10 @@ void pb_points(long n, long cap, const double* uv, const long* count, double W, 
       if (v > 9 * H) v = 9 * H;
       pts[2 * (p * cap + i)] = (int)nearbyint(u * 16);
       pts[2 * (p * cap + i) + 1] = (int)nearbyint(v * 16);
+    }
+    for (i = count[p]; i < cap; ++i) {
+      pts[2 * (p * cap + i)] = count[p] ? pts[2 * (p * cap + count[p] - 1)] : 0;
+      pts[2 * (p * cap + i) + 1] = count[p] ? pts[2 * (p * cap + count[p] - 1) + 1] : 0;
     }
     show[p] = count[p] >= 3 && umax >= -1 && umin <= W && vmax >= -1 && vmin <= H;
   }
@@ -217,14 +222,15 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=N
 def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: bool = False):
     """OpenCV ``fillPoly`` points of projected polygons (``uv``, ``count`` from
     :func:`polygons`): ``pts`` (n, cap, 2) int32, ``round(16 (uv - 1/2))`` for a shift of
-    4 bits with pixel centres at integers (u clipped to [-8W, 9W], v to [-8H, 9H]), and
+    4 bits with pixel centres at integers (u clipped to [-8W, 9W], v to [-8H, 9H]), the
+    rows past ``count`` repeating the last vertex (so a whole row fills the same pixels), and
     ``show`` (n,): at least 3 vertices and a bounding box reaching into [-1, W] x [-1, H]."""
     n, cap = uv.shape[:2]
     if force_numpy or _lib() is None or n == 0:
         return _points_numpy(uv, count, W, H)
     uv = np.ascontiguousarray(uv, dtype=float)
     count = np.ascontiguousarray(count, dtype=np.int64)
-    pts = np.zeros((n, cap, 2), dtype=np.int32)
+    pts = np.empty((n, cap, 2), dtype=np.int32)
     show = np.empty(n, dtype=np.uint8)
     _lib()[1](n, cap, uv.ctypes.data, count.ctypes.data, W, H, pts.ctypes.data, show.ctypes.data)
     return pts, show.view(bool)
@@ -238,6 +244,8 @@ def _points_numpy(uv, count, W, H):
     show &= (np.where(cols, u, -np.inf).max(axis=1) >= -1) & (np.where(cols, u, np.inf).min(axis=1) <= W)
     show &= (np.where(cols, v, -np.inf).max(axis=1) >= -1) & (np.where(cols, v, np.inf).min(axis=1) <= H)
     pts = np.round(np.stack([np.clip(u, -8 * W, 9 * W), np.clip(v, -8 * H, 9 * H)], axis=-1) * 16).astype(np.int32)
+    last = np.take_along_axis(pts, np.maximum(count - 1, 0)[:, None, None], axis=1)
+    pts = np.where(cols[..., None], pts, np.where(count[:, None, None] > 0, last, 0)).astype(np.int32)
     return pts, show
 
 

@@ -209,6 +209,7 @@ class StaticScene:
         # what the renderer draws before the movers, in order, padded to 48 vertices
         # (the floor itself is the half-plane below the horizon)
         self.palette = np.array([rgb for _, rgb, _ in flat], dtype=np.uint8).reshape(-1, 3)
+        self.palette_tuples = [tuple(int(v) for v in rgb) for rgb in self.palette]
         k = 48
         self.stacked = (np.array([_pad(q, k) for q, _, _ in flat]).reshape(-1, k, 3), np.arange(len(flat)))
         self.stacked_nverts = np.array([len(q) for q, _, _ in flat], dtype=np.int64)
@@ -237,6 +238,8 @@ _PALETTE = np.array(
     [BODY_RGB, WHEEL_RGB, SCREEN_OFF_RGB, QR_GREY_RGB, COLOURS["red"].rgb, COLOURS["blue"].rgb], dtype=np.uint8
 )
 _BODY, _WHEEL, _OFF, _QR, _RED, _BLUE = range(6)
+_OBSTACLE = 6  # the movers' palette: the robots' colours and the obstacles'
+_PALETTE_TUPLES = [tuple(int(v) for v in rgb) for rgb in _PALETTE] + [OBSTACLE_RGB]
 
 
 def _pad(polys: np.ndarray, k: int = K_PAD) -> np.ndarray:
@@ -372,28 +375,33 @@ def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F,
     return pts, count, show
 
 
-def _fill_runs(img, polys, colours, palette) -> None:
-    """fillPoly each run of consecutive polygons of one colour in one call."""
-    run, run_colour = [], None
-    for poly, c in zip(polys, colours):
-        if c != run_colour and run:
-            cv2.fillPoly(img, run, tuple(int(v) for v in palette[run_colour]), cv2.LINE_8, 4)
-            run = []
-        run.append(poly)
-        run_colour = c
-    if run:
-        cv2.fillPoly(img, run, tuple(int(v) for v in palette[run_colour]), cv2.LINE_8, 4)
+def _runs(cam_of: np.ndarray, group: np.ndarray, colour: np.ndarray, n_cams: int):
+    """Runs of consecutive drawn polygons with the same camera, group and colour (one
+    fillPoly call each): run starts (r + 1,) into the rows and each run's colour, and
+    each camera's first run (n_cams + 1,)."""
+    m = len(cam_of)
+    if m == 0:
+        return np.zeros(1, dtype=int), np.zeros(0, dtype=int), np.zeros(n_cams + 1, dtype=int)
+    change = np.ones(m, dtype=bool)
+    change[1:] = (cam_of[1:] != cam_of[:-1]) | (group[1:] != group[:-1]) | (colour[1:] != colour[:-1])
+    starts = np.flatnonzero(change)
+    return np.append(starts, m), colour[starts], np.searchsorted(cam_of[starts], np.arange(n_cams + 1))
 
 
 def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = None) -> dict[int, np.ndarray]:
     """The camera frames of ``robots``: every (camera, polygon) pair of all the cameras
-    is culled, clipped and projected in one batch; then each frame is painted."""
+    is culled, clipped, projected and put in drawing order in one batch; then each frame
+    is painted with one fillPoly call per run of polygons of one colour.
+
+    Drawing order per camera: the static scene (floor circles, plates, walls) in its
+    own order, then obstacles' faces and other robots far to near; a robot draws its
+    far wheel, its front faces, its near wheel, its screen and its figure."""
     robots = np.asarray(robots, dtype=int).reshape(-1)
     if robots.size == 0:
         return {}
     robot = world.config.robot
     parts = parts or _RobotParts(world)
-    n = world.n
+    n, m = world.n, len(robots)
     W, H, F = cam.width_px, cam.height_px, cam.focal_px()
     Cs, Rs = camera_poses(world.x[robots], robot.wheel_radius_m, cam)
     scene = _static(world)
@@ -406,9 +414,10 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
     sc, sj = sc[keep], sj[keep]
     keep = np.einsum("kj,kj->k", scene.stacked_normals[sj], Cs[sc] - scene.stacked_centres[sj]) > 0
     sc, sj = sc[keep], sj[keep]
-    s_pts, s_count, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H, scene.stacked_nverts[sj])
-    s_bounds = np.searchsorted(sc, np.arange(len(robots) + 1))
-    # other robots of the room within view range, not behind, in the wedge
+    s_pts, _, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H, scene.stacked_nverts[sj])
+    s_pts, sc, s_col = s_pts[s_show], sc[s_show], stat_colour[sj[s_show]]
+    s_starts, s_run_col, s_cam_runs = _runs(sc, np.zeros(len(sc), dtype=int), s_col, m)
+    # movers: other robots of the room within view range, not behind, in the wedge ...
     rel = world.x[None, :, 6:8] - Cs[:, None, :2]  # (cameras, robots, 2)
     dist = np.hypot(rel[..., 0], rel[..., 1])
     ahead = np.einsum("mnj,mj->mn", rel, Rs[:, 2, :2]) > -0.2
@@ -422,58 +431,70 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
     keep = _in_wedge(parts.centre[pr] - Cs[pc], parts.radius[pr], Rs[pc], W, F)
     pc, pr = pc[keep], pr[keep]
     p = pc.size
-    if p:
-        # per (camera, robot): far wheel, front faces, near wheel, screen and figure when facing
-        Cp = Cs[pc]
-        wd = np.linalg.norm(parts.wheel_centres[pr] - Cp[:, None, :], axis=2)
-        far = np.argmax(wd, axis=1)
-        order = np.empty((p, 10), dtype=int)
-        order[:, 0], order[:, 7] = far, 1 - far
-        order[:, 1:7] = np.arange(2, 8)
-        order[:, 8], order[:, 9] = 8, 9
-        flat = (pr[:, None] * 10 + order).ravel()  # (pair, part) rows in drawing order
-        r_col = parts.colour.reshape(-1)[flat].reshape(p, 10)
-        vis = np.ones((p, 10), dtype=bool)
-        vis[:, 1:7] = np.einsum("mkj,mkj->mk", parts.face_normals[pr], Cp[:, None, :] - parts.face_centres[pr]) > 0
-        screen_vis = np.einsum("mj,mj->m", parts.f[pr], Cp - parts.screen_centre[pr]) > 0
-        vis[:, 8] = screen_vis
-        vis[:, 9] = screen_vis & parts.has_figure[pr]
-        r_pts, r_count, r_show = _project(
-            parts.parts.reshape(-1, K_PAD, 3)[flat], np.repeat(pc, 10), Cs, Rs, F, W, H, parts.nverts.reshape(-1)[flat]
-        )
-        r_keep = (vis.reshape(-1) & r_show).reshape(p, 10)
-        r_any = r_keep.any(axis=1)
-    r_bounds = np.searchsorted(pc, np.arange(len(robots) + 1))
+    Cp = Cs[pc]
+    wd = np.linalg.norm(parts.wheel_centres[pr] - Cp[:, None, :], axis=2)
+    far = np.argmax(wd, axis=1)
+    order = np.empty((p, 10), dtype=int)
+    order[:, 0], order[:, 7] = far, 1 - far
+    order[:, 1:7] = np.arange(2, 8)
+    order[:, 8], order[:, 9] = 8, 9
+    flat = (pr[:, None] * 10 + order).ravel()  # (pair, part) rows in drawing order
+    vis = np.ones((p, 10), dtype=bool)
+    vis[:, 1:7] = np.einsum("mkj,mkj->mk", parts.face_normals[pr], Cp[:, None, :] - parts.face_centres[pr]) > 0
+    screen_vis = np.einsum("mj,mj->m", parts.f[pr], Cp - parts.screen_centre[pr]) > 0
+    vis[:, 8] = screen_vis
+    vis[:, 9] = screen_vis & parts.has_figure[pr]
+    P = [parts.parts.reshape(-1, K_PAD, 3)[flat]]
+    nv, cam_of = [parts.nverts.reshape(-1)[flat]], [np.repeat(pc, 10)]
+    colour, vis_rows = [parts.colour.reshape(-1)[flat]], [vis.reshape(-1)]
+    item_cam, item_dist, item_rows = [pc], [dist[pc, pr]], [np.arange(10 * p).reshape(p, 10)]
+    # ... and obstacles' faces that face the camera (one polygon per item)
+    if scene.boxes:
+        boxes = np.array([_pad(q, K_PAD) for q, _, _ in scene.boxes])
+        centres = np.array([q.mean(axis=0) for q, _, _ in scene.boxes])
+        normals = np.array([nrm for _, _, nrm in scene.boxes])
+        bc, bj = np.nonzero(np.asarray(scene.box_room)[None, :] == mine[:, None])
+        facing = np.einsum("kj,kj->k", normals[bj], Cs[bc] - centres[bj]) > 0
+        bc, bj = bc[facing], bj[facing]
+        P.append(boxes[bj])
+        nv.append(np.array([len(scene.boxes[j][0]) for j in bj], dtype=np.int64))
+        cam_of.append(bc)
+        colour.append(np.full(len(bj), _OBSTACLE))
+        vis_rows.append(np.ones(len(bj), dtype=bool))
+        # boxes come first among equal distances, as they were listed first
+        item_cam.insert(0, bc)
+        item_dist.insert(0, np.linalg.norm(centres[bj] - Cs[bc], axis=1))
+        pad = np.full((len(bj), 10), -1)
+        pad[:, 0] = 10 * p + np.arange(len(bj))
+        item_rows.insert(0, pad)
+    P, nv, cam_of = np.concatenate(P), np.concatenate(nv), np.concatenate(cam_of)
+    colour, vis_rows = np.concatenate(colour), np.concatenate(vis_rows)
+    item_cam, item_dist, item_rows = np.concatenate(item_cam), np.concatenate(item_dist), np.concatenate(item_rows)
+    m_pts, _, m_show = _project(P, cam_of, Cs, Rs, F, W, H, nv)
+    # items far to near per camera (stable), then their drawn polygons in order
+    item_order = np.lexsort((-item_dist, item_cam))
+    rows = item_rows[item_order]
+    group = np.broadcast_to(np.arange(len(rows))[:, None], rows.shape)
+    sel = rows >= 0
+    rows, group = rows[sel], group[sel]
+    drawn = vis_rows[rows] & m_show[rows]
+    rows, group = rows[drawn], group[drawn]
+    m_pts, m_cam, m_col = m_pts[rows], cam_of[rows], colour[rows]
+    m_starts, m_run_col, m_cam_runs = _runs(m_cam, group, m_col, m)
     sky, floor = _backgrounds(H, W)
     frames = {}
     for c, i in enumerate(robots):
-        C, Rm = Cs[c], Rs[c]
         img = np.empty((H, W, 3), dtype=np.uint8)
         # the floor: everything below the horizon (the room is closed, the walls cover the rest)
         horizon = H / 2 - F * math.tan(world.x[i, 2]) - 0.5
         row = max(0, min(H, int(math.ceil(horizon))))
         img[:row], img[row:] = sky[:row], floor[row:]
-        rows = [q for q in range(s_bounds[c], s_bounds[c + 1]) if s_show[q]]
-        _fill_runs(img, [s_pts[q, : s_count[q]] for q in rows], stat_colour[sj[rows]], scene.palette)
-        # obstacles and robots, far to near
-        items = [
-            (float(np.linalg.norm(q.mean(axis=0) - C)), -1 - k)
-            for k, (q, _, nrm) in enumerate(scene.boxes)
-            if scene.box_room[k] == mine[c] and np.dot(nrm, C - q.mean(axis=0)) > 0
-        ]
-        items += [(float(dist[c, pr[q]]), q) for q in range(r_bounds[c], r_bounds[c + 1]) if r_any[q]]
-        items.sort(key=lambda t: -t[0])
-        for _, key in items:
-            if key < 0:
-                pts, count, show = _project(
-                    _pad(scene.boxes[-1 - key][0][None], K_PAD), np.zeros(1, int), C[None], Rm[None], F, W, H
-                )
-                if show[0]:
-                    cv2.fillPoly(img, [pts[0, : count[0]]], OBSTACLE_RGB, cv2.LINE_8, 4)
-                continue
-            base = key * 10
-            ks = np.flatnonzero(r_keep[key])
-            _fill_runs(img, [r_pts[base + k, : r_count[base + k]] for k in ks], r_col[key, ks], _PALETTE)
+        for pts, starts, run_col, cam_runs, palette in (
+            (s_pts, s_starts, s_run_col, s_cam_runs, scene.palette_tuples),
+            (m_pts, m_starts, m_run_col, m_cam_runs, _PALETTE_TUPLES),
+        ):
+            for r in range(cam_runs[c], cam_runs[c + 1]):
+                cv2.fillPoly(img, pts[starts[r] : starts[r + 1]], palette[run_col[r]], cv2.LINE_8, 4)
         frames[int(i)] = img
     return frames
 

@@ -186,3 +186,28 @@ def test_compiled_and_numpy_polygon_kernels_agree():
     sq = np.array([[[-0.1, -0.1, 1.0], [0.1, -0.1, 1.0], [0.1, 0.1, 1.0], [-0.1, 0.1, 1.0]]])
     _, cnt, st = _geometry.polygons(sq, [0], np.zeros((1, 3)), np.eye(3)[None], planes, F, 160, 120)
     assert cnt[0] == 4 and st[0, 0] == pytest.approx((0.2 * F) ** 2) and st[0, 1] == pytest.approx(80.0)
+
+
+def test_obstacles_are_painted_between_robots_by_distance():
+    """An obstacle face between the camera and a robot hides the robot; with the robot
+    in front of the obstacle, the robot's dark body shows."""
+    from arena.world import ArenaConfig, World
+
+    def frame(robot_x):
+        w = World(
+            ArenaConfig(
+                n_robots=2, n_chargers=0, start="upright", size_m=(4.0, 4.0), obstacles=((2.0, 1.7, 2.2, 2.3),)
+            ),
+            np.random.default_rng(0),
+        )
+        w.x[:] = 0.0
+        w.x[0, 6:8] = (1.0, 2.0)
+        w.x[1, 6:8] = (robot_x, 2.0)
+        w.x[1, 4] = math.pi
+        w.sync()
+        return C.render(w, 0, CAM)
+
+    centre = (CAM.height_px // 2 + 10, CAM.width_px // 2)
+    hidden, shown = frame(2.8), frame(1.6)
+    assert tuple(hidden[centre]) == C.OBSTACLE_RGB
+    assert tuple(shown[centre]) in (C.SCREEN_OFF_RGB, C.BODY_RGB)
