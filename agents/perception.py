@@ -49,6 +49,7 @@ __all__ = [
     "Blob",
     "blob_features",
     "blob_features_all",
+    "blob_features_hsv",
     "qr_modules",
     "decode_qr",
     "COLOURS",
@@ -169,16 +170,21 @@ def _spanning_box(colours: tuple) -> tuple[np.ndarray, np.ndarray]:
 
 
 def blob_features_all(image_rgb: np.ndarray, colours, distance_scales, min_area_px: float = 2.0) -> list[Blob]:
-    """:func:`blob_features` for several colours of one frame (one HSV conversion).
+    """:func:`blob_features` for several colours of one frame (one HSV conversion)."""
+    image_rgb = _check(image_rgb)
+    return blob_features_hsv(cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV), colours, distance_scales, min_area_px)
+
+
+def blob_features_hsv(hsv: np.ndarray, colours, distance_scales, min_area_px: float = 2.0) -> list[Blob]:
+    """:func:`blob_features_all` on a frame already in OpenCV's HSV (``uint8``).
 
     Each colour is thresholded only inside the bounding rectangle of the pixels that lie
     in the box spanning all the colours' boxes; no pixel outside it can be in any box, so
     the masks are the same as on the whole frame."""
-    image_rgb = _check(image_rgb)
+    hsv = _check(hsv)
     colours = tuple(colours)
     if not any(c.hsv_boxes for c in colours):
         return [NO_BLOB] * len(colours)
-    hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
     x, y, w, h = cv2.boundingRect(cv2.inRange(hsv, *_spanning_box(colours)))
     if w == 0 or h == 0:
         return [NO_BLOB] * len(colours)

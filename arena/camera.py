@@ -45,7 +45,7 @@ import numpy as np
 
 from agents.observation import TARGET_COLOURS
 from agents.params import check_numbers
-from agents.perception import COLOURS, NO_BLOB, Blob, blob_features_all, decode_qr, qr_modules
+from agents.perception import COLOURS, NO_BLOB, Blob, blob_features_hsv, decode_qr, qr_modules
 from arena import _geometry
 
 __all__ = [
@@ -210,6 +210,7 @@ class StaticScene:
         # (the floor itself is the half-plane below the horizon)
         self.palette = np.array([rgb for _, rgb, _ in flat], dtype=np.uint8).reshape(-1, 3)
         self.palette_tuples = [tuple(int(v) for v in rgb) for rgb in self.palette]
+        self.palette_hsv = _to_hsv(self.palette) if len(self.palette) else []
         k = 48
         self.stacked = (np.array([_pad(q, k) for q, _, _ in flat]).reshape(-1, k, 3), np.arange(len(flat)))
         self.stacked_nverts = np.array([len(q) for q, _, _ in flat], dtype=np.int64)
@@ -240,6 +241,7 @@ _PALETTE = np.array(
 _BODY, _WHEEL, _OFF, _QR, _RED, _BLUE = range(6)
 _OBSTACLE = 6  # the movers' palette: the robots' colours and the obstacles'
 _PALETTE_TUPLES = [tuple(int(v) for v in rgb) for rgb in _PALETTE] + [OBSTACLE_RGB]
+_PALETTE_HSV: list = []  # filled on first use (cv2 converts)
 
 
 def _pad(polys: np.ndarray, k: int = K_PAD) -> np.ndarray:
@@ -345,13 +347,19 @@ _NEAR_PLANE = [(np.array([0.0, 0.0, 1.0]), NEAR_M)]
 _BACKGROUNDS: dict = {}
 
 
-def _backgrounds(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+def _to_hsv(rgb) -> list[tuple]:
+    """RGB colours (k, 3) as OpenCV HSV tuples, exactly as cvtColor converts a pixel."""
+    rgb = np.asarray(rgb, dtype=np.uint8).reshape(1, -1, 3)
+    return [tuple(int(v) for v in c) for c in cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[0]]
+
+
+def _backgrounds(H: int, W: int, hsv: bool) -> tuple[np.ndarray, np.ndarray]:
     """Whole sky and floor frames to copy rows from (faster than broadcasting a colour)."""
-    if (H, W) not in _BACKGROUNDS:
+    if (H, W, hsv) not in _BACKGROUNDS:
         sky, floor = np.empty((H, W, 3), dtype=np.uint8), np.empty((H, W, 3), dtype=np.uint8)
-        sky[:], floor[:] = SKY_RGB, FLOOR_RGB
-        _BACKGROUNDS[(H, W)] = (sky, floor)
-    return _BACKGROUNDS[(H, W)]
+        sky[:], floor[:] = _to_hsv([SKY_RGB, FLOOR_RGB]) if hsv else (SKY_RGB, FLOOR_RGB)
+        _BACKGROUNDS[(H, W, hsv)] = (sky, floor)
+    return _BACKGROUNDS[(H, W, hsv)]
 
 
 def _in_wedge(rel: np.ndarray, radii: np.ndarray, R: np.ndarray, W: int, F: float) -> np.ndarray:
@@ -388,14 +396,19 @@ def _runs(cam_of: np.ndarray, group: np.ndarray, colour: np.ndarray, n_cams: int
     return np.append(starts, m), colour[starts], np.searchsorted(cam_of[starts], np.arange(n_cams + 1))
 
 
-def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = None) -> dict[int, np.ndarray]:
+def _render_many(
+    world, robots, cam: CameraParams, parts: _RobotParts | None = None, hsv: bool = False
+) -> dict[int, np.ndarray]:
     """The camera frames of ``robots``: every (camera, polygon) pair of all the cameras
     is culled, clipped, projected and put in drawing order in one batch; then each frame
     is painted with one fillPoly call per run of polygons of one colour.
 
     Drawing order per camera: the static scene (floor circles, plates, walls) in its
     own order, then obstacles' faces and other robots far to near; a robot draws its
-    far wheel, its front faces, its near wheel, its screen and its figure."""
+    far wheel, its front faces, its near wheel, its screen and its figure.
+
+    ``hsv``: paint in OpenCV's HSV instead of RGB. Every pixel is one flat palette colour
+    (no antialiasing), so the frame equals ``cvtColor(RGB frame, RGB2HSV)`` exactly."""
     robots = np.asarray(robots, dtype=int).reshape(-1)
     if robots.size == 0:
         return {}
@@ -481,7 +494,10 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
     rows, group = rows[drawn], group[drawn]
     m_pts, m_cam, m_col = m_pts[rows], cam_of[rows], colour[rows]
     m_starts, m_run_col, m_cam_runs = _runs(m_cam, group, m_col, m)
-    sky, floor = _backgrounds(H, W)
+    sky, floor = _backgrounds(H, W, hsv)
+    if hsv and not _PALETTE_HSV:
+        _PALETTE_HSV.extend(_to_hsv(_PALETTE_TUPLES))
+    palettes = (scene.palette_hsv, _PALETTE_HSV) if hsv else (scene.palette_tuples, _PALETTE_TUPLES)
     frames = {}
     for c, i in enumerate(robots):
         img = np.empty((H, W, 3), dtype=np.uint8)
@@ -490,8 +506,8 @@ def _render_many(world, robots, cam: CameraParams, parts: _RobotParts | None = N
         row = max(0, min(H, int(math.ceil(horizon))))
         img[:row], img[row:] = sky[:row], floor[row:]
         for pts, starts, run_col, cam_runs, palette in (
-            (s_pts, s_starts, s_run_col, s_cam_runs, scene.palette_tuples),
-            (m_pts, m_starts, m_run_col, m_cam_runs, _PALETTE_TUPLES),
+            (s_pts, s_starts, s_run_col, s_cam_runs, palettes[0]),
+            (m_pts, m_starts, m_run_col, m_cam_runs, palettes[1]),
         ):
             for r in range(cam_runs[c], cam_runs[c + 1]):
                 cv2.fillPoly(img, pts[starts[r] : starts[r + 1]], palette[run_col[r]], cv2.LINE_8, 4)
@@ -511,12 +527,14 @@ def camera_frames(world, cam: CameraParams, robots=None) -> dict[int, np.ndarray
 
 
 def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
-    """Blob features (n, 3 colours, 6) read by OpenCV from rendered frames."""
+    """Blob features (n, 3 colours, 6) read by OpenCV from rendered frames (painted in
+    HSV, which is what the pipeline converts an RGB frame to first)."""
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
     colours = [COLOURS[name] for name in TARGET_COLOURS]
     a = [scales[name] for name in TARGET_COLOURS]
-    for i, img in camera_frames(world, cam, robots).items():
-        out[i] = [b.as_array() for b in blob_features_all(img, colours, a)]
+    robots = np.flatnonzero(world.alive) if robots is None else robots
+    for i, img in _render_many(world, robots, cam, hsv=True).items():
+        out[i] = [b.as_array() for b in blob_features_hsv(img, colours, a)]
     return out
 
 

@@ -88,27 +88,30 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 50, 200])
     args = ap.parse_args()
-    peer = mpe2_spread(10, args.seconds)
-    print(
-        f"MPE2 simple_spread N=10: {peer:,.0f} agent-steps/s"
-        if peer
-        else "MPE2 not installed (pip install -e '.[bench]')"
-    )
+    # the peer is measured before, between and after our runs, and our N = 10 rates are
+    # compared with the mean: a shared machine's speed drifts over a minute's run
+    peers = [mpe2_spread(10, args.seconds)]
+    if peers[0] is None:
+        print("MPE2 not installed (pip install -e '.[bench]')")
+    else:
+        print(f"MPE2 simple_spread N=10: {peers[0]:,.0f} agent-steps/s")
     results = {}
     for vision in ("analytic", "camera"):
         for n in args.sizes:
             rate = ours(n, vision, args.seconds)
             results[(vision, n)] = rate
-            extra = f", {rate / peer:.1f} x MPE2" if peer and n == 10 else ""
-            print(
-                f"phonebots {vision:8s} N={n:4d}: {rate:,.0f} agent-steps/s ({1e6 / rate:.1f} us per agent-step{extra})"
-            )
+            print(f"phonebots {vision:8s} N={n:4d}: {rate:,.0f} agent-steps/s ({1e6 / rate:.1f} us per agent-step)")
         if 10 in args.sizes and 200 in args.sizes:
             growth = results[(vision, 10)] / results[(vision, 200)]
             print(f"  {vision}: cost per agent-step at 200 robots / at 10 robots = {growth:.2f} (target <= 1.5)")
-    if peer and ("analytic", 10) in results:
+        if peers[0] is not None:
+            peers.append(mpe2_spread(10, args.seconds))
+            print(f"MPE2 simple_spread N=10: {peers[-1]:,.0f} agent-steps/s")
+    if peers[0] is not None and ("analytic", 10) in results:
+        peer = sum(peers) / len(peers)
         print(
-            f"targets: analytic {results[('analytic', 10)] / peer:.1f} x (>= 30), camera {results[('camera', 10)] / peer:.1f} x (>= 5)"
+            f"targets (MPE2 mean {peer:,.0f}, range {min(peers):,.0f}-{max(peers):,.0f}): "
+            f"analytic {results[('analytic', 10)] / peer:.1f} x (>= 30), camera {results[('camera', 10)] / peer:.1f} x (>= 5)"
         )
 
 

@@ -211,3 +211,22 @@ def test_obstacles_are_painted_between_robots_by_distance():
     hidden, shown = frame(2.8), frame(1.6)
     assert tuple(hidden[centre]) == C.OBSTACLE_RGB
     assert tuple(shown[centre]) in (C.SCREEN_OFF_RGB, C.BODY_RGB)
+
+
+def test_frames_painted_in_hsv_equal_the_converted_rgb_frames():
+    """rendered_features paints in HSV; that must be exactly what the perception
+    pipeline's cvtColor makes of the RGB frame (flat palette colours, no blending)."""
+    import cv2
+
+    w = World(
+        ArenaConfig(n_robots=6, n_chargers=1, size_m=(2.0, 2.0), obstacles=((0.5, 0.5, 0.8, 0.9),)),
+        np.random.default_rng(4),
+    )
+    rng = np.random.default_rng(4)
+    w.x[:, 2] = rng.uniform(-0.5, 0.5, 6)
+    w.screens[:] = rng.integers(0, 4, 6)
+    w.sync()
+    rgb = C._render_many(w, np.arange(6), CAM)
+    hsv = C._render_many(w, np.arange(6), CAM, hsv=True)
+    for i in range(6):
+        assert np.array_equal(cv2.cvtColor(rgb[i], cv2.COLOR_RGB2HSV), hsv[i])
