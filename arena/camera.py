@@ -457,10 +457,16 @@ def _render_many(
     screen_vis = np.einsum("mj,mj->m", parts.f[pr], Cp - parts.screen_centre[pr]) > 0
     vis[:, 8] = screen_vis
     vis[:, 9] = screen_vis & parts.has_figure[pr]
+    # only the parts facing the camera are projected
+    vis = vis.reshape(-1)
+    flat = flat[vis]
+    n_parts = len(flat)
+    row_of = np.full(10 * p, -1)
+    row_of[vis] = np.arange(n_parts)
     P = [parts.parts.reshape(-1, K_PAD, 3)[flat]]
-    nv, cam_of = [parts.nverts.reshape(-1)[flat]], [np.repeat(pc, 10)]
-    colour, vis_rows = [parts.colour.reshape(-1)[flat]], [vis.reshape(-1)]
-    item_cam, item_dist, item_rows = [pc], [dist[pc, pr]], [np.arange(10 * p).reshape(p, 10)]
+    nv, cam_of = [parts.nverts.reshape(-1)[flat]], [np.repeat(pc, 10)[vis]]
+    colour = [parts.colour.reshape(-1)[flat]]
+    item_cam, item_dist, item_rows = [pc], [dist[pc, pr]], [row_of.reshape(p, 10)]
     # ... and obstacles' faces that face the camera (one polygon per item)
     if scene.boxes:
         boxes = np.array([_pad(q, K_PAD) for q, _, _ in scene.boxes])
@@ -473,15 +479,14 @@ def _render_many(
         nv.append(np.array([len(scene.boxes[j][0]) for j in bj], dtype=np.int64))
         cam_of.append(bc)
         colour.append(np.full(len(bj), _OBSTACLE))
-        vis_rows.append(np.ones(len(bj), dtype=bool))
         # boxes come first among equal distances, as they were listed first
         item_cam.insert(0, bc)
         item_dist.insert(0, np.linalg.norm(centres[bj] - Cs[bc], axis=1))
         pad = np.full((len(bj), 10), -1)
-        pad[:, 0] = 10 * p + np.arange(len(bj))
+        pad[:, 0] = n_parts + np.arange(len(bj))
         item_rows.insert(0, pad)
     P, nv, cam_of = np.concatenate(P), np.concatenate(nv), np.concatenate(cam_of)
-    colour, vis_rows = np.concatenate(colour), np.concatenate(vis_rows)
+    colour = np.concatenate(colour)
     item_cam, item_dist, item_rows = np.concatenate(item_cam), np.concatenate(item_dist), np.concatenate(item_rows)
     m_pts, _, m_show = _project(P, cam_of, Cs, Rs, F, W, H, nv)
     # items far to near per camera (stable), then their drawn polygons in order
@@ -490,7 +495,7 @@ def _render_many(
     group = np.broadcast_to(np.arange(len(rows))[:, None], rows.shape)
     sel = rows >= 0
     rows, group = rows[sel], group[sel]
-    drawn = vis_rows[rows] & m_show[rows]
+    drawn = m_show[rows]
     rows, group = rows[drawn], group[drawn]
     m_pts, m_cam, m_col = m_pts[rows], cam_of[rows], colour[rows]
     m_starts, m_run_col, m_cam_runs = _runs(m_cam, group, m_col, m)
