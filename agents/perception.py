@@ -178,14 +178,20 @@ def blob_features_all(image_rgb: np.ndarray, colours, distance_scales, min_area_
 def blob_features_hsv(hsv: np.ndarray, colours, distance_scales, min_area_px: float = 2.0) -> list[Blob]:
     """:func:`blob_features_all` on a frame already in OpenCV's HSV (``uint8``).
 
-    Each colour is thresholded only inside the bounding rectangle of the pixels that lie
-    in the box spanning all the colours' boxes; no pixel outside it can be in any box, so
-    the masks are the same as on the whole frame."""
+    Each colour is thresholded only inside the bounding rectangle of the pixels whose
+    saturation reaches the lowest of the boxes' lower saturation bounds (or, when some
+    box starts at 0, of the pixels in the box spanning all the boxes); no pixel outside
+    it can be in any box, so the masks are the same as on the whole frame."""
     hsv = _check(hsv)
     colours = tuple(colours)
     if not any(c.hsv_boxes for c in colours):
         return [NO_BLOB] * len(colours)
-    x, y, w, h = cv2.boundingRect(cv2.inRange(hsv, *_spanning_box(colours)))
+    lo, hi = _spanning_box(colours)
+    if lo[1] > 0:  # one channel is cheaper than three
+        candidates = cv2.compare(cv2.extractChannel(hsv, 1), int(lo[1]), cv2.CMP_GE)
+    else:
+        candidates = cv2.inRange(hsv, lo, hi)
+    x, y, w, h = cv2.boundingRect(candidates)
     if w == 0 or h == 0:
         return [NO_BLOB] * len(colours)
     roi = hsv[y : y + h, x : x + w]

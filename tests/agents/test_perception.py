@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from agents.perception import COLOURS, blob_features, decode_qr, qr_modules
+from agents.perception import COLOURS, blob_features, blob_features_all, decode_qr, qr_modules
 
 
 def _frame(w=160, h=120):
@@ -50,16 +50,21 @@ def test_qr_round_trip_and_rejection():
 def test_blob_features_all_equals_each_colour_on_the_whole_frame():
     """blob_features_all thresholds only a window of the frame; the blobs must be those of
     each colour's full-frame mask (random frames of palette rectangles and noise)."""
-    from agents.perception import blob_features_all
+    from agents.perception import ColourTarget
 
     rng = np.random.default_rng(3)
-    colours = list(COLOURS.values())
+    grey = ColourTarget("grey", (((0, 0, 100), (180, 40, 200)),), (150, 150, 150))  # a box from S = 0
+    for colours in (list(COLOURS.values()), [*COLOURS.values(), grey]):
+        _check_window_equals_whole_frame(rng, colours)
+
+
+def _check_window_equals_whole_frame(rng, colours):
     for _ in range(60):
-        img = rng.integers(0, 256, (48, 64, 3)).astype(np.uint8) // 4  # dark noise, in no box
+        img = rng.integers(0, 256, (48, 64, 3)).astype(np.uint8) // 4  # dark noise, mostly outside the boxes
         for _ in range(rng.integers(0, 4)):
             c = colours[rng.integers(len(colours))]
             x, y = rng.integers(0, 60), rng.integers(0, 44)
             img[y : y + rng.integers(1, 20), x : x + rng.integers(1, 20)] = c.rgb
-        got = blob_features_all(img, colours, [7.0] * 3)
+        got = blob_features_all(img, colours, [7.0] * len(colours))
         want = [blob_features(img, c, 7.0) for c in colours]
         assert [b.as_array().tolist() for b in got] == [b.as_array().tolist() for b in want]
