@@ -18,6 +18,9 @@ from arena.observer import Observer
 from arena.render import top_down
 from arena.world import SCREEN_STATES, ArenaConfig, World
 
+#: the stand-up reward's limits (thesis §6): |theta| < 5 deg and |theta_dot| < 173 deg/s
+_UP_RAD, _UP_RATE_RAD_S = math.radians(5.0), math.radians(173.0)
+
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
 
@@ -183,7 +186,7 @@ class BalancerArena(ParallelEnv):
         self._cycles += 1
         self.observer.after_step()
         obs = self.observer.observe()
-        up = (np.abs(w.x[:, 2]) < math.radians(5.0)) & (np.abs(w.x[:, 3]) < math.radians(173.0))
+        up = (np.abs(w.x[:, 2]) < _UP_RAD) & (np.abs(w.x[:, 3]) < _UP_RATE_RAD_S)
         trunc_all = self._cycles >= self.max_cycles
         alive = w.alive.tolist()
         reward = (up & w.alive).astype(float).tolist()
@@ -217,14 +220,14 @@ class BalancerArena(ParallelEnv):
                         f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}"
                     ) from exc
             raise ValueError("actions must be {'motors': [c_L, c_R], 'screen': 0..3} per agent") from None
+        if np.isfinite(motors).all() and screen.min() >= 0 and screen.max() < len(SCREEN_STATES):
+            return np.minimum(np.maximum(motors, -MAX_COMMAND, out=motors), MAX_COMMAND, out=motors), screen
         bad = ~np.all(np.isfinite(motors), axis=1) | (screen < 0) | (screen >= len(SCREEN_STATES))
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            agent = list(actions)[k]
-            if not np.all(np.isfinite(motors[k])):
-                raise ValueError(f"motor commands of {agent!r} must be finite, got {motors[k].tolist()}")
-            raise ValueError(f"screen of {agent!r} must be 0..{len(SCREEN_STATES) - 1}, got {int(screen[k])}")
-        return np.clip(motors, -MAX_COMMAND, MAX_COMMAND), screen
+        k = int(np.flatnonzero(bad)[0])
+        agent = list(actions)[k]
+        if not np.all(np.isfinite(motors[k])):
+            raise ValueError(f"motor commands of {agent!r} must be finite, got {motors[k].tolist()}")
+        raise ValueError(f"screen of {agent!r} must be 0..{len(SCREEN_STATES) - 1}, got {int(screen[k])}")
 
     # -- observation --------------------------------------------------------------
     def _infos(self) -> list[dict]:
@@ -236,16 +239,8 @@ class BalancerArena(ParallelEnv):
         room = w.room.tolist()
         qr = [None if q is None else {"from": self.possible_agents[q[0]], "text": q[1]} for q in self.observer.qr]
         return [
-            {
-                "room": room[i],
-                "battery_level": level[i],
-                "position": tuple(pos[i]),
-                "heading": heading[i],
-                "contact": contact[i],
-                "diverged": diverged[i],
-                "qr": qr[i],
-            }
-            for i in range(w.n)
+            {"room": r, "battery_level": b, "position": tuple(p), "heading": h, "contact": c, "diverged": d, "qr": q}
+            for r, b, p, h, c, d, q in zip(room, level, pos, heading, contact, diverged, qr)
         ]
 
     # -- rendering ------------------------------------------------------------------
