@@ -383,17 +383,20 @@ def _project(P: np.ndarray, cam_of: np.ndarray, C: np.ndarray, R: np.ndarray, F,
     return pts, count, show
 
 
-def _runs(cam_of: np.ndarray, group: np.ndarray, colour: np.ndarray, n_cams: int):
+def _runs(cam_of: np.ndarray, group: np.ndarray, colour: np.ndarray, count: np.ndarray, n_cams: int):
     """Runs of consecutive drawn polygons with the same camera, group and colour (one
-    fillPoly call each): run starts (r + 1,) into the rows and each run's colour, and
+    fillPoly call each): run starts (r + 1,) into the rows, each run's colour and its
+    longest polygon's vertex count (the padding past it is not passed to fillPoly), and
     each camera's first run (n_cams + 1,)."""
     m = len(cam_of)
     if m == 0:
-        return np.zeros(1, dtype=int), np.zeros(0, dtype=int), np.zeros(n_cams + 1, dtype=int)
+        empty = np.zeros(0, dtype=int)
+        return np.zeros(1, dtype=int), empty, empty, np.zeros(n_cams + 1, dtype=int)
     change = np.ones(m, dtype=bool)
     change[1:] = (cam_of[1:] != cam_of[:-1]) | (group[1:] != group[:-1]) | (colour[1:] != colour[:-1])
     starts = np.flatnonzero(change)
-    return np.append(starts, m), colour[starts], np.searchsorted(cam_of[starts], np.arange(n_cams + 1))
+    longest = np.maximum.reduceat(count, starts)
+    return np.append(starts, m), colour[starts], longest, np.searchsorted(cam_of[starts], np.arange(n_cams + 1))
 
 
 def _render_many(
@@ -427,9 +430,9 @@ def _render_many(
     sc, sj = sc[keep], sj[keep]
     keep = np.einsum("kj,kj->k", scene.stacked_normals[sj], Cs[sc] - scene.stacked_centres[sj]) > 0
     sc, sj = sc[keep], sj[keep]
-    s_pts, _, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H, scene.stacked_nverts[sj])
-    s_pts, sc, s_col = s_pts[s_show], sc[s_show], stat_colour[sj[s_show]]
-    s_starts, s_run_col, s_cam_runs = _runs(sc, np.zeros(len(sc), dtype=int), s_col, m)
+    s_pts, s_count, s_show = _project(stat[sj], sc, Cs, Rs, F, W, H, scene.stacked_nverts[sj])
+    s_pts, sc, s_col, s_count = s_pts[s_show], sc[s_show], stat_colour[sj[s_show]], s_count[s_show]
+    s_runs = _runs(sc, np.zeros(len(sc), dtype=int), s_col, s_count, m)
     # movers: other robots of the room within view range, not behind, in the wedge ...
     rel = world.x[None, :, 6:8] - Cs[:, None, :2]  # (cameras, robots, 2)
     dist = np.hypot(rel[..., 0], rel[..., 1])
@@ -488,7 +491,7 @@ def _render_many(
     P, nv, cam_of = np.concatenate(P), np.concatenate(nv), np.concatenate(cam_of)
     colour = np.concatenate(colour)
     item_cam, item_dist, item_rows = np.concatenate(item_cam), np.concatenate(item_dist), np.concatenate(item_rows)
-    m_pts, _, m_show = _project(P, cam_of, Cs, Rs, F, W, H, nv)
+    m_pts, m_count, m_show = _project(P, cam_of, Cs, Rs, F, W, H, nv)
     # items far to near per camera (stable), then their drawn polygons in order
     item_order = np.lexsort((-item_dist, item_cam))
     rows = item_rows[item_order]
@@ -497,8 +500,8 @@ def _render_many(
     rows, group = rows[sel], group[sel]
     drawn = m_show[rows]
     rows, group = rows[drawn], group[drawn]
-    m_pts, m_cam, m_col = m_pts[rows], cam_of[rows], colour[rows]
-    m_starts, m_run_col, m_cam_runs = _runs(m_cam, group, m_col, m)
+    m_pts, m_cam, m_col, m_count = m_pts[rows], cam_of[rows], colour[rows], m_count[rows]
+    m_runs = _runs(m_cam, group, m_col, m_count, m)
     sky, floor = _backgrounds(H, W, hsv)
     if hsv and not _PALETTE_HSV:
         _PALETTE_HSV.extend(_to_hsv(_PALETTE_TUPLES))
@@ -510,12 +513,12 @@ def _render_many(
         horizon = H / 2 - F * math.tan(world.x[i, 2]) - 0.5
         row = max(0, min(H, int(math.ceil(horizon))))
         img[:row], img[row:] = sky[:row], floor[row:]
-        for pts, starts, run_col, cam_runs, palette in (
-            (s_pts, s_starts, s_run_col, s_cam_runs, palettes[0]),
-            (m_pts, m_starts, m_run_col, m_cam_runs, palettes[1]),
+        for pts, (starts, run_col, longest, cam_runs), palette in (
+            (s_pts, s_runs, palettes[0]),
+            (m_pts, m_runs, palettes[1]),
         ):
             for r in range(cam_runs[c], cam_runs[c + 1]):
-                cv2.fillPoly(img, pts[starts[r] : starts[r + 1]], palette[run_col[r]], cv2.LINE_8, 4)
+                cv2.fillPoly(img, pts[starts[r] : starts[r + 1], : longest[r]], palette[run_col[r]], cv2.LINE_8, 4)
         frames[int(i)] = img
     return frames
 
