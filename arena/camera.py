@@ -125,13 +125,26 @@ def _axles(x: np.ndarray, wheel_radius_m: float) -> np.ndarray:
     return axle
 
 
+_POSE_MEMO: dict = {}
+_POSE_COLS = [2, 4, 6, 7]  # what a pose depends on: tilt, heading, position
+
+
 def camera_poses(x: np.ndarray, wheel_radius_m: float, cam: CameraParams):
     """Camera centres (n, 3) and rotations (n, 3, 3) whose rows are the camera axes
-    (right, down, forward)."""
+    (right, down, forward); read-only arrays, remembered for the last few states (a
+    frame's features, its QR search and its rendering ask for the same poses)."""
+    key = (len(x), x[:, _POSE_COLS].tobytes(), float(wheel_radius_m), cam)
+    hit = _POSE_MEMO.get(key)
+    if hit is not None:
+        return hit
     h, lat, b, f = _frames(x)
     centre = _axles(x, wheel_radius_m) + cam.mount_m * b + (PHONE_THICK_M / 2 + 1e-3) * f
     R = np.empty((len(x), 3, 3))
     R[:, 0], R[:, 1], R[:, 2] = -lat, -b, f
+    centre.flags.writeable = R.flags.writeable = False
+    if len(_POSE_MEMO) >= 8:
+        _POSE_MEMO.clear()
+    _POSE_MEMO[key] = (centre, R)
     return centre, R
 
 
@@ -285,6 +298,14 @@ def _body_templates() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 _BODY_PARTS, _FIGURE_PARTS, _FACE_NORMALS = _body_templates()
+_FACE_CENTRES = _BODY_PARTS[:6, :4].mean(axis=1)
+# per screen state (off, heart, blue, QR): the figure template, the ten parts' colours
+# and their own vertex counts
+_FIGURE_OF_STATE = np.array([0, 1, 2, 0])
+_COLOUR_OF_STATE = np.array(
+    [[_WHEEL] * 2 + [_BODY] * 6 + [_QR if st == 3 else _OFF, _RED if st == 1 else _BLUE] for st in range(4)]
+)
+_NVERTS_OF_STATE = np.array([[10] * 2 + [4] * 7 + [len(FIGURES["red"]) if st == 1 else 4] for st in range(4)])
 _SCREEN_CENTRE = np.array([PHONE_THICK_M / 2 + 5e-4, 0.0, PHONE_LENGTH_M / 2])  # on (f, lat, b)
 
 
@@ -317,24 +338,17 @@ class _RobotParts:
         s, r = robot.wheel_separation_m / 2 + 0.008, robot.wheel_radius_m
         wheel_tpl = _wheel_template(s, r)
         state = np.asarray(world.screens)
-        figure = np.where(state == 1, 1, np.where(state == 2, 2, 0))
+        figure = _FIGURE_OF_STATE[state]
         parts = np.empty((n, 10, K_PAD, 3))
         parts[:, 0:2] = (wheel_tpl.reshape(1, -1, 3) @ wheel_axes).reshape(n, 2, K_PAD, 3)
         parts[:, 2:9] = (_BODY_PARTS.reshape(1, -1, 3) @ body_axes).reshape(n, 7, K_PAD, 3)
         parts[:, 9] = _FIGURE_PARTS[figure] @ body_axes
         parts += axle[:, None, None, :]
-        colour = np.empty((n, 10), dtype=int)
-        colour[:, 0:2], colour[:, 2:8] = _WHEEL, _BODY
-        colour[:, 8] = np.where(state == 3, _QR, _OFF)
-        colour[:, 9] = np.where(state == 1, _RED, _BLUE)
-        self.parts, self.colour, self.has_figure = parts, colour, figure > 0
-        nverts = np.empty((n, 10), dtype=np.int64)  # each part's own vertices
-        nverts[:, 0:2], nverts[:, 2:9] = 10, 4
-        nverts[:, 9] = np.where(figure == 1, len(FIGURES["red"]), 4)
-        self.nverts = nverts
+        self.parts, self.colour, self.has_figure = parts, _COLOUR_OF_STATE[state], figure > 0
+        self.nverts = _NVERTS_OF_STATE[state]  # each part's own vertices
         self.wheel_centres = axle[:, None, :] + np.array([-s, s])[None, :, None] * lat[:, None, :]  # (n, 2, 3)
         self.face_normals = _FACE_NORMALS[None] @ body_axes
-        self.face_centres = axle[:, None, :] + _BODY_PARTS[:6, :4].mean(axis=1)[None] @ body_axes
+        self.face_centres = axle[:, None, :] + _FACE_CENTRES[None] @ body_axes
         self.f, self.screen_centre = f, axle + _SCREEN_CENTRE @ body_axes
         # a bounding sphere per robot around the slab's centre, for culling: the slab's
         # corners, and the wheels' rims, which lie within sqrt(s^2 + r^2) of the axle

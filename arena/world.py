@@ -375,11 +375,10 @@ class World:
         alive = self.batteries.alive
         everyone = self._n_alive == self.n
         if screens is not None:
-            self.screens = (
-                np.array(screens, dtype=int)
-                if everyone
-                else np.where(alive, np.asarray(screens, dtype=int), self.screens)
-            )
+            screens = np.array(screens, dtype=int).reshape(self.n)
+            if screens.min() < 0 or screens.max() >= len(SCREEN_STATES):
+                raise ValueError(f"screen states must be 0..{len(SCREEN_STATES) - 1}, got {screens.tolist()}")
+            self.screens = screens if everyone else np.where(alive, screens, self.screens)
         if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
             inputs = self._inputs

@@ -151,3 +151,11 @@ def test_rooms_are_independent_episodes_in_one_batch():
     assert C.rendered_features(two, cam, scales)[0, 0, 0] == 0
     two.x[0, 4] = np.pi  # turned west it sees its own charger
     assert C.analytic_features(two, cam, scales)[0, 0, 0] == 1
+
+
+def test_step_rejects_screen_states_out_of_range():
+    w = World(ArenaConfig(n_robots=2, n_chargers=0), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="screen states must be 0..3"):
+        w.step(np.zeros((2, 2)), [0, 4])
+    w.step(np.zeros((2, 2)), [3, 1])
+    assert w.screens.tolist() == [3, 1]
