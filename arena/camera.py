@@ -21,8 +21,10 @@ where its modules are below a pixel) and two dark wheels.
 
 Rendered mode (:func:`render`) paints polygons far to near (painter's algorithm; the
 room is convex, so walls never hide anything inside), clipped at a near plane of 1 cm,
-with OpenCV's ``fillPoly``; :func:`agents.perception.blob_features` then reads the
-frame. Analytic mode (:func:`analytic_features`) takes the same polygons, clips them to
+with OpenCV's ``fillPoly``; the culling, clipping, projection and drawing order of all
+cameras' frames are computed in one batch. :func:`agents.perception.blob_features`
+then reads the frame; for the features the frames are painted directly in HSV, which
+equals converting the RGB frame since every pixel is a flat palette colour. Analytic mode (:func:`analytic_features`) takes the same polygons, clips them to
 the view frustum and computes the blob features from the polygon's exact area, centroid
 and extreme points, for all cameras at once; it ignores occlusion (a target behind
 another robot is still seen), and where several targets of a colour are in view it
