@@ -233,6 +233,12 @@ class StaticScene:
         self.stacked_normals = np.array([nrm for _, _, nrm in flat]).reshape(-1, 3)
         self.stacked_centres = np.array([q.mean(axis=0) for q, _, _ in flat]).reshape(-1, 3)
         self.stacked_radius = np.sqrt(((self.stacked[0] - self.stacked_centres[:, None]) ** 2).sum(-1).max(axis=1))
+        # the obstacles' faces, drawn by distance among the robots: padded to K_PAD
+        self.box_polys = np.array([_pad(q, K_PAD) for q, _, _ in self.boxes]).reshape(-1, K_PAD, 3)
+        self.box_centres = np.array([q.mean(axis=0) for q, _, _ in self.boxes]).reshape(-1, 3)
+        self.box_normals = np.array([nrm for _, _, nrm in self.boxes]).reshape(-1, 3)
+        self.box_nverts = np.array([len(q) for q, _, _ in self.boxes], dtype=np.int64)
+        self.box_room = np.array(self.box_room, dtype=int)
 
 
 def _room(world) -> np.ndarray:
@@ -487,15 +493,13 @@ def _render_many(
     colour = [parts.colour.reshape(-1)[flat]]
     item_cam, item_dist, item_rows = [pc], [dist[pc, pr]], [row_of.reshape(p, 10)]
     # ... and obstacles' faces that face the camera (one polygon per item)
-    if scene.boxes:
-        boxes = np.array([_pad(q, K_PAD) for q, _, _ in scene.boxes])
-        centres = np.array([q.mean(axis=0) for q, _, _ in scene.boxes])
-        normals = np.array([nrm for _, _, nrm in scene.boxes])
-        bc, bj = np.nonzero(np.asarray(scene.box_room)[None, :] == mine[:, None])
-        facing = np.einsum("kj,kj->k", normals[bj], Cs[bc] - centres[bj]) > 0
+    if len(scene.boxes):
+        centres = scene.box_centres
+        bc, bj = np.nonzero(scene.box_room[None, :] == mine[:, None])
+        facing = np.einsum("kj,kj->k", scene.box_normals[bj], Cs[bc] - centres[bj]) > 0
         bc, bj = bc[facing], bj[facing]
-        P.append(boxes[bj])
-        nv.append(np.array([len(scene.boxes[j][0]) for j in bj], dtype=np.int64))
+        P.append(scene.box_polys[bj])
+        nv.append(scene.box_nverts[bj])
         cam_of.append(bc)
         colour.append(np.full(len(bj), _OBSTACLE))
         # boxes come first among equal distances, as they were listed first
