@@ -122,7 +122,8 @@ class BundleReceiver:
     """The phone's side: accept authenticated pushes into ``bundle_path`` and serve the
     telemetry stream. ``write(line)`` publishes one telemetry line to every subscriber
     (so a :class:`hw.telemetry.Telemetry` can stream into it); ``on_bundle(data)``, if
-    given, is called with each accepted bundle (the phone restarts its loop there)."""
+    given, is called with each accepted bundle before the reply (the phone restarts its
+    loop there)."""
 
     def __init__(
         self,
@@ -228,10 +229,12 @@ class BundleReceiver:
                 return self._refuse(conn, f"invalid bundle: not JSON ({exc.__class__.__name__})")
             self._replace(body)
             self.accepted += 1
-            _send_json(conn, {"ok": True, "hash": data.get("hash", "")})
-            conn.close()
+            # hand the bundle over before answering: a pusher that reads "ok" knows the
+            # receiver has it (the phone's callback only signals its loop to restart)
             if self.on_bundle is not None:
                 self.on_bundle(data)
+            _send_json(conn, {"ok": True, "hash": data.get("hash", "")})
+            conn.close()
         except (BridgeError, OSError) as exc:
             self._refuse(conn, str(exc) or exc.__class__.__name__)
         return None
