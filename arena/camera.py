@@ -567,13 +567,11 @@ def rendered_features(world, cam: CameraParams, scales: dict[str, float], robots
 
 
 # ------------------------------------------------------------------------ analytic
-def screen_figures(x: np.ndarray, wheel_radius_m: float, colour: str) -> tuple[np.ndarray, np.ndarray]:
-    """The heart (red) or blue square on the screens of robots x (m, 8): vertices
-    (m, k, 3) and the screens' normals (m, 3)."""
-    sc, lat, b, f = screen_frames(x, wheel_radius_m)
-    sc = sc + 2e-4 * f  # the figure just in front of the screen
+def _figures(sc: np.ndarray, lat: np.ndarray, b: np.ndarray, colour: str) -> np.ndarray:
+    """The heart (red) or blue square centred at ``sc`` (m, 3) on screens with lateral
+    and body axes ``lat``, ``b``: vertices (m, k, 3)."""
     uv = FIGURES[colour] * SCREEN_WIDTH_M
-    return sc[:, None, :] + uv[None, :, :1] * lat[:, None, :] + uv[None, :, 1:2] * b[:, None, :], f
+    return sc[:, None, :] + uv[None, :, :1] * lat[:, None, :] + uv[None, :, 1:2] * b[:, None, :]
 
 
 def _targets(world):
@@ -588,12 +586,17 @@ def _targets(world):
         parts.append(
             (np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1)), scene.circle_room)
         )
-    r = world.config.robot.wheel_radius_m
-    for state, colour in ((1, "red"), (2, "blue")):
-        rows = np.flatnonzero((world.screens == state) & world.alive)
-        if rows.size:
-            V, nrm = screen_figures(world.x[rows], r, colour)
-            parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, nrm, rooms[rows]))
+    showing = np.flatnonzero(((world.screens == 1) | (world.screens == 2)) & world.alive)
+    if showing.size:
+        sc, lat, b, f = screen_frames(world.x[showing], world.config.robot.wheel_radius_m)
+        sc = sc + 2e-4 * f  # the figure just in front of the screen
+        state = world.screens[showing]
+        for st, colour in ((1, "red"), (2, "blue")):
+            sel = state == st
+            if sel.any():
+                rows = showing[sel]
+                V = _figures(sc[sel], lat[sel], b[sel], colour)
+                parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, f[sel], rooms[rows]))
     if not parts:
         return None
     k = max(p[2].shape[1] for p in parts)
