@@ -117,6 +117,7 @@ class BalancerArena(ParallelEnv):
         self.max_cycles = max_cycles
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        self._every_row = list(range(len(self.possible_agents)))
         self.agents: list[str] = []
         self._living: set[str] = set()
         self.world: World | None = None
@@ -169,8 +170,6 @@ class BalancerArena(ParallelEnv):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         w = self.world
-        commands = np.zeros((w.n, 2))
-        screens = w.screens.copy()
         living = self._living
         rows = []
         for agent in actions:
@@ -178,10 +177,12 @@ class BalancerArena(ParallelEnv):
             if i is None or agent not in living:
                 raise ValueError(f"{agent!r} is not a living agent of this environment")
             rows.append(i)
-        if rows:
-            motors, screen = self._parse(actions)
-            commands[rows] = motors
-            screens[rows] = screen
+        if rows == self._every_row:  # every robot acts, in index order
+            commands, screens = self._parse(actions)
+        else:  # the others get zero commands and keep their screens
+            commands, screens = np.zeros((w.n, 2)), w.screens.copy()
+            if rows:
+                commands[rows], screens[rows] = self._parse(actions)
         w.step(commands, screens)
         self._cycles += 1
         self.observer.after_step()

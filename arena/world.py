@@ -394,7 +394,7 @@ class World:
                 dead = ~alive
                 x_new[dead] = x_old[dead]
                 self.motor_w[dead] = 0.0
-            if rejected.any():
+            if np.count_nonzero(rejected):
                 self.diverged |= rejected > 0
             self.x = self._contacts(x_old, x_new)
             energy = memory[:, 0]
@@ -406,7 +406,7 @@ class World:
         self.charging = (
             alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
         )
-        if died.any():
+        if np.count_nonzero(died):
             for i in np.flatnonzero(died):
                 self._bury(i)
             self._n_alive = int(self.batteries.alive.sum())
