@@ -405,8 +405,8 @@ class ArenaLayerTask(Task):
         trace = np.zeros((self.horizon, n))
         window = min(self.horizon, int(round(5.0 / self.dt_s)))
         final = np.zeros(n)
+        obs = obs_.observe()
         for t in range(self.horizon):
-            obs = obs_.observe()
             messages = [None if q is None else q[1] for q in obs_.qr] if self.read_qr else None
             cmd = stack.act(obs, messages)
             for i, text in enumerate(cmd.payloads or ()):
@@ -414,7 +414,8 @@ class ArenaLayerTask(Task):
                     w.payloads[i] = text
             w.step(cmd.motors, self.screens(cmd.screen))
             obs_.after_step()
-            seen = obs_.observe()[self.learners]
+            obs = obs_.observe()  # also the next period's observation
+            seen = obs[self.learners]
             r, end = self.reward(w, seen, stack)
             ret += np.where(done, 0.0, r)
             done |= end

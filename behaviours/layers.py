@@ -143,8 +143,18 @@ class Layer:
             raise ValueError(f"{type(self).__name__} parameters must be finite")
         self.params = p
 
+    @property
+    def params(self) -> np.ndarray:
+        """The parameters (n or 1, d); assigning new ones renews the column views."""
+        return self._params
+
+    @params.setter
+    def params(self, p: np.ndarray) -> None:
+        self._params = p
+        self._columns = {name: p[:, j] for j, name in enumerate(self.spec.names)}
+
     def column(self, name: str) -> np.ndarray:
-        return self.params[:, self.spec.names.index(name)]
+        return self._columns[name]
 
     def reset(self, n: int) -> None:
         if self.params.shape[0] not in (1, n):
@@ -155,7 +165,11 @@ class Layer:
 
 
 def _drive(u_th_left, u_th_right) -> np.ndarray:
-    return np.clip(-np.stack([u_th_left, u_th_right], axis=1), -MAX_COMMAND, MAX_COMMAND)
+    """Motor commands (n, 2) = -u_th per wheel, within +-MAX_COMMAND."""
+    out = np.empty((len(u_th_left), 2))
+    out[:, 0], out[:, 1] = u_th_left, u_th_right
+    np.negative(out, out=out)
+    return np.minimum(np.maximum(out, -MAX_COMMAND, out=out), MAX_COMMAND, out=out)
 
 
 class Balance(Layer):
