@@ -125,6 +125,8 @@ class Layer:
     spec: ParamSpec
     survival = False
     name = "layer"
+    #: other names for parameter columns (a subclass reusing its parent's law)
+    aliases: dict = {}
 
     def __init__(self, params=None, angle_unit: str = "rad") -> None:
         if angle_unit not in ("rad", "deg"):
@@ -152,6 +154,8 @@ class Layer:
     def params(self, p: np.ndarray) -> None:
         self._params = p
         self._columns = {name: p[:, j] for j, name in enumerate(self.spec.names)}
+        for alias, name in self.aliases.items():
+            self._columns[alias] = self._columns[name]
 
     def column(self, name: str) -> np.ndarray:
         return self._columns[name]
@@ -274,6 +278,7 @@ class Forage(Approach):
 
     name = "forage"
     cue = "delta"
+    aliases = {"k_c_L": "k_delta_L", "k_c_R": "k_delta_R"}  # the approach law's names
     spec = ParamSpec(
         names=LAYER_PARAMS["forage"],
         units=Approach.spec.units,
@@ -287,9 +292,6 @@ class Forage(Approach):
         super().__init__(params, **kw)
         self.low = float(low_leds) / 4.0
         self.hungry = None
-
-    def column(self, name: str) -> np.ndarray:
-        return super().column({"k_c_L": "k_delta_L", "k_c_R": "k_delta_R"}.get(name, name))
 
     def reset(self, n: int) -> None:
         super().reset(n)
