@@ -12,9 +12,9 @@ For each polygon ``p`` (``k`` vertices in world coordinates) seen by camera ``c`
    and rightmost vertices (the topmost where several lie within 1e-6 px of the extreme).
 
 :func:`points` turns the projected polygons into OpenCV ``fillPoly`` points.
-Both run in C (compiled once with the system compiler, cached like the
-model, :func:`agents._compiled.compile_source`) or, without a compiler, in numpy; both
-give the same numbers (tested to 1e-9).
+Both run in C (compiled once with the system compiler, cached like the model,
+:func:`agents._compiled.compile_source`) or, without a compiler, in numpy; both give
+the same numbers (tested to 1e-9).
 """
 
 from __future__ import annotations
@@ -177,8 +177,9 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=N
     ``verts`` (n, k, 3), of which polygon ``j`` uses its first ``nverts[j]`` (default
     all k), ``cam_of`` (n,) camera index of each polygon, ``C`` (n_cam, 3),
     ``R`` (n_cam, 3, 3), ``planes`` a list of ``(normal (3,), offset)``. Returns ``uv``
-    (n, cap, 2) (polygon ``j``'s first ``count[j]`` rows), ``count`` (n,) vertices after clipping and ``stats`` (n, 5): area (px^2),
-    centroid u, v, and the heights v of the leftmost and rightmost vertices."""
+    (n, cap, 2) (polygon ``j``'s first ``count[j]`` rows), ``count`` (n,) vertices after
+    clipping and ``stats`` (n, 5): area (px^2), centroid u, v, and the heights v of the
+    leftmost and rightmost vertices."""
     verts = np.ascontiguousarray(verts, dtype=float)
     n, k = verts.shape[:2]
     cap = 2 * k + 4 * len(planes) + 4
@@ -223,8 +224,9 @@ def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: b
     """OpenCV ``fillPoly`` points of projected polygons (``uv``, ``count`` from
     :func:`polygons`): ``pts`` (n, cap, 2) int32, ``round(16 (uv - 1/2))`` for a shift of
     4 bits with pixel centres at integers (u clipped to [-8W, 9W], v to [-8H, 9H]), the
-    rows past ``count`` repeating the last vertex (so a whole row fills the same pixels), and
-    ``show`` (n,): at least 3 vertices and a bounding box reaching into [-1, W] x [-1, H]."""
+    rows past ``count`` repeating the last vertex (so a whole row fills the same
+    pixels), and ``show`` (n,): at least 3 vertices and a bounding box reaching into
+    [-1, W] x [-1, H]."""
     n, cap = uv.shape[:2]
     if force_numpy or _lib() is None or n == 0:
         return _points_numpy(uv, count, W, H)
@@ -245,7 +247,7 @@ def _points_numpy(uv, count, W, H):
     show &= (np.where(cols, v, -np.inf).max(axis=1) >= -1) & (np.where(cols, v, np.inf).min(axis=1) <= H)
     pts = np.round(np.stack([np.clip(u, -8 * W, 9 * W), np.clip(v, -8 * H, 9 * H)], axis=-1) * 16).astype(np.int32)
     last = np.take_along_axis(pts, np.maximum(count - 1, 0)[:, None, None], axis=1)
-    pts = np.where(cols[..., None], pts, np.where(count[:, None, None] > 0, last, 0)).astype(np.int32)
+    pts = np.where(cols[..., None], pts, np.where(count[:, None, None] > 0, last, 0))
     return pts, show
 
 

@@ -3,7 +3,6 @@ r"""The arena as a PettingZoo parallel environment (and a gymnasium one-robot wr
 from __future__ import annotations
 
 import functools
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -16,10 +15,7 @@ from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
 from arena.camera import CameraParams
 from arena.observer import Observer
 from arena.render import top_down
-from arena.world import SCREEN_STATES, ArenaConfig, World
-
-#: the stand-up reward's limits (thesis §6): |theta| < 5 deg and |theta_dot| < 173 deg/s
-_UP_RAD, _UP_RATE_RAD_S = math.radians(5.0), math.radians(173.0)
+from arena.world import SCREEN_STATES, ArenaConfig, World, standing
 
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
@@ -187,7 +183,7 @@ class BalancerArena(ParallelEnv):
         self._cycles += 1
         self.observer.after_step()
         obs = self.observer.observe()
-        up = (np.abs(w.x[:, 2]) < _UP_RAD) & (np.abs(w.x[:, 3]) < _UP_RATE_RAD_S)
+        up = standing(w.x)
         trunc_all = self._cycles >= self.max_cycles
         alive = w.alive.tolist()
         reward = (up & w.alive).astype(float).tolist()

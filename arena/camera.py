@@ -24,7 +24,8 @@ room is convex, so walls never hide anything inside), clipped at a near plane of
 with OpenCV's ``fillPoly``; the culling, clipping, projection and drawing order of all
 cameras' frames are computed in one batch. :func:`agents.perception.blob_features`
 then reads the frame; for the features the frames are painted directly in HSV, which
-equals converting the RGB frame since every pixel is a flat palette colour. Analytic mode (:func:`analytic_features`) takes the same polygons, clips them to
+equals converting the RGB frame since every pixel is a flat palette colour.
+Analytic mode (:func:`analytic_features`) takes the same polygons, clips them to
 the view frustum and computes the blob features from the polygon's exact area, centroid
 and extreme points, for all cameras at once; it ignores occlusion (a target behind
 another robot is still seen), and where several targets of a colour are in view it
@@ -262,7 +263,6 @@ _PALETTE = np.array(
 _BODY, _WHEEL, _OFF, _QR, _RED, _BLUE = range(6)
 _OBSTACLE = 6  # the movers' palette: the robots' colours and the obstacles'
 _PALETTE_TUPLES = [tuple(int(v) for v in rgb) for rgb in _PALETTE] + [OBSTACLE_RGB]
-_PALETTE_HSV: list = []  # filled on first use (cv2 converts)
 
 
 def _pad(polys: np.ndarray, k: int = K_PAD) -> np.ndarray:
@@ -373,6 +373,9 @@ def _to_hsv(rgb) -> list[tuple]:
     """RGB colours (k, 3) as OpenCV HSV tuples, exactly as cvtColor converts a pixel."""
     rgb = np.asarray(rgb, dtype=np.uint8).reshape(1, -1, 3)
     return [tuple(int(v) for v in c) for c in cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[0]]
+
+
+_PALETTE_HSV = _to_hsv(_PALETTE_TUPLES)
 
 
 def _backgrounds(H: int, W: int, hsv: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -493,7 +496,7 @@ def _render_many(
     colour = [parts.colour.reshape(-1)[flat]]
     item_cam, item_dist, item_rows = [pc], [dist[pc, pr]], [row_of.reshape(p, 10)]
     # ... and obstacles' faces that face the camera (one polygon per item)
-    if len(scene.boxes):
+    if len(scene.box_polys):
         centres = scene.box_centres
         bc, bj = np.nonzero(scene.box_room[None, :] == mine[:, None])
         facing = np.einsum("kj,kj->k", scene.box_normals[bj], Cs[bc] - centres[bj]) > 0
@@ -523,8 +526,6 @@ def _render_many(
     m_pts, m_cam, m_col, m_count = m_pts[rows], cam_of[rows], colour[rows], m_count[rows]
     m_runs = _runs(m_cam, group, m_col, m_count, m)
     sky, floor = _backgrounds(H, W, hsv)
-    if hsv and not _PALETTE_HSV:
-        _PALETTE_HSV.extend(_to_hsv(_PALETTE_TUPLES))
     palettes = (scene.palette_hsv, _PALETTE_HSV) if hsv else (scene.palette_tuples, _PALETTE_TUPLES)
     frames = {}
     for c, i in enumerate(robots):

@@ -58,7 +58,7 @@ import numpy as np
 from agents import BalancerParams, derive_balancer, lqr
 from agents.observation import INDEX
 from arena.observer import Observer
-from arena.world import ArenaConfig, World
+from arena.world import ArenaConfig, World, standing
 from behaviours.genome import Genome, encode
 from behaviours.layers import Approach as ApproachLayer
 from behaviours.layers import Balance, Masked, Stack
@@ -466,9 +466,8 @@ class StandUp(ArenaLayerTask):
         return [("balance", list(theta), {"angle_unit": self.angle_unit})]
 
     def reward(self, world, obs, stack):
-        x = world.x[self.learners]
-        up = (np.abs(x[:, 2]) < math.radians(5.0)) & (np.abs(x[:, 3]) < math.radians(173.0))
-        return up.astype(float), np.zeros(len(x), dtype=bool)
+        up = standing(world.x[self.learners])
+        return up.astype(float), np.zeros(len(up), dtype=bool)
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))

@@ -64,10 +64,19 @@ from agents.params import ARENA_ROBOT, check_numbers
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
 
-__all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES"]
+__all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES", "standing"]
 
 
 SCREEN_STATES = ("off", "heart", "blue", "qr")
+
+#: the stand-up reward's limits (thesis §6): |theta| < 5 deg and |theta_dot| < 173 deg/s
+_UP_RAD, _UP_RATE_RAD_S = math.radians(5.0), math.radians(173.0)
+
+
+def standing(x: np.ndarray) -> np.ndarray:
+    """Which robots of states ``x`` (n, 8) earn the stand-up reward (thesis §6)."""
+    return (np.abs(x[:, 2]) < _UP_RAD) & (np.abs(x[:, 3]) < _UP_RATE_RAD_S)
+
 
 _FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION | pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
 _ROBOT = 1  # pymunk collision type of robots (walls and obstacles use 0)
