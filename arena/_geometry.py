@@ -27,7 +27,7 @@ import numpy as np
 
 from agents import _compiled
 
-__all__ = ["polygons", "points", "backend_name"]
+__all__ = ["polygons", "points", "analytic", "analytic_numpy", "backend_name"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -57,6 +57,52 @@ static long clip(const double* a, long m, double* b, const double* pl, long cap)
   return o;
 }
 
+/* Transform polygon v (m vertices) into camera cm (C, then R row-major), clip it to the
+   planes and project it: uv (cap x 2, the first *count rows) and st (area, cx, cy,
+   v_left, v_right). A and B are 3 * cap work arrays each. Returns 1 on overflow. */
+static int poly_stats(const double* v, long m, const double* cm, long n_pl, const double* planes, double F,
+                      double W, double H, long cap, double* A, double* B, double* uv, long* count, double* st) {
+  const double* R = cm + 3;
+  long i, j;
+  double area = 0, sx = 0, sy = 0, xmin = INFINITY, xmax = -INFINITY, yl = INFINITY, yr = INFINITY;
+  for (i = 0; i < m; ++i) {
+    double d0 = v[3 * i] - cm[0], d1 = v[3 * i + 1] - cm[1], d2 = v[3 * i + 2] - cm[2];
+    A[3 * i] = R[0] * d0 + R[1] * d1 + R[2] * d2;
+    A[3 * i + 1] = R[3] * d0 + R[4] * d1 + R[5] * d2;
+    A[3 * i + 2] = R[6] * d0 + R[7] * d1 + R[8] * d2;
+  }
+  for (j = 0; j < n_pl && m > 0; ++j) {
+    double* t;
+    m = clip(A, m, B, planes + 4 * j, cap);
+    if (m < 0) return 1;
+    t = A; A = B; B = t;
+  }
+  *count = m;
+  for (i = 0; i < m; ++i) {
+    double u = W / 2 + F * A[3 * i] / A[3 * i + 2];
+    double w = H / 2 + F * A[3 * i + 1] / A[3 * i + 2];
+    uv[2 * i] = u;
+    uv[2 * i + 1] = w;
+    if (u < xmin) xmin = u;
+    if (u > xmax) xmax = u;
+  }
+  for (i = 0; i < m; ++i) {
+    double u0 = uv[2 * i], v0 = uv[2 * i + 1];
+    double u1 = uv[2 * ((i + 1) % m)], v1 = uv[2 * ((i + 1) % m) + 1];
+    double cr = u0 * v1 - u1 * v0;
+    area += cr; sx += (u0 + u1) * cr; sy += (v0 + v1) * cr;
+    if (u0 <= xmin + 1e-6 && v0 < yl) yl = v0;
+    if (u0 >= xmax - 1e-6 && v0 < yr) yr = v0;
+  }
+  area *= 0.5;
+  st[0] = m >= 3 ? fabs(area) : 0;
+  st[1] = (m >= 3 && area != 0) ? sx / (6 * area) : 0;
+  st[2] = (m >= 3 && area != 0) ? sy / (6 * area) : 0;
+  st[3] = yl;
+  st[4] = yr;
+  return 0;
+}
+
 /* verts: n x k x 3, of which polygon p uses its first nv[p]; cam_of: n; cams: n_cam x 12
    (C, then R row-major); planes: n_pl x 4.
    Out: uv n x cap x 2 (the first count[p] rows set), count n, stats n x 5 (area, cx, cy,
@@ -64,50 +110,136 @@ static long clip(const double* a, long m, double* b, const double* pl, long cap)
 int pb_polygons(long n, long k, const double* verts, const long* nv, const long* cam_of, const double* cams,
                 long n_pl, const double* planes, double F, double W, double H, long cap,
                 double* uv, long* count, double* stats, double* work) {
-  long p, i, j;
+  long p;
+  for (p = 0; p < n; ++p) {
+    if (poly_stats(verts + 3 * p * k, nv[p], cams + 12 * cam_of[p], n_pl, planes, F, W, H, cap, work,
+                   work + 3 * cap, uv + 2 * p * cap, count + p, stats + 5 * p))
+      return 1;
+  }
+  return 0;
+}
+
+/* The analytic blob features of the cameras on robots cam_robot (n_cam) of n robots with
+   states x (n x 8: phi, phi_dot, theta, theta_dot, psi, psi_dot, p_x, p_y), screens,
+   alive (0/1) and room. Targets: n_static green floor circles (static_verts n_static x
+   k_static x 3, normal +z, static_room), then, in robot order, the figure of every living
+   robot whose screen shows 1 (red template red_uv, k_red x 2) or 2 (blue, k_blue x 2),
+   in screen-width metres on the screen's lateral and body axes. geom: wheel radius,
+   camera mount along the body, camera offset along the optical axis, screen centre
+   along the body, screen offset along the optical axis, figure offset in front of the
+   screen (all m). A target counts for a camera when it is in the camera's room, not on
+   the camera's robot, faces it, and its bounding sphere (centre: the mean of its
+   vertices) is not wholly behind the camera nor beyond view_range; per colour the
+   largest clipped area (the later on a tie) is reported when it is >= 2 px^2:
+   out[c][colour] = (1, 0.6 (cx/W - 1/2), 0.6 (cy/H - 1/2), area, scale / sqrt(area),
+   0.3 (v_left - v_right) / H), else zeros. col: the colour indices of green, red, blue.
+   work: 8 cap + 4 n_static + n (3 kf + 8) doubles, kf = max(k_red, k_blue).
+   Returns 1 on a bad argument or an overflowing clip. */
+static void robot_axes(const double* x, double* lat, double* b, double* f) {
+  double c = cos(x[4]), s = sin(x[4]), ct = cos(x[2]), st = sin(x[2]);
+  lat[0] = -s; lat[1] = c; lat[2] = 0.0;
+  b[0] = st * c; b[1] = st * s; b[2] = ct;
+  f[0] = ct * c; f[1] = ct * s; f[2] = -st;
+}
+
+static void bounding_sphere(const double* v, long m, double* sp) {
+  double sx = 0, sy = 0, sz = 0, r2 = 0;
+  long i;
+  for (i = 0; i < m; ++i) { sx += v[3 * i]; sy += v[3 * i + 1]; sz += v[3 * i + 2]; }
+  if (m > 0) { sx /= m; sy /= m; sz /= m; }
+  for (i = 0; i < m; ++i) {
+    double a = v[3 * i] - sx, b = v[3 * i + 1] - sy, d = v[3 * i + 2] - sz;
+    double q = a * a + b * b + d * d;
+    if (q > r2) r2 = q;
+  }
+  sp[0] = sx; sp[1] = sy; sp[2] = sz; sp[3] = sqrt(r2);
+}
+
+int pb_analytic(long n, const double* x, const long* screens, const unsigned char* alive, const long* room,
+                long n_cam, const long* cam_robot, long n_static, long k_static, const double* static_verts,
+                const long* static_room, const double* geom, long k_red, const double* red_uv, long k_blue,
+                const double* blue_uv, const long* col, long n_pl, const double* planes, double F, double W,
+                double H, double view_range, long n_col, const double* scales, long cap, double* out,
+                double* work) {
+  const long kf = k_red > k_blue ? k_red : k_blue;
   double* A = work;
   double* B = work + 3 * cap;
-  for (p = 0; p < n; ++p) {
-    const double* cm = cams + 12 * cam_of[p];
-    const double* R = cm + 3;
-    long m = nv[p];
-    double area = 0, sx = 0, sy = 0, xmin = INFINITY, xmax = -INFINITY, yl = INFINITY, yr = INFINITY;
-    for (i = 0; i < m; ++i) {
-      const double* v = verts + 3 * (p * k + i);
-      double d0 = v[0] - cm[0], d1 = v[1] - cm[1], d2 = v[2] - cm[2];
-      A[3 * i] = R[0] * d0 + R[1] * d1 + R[2] * d2;
-      A[3 * i + 1] = R[3] * d0 + R[4] * d1 + R[5] * d2;
-      A[3 * i + 2] = R[6] * d0 + R[7] * d1 + R[8] * d2;
+  double* uv = work + 6 * cap;
+  double* s_sphere = work + 8 * cap;               /* n_static x 4 */
+  double* fig = s_sphere + 4 * n_static;           /* n x kf x 3 */
+  double* f_sphere = fig + 3 * kf * n;             /* n x 4 */
+  double* f_normal = f_sphere + 4 * n;             /* n x 3 */
+  long* f_robot = (long*)(f_normal + 3 * n);       /* n, then the figures' vertex counts */
+  long* f_nv = f_robot + n;
+  long* f_col = f_nv + n;
+  long c, j, i, e, colr, cnt, n_fig = 0;
+  double st[5], best[5 * 16], lat[3], bb[3], ff[3];
+  const double up[3] = {0.0, 0.0, 1.0};
+  if (n_col > 16 || cap < 2 * (k_static > kf ? k_static : kf) + 4 * n_pl + 4) return 1;
+  for (j = 0; j < 3; ++j) if (col[j] < 0 || col[j] >= n_col) return 1;
+  for (j = 0; j < n_static; ++j) bounding_sphere(static_verts + 3 * j * k_static, k_static, s_sphere + 4 * j);
+  for (i = 0; i < n; ++i) {
+    const double* xi = x + 8 * i;
+    const double* t;
+    double sc[3];
+    long kk;
+    if (!alive[i] || (screens[i] != 1 && screens[i] != 2)) continue;
+    robot_axes(xi, lat, bb, ff);
+    sc[0] = xi[6] + geom[3] * bb[0]; sc[1] = xi[7] + geom[3] * bb[1]; sc[2] = geom[0] + geom[3] * bb[2];
+    for (e = 0; e < 3; ++e) { sc[e] = sc[e] + geom[4] * ff[e]; sc[e] = sc[e] + geom[5] * ff[e]; }
+    t = screens[i] == 1 ? red_uv : blue_uv;
+    kk = screens[i] == 1 ? k_red : k_blue;
+    for (j = 0; j < kk; ++j)
+      for (e = 0; e < 3; ++e) fig[3 * (kf * n_fig + j) + e] = sc[e] + t[2 * j] * lat[e] + t[2 * j + 1] * bb[e];
+    bounding_sphere(fig + 3 * kf * n_fig, kk, f_sphere + 4 * n_fig);
+    for (e = 0; e < 3; ++e) f_normal[3 * n_fig + e] = ff[e];
+    f_robot[n_fig] = i; f_nv[n_fig] = kk; f_col[n_fig] = screens[i] == 1 ? col[1] : col[2];
+    ++n_fig;
+  }
+  for (c = 0; c < n_cam; ++c) {
+    const long ri = cam_robot[c];
+    const double* xi;
+    double cm[12];
+    if (ri < 0 || ri >= n) return 1;
+    xi = x + 8 * ri;
+    robot_axes(xi, lat, bb, ff);
+    cm[0] = xi[6] + geom[1] * bb[0]; cm[1] = xi[7] + geom[1] * bb[1]; cm[2] = geom[0] + geom[1] * bb[2];
+    for (e = 0; e < 3; ++e) {
+      cm[e] = cm[e] + geom[2] * ff[e];
+      cm[3 + e] = -lat[e]; cm[6 + e] = -bb[e]; cm[9 + e] = ff[e];
     }
-    for (j = 0; j < n_pl && m > 0; ++j) {
-      double* t;
-      m = clip(A, m, B, planes + 4 * j, cap);
-      if (m < 0) return 1;
-      t = A; A = B; B = t;
+    for (colr = 0; colr < n_col; ++colr) best[5 * colr] = -1;
+    for (j = 0; j < n_static + n_fig; ++j) {
+      const int is_fig = j >= n_static;
+      const long q = j - n_static;
+      const double* sp = is_fig ? f_sphere + 4 * q : s_sphere + 4 * j;
+      const double* nrm = is_fig ? f_normal + 3 * q : up;
+      const double* v = is_fig ? fig + 3 * kf * q : static_verts + 3 * j * k_static;
+      double r0 = sp[0] - cm[0], r1 = sp[1] - cm[1], r2 = sp[2] - cm[2], dist, fwd;
+      if (is_fig ? (room[f_robot[q]] != room[ri] || f_robot[q] == ri) : static_room[j] != room[ri]) continue;
+      if (!(nrm[0] * -r0 + nrm[1] * -r1 + nrm[2] * -r2 > 0)) continue;
+      fwd = r0 * cm[9] + r1 * cm[10] + r2 * cm[11];
+      if (!(fwd > -sp[3])) continue;
+      dist = sqrt(r0 * r0 + r1 * r1 + r2 * r2);
+      if (!(dist < view_range + sp[3])) continue;
+      if (poly_stats(v, is_fig ? f_nv[q] : k_static, cm, n_pl, planes, F, W, H, cap, A, B, uv, &cnt, st)) return 1;
+      colr = is_fig ? f_col[q] : col[0];
+      if (st[0] >= best[5 * colr]) memcpy(best + 5 * colr, st, sizeof st);
     }
-    count[p] = m;
-    for (i = 0; i < m; ++i) {
-      double u = W / 2 + F * A[3 * i] / A[3 * i + 2];
-      double v = H / 2 + F * A[3 * i + 1] / A[3 * i + 2];
-      uv[2 * (p * cap + i)] = u;
-      uv[2 * (p * cap + i) + 1] = v;
-      if (u < xmin) xmin = u;
-      if (u > xmax) xmax = u;
+    for (colr = 0; colr < n_col; ++colr) {
+      double* o = out + 6 * (n_col * c + colr);
+      const double* bs = best + 5 * colr;
+      if (bs[0] >= 2.0) {
+        o[0] = 1.0;
+        o[1] = 0.6 * (bs[1] / W - 0.5);
+        o[2] = 0.6 * (bs[2] / H - 0.5);
+        o[3] = bs[0];
+        o[4] = scales[colr] / sqrt(bs[0]);
+        o[5] = 0.3 * (bs[3] - bs[4]) / H;
+      } else {
+        for (e = 0; e < 6; ++e) o[e] = 0.0;
+      }
     }
-    for (i = 0; i < m; ++i) {
-      double u0 = uv[2 * (p * cap + i)], v0 = uv[2 * (p * cap + i) + 1];
-      double u1 = uv[2 * (p * cap + (i + 1) % m)], v1 = uv[2 * (p * cap + (i + 1) % m) + 1];
-      double cr = u0 * v1 - u1 * v0;
-      area += cr; sx += (u0 + u1) * cr; sy += (v0 + v1) * cr;
-      if (u0 <= xmin + 1e-6 && v0 < yl) yl = v0;
-      if (u0 >= xmax - 1e-6 && v0 < yr) yr = v0;
-    }
-    area *= 0.5;
-    stats[5 * p] = m >= 3 ? fabs(area) : 0;
-    stats[5 * p + 1] = (m >= 3 && area != 0) ? sx / (6 * area) : 0;
-    stats[5 * p + 2] = (m >= 3 && area != 0) ? sy / (6 * area) : 0;
-    stats[5 * p + 3] = yl;
-    stats[5 * p + 4] = yr;
   }
   return 0;
 }
@@ -161,7 +293,10 @@ def _lib():
                 pts = lib.pb_points
                 pts.restype = None
                 pts.argtypes = [L, L, P, P, D, D, P, P]
-                _LIB = (fn, pts)
+                an = lib.pb_analytic
+                an.restype = ctypes.c_int
+                an.argtypes = [L, P, P, P, P, L, P, L, L, P, P, P, L, P, L, P, P, L, P, D, D, D, D, L, P, L, P, P]
+                _LIB = (fn, pts, an)
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
     return _LIB
@@ -236,6 +371,141 @@ def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: b
     show = np.empty(n, dtype=np.uint8)
     _lib()[1](n, cap, uv.ctypes.data, count.ctypes.data, W, H, pts.ctypes.data, show.ctypes.data)
     return pts, show.view(bool)
+
+
+def analytic(
+    x,
+    screens,
+    alive,
+    room,
+    cam_robot,
+    static_verts,
+    static_room,
+    geom,
+    figures,
+    colours,
+    planes,
+    F,
+    W,
+    H,
+    view_range,
+    scales,
+) -> np.ndarray | None:
+    """Analytic blob features (n_cam, len(scales), 6) of the cameras on robots
+    ``cam_robot`` from the robots' states ``x`` (n, 8), ``screens``, ``alive`` and
+    ``room``, in one C call (``pb_analytic`` in the C source); None without the compiled
+    kernel (:func:`analytic_numpy` is the same computation in numpy). Targets: the green
+    floor circles ``static_verts`` (m, k, 3) in rooms ``static_room``, then the screen
+    figures of the living robots showing 1 (red) or 2 (blue), ``figures = (red_uv,
+    blue_uv)`` in metres on the screen's lateral and body axes. ``geom``: wheel radius,
+    camera mount along the body, camera offset along the optical axis, screen centre
+    along the body, screen offset along it, figure offset in front of the screen (m).
+    ``colours``: the indices of green, red and blue."""
+    lib = _lib()
+    if lib is None:
+        return None
+    n, n_cam, n_col = len(x), len(cam_robot), len(scales)
+    i64 = np.int64
+    x = np.ascontiguousarray(x, dtype=float)
+    screens = np.ascontiguousarray(screens, dtype=i64)
+    alive = np.ascontiguousarray(alive, dtype=np.uint8)
+    room = np.ascontiguousarray(room, dtype=i64)
+    cam_robot = np.ascontiguousarray(cam_robot, dtype=i64)
+    static_verts = np.ascontiguousarray(static_verts, dtype=float)
+    static_room = np.ascontiguousarray(static_room, dtype=i64)
+    m, k = static_verts.shape[:2]
+    red, blue = (np.ascontiguousarray(f, dtype=float) for f in figures)
+    kf = max(len(red), len(blue))
+    cap = 2 * max(k, kf) + 4 * len(planes) + 4
+    pl = np.array([[*nv, d] for nv, d in planes], dtype=float).reshape(-1, 4)
+    g = np.ascontiguousarray(geom, dtype=float)
+    cols = np.ascontiguousarray(colours, dtype=i64)
+    sc = np.ascontiguousarray(scales, dtype=float)
+    out = np.empty((n_cam, n_col, 6))
+    work = np.empty(8 * cap + 4 * m + n * (3 * kf + 11))
+    if lib[2](
+        n,
+        x.ctypes.data,
+        screens.ctypes.data,
+        alive.ctypes.data,
+        room.ctypes.data,
+        n_cam,
+        cam_robot.ctypes.data,
+        m,
+        k,
+        static_verts.ctypes.data,
+        static_room.ctypes.data,
+        g.ctypes.data,
+        len(red),
+        red.ctypes.data,
+        len(blue),
+        blue.ctypes.data,
+        cols.ctypes.data,
+        len(pl),
+        pl.ctypes.data,
+        F,
+        W,
+        H,
+        view_range,
+        n_col,
+        sc.ctypes.data,
+        cap,
+        out.ctypes.data,
+        work.ctypes.data,
+    ):
+        raise RuntimeError("camera geometry: bad analytic arguments or a clipped polygon outgrew its buffer")
+    return out
+
+
+def analytic_numpy(
+    C, R, cam_room, cam_robot, verts, nverts, colour, owner, normals, room, planes, F, W, H, view_range, scales
+):
+    """:func:`analytic` in numpy, from camera poses ``C``, ``R`` and target polygons
+    (``verts`` (m, k, 3) with own vertex counts, colour index, owner robot or -1, normal,
+    room) in the order the C kernel takes them."""
+    cap = 2 * verts.shape[1] + 4 * len(planes) + 4
+    n_cam, n_col = len(C), len(scales)
+    out = np.zeros((n_cam, n_col, 6))
+    own = np.arange(verts.shape[1])[None, :] < nverts[:, None]
+    centres = np.where(own[..., None], verts, 0.0).sum(axis=1) / np.maximum(nverts, 1)[:, None]
+    radius = np.sqrt(np.where(own, ((verts - centres[:, None, :]) ** 2).sum(-1), 0.0).max(axis=1))
+    rel = centres[None, :, :] - np.asarray(C)[:, None, :]  # (n_cam, m, 3)
+    dist = np.sqrt((rel**2).sum(-1))
+    fwd = np.einsum("nmj,nj->nm", rel, np.asarray(R)[:, 2])
+    facing = np.einsum("mj,nmj->nm", normals, -rel) > 0
+    ok = (
+        (np.asarray(room)[None, :] == np.asarray(cam_room)[:, None])
+        & facing
+        & (np.asarray(owner)[None, :] != np.asarray(cam_robot)[:, None])
+        & (fwd > -radius[None, :])
+        & (dist < view_range + radius[None, :])
+    )
+    cam_i, tgt_j = np.nonzero(ok)
+    if cam_i.size == 0:
+        return out
+    _, _, st = _polygons_numpy(verts[tgt_j], nverts[tgt_j], cam_i, C, R, planes, F, W, H, cap)
+    area, cx, cy, y_left, y_right = st.T
+    pair_colour = np.asarray(colour)[tgt_j]
+    for ci in range(n_col):
+        sel_pairs = np.flatnonzero(pair_colour == ci)
+        if sel_pairs.size == 0:
+            continue
+        # the largest blob of this colour per camera: later writes win, so write ascending
+        order = sel_pairs[np.argsort(area[sel_pairs], kind="stable")]
+        best = np.full(n_cam, -1)
+        best[cam_i[order]] = order
+        has = best >= 0
+        seen = np.zeros(n_cam, dtype=bool)
+        seen[has] = area[best[has]] >= 2.0
+        sel = best[seen]
+        f = out[:, ci]
+        f[seen, 0] = 1.0
+        f[seen, 1] = 0.6 * (cx[sel] / W - 0.5)
+        f[seen, 2] = 0.6 * (cy[sel] / H - 0.5)
+        f[seen, 3] = area[sel]
+        f[seen, 4] = scales[ci] / np.sqrt(area[sel])
+        f[seen, 5] = 0.3 * (y_left[sel] - y_right[sel]) / H
+    return out
 
 
 # ---------------------------------------------------------------- numpy fallback

@@ -13,7 +13,7 @@ from agents.motor import MAX_COMMAND
 from arena import camera as cam_mod
 from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
 from arena.camera import CameraParams
-from arena.observer import Observer
+from arena.observer import Observer, qr_reader
 from arena.render import top_down
 from arena.world import SCREEN_STATES, ArenaConfig, World, standing
 
@@ -69,8 +69,11 @@ class BalancerArena(ParallelEnv):
     default 0.005 s), ``substeps`` (RK4 per period), ``start`` ("lying" or "upright"),
     ``battery_level`` and the rest of :class:`arena.world.ArenaConfig` through
     ``config``; ``vision`` ("camera", "analytic" or "none"), ``camera``
-    (:class:`arena.camera.CameraParams`), ``read_qr`` (try decoding QR screens each
-    frame, default True), ``max_cycles`` (default 2000), ``render_mode``
+    (:class:`arena.camera.CameraParams`), ``read_qr`` (read QR screens each frame:
+    "decode" renders the receiver's crop and decodes it with ``cv2.QRCodeDetector``,
+    "geometry" applies that decoder's fitted envelope to the code's projection, True, the
+    default, picks "decode" with cameras and "geometry" otherwise, False turns reading
+    off), ``max_cycles`` (default 2000), ``render_mode``
     ("rgb_array": top-down frames; ``camera_frames()`` gives the robots' own views).
     """
 
@@ -85,7 +88,7 @@ class BalancerArena(ParallelEnv):
         max_cycles: int = 2000,
         config: ArenaConfig | None = None,
         camera: CameraParams | None = None,
-        read_qr: bool = True,
+        read_qr: bool | str = True,
         **config_fields,
     ) -> None:
         if vision not in ("camera", "analytic", "none"):
@@ -108,7 +111,8 @@ class BalancerArena(ParallelEnv):
         self.config = ArenaConfig(**fields)
         self.vision = vision
         self.camera = camera or CameraParams()
-        self.read_qr = bool(read_qr)
+        qr_reader(read_qr, vision)  # validated here, used by the observer
+        self.read_qr = read_qr
         self.render_mode = render_mode
         self.max_cycles = max_cycles
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]

@@ -578,101 +578,137 @@ def _figures(sc: np.ndarray, lat: np.ndarray, b: np.ndarray, colour: str) -> np.
 def _targets(world):
     """All coloured target polygons padded to one vertex count: colour index (m,),
     owner robot or -1 (m,), vertices (m, k, 3), normals (m, 3), room (m,) and each
-    polygon's own vertex count (m,)."""
+    polygon's own vertex count (m,); None when there are none. The chargers' circles
+    come first (kept with the static scene), then the screens' figures."""
     scene = _static(world)
-    parts = []
-    rooms = _room(world)
-    if len(scene.circles):
+    static = getattr(scene, "targets", None)
+    if static is None:
         m = len(scene.circles)
-        parts.append(
-            (np.zeros(m, dtype=int), np.full(m, -1), scene.circles, np.tile([0.0, 0.0, 1.0], (m, 1)), scene.circle_room)
+        static = scene.targets = (
+            np.zeros(m, dtype=np.int64),
+            np.full(m, -1, dtype=np.int64),
+            np.ascontiguousarray(scene.circles, dtype=float),
+            np.tile([0.0, 0.0, 1.0], (m, 1)),
+            np.asarray(scene.circle_room, dtype=np.int64),
+            np.full(m, scene.circles.shape[1], dtype=np.int64),
         )
     showing = np.flatnonzero(((world.screens == 1) | (world.screens == 2)) & world.alive)
-    if showing.size:
-        sc, lat, b, f = screen_frames(world.x[showing], world.config.robot.wheel_radius_m)
-        sc = sc + 2e-4 * f  # the figure just in front of the screen
-        state = world.screens[showing]
-        for st, colour in ((1, "red"), (2, "blue")):
-            sel = state == st
-            if sel.any():
-                rows = showing[sel]
-                V = _figures(sc[sel], lat[sel], b[sel], colour)
-                parts.append((np.full(rows.size, TARGET_COLOURS.index(colour)), rows, V, f[sel], rooms[rows]))
-    if not parts:
-        return None
-    k = max(p[2].shape[1] for p in parts)
-    padded = [np.concatenate([V, np.repeat(V[:, -1:], k - V.shape[1], axis=1)], axis=1) for _, _, V, _, _ in parts]
+    if showing.size == 0:
+        return static if len(static[0]) else None
+    sc, lat, b, f = screen_frames(world.x[showing], world.config.robot.wheel_radius_m)
+    sc = sc + 2e-4 * f  # the figure just in front of the screen
+    state = world.screens[showing]
+    k = max(static[2].shape[1], *(FIGURES[c].shape[0] for c in ("red", "blue")))
+    m0 = len(static[0])
+    V = np.empty((m0 + showing.size, k, 3))
+    V[:m0] = static[2]
+    nverts = np.empty(m0 + showing.size, dtype=np.int64)
+    nverts[:m0] = static[5]
+    colour = np.concatenate([static[0], np.where(state == 1, _RED_TARGET, _BLUE_TARGET)])
+    for st, name in ((1, "red"), (2, "blue")):
+        sel = np.flatnonzero(state == st)
+        if sel.size:
+            fig = _figures(sc[sel], lat[sel], b[sel], name)
+            rows = m0 + sel
+            V[rows, : fig.shape[1]] = fig
+            V[rows, fig.shape[1] :] = fig[:, -1:]
+            nverts[rows] = fig.shape[1]
     return (
-        np.concatenate([p[0] for p in parts]),
-        np.concatenate([p[1] for p in parts]),
-        np.concatenate(padded),
-        np.concatenate([p[3] for p in parts]),
-        np.concatenate([p[4] for p in parts]),
-        np.concatenate([np.full(len(p[0]), p[2].shape[1], dtype=np.int64) for p in parts]),
+        colour,
+        np.concatenate([static[1], showing]),
+        V,
+        np.concatenate([static[3], f]),
+        np.concatenate([static[4], _room(world)[showing]]),
+        nverts,
     )
 
 
-def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots=None) -> np.ndarray:
+_RED_TARGET, _BLUE_TARGET = TARGET_COLOURS.index("red"), TARGET_COLOURS.index("blue")
+
+
+def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots=None, force_numpy=False) -> np.ndarray:
     """Blob features (n, 3 colours, 6) of the given robots (default: the living) from
-    geometry: exact polygon area, centroid and extreme points inside the frame."""
+    geometry: exact polygon area, centroid and extreme points inside the frame, in one
+    call of the C kernel (:func:`arena._geometry.analytic`) or, without it, in numpy."""
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
-    robots = np.flatnonzero(world.alive) if robots is None else np.asarray(robots)
+    robots = np.flatnonzero(world.alive) if robots is None else np.asarray(robots, dtype=np.int64)
     if robots.size == 0:
         return out
+    rooms = _room(world)
+    scale_list = [scales[c] for c in TARGET_COLOURS]
+    frustum, F = _frustum(cam), cam.focal_px()
+    if not force_numpy:
+        scene = _static(world)
+        got = _geometry.analytic(
+            world.x,
+            world.screens,
+            world.alive,
+            rooms,
+            robots,
+            scene.circles,
+            scene.circle_room,
+            _analytic_geometry(world.config.robot.wheel_radius_m, cam),
+            _FIGURE_UV,
+            _TARGET_INDEX,
+            frustum,
+            F,
+            cam.width_px,
+            cam.height_px,
+            cam.view_range_m,
+            scale_list,
+        )
+        if got is not None:
+            out[robots] = got
+            return out
     targets = _targets(world)
     if targets is None:
         return out
     colour, owner, V, normals, target_room, nverts = targets
     C, R = camera_poses(world.x[robots], world.config.robot.wheel_radius_m, cam)
+    out[robots] = _geometry.analytic_numpy(
+        C,
+        R,
+        rooms[robots],
+        robots,
+        V,
+        nverts,
+        colour,
+        owner,
+        normals,
+        target_room,
+        frustum,
+        F,
+        cam.width_px,
+        cam.height_px,
+        cam.view_range_m,
+        scale_list,
+    )
+    return out
+
+
+#: the screen figures in metres on the screen's axes, and the target colours' indices
+_FIGURE_UV = (FIGURES["red"] * SCREEN_WIDTH_M, FIGURES["blue"] * SCREEN_WIDTH_M)
+_TARGET_INDEX = tuple(TARGET_COLOURS.index(c) for c in ("green", "red", "blue"))
+
+
+def _analytic_geometry(wheel_radius_m: float, cam: CameraParams) -> tuple:
+    """The lengths of :func:`camera_poses` and of the figures on :func:`screen_frames`
+    (the order ``pb_analytic`` takes them)."""
+    return (wheel_radius_m, cam.mount_m, PHONE_THICK_M / 2 + 1e-3, PHONE_LENGTH_M / 2, PHONE_THICK_M / 2 + 5e-4, 2e-4)
+
+
+@functools.lru_cache(maxsize=16)
+def _frustum(cam: CameraParams) -> tuple:
+    """The near plane and the four sides of the camera's view frustum, as (normal, offset)."""
     F = cam.focal_px()
     tx, ty = (cam.width_px / 2) / F, (cam.height_px / 2) / F
-    planes = [
+    return (
         (np.array([0.0, 0.0, 1.0]), NEAR_M),
         (np.array([1.0, 0.0, tx]), 0.0),
         (np.array([-1.0, 0.0, tx]), 0.0),
         (np.array([0.0, 1.0, ty]), 0.0),
         (np.array([0.0, -1.0, ty]), 0.0),
-    ]
-    centres = V.mean(axis=1)
-    rel = centres[None, :, :] - C[:, None, :]  # (n_cam, m, 3)
-    dist = np.linalg.norm(rel, axis=2)
-    fwd = np.einsum("nmj,nj->nm", rel, R[:, 2])
-    facing = np.einsum("mj,nmj->nm", normals, -rel) > 0
-    radius = np.linalg.norm(V - centres[:, None, :], axis=2).max(axis=1)
-    ok = (
-        (target_room[None, :] == _room(world)[robots][:, None])
-        & facing
-        & (owner[None, :] != robots[:, None])
-        & (fwd > -radius[None, :])
-        & (dist < cam.view_range_m + radius[None, :])
     )
-    cam_i, tgt_j = np.nonzero(ok)
-    if cam_i.size == 0:
-        return out
-    _, _, st = _geometry.polygons(V[tgt_j], cam_i, C, R, planes, F, cam.width_px, cam.height_px, nverts[tgt_j])
-    area, cx, cy, y_left, y_right = st.T
-    pair_colour = colour[tgt_j]
-    for ci, name in enumerate(TARGET_COLOURS):
-        sel_pairs = np.flatnonzero(pair_colour == ci)
-        if sel_pairs.size == 0:
-            continue
-        # the largest blob of this colour per camera: later writes win, so write ascending
-        order = sel_pairs[np.argsort(area[sel_pairs], kind="stable")]
-        best = np.full(len(robots), -1)
-        best[cam_i[order]] = order
-        has = best >= 0
-        seen = np.zeros(len(robots), dtype=bool)
-        seen[has] = area[best[has]] >= 2.0
-        sel = best[seen]
-        f = np.zeros((len(robots), 6))
-        f[seen, 0] = 1.0
-        f[seen, 1] = 0.6 * (cx[sel] / cam.width_px - 0.5)
-        f[seen, 2] = 0.6 * (cy[sel] / cam.height_px - 0.5)
-        f[seen, 3] = area[sel]
-        f[seen, 4] = scales[name] / np.sqrt(area[sel])
-        f[seen, 5] = 0.3 * (y_left[sel] - y_right[sel]) / cam.height_px
-        out[robots, ci] = f
-    return out
 
 
 def distance_scale(cam: CameraParams, colour: str, robot=None, charger_radius_m: float = 0.44) -> float:
@@ -796,15 +832,84 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
     return [(i, j) for _, i, j in out]
 
 
-def read_qr(world, i: int, cam: CameraParams) -> tuple[int, str] | None:
+#: The decode envelope of ``cv2.QRCodeDetector`` on :func:`qr_view` crops, for
+#: ``reader="geometry"``: the code's shortest projected side spans at least
+#: ``QR_MIN_PITCH_PX`` pixels per module (quiet zone included) of the full-resolution view,
+#: and the screen is turned at most ``QR_MAX_DECODE_DEG`` from the line of sight. Fitted
+#: to 500 random views decoded by OpenCV; it agrees with the decoder on 92 % of 500 others
+#: (docs/arena.md, ``python -m arena.qr_range --agreement``).
+QR_MIN_PITCH_PX = 2.85
+QR_MAX_DECODE_DEG = 52.5
+
+_QR_SIZE: dict[str, int] = {}
+
+
+def _qr_size(text: str) -> int:
+    """Modules across the code of ``text``, quiet zone included."""
+    size = _QR_SIZE.get(text)
+    if size is None:
+        size = qr_modules(text).shape[0]
+        if len(_QR_SIZE) > 256:
+            _QR_SIZE.clear()
+        _QR_SIZE[text] = size
+    return size
+
+
+def qr_geometry(world, cam: CameraParams, pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For (receiver, sender) pairs: whether the sender's whole code lies in front of and
+    inside the receiver's full-resolution view (the crop :func:`qr_view` renders), its
+    pitch (px per module of its shortest projected side) and the screen's angle (deg)
+    from the receiver's line of sight."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    r = world.config.robot.wheel_radius_m
+    C, R = camera_poses(world.x[pairs[:, 0]], r, cam)
+    sc, lat, b, f = screen_frames(world.x[pairs[:, 1]], r)
+    side = SCREEN_WIDTH_M
+    corners = sc[:, None, :] + side * (
+        _QR_CORNERS[None, :, :1] * lat[:, None, :] + _QR_CORNERS[None, :, 1:] * b[:, None, :]
+    )
+    X = np.einsum("pkj,pij->pki", corners - C[:, None, :], R)
+    Wq, Hq, F = cam.qr_width_px, cam.qr_height_px, cam.focal_px(cam.qr_width_px)
+    with np.errstate(all="ignore"):
+        u = Wq / 2 + F * X[..., 0] / X[..., 2]
+        v = Hq / 2 + F * X[..., 1] / X[..., 2]
+    inside = (X[..., 2] >= NEAR_M).all(axis=1) & (u >= 0).all(axis=1) & (u <= Wq).all(axis=1)
+    inside &= (v >= 0).all(axis=1) & (v <= Hq).all(axis=1)
+    edges = np.hypot(np.roll(u, -1, axis=1) - u, np.roll(v, -1, axis=1) - v).min(axis=1)
+    modules = np.array([_qr_size(world.payloads[j]) for j in pairs[:, 1]], dtype=float)
+    to_cam = C - sc
+    cos = (f * to_cam).sum(axis=1) / np.linalg.norm(to_cam, axis=1)
+    angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return inside, np.where(inside, edges / modules, 0.0), angle
+
+
+_QR_CORNERS = np.array([(-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)])
+
+
+def read_qr(world, i: int, cam: CameraParams, reader: str = "decode") -> tuple[int, str] | None:
     """The nearest QR screen robot ``i`` can decode: ``(robot j, text)``, or None."""
-    return read_all_qr(world, cam, receivers=[i]).get(i)
+    return read_all_qr(world, cam, receivers=[i], reader=reader).get(i)
 
 
-def read_all_qr(world, cam: CameraParams, receivers=None) -> dict[int, tuple[int, str]]:
-    """For every receiver that decodes a QR code this frame: ``{i: (sender j, text)}``."""
+def read_all_qr(world, cam: CameraParams, receivers=None, reader: str = "decode") -> dict[int, tuple[int, str]]:
+    """For every receiver that reads a QR code this frame: ``{i: (sender j, text)}``, the
+    nearest readable sender. ``reader="decode"``: the receiver's crop (:func:`qr_view`)
+    decoded by ``cv2.QRCodeDetector``; ``"geometry"``: the decoder's fitted envelope
+    (``QR_MIN_PITCH_PX``, ``QR_MAX_DECODE_DEG``) applied to the code's projection, with no
+    rendering."""
+    if reader not in ("decode", "geometry"):
+        raise ValueError(f"reader must be 'decode' or 'geometry', got {reader!r}")
+    pairs = qr_candidates(world, cam, receivers)
     got: dict[int, tuple[int, str]] = {}
-    for i, j in qr_candidates(world, cam, receivers):
+    if reader == "geometry":
+        if pairs:
+            inside, pitch, angle = qr_geometry(world, cam, pairs)
+            ok = inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
+            for (i, j), yes in zip(pairs, ok.tolist()):
+                if yes and i not in got:
+                    got[i] = (j, world.payloads[j])
+        return got
+    for i, j in pairs:
         if i in got:
             continue
         crop = qr_view(world, i, j, cam)
@@ -821,6 +926,9 @@ __all__ += [
     "qr_view",
     "qr_candidates",
     "read_all_qr",
+    "qr_geometry",
+    "QR_MIN_PITCH_PX",
+    "QR_MAX_DECODE_DEG",
     "camera_poses",
     "Blob",
     "NO_BLOB",

@@ -14,23 +14,37 @@ from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TAR
 from arena import camera as cam_mod
 from arena.camera import CameraParams
 
-__all__ = ["Observer"]
+__all__ = ["Observer", "qr_reader"]
+
+
+def qr_reader(read_qr, vision: str) -> str | None:
+    """The QR reader that ``read_qr`` (True, False, "decode" or "geometry") names for
+    ``vision``: None when off."""
+    if read_qr is True:
+        return "decode" if vision == "camera" else "geometry"
+    if read_qr is False or read_qr is None:
+        return None
+    if read_qr in ("decode", "geometry"):
+        return read_qr
+    raise ValueError(f"read_qr must be True, False, 'decode' or 'geometry', got {read_qr!r}")
 
 
 class Observer:
     """``vision``: "camera" (rendered frames read by OpenCV), "analytic" (geometry) or
-    "none"; ``read_qr``: decode QR screens in view each frame (``qr`` holds, per robot,
-    ``(sender index, text)`` or None for the latest frame)."""
+    "none"; ``read_qr``: read QR screens in view each frame (``qr`` holds, per robot,
+    ``(sender index, text)`` or None for the latest frame): "decode" (the rendered crop
+    through ``cv2.QRCodeDetector``), "geometry" (the decoder's fitted envelope,
+    :func:`arena.camera.read_all_qr`), True (the one that matches ``vision``: "decode"
+    with cameras, else "geometry") or False."""
 
-    def __init__(
-        self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr: bool = True, scales=None
-    ):
+    def __init__(self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr=True, scales=None):
         if vision not in ("camera", "analytic", "none"):
             raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
+        self.qr_reader = qr_reader(read_qr, vision)
         self.world = world
         self.camera = camera or CameraParams()
         self.vision = vision
-        self.read_qr = bool(read_qr)
+        self.read_qr = self.qr_reader is not None
         cfg = world.config
         self.scales = scales or {
             c: cam_mod.distance_scale(self.camera, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS
@@ -65,7 +79,7 @@ class Observer:
         self._block = block.reshape(w.n, -1)
         self.qr = [None] * w.n
         if self.read_qr:
-            for i, got in cam_mod.read_all_qr(w, self.camera).items():
+            for i, got in cam_mod.read_all_qr(w, self.camera, reader=self.qr_reader).items():
                 self.qr[i] = got
 
     def after_step(self) -> None:

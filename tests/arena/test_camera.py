@@ -126,14 +126,58 @@ def _qr_pair(distance, angle_deg):
     return w
 
 
-def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on():
+@pytest.mark.parametrize("reader", ["decode", "geometry"])
+def test_qr_decodes_near_and_facing_and_fails_far_or_edge_on(reader):
     w = _qr_pair(0.3, 0.0)
-    got = C.read_qr(w, 0, CAM)
+    got = C.read_qr(w, 0, CAM, reader)
     assert got is not None and got[0] == 1 and json.loads(got[1]) == json.loads(GENOME_PAYLOAD)
-    assert C.read_qr(_qr_pair(0.55, 0.0), 0, CAM) is None  # far: modules about 2 px, blurred
+    assert C.read_qr(_qr_pair(0.55, 0.0), 0, CAM, reader) is None  # far: modules about 2 px, blurred
     assert C.qr_candidates(_qr_pair(0.55, 0.0), CAM) == [(0, 1)]  # (it was tried)
-    assert C.read_qr(_qr_pair(0.3, 80.0), 0, CAM) is None  # edge-on
-    assert C.read_qr(_qr_pair(0.3, 180.0), 0, CAM) is None  # facing away
+    assert C.read_qr(_qr_pair(0.3, 80.0), 0, CAM, reader) is None  # edge-on
+    assert C.read_qr(_qr_pair(0.3, 180.0), 0, CAM, reader) is None  # facing away
+    assert C.read_qr(_qr_pair(0.15, 0.0), 0, CAM, reader) is None  # so near the code leaves the frame
+
+
+def test_geometry_qr_reader_agrees_with_the_decoder_on_random_views():
+    """The fitted envelope agrees with cv2.QRCodeDetector on 93.8 % of 400 held-out views
+    (docs/arena.md); on 80 others it must agree on at least 85 %, with both outcomes
+    present."""
+    from arena.qr_range import agreement
+
+    frac, n, decoded = agreement(80, seed=5)
+    assert n == 80 and 15 <= decoded <= 65
+    assert frac >= 0.85
+    with pytest.raises(ValueError, match="reader"):
+        C.read_all_qr(_qr_pair(0.3, 0.0), CAM, reader="ocr")
+
+
+def test_the_observer_reads_qr_the_way_its_vision_matches():
+    from arena.observer import qr_reader
+
+    assert qr_reader(True, "camera") == "decode" and qr_reader(True, "analytic") == "geometry"
+    assert qr_reader("decode", "analytic") == "decode" and qr_reader(False, "camera") is None
+    with pytest.raises(ValueError, match="read_qr"):
+        qr_reader("yes", "analytic")
+
+
+def test_compiled_and_numpy_analytic_features_agree_over_random_runs():
+    import arena
+
+    seen = 0
+    for n, seed in ((10, 0), (30, 1)):
+        env = arena.parallel_env(n_robots=n, n_chargers=2, vision="analytic", size_m=(4.0, 4.0), max_cycles=10**9)
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        for step in range(300):
+            env.step({a: {"motors": rng.uniform(-1000, 1000, 2), "screen": int(rng.integers(4))} for a in env.agents})
+            if step % 6:
+                continue
+            a = C.analytic_features(env.world, env.camera, env.observer.scales)
+            b = C.analytic_features(env.world, env.camera, env.observer.scales, force_numpy=True)
+            assert np.array_equal(a[..., 0], b[..., 0])
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+            seen += int(a[..., 0].sum())
+    assert seen > 100  # targets were in view
 
 
 def test_qr_decode_is_not_attempted_beyond_the_angle_limit():
