@@ -32,6 +32,9 @@ __all__ = ["polygons", "points", "analytic", "analytic_numpy", "backend_name"]
 _SOURCE = r"""
 #include <math.h>
 #include <string.h>
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
 
 /* Clip polygon a (m vertices, xyz) to n.X >= d into b; returns the new count. */
 static long clip(const double* a, long m, double* b, const double* pl, long cap) {
@@ -244,6 +247,72 @@ int pb_analytic(long n, const double* x, const long* screens, const unsigned cha
   return 0;
 }
 
+/* QR reading geometry for receivers rec (n_rec) of n robots (x and room as for
+   pb_analytic) and senders snd (n_snd).
+   Camera and screen poses from geom (pb_analytic's lengths). cam: F, W, H of the feature
+   camera, Fq, Wq, Hq of the full-resolution view, the range limit, the cosine limit of
+   the screen's angle, the near plane, the code's side (m). Per (receiver, sender) pair,
+   row-major: ok (the screen centre in the feature view, within range, facing the
+   receiver within the angle limit, another robot in the same room), dist (m), and for
+   the geometric reader: inside (the whole code in front of and inside the
+   full-resolution view), pitch (px per module of the shortest projected side, modules
+   from mods[sender]) and angle (deg) from the line of sight. */
+int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec,
+          long n_snd, const long* snd, const long* mods, const double* geom, const double* cam,
+          unsigned char* ok, double* dist, unsigned char* inside, double* pitch, double* angle) {
+  static const double corner[4][2] = {{-0.5, 0.5}, {0.5, 0.5}, {0.5, -0.5}, {-0.5, -0.5}};
+  const double F = cam[0], W = cam[1], H = cam[2], Fq = cam[3], Wq = cam[4], Hq = cam[5];
+  const double range = cam[6], cos_min = cam[7], near = cam[8], side = cam[9];
+  long a, q, e, k;
+  for (a = 0; a < n_rec; ++a) {
+    const long ri = rec[a];
+    const double* xr;
+    double lat[3], bb[3], ff[3], cm[3], R[9];
+    if (ri < 0 || ri >= n) return 1;
+    xr = x + 8 * ri;
+    robot_axes(xr, lat, bb, ff);
+    cm[0] = xr[6] + geom[1] * bb[0]; cm[1] = xr[7] + geom[1] * bb[1]; cm[2] = geom[0] + geom[1] * bb[2];
+    for (e = 0; e < 3; ++e) { cm[e] = cm[e] + geom[2] * ff[e]; R[e] = -lat[e]; R[3 + e] = -bb[e]; R[6 + e] = ff[e]; }
+    for (q = 0; q < n_snd; ++q) {
+      const long si = snd[q], o = a * n_snd + q;
+      const double* xs;
+      double sl[3], sb[3], sf[3], sc[3], rel[3], X[3], d, fdot, cs, minedge = INFINITY, u[4], v[4];
+      int in = 1;
+      if (si < 0 || si >= n) return 1;
+      xs = x + 8 * si;
+      robot_axes(xs, sl, sb, sf);
+      sc[0] = xs[6] + geom[3] * sb[0]; sc[1] = xs[7] + geom[3] * sb[1]; sc[2] = geom[0] + geom[3] * sb[2];
+      for (e = 0; e < 3; ++e) { sc[e] = sc[e] + geom[4] * sf[e]; rel[e] = sc[e] - cm[e]; }
+      for (e = 0; e < 3; ++e) X[e] = rel[0] * R[3 * e] + rel[1] * R[3 * e + 1] + rel[2] * R[3 * e + 2];
+      d = sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]);
+      fdot = -(sf[0] * rel[0] + sf[1] * rel[1] + sf[2] * rel[2]);
+      dist[o] = d;
+      ok[o] = X[2] > near && fabs(X[0] / X[2]) < W / 2 / F && fabs(X[1] / X[2]) < H / 2 / F && fdot > cos_min * d
+              && d <= range && si != ri && room[si] == room[ri];
+      cs = d > 0 ? fdot / d : 1.0;
+      if (cs > 1) cs = 1;
+      if (cs < -1) cs = -1;
+      angle[o] = acos(cs) * (180.0 / M_PI);
+      for (k = 0; k < 4; ++k) {
+        double P[3], Y[3];
+        for (e = 0; e < 3; ++e) P[e] = sc[e] + side * (corner[k][0] * sl[e] + corner[k][1] * sb[e]) - cm[e];
+        for (e = 0; e < 3; ++e) Y[e] = P[0] * R[3 * e] + P[1] * R[3 * e + 1] + P[2] * R[3 * e + 2];
+        if (!(Y[2] >= near)) in = 0;
+        u[k] = Wq / 2 + Fq * Y[0] / Y[2];
+        v[k] = Hq / 2 + Fq * Y[1] / Y[2];
+        if (!(u[k] >= 0 && u[k] <= Wq && v[k] >= 0 && v[k] <= Hq)) in = 0;
+      }
+      for (k = 0; k < 4; ++k) {
+        double du = u[(k + 1) % 4] - u[k], dv = v[(k + 1) % 4] - v[k], len = sqrt(du * du + dv * dv);
+        if (len < minedge) minedge = len;
+      }
+      inside[o] = in;
+      pitch[o] = in && mods[q] > 0 ? minedge / mods[q] : 0.0;
+    }
+  }
+  return 0;
+}
+
 /* Fill-polygon points of projected polygons: pts = round(16 clip(uv - 1/2)) (OpenCV's
    shift of 4 bits, pixel centres at integers; u clipped to [-8W, 9W], v to [-8H, 9H]),
    the rows past count[p] repeating the last vertex (zero-length edges, which fillPoly
@@ -296,7 +365,10 @@ def _lib():
                 an = lib.pb_analytic
                 an.restype = ctypes.c_int
                 an.argtypes = [L, P, P, P, P, L, P, L, L, P, P, P, L, P, L, P, P, L, P, D, D, D, D, L, P, L, P, P]
-                _LIB = (fn, pts, an)
+                qr = lib.pb_qr
+                qr.restype = ctypes.c_int
+                qr.argtypes = [L, P, P, L, P, L, P, P, P, P, P, P, P, P, P]
+                _LIB = (fn, pts, an, qr)
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
     return _LIB
@@ -506,6 +578,43 @@ def analytic_numpy(
         f[seen, 4] = scales[ci] / np.sqrt(area[sel])
         f[seen, 5] = 0.3 * (y_left[sel] - y_right[sel]) / H
     return out
+
+
+def qr_table(x, room, receivers, senders, modules, geom, cam) -> tuple | None:
+    """The per-pair QR geometry of ``pb_qr`` (see the C source) in one C call:
+    ``(ok, dist, inside, pitch, angle)``, each (receivers, senders); None without the
+    compiled kernel."""
+    lib = _lib()
+    if lib is None:
+        return None
+    i64 = np.int64
+    x = np.ascontiguousarray(x, dtype=float)
+    room = np.ascontiguousarray(room, dtype=i64)
+    rec, snd = np.ascontiguousarray(receivers, dtype=i64), np.ascontiguousarray(senders, dtype=i64)
+    mods = np.ascontiguousarray(modules, dtype=i64)
+    g, c = np.ascontiguousarray(geom, dtype=float), np.ascontiguousarray(cam, dtype=float)
+    shape = (len(rec), len(snd))
+    f64 = np.empty((3,) + shape)
+    u8 = np.zeros((2,) + shape, dtype=bool)
+    if lib[3](
+        len(x),
+        x.ctypes.data,
+        room.ctypes.data,
+        len(rec),
+        rec.ctypes.data,
+        len(snd),
+        snd.ctypes.data,
+        mods.ctypes.data,
+        g.ctypes.data,
+        c.ctypes.data,
+        u8[0].ctypes.data,
+        f64[0].ctypes.data,
+        u8[1].ctypes.data,
+        f64[1].ctypes.data,
+        f64[2].ctypes.data,
+    ):
+        raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
+    return u8[0], f64[0], u8[1], f64[1], f64[2]
 
 
 # ---------------------------------------------------------------- numpy fallback

@@ -798,15 +798,27 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     return crop
 
 
-def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, int]]:
-    """(receiver, sender) pairs, nearest first per receiver, where a QR screen could be
-    read: the sender shows a QR code, its screen centre lies in the receiver's field of
-    view within ``qr_max_range_m`` and the screen faces the receiver, turned at most
-    ``qr_max_angle_deg`` from the line of sight."""
+def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = False):
+    """The QR geometry of every (receiver, sender) pair: ``(receivers, senders, ok, dist,
+    inside, pitch, angle)`` (see :func:`qr_candidates` for ``ok`` and :func:`qr_geometry`
+    for the rest), in one C call or in numpy; None when nobody shows a code."""
     senders = np.flatnonzero((world.screens == 3) & world.alive)
-    receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers)
+    receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers, dtype=np.int64)
     if senders.size == 0 or receivers.size == 0:
-        return []
+        return None
+    rooms = _room(world)
+    modules = [_qr_size(world.payloads[j]) for j in senders]
+    if not force_numpy:
+        F, Fq = cam.focal_px(), cam.focal_px(cam.qr_width_px)
+        cos_min = max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0)
+        got = _geometry.qr_table(
+            world.x, rooms, receivers, senders, modules,
+            _analytic_geometry(world.config.robot.wheel_radius_m, cam),
+            (F, cam.width_px, cam.height_px, Fq, cam.qr_width_px, cam.qr_height_px, cam.qr_max_range_m, cos_min,
+             NEAR_M, SCREEN_WIDTH_M),
+        )  # fmt: skip
+        if got is not None:
+            return (receivers, senders, *got)
     r = world.config.robot.wheel_radius_m
     C, R = camera_poses(world.x[receivers], r, cam)
     sc, lat, b, f = screen_frames(world.x[senders], r)
@@ -822,14 +834,26 @@ def qr_candidates(world, cam: CameraParams, receivers=None) -> list[tuple[int, i
     dist = np.linalg.norm(rel, axis=2)
     cos_min = max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0)
     facing = np.einsum("sj,rsj->rs", f, -rel) > cos_min * dist
-    rooms = _room(world)
     ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
     ok &= rooms[receivers][:, None] == rooms[senders][None, :]
-    out = []
-    for ri, si in zip(*np.nonzero(ok)):
-        out.append((float(dist[ri, si]), int(receivers[ri]), int(senders[si])))
-    out.sort(key=lambda t: (t[1], t[0]))
-    return [(i, j) for _, i, j in out]
+    shape = ok.shape
+    pairs = np.stack(np.meshgrid(receivers, senders, indexing="ij"), axis=-1).reshape(-1, 2)
+    inside, pitch, angle = qr_geometry(world, cam, pairs, modules=np.tile(modules, len(receivers)))
+    return receivers, senders, ok, dist, inside.reshape(shape), pitch.reshape(shape), angle.reshape(shape)
+
+
+def qr_candidates(world, cam: CameraParams, receivers=None, force_numpy: bool = False) -> list[tuple[int, int]]:
+    """(receiver, sender) pairs, nearest first per receiver, where a QR screen could be
+    read: the sender shows a QR code, its screen centre lies in the receiver's field of
+    view within ``qr_max_range_m`` and the screen faces the receiver, turned at most
+    ``qr_max_angle_deg`` from the line of sight."""
+    table = _qr_pairs(world, cam, receivers, force_numpy)
+    if table is None:
+        return []
+    receivers, senders, ok, dist = table[:4]
+    ri, si = np.nonzero(ok)
+    order = np.lexsort((dist[ri, si], ri))
+    return list(zip(receivers[ri[order]].tolist(), senders[si[order]].tolist()))
 
 
 #: The decode envelope of ``cv2.QRCodeDetector`` on :func:`qr_view` crops, for
@@ -855,7 +879,7 @@ def _qr_size(text: str) -> int:
     return size
 
 
-def qr_geometry(world, cam: CameraParams, pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def qr_geometry(world, cam: CameraParams, pairs, modules=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For (receiver, sender) pairs: whether the sender's whole code lies in front of and
     inside the receiver's full-resolution view (the crop :func:`qr_view` renders), its
     pitch (px per module of its shortest projected side) and the screen's angle (deg)
@@ -876,7 +900,9 @@ def qr_geometry(world, cam: CameraParams, pairs) -> tuple[np.ndarray, np.ndarray
     inside = (X[..., 2] >= NEAR_M).all(axis=1) & (u >= 0).all(axis=1) & (u <= Wq).all(axis=1)
     inside &= (v >= 0).all(axis=1) & (v <= Hq).all(axis=1)
     edges = np.hypot(np.roll(u, -1, axis=1) - u, np.roll(v, -1, axis=1) - v).min(axis=1)
-    modules = np.array([_qr_size(world.payloads[j]) for j in pairs[:, 1]], dtype=float)
+    if modules is None:
+        modules = [_qr_size(world.payloads[j]) for j in pairs[:, 1]]
+    modules = np.asarray(modules, dtype=float)
     to_cam = C - sc
     cos = (f * to_cam).sum(axis=1) / np.linalg.norm(to_cam, axis=1)
     angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -899,16 +925,19 @@ def read_all_qr(world, cam: CameraParams, receivers=None, reader: str = "decode"
     rendering."""
     if reader not in ("decode", "geometry"):
         raise ValueError(f"reader must be 'decode' or 'geometry', got {reader!r}")
-    pairs = qr_candidates(world, cam, receivers)
     got: dict[int, tuple[int, str]] = {}
     if reader == "geometry":
-        if pairs:
-            inside, pitch, angle = qr_geometry(world, cam, pairs)
-            ok = inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
-            for (i, j), yes in zip(pairs, ok.tolist()):
-                if yes and i not in got:
-                    got[i] = (j, world.payloads[j])
+        table = _qr_pairs(world, cam, receivers)
+        if table is None:
+            return got
+        receivers, senders, ok, dist, inside, pitch, angle = table
+        ok = ok & inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
+        best = np.where(ok, dist, np.inf).argmin(axis=1)  # the nearest (the first on a tie)
+        for i, j, yes in zip(receivers.tolist(), senders[best].tolist(), ok[np.arange(len(best)), best].tolist()):
+            if yes:
+                got[i] = (j, world.payloads[j])
         return got
+    pairs = qr_candidates(world, cam, receivers)
     for i, j in pairs:
         if i in got:
             continue

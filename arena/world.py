@@ -52,6 +52,8 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -183,6 +185,98 @@ def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, ha
     return ca.Function("pb_ctrl_arena_period", [x, inp, energy, unused], [ca.vertcat(tau_l, tau_r), e_next, watts])
 
 
+_STEP_SOURCE = r"""
+#include <math.h>
+#include <string.h>
+
+/* Before pymunk: the kernel's states for the living (the dead keep x_old), the motors'
+   power, the diverged flags, and pymunk's body records (angle, position, velocity, spin)
+   of the nb bodies in pymunk's order: the old pose and the velocity that realizes the
+   model's proposal, (new - old) * inv_dt. */
+void pb_world_before(long n, long nb, const long* order, const double* x_old, const double* states,
+                     const double* ret, const double* rejected, const unsigned char* alive, double inv_dt,
+                     double* x_new, double* motor_w, unsigned char* diverged, double* pm) {
+  long i, p;
+  for (i = 0; i < n; ++i) {
+    if (alive[i]) { memcpy(x_new + 8 * i, states + 8 * i, 8 * sizeof(double)); motor_w[i] = ret[i]; }
+    else { memcpy(x_new + 8 * i, x_old + 8 * i, 8 * sizeof(double)); motor_w[i] = 0.0; }
+    if (rejected[i] > 0) diverged[i] = 1;
+  }
+  for (p = 0; p < nb; ++p) {
+    const double* o = x_old + 8 * order[p];
+    const double* w = x_new + 8 * order[p];
+    double* b = pm + 6 * p;
+    b[0] = o[4]; b[1] = o[6]; b[2] = o[7];
+    b[3] = (w[6] - o[6]) * inv_dt; b[4] = (w[7] - o[7]) * inv_dt; b[5] = (w[4] - o[4]) * inv_dt;
+  }
+}
+
+/* After pymunk: its poses are authoritative; a body it moved off the proposal (by more
+   than 1e-9) gets phi_dot = (v . heading) / r and its spin as psi_dot, and is flagged in
+   contact. Then the encoder rates, the batteries (energy of the living, who died), and
+   who charges: alive, the axle within plate_r of a plate and |theta| <= upright. */
+void pb_world_after(long n, long nb, const long* order, const double* got, double* x, double wheel_r, double half,
+                    unsigned char* contact, double* rates, const double* energy_kernel, const double* energy_old,
+                    unsigned char* alive, double* energy, unsigned char* died, long n_plates, const double* plates,
+                    double plate_r, double upright, unsigned char* charging) {
+  long i, p, k;
+  memset(contact, 0, n);
+  for (p = 0; p < nb; ++p) {
+    double* xi = x + 8 * order[p];
+    const double* g = got + 6 * p;
+    int moved = fabs(g[0] - xi[4]) > 1e-9 || fabs(g[1] - xi[6]) > 1e-9 || fabs(g[2] - xi[7]) > 1e-9;
+    xi[4] = g[0]; xi[6] = g[1]; xi[7] = g[2];
+    if (moved) {
+      xi[1] = (g[3] * cos(xi[4]) + g[4] * sin(xi[4])) / wheel_r;
+      xi[5] = g[5];
+      contact[order[p]] = 1;
+    }
+  }
+  for (i = 0; i < n; ++i) {
+    const double* xi = x + 8 * i;
+    double best = INFINITY;
+    rates[2 * i] = (xi[1] - xi[3]) - half * xi[5];
+    rates[2 * i + 1] = (xi[1] - xi[3]) + half * xi[5];
+    energy[i] = alive[i] ? energy_kernel[i] : energy_old[i];
+    died[i] = alive[i] && energy[i] <= 0;
+    if (died[i]) alive[i] = 0;
+    for (k = 0; k < n_plates; ++k) {
+      double d0 = xi[6] - plates[2 * k], d1 = xi[7] - plates[2 * k + 1];
+      double d = sqrt(d0 * d0 + d1 * d1);
+      if (d < best) best = d;
+    }
+    charging[i] = alive[i] && best <= plate_r && fabs(xi[2]) <= upright;
+  }
+}
+"""
+
+_STEP_LIB = None
+_STEP_TRIED = False
+
+
+def _step_lib():
+    """The compiled bookkeeping of :meth:`World.step` (None without a compiler, or with
+    ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
+    global _STEP_LIB, _STEP_TRIED
+    if not _STEP_TRIED:
+        _STEP_TRIED = True
+        if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
+            try:
+                import ctypes
+
+                from agents import _compiled
+
+                lib = ctypes.CDLL(str(_compiled.compile_source(_STEP_SOURCE, "pb_world")))
+                L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+                lib.pb_world_before.restype = lib.pb_world_after.restype = None
+                lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, D, P, P, P, P]
+                lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P]
+                _STEP_LIB = lib
+            except (RuntimeError, OSError) as exc:
+                warnings.warn(f"phonebots: compiled world step unavailable ({exc}); using numpy", stacklevel=3)
+    return _STEP_LIB
+
+
 class World:
     """The batched simulation core; :class:`arena.BalancerArena` is its PettingZoo facade.
 
@@ -238,10 +332,9 @@ class World:
         self._run_kernel = self.model.loop_backend(self._period).bind_loop(
             self._x_in, self._e_in, self._no_theta, self._inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
         )
-        half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
-        # encoder rates [phi_L_dot, phi_R_dot] - theta_dot as one product with the state
-        self._rates = np.zeros((8, 2))
-        self._rates[1], self._rates[3], self._rates[5] = 1.0, -1.0, (-half, half)
+        self._half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
+        self._lib = _step_lib()
+        self._pointers = {}
         self._upright_rad = math.radians(cfg.upright_deg)
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
@@ -351,6 +444,9 @@ class World:
         self._pose_cols = np.array([4, 6, 7])
         self._identity = len(self._order) == self.n and np.array_equal(self._order, np.arange(self.n))
         self._inv_dt = 1.0 / self.config.dt_s
+        self._order = np.ascontiguousarray(self._order, dtype=np.int64)
+        self._order_ptr = self._order.ctypes.data
+        self._fixed_ptrs = None  # the record buffer is new
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -358,8 +454,14 @@ class World:
         return self.batteries.alive
 
     def relative_wheel_rates(self, x: np.ndarray | None = None) -> np.ndarray:
-        """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2)."""
-        return (self.x if x is None else x) @ self._rates
+        """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2):
+        ``(phi_dot - theta_dot) -/+ (b / 2r) psi_dot``."""
+        x = self.x if x is None else x
+        rel = x[:, 1] - x[:, 3]
+        out = np.empty((len(x), 2))
+        out[:, 0] = rel - self._half * x[:, 5]
+        out[:, 1] = rel + self._half * x[:, 5]
+        return out
 
     def local_positions(self) -> np.ndarray:
         """Each robot's position (m) in its room's frame, (n, 2)."""
@@ -396,6 +498,8 @@ class World:
             self._x_in[:] = self.x
             self._e_in[:, 0] = self.batteries.energy_j
             ret, states, _, memory, rejected = self._run_kernel()
+            if self._lib is not None:
+                return self._finish_compiled(ret, states, memory, rejected)
             x_old = self._x_in
             x_new = states[:, 0].copy()
             self.motor_w = ret.copy()
@@ -415,11 +519,96 @@ class World:
         self.charging = (
             alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
         )
+        return self._end_step(died)
+
+    def _finish_compiled(self, ret, states, memory, rejected) -> np.ndarray:
+        """The rest of :meth:`step` (the lines after the kernel) in two compiled calls
+        around pymunk's step; the numpy lines of :meth:`step` and :meth:`_contacts` are
+        the same computation. The new arrays of a step are views of two fresh blocks, so
+        arrays handed out earlier are never overwritten."""
+        cfg, lib, n = self.config, self._lib, self.n
+        bat = self.batteries
+        fixed = self._fixed_ptrs
+        if fixed is None or fixed[0] is not states or fixed[1] is not self.diverged or fixed[2] is not self.contact:
+            fixed = self._fixed_ptrs = (
+                states,
+                self.diverged,
+                self.contact,
+                *(a.ctypes.data for a in (self._x_in, states, ret, rejected, memory, self._pm_array)),
+                *(a.ctypes.data for a in (self.diverged, self.contact)),
+            )
+        _, _, _, p_x_in, p_states, p_ret, p_rej, p_mem, p_pm, p_div, p_contact = fixed
+        f64 = np.empty(12 * n)
+        u8 = np.empty(3 * n, dtype=bool)
+        pf, pu = f64.ctypes.data, u8.ctypes.data
+        x, motor_w, energy = f64[: 8 * n].reshape(n, 8), f64[8 * n : 9 * n], f64[9 * n : 10 * n]
+        rates = f64[10 * n :].reshape(n, 2)
+        alive, died, charging = u8[:n], u8[n : 2 * n], u8[2 * n :]
+        alive[:] = bat.alive
+        lib.pb_world_before(
+            n,
+            len(self._order),
+            self._order_ptr,
+            p_x_in,
+            p_states,
+            p_ret,
+            p_rej,
+            pu,
+            self._inv_dt,
+            pf,
+            pf + 64 * n,
+            p_div,
+            p_pm,
+        )
+        pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
+        self.space.step(cfg.dt_s)
+        self._pm_out.clear()
+        pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
+        got = np.frombuffer(self._pm_out.float_buf(), dtype=float)
+        plates = self._pointer("chargers", self.chargers, float)
+        lib.pb_world_after(
+            n,
+            len(self._order),
+            self._order_ptr,
+            got.ctypes.data,
+            pf,
+            cfg.robot.wheel_radius_m,
+            self._half,
+            p_contact,
+            pf + 80 * n,
+            p_mem,
+            self._pointer("energy", bat.energy_j, float),
+            pu,
+            pf + 72 * n,
+            pu + n,
+            len(self.chargers),
+            plates,
+            cfg.plate_radius_m,
+            self._upright_rad,
+            pu + 2 * n,
+        )
+        self.x, self.motor_w, self.wheel_rates, self.charging = x, motor_w, rates, charging
+        bat.energy_j, bat.alive = energy, alive
+        self._pointers["energy"] = (energy, pf + 72 * n)
+        return self._end_step(died)
+
+    def _pointer(self, key: str, arr, dtype) -> int:
+        """The data address of ``arr`` (remembered while it is the same object), after
+        making sure it is a C-contiguous array of ``dtype``."""
+        hit = self._pointers.get(key)
+        if hit is not None and hit[0] is arr:
+            return hit[1]
+        if not (isinstance(arr, np.ndarray) and arr.dtype == dtype and arr.flags.c_contiguous):
+            raise TypeError(f"World.{key} must be a C-contiguous {np.dtype(dtype).name} array")
+        self._pointers[key] = (arr, arr.ctypes.data)
+        return self._pointers[key][1]
+
+    def _end_step(self, died) -> np.ndarray:
         if np.count_nonzero(died):
             for i in np.flatnonzero(died):
                 self._bury(i)
             self._n_alive = int(self.batteries.alive.sum())
-        self.time_s += cfg.dt_s
+        self.time_s += self.config.dt_s
         self.steps += 1
         return died
 

@@ -274,3 +274,28 @@ def test_frames_painted_in_hsv_equal_the_converted_rgb_frames():
     hsv = C._render_many(w, np.arange(6), CAM, hsv=True)
     for i in range(6):
         assert np.array_equal(cv2.cvtColor(rgb[i], cv2.COLOR_RGB2HSV), hsv[i])
+
+
+def test_compiled_and_numpy_qr_geometry_agree_over_random_runs():
+    import arena
+
+    pairs = reads = 0
+    env = arena.parallel_env(
+        n_robots=12, n_chargers=0, vision="analytic", size_m=(1.2, 1.2), start="upright", max_cycles=10**9
+    )
+    env.reset(seed=4)
+    rng = np.random.default_rng(4)
+    for step in range(400):
+        env.step({a: {"motors": rng.uniform(-300, 300, 2), "screen": int(rng.choice([0, 3, 3]))} for a in env.agents})
+        if step % 6:
+            continue
+        w = env.world
+        a, b = C._qr_pairs(w, env.camera), C._qr_pairs(w, env.camera, force_numpy=True)
+        for k in (0, 1, 2, 4):  # receivers, senders, ok, inside: equal
+            assert np.array_equal(a[k], b[k])
+        for k in (3, 5, 6):  # dist, pitch, angle
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-9)
+        assert C.qr_candidates(w, env.camera) == C.qr_candidates(w, env.camera, force_numpy=True)
+        pairs += int(a[2].sum())
+        reads += len(C.read_all_qr(w, env.camera, reader="geometry"))
+    assert pairs > 20 and reads > 5

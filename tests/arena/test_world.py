@@ -159,3 +159,29 @@ def test_step_rejects_screen_states_out_of_range():
         w.step(np.zeros((2, 2)), [0, 4])
     w.step(np.zeros((2, 2)), [3, 1])
     assert w.screens.tolist() == [3, 1]
+
+
+def test_compiled_and_numpy_world_steps_are_identical():
+    """The compiled bookkeeping around pymunk (World._finish_compiled) and the numpy lines
+    it replaces give the same states, wheel rates, batteries, deaths, contacts and
+    charging, bit for bit."""
+    cfg = ArenaConfig(n_robots=12, n_chargers=2, size_m=(2.0, 2.0), start="upright", obstacles=((0.8, 0.8, 1.1, 1.1),))
+    a, b = World(cfg, np.random.default_rng(3)), World(cfg, np.random.default_rng(3))
+    if a._lib is None:
+        pytest.skip("no C compiler: both run the numpy lines")
+    b._lib = None
+    for w in (a, b):
+        w.x[:2, 6:8] = w.chargers[:2]
+        w.sync()
+        w.batteries.energy_j = np.linspace(5.0, 60.0, 12)  # half of them die
+    rng = np.random.default_rng(0)
+    deaths = contacts = charging = 0
+    for _ in range(1500):
+        cmd, scr = rng.uniform(-1000, 1000, (12, 2)), rng.integers(0, 4, 12)
+        da, db = a.step(cmd, scr), b.step(cmd, scr)
+        assert np.array_equal(da, db)
+        for name in ("x", "wheel_rates", "motor_w", "contact", "charging", "alive", "diverged"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert np.array_equal(a.batteries.energy_j, b.batteries.energy_j)
+        deaths, contacts, charging = deaths + da.sum(), contacts + a.contact.sum(), charging + a.charging.sum()
+    assert deaths == 6 and contacts > 10 and charging > 100
