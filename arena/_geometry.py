@@ -27,7 +27,7 @@ import numpy as np
 
 from agents import _compiled
 
-__all__ = ["polygons", "points", "analytic", "analytic_numpy", "backend_name"]
+__all__ = ["polygons", "points", "AnalyticKernel", "QrKernel", "Addresses", "analytic_numpy", "backend_name"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -256,13 +256,16 @@ int pb_analytic(long n, const double* x, const long* screens, const unsigned cha
    receiver within the angle limit, another robot in the same room), dist (m), and for
    the geometric reader: inside (the whole code in front of and inside the
    full-resolution view), pitch (px per module of the shortest projected side, modules
-   from mods[sender]) and angle (deg) from the line of sight. */
+   from mods[sender]) and angle (deg) from the line of sight; per receiver, best: the
+   nearest sender (the first on a tie) that is ok, inside, with pitch >= cam[10] and
+   angle <= cam[11], or -1. */
 int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec,
           long n_snd, const long* snd, const long* mods, const double* geom, const double* cam,
-          unsigned char* ok, double* dist, unsigned char* inside, double* pitch, double* angle) {
+          unsigned char* ok, double* dist, unsigned char* inside, double* pitch, double* angle, long* best) {
   static const double corner[4][2] = {{-0.5, 0.5}, {0.5, 0.5}, {0.5, -0.5}, {-0.5, -0.5}};
   const double F = cam[0], W = cam[1], H = cam[2], Fq = cam[3], Wq = cam[4], Hq = cam[5];
   const double range = cam[6], cos_min = cam[7], near = cam[8], side = cam[9];
+  const double min_pitch = cam[10], max_angle = cam[11];
   long a, q, e, k;
   for (a = 0; a < n_rec; ++a) {
     const long ri = rec[a];
@@ -273,6 +276,7 @@ int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec
     robot_axes(xr, lat, bb, ff);
     cm[0] = xr[6] + geom[1] * bb[0]; cm[1] = xr[7] + geom[1] * bb[1]; cm[2] = geom[0] + geom[1] * bb[2];
     for (e = 0; e < 3; ++e) { cm[e] = cm[e] + geom[2] * ff[e]; R[e] = -lat[e]; R[3 + e] = -bb[e]; R[6 + e] = ff[e]; }
+    best[a] = -1;
     for (q = 0; q < n_snd; ++q) {
       const long si = snd[q], o = a * n_snd + q;
       const double* xs;
@@ -308,6 +312,9 @@ int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec
       }
       inside[o] = in;
       pitch[o] = in && mods[q] > 0 ? minedge / mods[q] : 0.0;
+      if (ok[o] && in && pitch[o] >= min_pitch && angle[o] <= max_angle
+          && (best[a] < 0 || d < dist[a * n_snd + best[a]]))
+        best[a] = q;
     }
   }
   return 0;
@@ -367,7 +374,7 @@ def _lib():
                 an.argtypes = [L, P, P, P, P, L, P, L, L, P, P, P, L, P, L, P, P, L, P, D, D, D, D, L, P, L, P, P]
                 qr = lib.pb_qr
                 qr.restype = ctypes.c_int
-                qr.argtypes = [L, P, P, L, P, L, P, P, P, P, P, P, P, P, P]
+                qr.argtypes = [L, P, P, L, P, L, P, P, P, P, P, P, P, P, P, P]
                 _LIB = (fn, pts, an, qr)
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
@@ -445,88 +452,123 @@ def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: b
     return pts, show.view(bool)
 
 
-def analytic(
-    x,
-    screens,
-    alive,
-    room,
-    cam_robot,
-    static_verts,
-    static_room,
-    geom,
-    figures,
-    colours,
-    planes,
-    F,
-    W,
-    H,
-    view_range,
-    scales,
-) -> np.ndarray | None:
-    """Analytic blob features (n_cam, len(scales), 6) of the cameras on robots
-    ``cam_robot`` from the robots' states ``x`` (n, 8), ``screens``, ``alive`` and
-    ``room``, in one C call (``pb_analytic`` in the C source); None without the compiled
-    kernel (:func:`analytic_numpy` is the same computation in numpy). Targets: the green
-    floor circles ``static_verts`` (m, k, 3) in rooms ``static_room``, then the screen
-    figures of the living robots showing 1 (red) or 2 (blue), ``figures = (red_uv,
-    blue_uv)`` in metres on the screen's lateral and body axes. ``geom``: wheel radius,
-    camera mount along the body, camera offset along the optical axis, screen centre
-    along the body, screen offset along it, figure offset in front of the screen (m).
-    ``colours``: the indices of green, red and blue."""
-    lib = _lib()
-    if lib is None:
-        return None
-    n, n_cam, n_col = len(x), len(cam_robot), len(scales)
-    i64 = np.int64
-    x = np.ascontiguousarray(x, dtype=float)
-    screens = np.ascontiguousarray(screens, dtype=i64)
-    alive = np.ascontiguousarray(alive, dtype=np.uint8)
-    room = np.ascontiguousarray(room, dtype=i64)
-    cam_robot = np.ascontiguousarray(cam_robot, dtype=i64)
-    static_verts = np.ascontiguousarray(static_verts, dtype=float)
-    static_room = np.ascontiguousarray(static_room, dtype=i64)
-    m, k = static_verts.shape[:2]
-    red, blue = (np.ascontiguousarray(f, dtype=float) for f in figures)
-    kf = max(len(red), len(blue))
-    cap = 2 * max(k, kf) + 4 * len(planes) + 4
-    pl = np.array([[*nv, d] for nv, d in planes], dtype=float).reshape(-1, 4)
-    g = np.ascontiguousarray(geom, dtype=float)
-    cols = np.ascontiguousarray(colours, dtype=i64)
-    sc = np.ascontiguousarray(scales, dtype=float)
-    out = np.empty((n_cam, n_col, 6))
-    work = np.empty(8 * cap + 4 * m + n * (3 * kf + 11))
-    if lib[2](
-        n,
-        x.ctypes.data,
-        screens.ctypes.data,
-        alive.ctypes.data,
-        room.ctypes.data,
-        n_cam,
-        cam_robot.ctypes.data,
-        m,
-        k,
-        static_verts.ctypes.data,
-        static_room.ctypes.data,
-        g.ctypes.data,
-        len(red),
-        red.ctypes.data,
-        len(blue),
-        blue.ctypes.data,
-        cols.ctypes.data,
-        len(pl),
-        pl.ctypes.data,
-        F,
-        W,
-        H,
-        view_range,
-        n_col,
-        sc.ctypes.data,
-        cap,
-        out.ctypes.data,
-        work.ctypes.data,
-    ):
-        raise RuntimeError("camera geometry: bad analytic arguments or a clipped polygon outgrew its buffer")
-    return out
+class Addresses:
+    """Data addresses of arrays by role, remembered while the same array object comes
+    back (a numpy ``.ctypes.data`` costs about a microsecond); an array that is not
+    C-contiguous of the role's dtype is copied first (and the copy kept alive)."""
+
+    def __init__(self) -> None:
+        self._memo: dict = {}
+
+    def __call__(self, role: str, arr, dtype, writable: bool = False) -> int:
+        """The address of ``arr`` (or of its C-contiguous copy; a ``writable`` array, which
+        the C code writes into, must not need one)."""
+        hit = self._memo.get(role)
+        if hit is not None and hit[0] is arr:
+            return hit[2]
+        held = np.ascontiguousarray(arr, dtype=dtype)
+        if writable and held is not arr:
+            raise TypeError(f"{role} must be a C-contiguous {np.dtype(dtype).name} array")
+        self._memo[role] = (arr, held, held.ctypes.data)
+        return self._memo[role][2]
+
+    def know(self, role: str, arr: np.ndarray, address: int) -> None:
+        """Remember the address of an array made here (C-contiguous, the role's dtype)."""
+        self._memo[role] = (arr, arr, address)
+
+
+class AnalyticKernel:
+    """The analytic blob features of ``pb_analytic`` (see the C source) for one scene and
+    camera, with its constant arguments bound once. Targets: the green floor circles
+    ``static_verts`` (m, k, 3) in rooms ``static_room``, then the screen figures of the
+    living robots showing 1 (red) or 2 (blue), ``figures = (red_uv, blue_uv)`` in metres
+    on the screen's lateral and body axes. ``geom``: wheel radius, camera mount along
+    the body, camera offset along the optical axis, screen centre along the body, screen
+    offset along it, figure offset in front of the screen (m). ``colours``: the indices
+    of green, red and blue. :func:`analytic_numpy` is the same computation in numpy.
+    Raises RuntimeError without the compiled kernel (check :func:`backend_name`)."""
+
+    def __init__(self, static_verts, static_room, geom, figures, colours, planes, F, W, H, view_range, scales):
+        lib = _lib()
+        if lib is None:
+            raise RuntimeError("the compiled camera geometry is unavailable")
+        self._fn = lib[2]
+        self._keep = [
+            np.ascontiguousarray(static_verts, dtype=float),
+            np.ascontiguousarray(static_room, dtype=np.int64),
+            np.ascontiguousarray(geom, dtype=float),
+            *(np.ascontiguousarray(f, dtype=float) for f in figures),
+            np.ascontiguousarray(colours, dtype=np.int64),
+            np.array([[*nv, d] for nv, d in planes], dtype=float).reshape(-1, 4),
+            np.ascontiguousarray(scales, dtype=float),
+        ]
+        verts, room, g, red, blue, cols, pl, sc = self._keep
+        self.n_col = len(sc)
+        m, k = verts.shape[:2]
+        self._kf = max(len(red), len(blue))
+        self._cap = 2 * max(k, self._kf) + 4 * len(pl) + 4
+        self._m = m
+        self._const = (m, k, verts.ctypes.data, room.ctypes.data, g.ctypes.data, len(red), red.ctypes.data,
+                       len(blue), blue.ctypes.data, cols.ctypes.data, len(pl), pl.ctypes.data, F, W, H, view_range,
+                       self.n_col, sc.ctypes.data, self._cap)  # fmt: skip
+        self._work = np.empty(0)
+        self._work_ptr = 0
+        self.address = Addresses()
+
+    def __call__(self, x, screens, alive, room, cam_robot) -> np.ndarray:
+        """Features (len(cam_robot), n_col, 6) of the cameras on robots ``cam_robot``
+        from the states ``x`` (n, 8), ``screens``, ``alive`` and ``room`` (n,)."""
+        n, n_cam = len(x), len(cam_robot)
+        size = 8 * self._cap + 4 * self._m + n * (3 * self._kf + 11)
+        if self._work.size < size:
+            self._work = np.empty(size)
+            self._work_ptr = self._work.ctypes.data
+        out = np.empty((n_cam, self.n_col, 6))
+        a = self.address
+        if self._fn(
+            n, a("x", x, float), a("screens", screens, np.int64), a("alive", alive, np.bool_),
+            a("room", room, np.int64), n_cam, a("cams", cam_robot, np.int64), *self._const, out.ctypes.data,
+            self._work_ptr,
+        ):  # fmt: skip
+            raise RuntimeError("camera geometry: bad analytic arguments or a clipped polygon outgrew its buffer")
+        return out
+
+
+class QrKernel:
+    """The per-pair QR geometry of ``pb_qr`` (see the C source) for one camera:
+    ``geom`` as for :class:`AnalyticKernel`; ``cam``: F, W, H of the feature camera, Fq,
+    Wq, Hq of the full-resolution view, the range limit, the cosine limit of the screen's
+    angle, the near plane, the code's side (m), the least pitch (px per module) and the
+    largest angle (deg) of a geometric read."""
+
+    def __init__(self, geom, cam) -> None:
+        lib = _lib()
+        if lib is None:
+            raise RuntimeError("the compiled camera geometry is unavailable")
+        self._fn = lib[3]
+        self._keep = (np.ascontiguousarray(geom, dtype=float), np.ascontiguousarray(cam, dtype=float))
+        self._ptrs = tuple(k.ctypes.data for k in self._keep)
+        self.address = Addresses()
+
+    def __call__(self, x, room, receivers, senders, modules):
+        """``(ok, dist, inside, pitch, angle)``, each (receivers, senders), and ``best``
+        (receivers,): the index into ``senders`` of the nearest geometric read, or -1."""
+        rec = np.ascontiguousarray(receivers, dtype=np.int64)
+        snd = np.ascontiguousarray(senders, dtype=np.int64)
+        mods = np.ascontiguousarray(modules, dtype=np.int64)
+        shape = (len(rec), len(snd))
+        f64 = np.empty((3,) + shape)
+        u8 = np.empty((2,) + shape, dtype=bool)
+        best = np.empty(len(rec), dtype=np.int64)
+        pf, pu, a = f64.ctypes.data, u8.ctypes.data, self.address
+        cells = len(rec) * len(snd)
+        if self._fn(
+            len(x), a("x", x, float), a("room", room, np.int64), len(rec), rec.ctypes.data, len(snd),
+            snd.ctypes.data, mods.ctypes.data, *self._ptrs, pu,
+            pf, pu + cells, pf + 8 * cells, pf + 16 * cells, best.ctypes.data,
+        ):  # fmt: skip
+            raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
+        return u8[0], f64[0], u8[1], f64[1], f64[2], best
 
 
 def analytic_numpy(
@@ -578,43 +620,6 @@ def analytic_numpy(
         f[seen, 4] = scales[ci] / np.sqrt(area[sel])
         f[seen, 5] = 0.3 * (y_left[sel] - y_right[sel]) / H
     return out
-
-
-def qr_table(x, room, receivers, senders, modules, geom, cam) -> tuple | None:
-    """The per-pair QR geometry of ``pb_qr`` (see the C source) in one C call:
-    ``(ok, dist, inside, pitch, angle)``, each (receivers, senders); None without the
-    compiled kernel."""
-    lib = _lib()
-    if lib is None:
-        return None
-    i64 = np.int64
-    x = np.ascontiguousarray(x, dtype=float)
-    room = np.ascontiguousarray(room, dtype=i64)
-    rec, snd = np.ascontiguousarray(receivers, dtype=i64), np.ascontiguousarray(senders, dtype=i64)
-    mods = np.ascontiguousarray(modules, dtype=i64)
-    g, c = np.ascontiguousarray(geom, dtype=float), np.ascontiguousarray(cam, dtype=float)
-    shape = (len(rec), len(snd))
-    f64 = np.empty((3,) + shape)
-    u8 = np.zeros((2,) + shape, dtype=bool)
-    if lib[3](
-        len(x),
-        x.ctypes.data,
-        room.ctypes.data,
-        len(rec),
-        rec.ctypes.data,
-        len(snd),
-        snd.ctypes.data,
-        mods.ctypes.data,
-        g.ctypes.data,
-        c.ctypes.data,
-        u8[0].ctypes.data,
-        f64[0].ctypes.data,
-        u8[1].ctypes.data,
-        f64[1].ctypes.data,
-        f64[2].ctypes.data,
-    ):
-        raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
-    return u8[0], f64[0], u8[1], f64[1], f64[2]
 
 
 # ---------------------------------------------------------------- numpy fallback

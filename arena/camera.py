@@ -637,29 +637,13 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     rooms = _room(world)
     scale_list = [scales[c] for c in TARGET_COLOURS]
     frustum, F = _frustum(cam), cam.focal_px()
-    if not force_numpy:
-        scene = _static(world)
-        got = _geometry.analytic(
-            world.x,
-            world.screens,
-            world.alive,
-            rooms,
-            robots,
-            scene.circles,
-            scene.circle_room,
-            _analytic_geometry(world.config.robot.wheel_radius_m, cam),
-            _FIGURE_UV,
-            _TARGET_INDEX,
-            frustum,
-            F,
-            cam.width_px,
-            cam.height_px,
-            cam.view_range_m,
-            scale_list,
-        )
-        if got is not None:
-            out[robots] = got
-            return out
+    if not force_numpy and _geometry.backend_name() == "compiled":
+        kernel = _kernels(world, cam, tuple(scale_list))[0]
+        got = kernel(world.x, world.screens, world.alive, rooms, robots)
+        if len(robots) == world.n and robots[-1] == world.n - 1:  # all robots, in order
+            return got
+        out[robots] = got
+        return out
     targets = _targets(world)
     if targets is None:
         return out
@@ -689,6 +673,40 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
 #: the screen figures in metres on the screen's axes, and the target colours' indices
 _FIGURE_UV = (FIGURES["red"] * SCREEN_WIDTH_M, FIGURES["blue"] * SCREEN_WIDTH_M)
 _TARGET_INDEX = tuple(TARGET_COLOURS.index(c) for c in ("green", "red", "blue"))
+
+
+def _kernels(world, cam: CameraParams, scales: tuple | None = None):
+    """The compiled vision kernels of the world's scene and this camera (kept with the
+    scene): the analytic features for these scales (None when not asked) and the QR
+    geometry."""
+    scene = _static(world)
+    memo = scene.__dict__.setdefault("kernels", {})
+    key = (cam, scales, world.config.robot.wheel_radius_m)
+    hit = memo.get(key)
+    if hit is None:
+        geom = _analytic_geometry(world.config.robot.wheel_radius_m, cam)
+        analytic = None
+        if scales is not None:
+            analytic = _geometry.AnalyticKernel(
+                scene.circles,
+                scene.circle_room,
+                geom,
+                _FIGURE_UV,
+                _TARGET_INDEX,
+                _frustum(cam),
+                cam.focal_px(),
+                cam.width_px,
+                cam.height_px,
+                cam.view_range_m,
+                scales,
+            )
+        qr_cam = (
+            cam.focal_px(), cam.width_px, cam.height_px, cam.focal_px(cam.qr_width_px), cam.qr_width_px,
+            cam.qr_height_px, cam.qr_max_range_m, max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0), NEAR_M,
+            SCREEN_WIDTH_M, QR_MIN_PITCH_PX, QR_MAX_DECODE_DEG,
+        )  # fmt: skip
+        hit = memo[key] = (analytic, _geometry.QrKernel(geom, qr_cam))
+    return hit
 
 
 def _analytic_geometry(wheel_radius_m: float, cam: CameraParams) -> tuple:
@@ -800,25 +818,17 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
 
 def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = False):
     """The QR geometry of every (receiver, sender) pair: ``(receivers, senders, ok, dist,
-    inside, pitch, angle)`` (see :func:`qr_candidates` for ``ok`` and :func:`qr_geometry`
-    for the rest), in one C call or in numpy; None when nobody shows a code."""
+    inside, pitch, angle, best)`` (see :func:`qr_candidates` for ``ok``, :func:`qr_geometry`
+    for the rest; ``best`` per receiver the index into ``senders`` of its nearest
+    geometric read, or -1), in one C call or in numpy; None when nobody shows a code."""
     senders = np.flatnonzero((world.screens == 3) & world.alive)
     receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers, dtype=np.int64)
     if senders.size == 0 or receivers.size == 0:
         return None
     rooms = _room(world)
     modules = [_qr_size(world.payloads[j]) for j in senders]
-    if not force_numpy:
-        F, Fq = cam.focal_px(), cam.focal_px(cam.qr_width_px)
-        cos_min = max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0)
-        got = _geometry.qr_table(
-            world.x, rooms, receivers, senders, modules,
-            _analytic_geometry(world.config.robot.wheel_radius_m, cam),
-            (F, cam.width_px, cam.height_px, Fq, cam.qr_width_px, cam.qr_height_px, cam.qr_max_range_m, cos_min,
-             NEAR_M, SCREEN_WIDTH_M),
-        )  # fmt: skip
-        if got is not None:
-            return (receivers, senders, *got)
+    if not force_numpy and _geometry.backend_name() == "compiled":
+        return (receivers, senders, *_kernels(world, cam)[1](world.x, rooms, receivers, senders, modules))
     r = world.config.robot.wheel_radius_m
     C, R = camera_poses(world.x[receivers], r, cam)
     sc, lat, b, f = screen_frames(world.x[senders], r)
@@ -839,7 +849,11 @@ def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = Fals
     shape = ok.shape
     pairs = np.stack(np.meshgrid(receivers, senders, indexing="ij"), axis=-1).reshape(-1, 2)
     inside, pitch, angle = qr_geometry(world, cam, pairs, modules=np.tile(modules, len(receivers)))
-    return receivers, senders, ok, dist, inside.reshape(shape), pitch.reshape(shape), angle.reshape(shape)
+    inside, pitch, angle = inside.reshape(shape), pitch.reshape(shape), angle.reshape(shape)
+    readable = ok & inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
+    best = np.where(readable, dist, np.inf).argmin(axis=1)  # the nearest (the first on a tie)
+    best = np.where(readable[np.arange(len(best)), best], best, -1)
+    return receivers, senders, ok, dist, inside, pitch, angle, best
 
 
 def qr_candidates(world, cam: CameraParams, receivers=None, force_numpy: bool = False) -> list[tuple[int, int]]:
@@ -930,12 +944,10 @@ def read_all_qr(world, cam: CameraParams, receivers=None, reader: str = "decode"
         table = _qr_pairs(world, cam, receivers)
         if table is None:
             return got
-        receivers, senders, ok, dist, inside, pitch, angle = table
-        ok = ok & inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
-        best = np.where(ok, dist, np.inf).argmin(axis=1)  # the nearest (the first on a tie)
-        for i, j, yes in zip(receivers.tolist(), senders[best].tolist(), ok[np.arange(len(best)), best].tolist()):
-            if yes:
-                got[i] = (j, world.payloads[j])
+        receivers, senders, best = table[0], table[1], table[-1]
+        for k in np.flatnonzero(best >= 0).tolist():
+            j = int(senders[best[k]])
+            got[int(receivers[k])] = (j, world.payloads[j])
         return got
     pairs = qr_candidates(world, cam, receivers)
     for i, j in pairs:

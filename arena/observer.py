@@ -12,6 +12,7 @@ import numpy as np
 
 from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
 from arena import camera as cam_mod
+from arena._geometry import Addresses
 from arena.camera import CameraParams
 
 __all__ = ["Observer", "qr_reader"]
@@ -53,6 +54,7 @@ class Observer:
         self.features = np.zeros((n, len(TARGET_COLOURS), 6))
         self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # of the last visible c_x, delta
         self.qr: list = [None] * n
+        self._address = Addresses()
         self._next_frame_s = 0.0
         self.refresh()
 
@@ -66,6 +68,21 @@ class Observer:
         elif self.vision == "camera":
             self.features = cam_mod.rendered_features(w, self.camera, self.scales)
         vis = self.features
+        lib = getattr(w, "_lib", None)
+        if lib is not None:
+            block = np.empty((w.n, len(TARGET_COLOURS), 5))
+            addr = self._address
+            lib.pb_block(
+                vis.shape[0] * vis.shape[1],
+                addr("features", vis, float),
+                addr("last_sign", self._last_sign, float, writable=True),
+                block.ctypes.data,
+                INVISIBLE_CX,
+                INVISIBLE_D,
+            )
+            self._block = block.reshape(w.n, -1)
+            self._read_qr(w)
+            return
         seen = vis[:, :, 0] > 0
         for k, col in ((0, 1), (1, 5)):
             vals = vis[:, :, col]
@@ -77,6 +94,9 @@ class Observer:
         block[:, :, 3] = np.where(seen, vis[:, :, 4], INVISIBLE_D)
         block[:, :, 4] = np.where(seen, vis[:, :, 5], INVISIBLE_CX * self._last_sign[:, :, 1])
         self._block = block.reshape(w.n, -1)
+        self._read_qr(w)
+
+    def _read_qr(self, w) -> None:
         self.qr = [None] * w.n
         if self.read_qr:
             for i, got in cam_mod.read_all_qr(w, self.camera, reader=self.qr_reader).items():
@@ -91,6 +111,22 @@ class Observer:
         """A fresh (n, 21) float32 array (rows handed out earlier are never overwritten)."""
         w = self.world
         obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        lib = getattr(w, "_lib", None)
+        if lib is not None:
+            a = w.address
+            bat = w.batteries
+            lib.pb_observe(
+                w.n,
+                a("x", w.x, float),
+                a("wheel_rates", w.wheel_rates, float),
+                a("energy", bat.energy_j, float),
+                bat.params.capacity_j,
+                a("charging", w.charging, np.bool_),
+                self._block.shape[1],
+                self._address("block", self._block, float),
+                obs.ctypes.data,
+            )
+            return obs
         obs[:, 0:2] = w.x[:, 2:4]
         obs[:, 2:4] = w.wheel_rates
         obs[:, 4] = w.batteries.leds()

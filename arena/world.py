@@ -65,6 +65,7 @@ from agents import BalancerParams, derive_balancer
 from agents.params import ARENA_ROBOT, check_numbers
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
+from arena._geometry import Addresses
 
 __all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES", "standing"]
 
@@ -248,6 +249,45 @@ void pb_world_after(long n, long nb, const long* order, const double* got, doubl
     charging[i] = alive[i] && best <= plate_r && fabs(xi[2]) <= upright;
   }
 }
+
+/* The observation of :mod:`agents.observation` (n x (6 + nb) float32): theta,
+   theta_dot, the encoder rates, the lit LEDs / 4 (ceil of 4 E / E_max rounded to 12
+   decimals, as numpy rounds), charging, then the vision block (n x nb). */
+void pb_observe(long n, const double* x, const double* rates, const double* energy, double capacity,
+                const unsigned char* charging, long nb, const double* block, float* out) {
+  long i, k, w = 6 + nb;
+  for (i = 0; i < n; ++i) {
+    float* o = out + w * i;
+    double level4 = 4.0 * (energy[i] / capacity);
+    float leds = (float)ceil(nearbyint(level4 * 1e12) / 1e12);
+    o[0] = (float)x[8 * i + 2]; o[1] = (float)x[8 * i + 3];
+    o[2] = (float)rates[2 * i]; o[3] = (float)rates[2 * i + 1];
+    o[4] = leds; o[4] *= 0.25f;
+    o[5] = charging[i] ? 1.0f : 0.0f;
+    for (k = 0; k < nb; ++k) o[6 + k] = (float)block[nb * i + k];
+  }
+}
+
+/* The vision block of m (robot, colour) features (m x 6: visible, c_x, c_y, area, D,
+   delta) into m x 5 (visible, c_x, c_y, D, delta), an invisible target reading the
+   thesis's substitutes (c_x = delta = inv_cx times the sign of the last visible value,
+   kept in last_sign m x 2; c_y = 0; D = inv_d). */
+void pb_block(long m, const double* vis, double* last_sign, double* block, double inv_cx, double inv_d) {
+  long j;
+  for (j = 0; j < m; ++j) {
+    const double* v = vis + 6 * j;
+    double* s = last_sign + 2 * j;
+    double* b = block + 5 * j;
+    int seen = v[0] > 0;
+    if (seen && v[1] != 0) s[0] = v[1] > 0 ? 1.0 : -1.0;
+    if (seen && v[5] != 0) s[1] = v[5] > 0 ? 1.0 : -1.0;
+    b[0] = seen;
+    b[1] = seen ? v[1] : inv_cx * s[0];
+    b[2] = seen ? v[2] : 0.0;
+    b[3] = seen ? v[4] : inv_d;
+    b[4] = seen ? v[5] : inv_cx * s[1];
+  }
+}
 """
 
 _STEP_LIB = None
@@ -255,7 +295,8 @@ _STEP_TRIED = False
 
 
 def _step_lib():
-    """The compiled bookkeeping of :meth:`World.step` (None without a compiler, or with
+    """The compiled bookkeeping of :meth:`World.step` and the observation readout of
+    :class:`arena.observer.Observer` (None without a compiler, or with
     ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
     global _STEP_LIB, _STEP_TRIED
     if not _STEP_TRIED:
@@ -271,6 +312,9 @@ def _step_lib():
                 lib.pb_world_before.restype = lib.pb_world_after.restype = None
                 lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, D, P, P, P, P]
                 lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P]
+                lib.pb_observe.restype = lib.pb_block.restype = None
+                lib.pb_observe.argtypes = [L, P, P, P, D, P, L, P, P]
+                lib.pb_block.argtypes = [L, P, P, P, D, D]
                 _STEP_LIB = lib
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled world step unavailable ({exc}); using numpy", stacklevel=3)
@@ -334,7 +378,8 @@ class World:
         )
         self._half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
         self._lib = _step_lib()
-        self._pointers = {}
+        #: data addresses of the state arrays for the compiled calls
+        self.address = Addresses()
         self._upright_rad = math.radians(cfg.upright_deg)
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
@@ -565,7 +610,7 @@ class World:
         self._pm_out.clear()
         pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
         got = np.frombuffer(self._pm_out.float_buf(), dtype=float)
-        plates = self._pointer("chargers", self.chargers, float)
+        plates = self.address("chargers", self.chargers, float)
         lib.pb_world_after(
             n,
             len(self._order),
@@ -577,7 +622,7 @@ class World:
             p_contact,
             pf + 80 * n,
             p_mem,
-            self._pointer("energy", bat.energy_j, float),
+            self.address("energy", bat.energy_j, float),
             pu,
             pf + 72 * n,
             pu + n,
@@ -589,19 +634,12 @@ class World:
         )
         self.x, self.motor_w, self.wheel_rates, self.charging = x, motor_w, rates, charging
         bat.energy_j, bat.alive = energy, alive
-        self._pointers["energy"] = (energy, pf + 72 * n)
+        addr = self.address
+        addr.know("energy", energy, pf + 72 * n)
+        addr.know("x", x, pf)
+        addr.know("wheel_rates", rates, pf + 80 * n)
+        addr.know("charging", charging, pu + 2 * n)
         return self._end_step(died)
-
-    def _pointer(self, key: str, arr, dtype) -> int:
-        """The data address of ``arr`` (remembered while it is the same object), after
-        making sure it is a C-contiguous array of ``dtype``."""
-        hit = self._pointers.get(key)
-        if hit is not None and hit[0] is arr:
-            return hit[1]
-        if not (isinstance(arr, np.ndarray) and arr.dtype == dtype and arr.flags.c_contiguous):
-            raise TypeError(f"World.{key} must be a C-contiguous {np.dtype(dtype).name} array")
-        self._pointers[key] = (arr, arr.ctypes.data)
-        return self._pointers[key][1]
 
     def _end_step(self, died) -> np.ndarray:
         if np.count_nonzero(died):

@@ -127,3 +127,25 @@ def test_single_robot_gymnasium_env_passes_the_checker():
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert obs.shape == (len(OBSERVATION_NAMES),)
+
+
+def test_compiled_and_numpy_step_readouts_are_identical():
+    """The compiled world bookkeeping, vision block and observation readout give the same
+    observations, rewards, terminations and infos, bit for bit, as their numpy lines."""
+    envs = [arena.parallel_env(n_robots=8, n_chargers=1, vision="analytic", size_m=(2.0, 2.0)) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=11)
+    if envs[0].world._lib is None:
+        pytest.skip("no C compiler: both run the numpy lines")
+    envs[1].world._lib = None
+    rng = np.random.default_rng(11)
+    seen = 0
+    for _ in range(600):
+        acts = {a: {"motors": rng.uniform(-1000, 1000, 2), "screen": int(rng.integers(4))} for a in envs[0].agents}
+        (o0, r0, t0, u0, i0), (o1, r1, t1, u1, i1) = (env.step(acts) for env in envs)
+        assert list(o0) == list(o1)
+        for a in o0:
+            assert np.array_equal(o0[a], o1[a])
+        assert (r0, t0, u0, i0) == (r1, t1, u1, i1)
+        seen += sum(float(o[6]) for o in o0.values())
+    assert seen > 100  # the charger was in view

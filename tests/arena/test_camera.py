@@ -291,7 +291,7 @@ def test_compiled_and_numpy_qr_geometry_agree_over_random_runs():
             continue
         w = env.world
         a, b = C._qr_pairs(w, env.camera), C._qr_pairs(w, env.camera, force_numpy=True)
-        for k in (0, 1, 2, 4):  # receivers, senders, ok, inside: equal
+        for k in (0, 1, 2, 4, 7):  # receivers, senders, ok, inside, best: equal
             assert np.array_equal(a[k], b[k])
         for k in (3, 5, 6):  # dist, pitch, angle
             np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-9)
