@@ -15,7 +15,7 @@ from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
 from arena.camera import CameraParams
 from arena.observer import Observer, qr_reader
 from arena.render import top_down
-from arena.world import SCREEN_STATES, ArenaConfig, World, standing
+from arena.world import SCREEN_STATES, ArenaConfig, World
 
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
@@ -117,7 +117,6 @@ class BalancerArena(ParallelEnv):
         self.max_cycles = max_cycles
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
-        self._every_row = list(range(len(self.possible_agents)))
         self.agents: list[str] = []
         self._living: set[str] = set()
         self.world: World | None = None
@@ -170,37 +169,49 @@ class BalancerArena(ParallelEnv):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         w = self.world
-        living = self._living
-        rows = []
-        for agent in actions:
-            i = self.agent_name_mapping.get(agent)
-            if i is None or agent not in living:
-                raise ValueError(f"{agent!r} is not a living agent of this environment")
-            rows.append(i)
-        if rows == self._every_row:  # every robot acts, in index order
+        agents = self.agents
+        if len(agents) == w.n and list(actions) == agents:  # every robot acts, in index order
             commands, screens = self._parse(actions)
-        else:  # the others get zero commands and keep their screens
+        else:
+            living, rows = self._living, []
+            for agent in actions:
+                i = self.agent_name_mapping.get(agent)
+                if i is None or agent not in living:
+                    raise ValueError(f"{agent!r} is not a living agent of this environment")
+                rows.append(i)
+            # the others get zero commands and keep their screens
             commands, screens = np.zeros((w.n, 2)), w.screens.copy()
             if rows:
                 commands[rows], screens[rows] = self._parse(actions)
-        w.step(commands, screens)
+        w.advance(commands, screens)
         self._cycles += 1
         self.observer.after_step()
         obs = self.observer.observe()
-        up = standing(w.x)
         trunc_all = self._cycles >= self.max_cycles
-        alive = w.alive.tolist()
-        reward = (up & w.alive).astype(float).tolist()
         infos_all = self._infos()
+        if len(agents) == w.n and w.n_alive == w.n:  # nobody has died yet
+            reward = w.stands.astype(float).tolist()
+            out = (
+                dict(zip(agents, obs)),
+                dict(zip(agents, reward)),
+                dict.fromkeys(agents, False),
+                dict.fromkeys(agents, trunc_all),
+                dict(zip(agents, infos_all)),
+            )
+            if trunc_all:
+                self.agents, self._living = [], set()
+            return out
+        alive = w.alive.tolist()
+        reward = (w.stands & w.alive).astype(float).tolist()
         observations, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
-        for agent in self.agents:
+        for agent in agents:
             i = self.agent_name_mapping[agent]
             observations[agent] = obs[i]
             rewards[agent] = reward[i]
             terms[agent] = not alive[i]
             truncs[agent] = trunc_all and alive[i]
             infos[agent] = infos_all[i]
-        self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
+        self.agents = [a for a in agents if not (terms[a] or truncs[a])]
         self._living = set(self.agents)
         return observations, rewards, terms, truncs, infos
 
@@ -221,9 +232,12 @@ class BalancerArena(ParallelEnv):
                         f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}"
                     ) from exc
             raise ValueError("actions must be {'motors': [c_L, c_R], 'screen': 0..3} per agent") from None
-        if np.isfinite(motors).all() and screen.min() >= 0 and screen.max() < len(SCREEN_STATES):
-            return np.minimum(np.maximum(motors, -MAX_COMMAND, out=motors), MAX_COMMAND, out=motors), screen
+        total = motors.sum()  # finite unless a command is not (or all are near 1e308)
+        if total - total == 0 and screen.min() >= 0 and screen.max() < len(SCREEN_STATES):
+            return motors, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         bad = ~np.all(np.isfinite(motors), axis=1) | (screen < 0) | (screen >= len(SCREEN_STATES))
+        if not bad.any():  # finite commands whose sum overflowed
+            return motors, screen
         k = int(np.flatnonzero(bad)[0])
         agent = list(actions)[k]
         if not np.all(np.isfinite(motors[k])):

@@ -215,11 +215,13 @@ void pb_world_before(long n, long nb, const long* order, const double* x_old, co
 /* After pymunk: its poses are authoritative; a body it moved off the proposal (by more
    than 1e-9) gets phi_dot = (v . heading) / r and its spin as psi_dot, and is flagged in
    contact. Then the encoder rates, the batteries (energy of the living, who died), and
-   who charges: alive, the axle within plate_r of a plate and |theta| <= upright. */
+   who charges: alive, the axle within plate_r of a plate and |theta| <= upright; and who
+   stands (the stand-up reward's |theta| < up_rad, |theta_dot| < up_rate). */
 void pb_world_after(long n, long nb, const long* order, const double* got, double* x, double wheel_r, double half,
                     unsigned char* contact, double* rates, const double* energy_kernel, const double* energy_old,
                     unsigned char* alive, double* energy, unsigned char* died, long n_plates, const double* plates,
-                    double plate_r, double upright, unsigned char* charging) {
+                    double plate_r, double upright, unsigned char* charging, double up_rad, double up_rate,
+                    unsigned char* stands) {
   long i, p, k;
   memset(contact, 0, n);
   for (p = 0; p < nb; ++p) {
@@ -247,6 +249,7 @@ void pb_world_after(long n, long nb, const long* order, const double* got, doubl
       if (d < best) best = d;
     }
     charging[i] = alive[i] && best <= plate_r && fabs(xi[2]) <= upright;
+    stands[i] = fabs(xi[2]) < up_rad && fabs(xi[3]) < up_rate;
   }
 }
 
@@ -311,7 +314,7 @@ def _step_lib():
                 L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
                 lib.pb_world_before.restype = lib.pb_world_after.restype = None
                 lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, D, P, P, P, P]
-                lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P]
+                lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P, D, D, P]
                 lib.pb_observe.restype = lib.pb_block.restype = None
                 lib.pb_observe.argtypes = [L, P, P, P, D, P, L, P, P]
                 lib.pb_block.argtypes = [L, P, P, P, D, D]
@@ -394,6 +397,8 @@ class World:
             & (self.plate_distance() <= self.config.plate_radius_m)
             & (np.abs(self.x[:, 2]) <= self._upright_rad)
         )
+        #: which robots earn the stand-up reward now (:func:`standing`)
+        self.stands = standing(self.x)
 
     # -- construction --------------------------------------------------------------
     def _free(self, rng, radius, taken, tries=2000):
@@ -498,6 +503,10 @@ class World:
     def alive(self) -> np.ndarray:
         return self.batteries.alive
 
+    @property
+    def n_alive(self) -> int:
+        return self._n_alive
+
     def relative_wheel_rates(self, x: np.ndarray | None = None) -> np.ndarray:
         """Encoder rates ``phi_L,R_dot - theta_dot`` in rad/s, shape (n, 2):
         ``(phi_dot - theta_dot) -/+ (b / 2r) psi_dot``."""
@@ -527,13 +536,19 @@ class World:
         compiled call (:func:`_period_function` through ``BalancerModel.closed_loop``);
         then pymunk resolves contacts. ``charging`` is decided from the positions at the
         end of the previous period (5 ms earlier). Returns the robots that died."""
-        cfg = self.config
-        alive = self.batteries.alive
-        everyone = self._n_alive == self.n
         if screens is not None:
             screens = np.array(screens, dtype=int).reshape(self.n)
             if screens.min() < 0 or screens.max() >= len(SCREEN_STATES):
                 raise ValueError(f"screen states must be 0..{len(SCREEN_STATES) - 1}, got {screens.tolist()}")
+        return self.advance(commands, screens)
+
+    def advance(self, commands: np.ndarray, screens: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`step` with screen states already checked: ``screens`` an integer array
+        (n,) in 0..3, or None (as the environment parses them)."""
+        cfg = self.config
+        alive = self.batteries.alive
+        everyone = self._n_alive == self.n
+        if screens is not None:
             self.screens = screens if everyone else np.where(alive, screens, self.screens)
         if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
@@ -564,6 +579,7 @@ class World:
         self.charging = (
             alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
         )
+        self.stands = standing(self.x)
         return self._end_step(died)
 
     def _finish_compiled(self, ret, states, memory, rejected) -> np.ndarray:
@@ -583,12 +599,13 @@ class World:
                 *(a.ctypes.data for a in (self.diverged, self.contact)),
             )
         _, _, _, p_x_in, p_states, p_ret, p_rej, p_mem, p_pm, p_div, p_contact = fixed
-        f64 = np.empty(12 * n)
-        u8 = np.empty(3 * n, dtype=bool)
-        pf, pu = f64.ctypes.data, u8.ctypes.data
+        f64 = np.empty(12 * n + (4 * n + 7) // 8)
+        u8 = f64[12 * n :].view(bool)
+        pf = f64.ctypes.data
+        pu = pf + 96 * n
         x, motor_w, energy = f64[: 8 * n].reshape(n, 8), f64[8 * n : 9 * n], f64[9 * n : 10 * n]
-        rates = f64[10 * n :].reshape(n, 2)
-        alive, died, charging = u8[:n], u8[n : 2 * n], u8[2 * n :]
+        rates = f64[10 * n : 12 * n].reshape(n, 2)
+        alive, died, charging, stands = u8[:n], u8[n : 2 * n], u8[2 * n : 3 * n], u8[3 * n : 4 * n]
         alive[:] = bat.alive
         lib.pb_world_before(
             n,
@@ -631,8 +648,11 @@ class World:
             cfg.plate_radius_m,
             self._upright_rad,
             pu + 2 * n,
+            _UP_RAD,
+            _UP_RATE_RAD_S,
+            pu + 3 * n,
         )
-        self.x, self.motor_w, self.wheel_rates, self.charging = x, motor_w, rates, charging
+        self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
         bat.energy_j, bat.alive = energy, alive
         addr = self.address
         addr.know("energy", energy, pf + 72 * n)
