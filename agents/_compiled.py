@@ -476,6 +476,15 @@ class CompiledBackend:
             return out
 
         run.keep = keep  # the buffers live as long as the callable
+        # for compiled callers: the loop's address, its integer arguments (n, T, substeps,
+        # p_stride), h, and its ten array addresses (x0, c0, theta, noise, p, returns,
+        # states, inputs, memory, rejected)
+        run.c_loop = (
+            ctypes.cast(fn, ctypes.c_void_p).value,
+            np.array([n, T, substeps, p_stride], dtype=np.int64),
+            float(h),
+            np.array(list(args[4:9]) + list(args[10:15]), dtype=np.uint64),
+        )
         return run
 
     def closed_loop(self, x0, c0, theta, noise, p, h: float, substeps: int):

@@ -190,15 +190,43 @@ _STEP_SOURCE = r"""
 #include <math.h>
 #include <string.h>
 
-/* Before pymunk: the kernel's states for the living (the dead keep x_old), the motors'
-   power, the diverged flags, and pymunk's body records (angle, position, velocity, spin)
-   of the nb bodies in pymunk's order: the old pose and the velocity that realizes the
-   model's proposal, (new - old) * inv_dt. */
-void pb_world_before(long n, long nb, const long* order, const double* x_old, const double* states,
-                     const double* ret, const double* rejected, const unsigned char* alive, double inv_dt,
-                     double* x_new, double* motor_w, unsigned char* diverged, double* pm) {
+typedef int (*pb_loop_t)(long long, long long, long long, double, const double*, const double*, const double*,
+                         const double*, const double*, long long, double*, double*, double*, double*, double*);
+
+/* Before pymunk. With a kernel (loop, its integer arguments n, T, substeps, p_stride, h
+   and its ten array addresses): its inputs are filled (commands c_L, c_R and charging
+   per robot, the state x, the energy) and it runs. Then: the kernel's states for the
+   living (the dead keep x_old), the motors' power, the diverged flags, alive copied
+   from alive_old, and pymunk's body records (angle, position, velocity, spin) of the
+   nb bodies in pymunk's order: the old pose and the velocity that realizes the model's
+   proposal, (new - old) * inv_dt. Returns the kernel's failure code. */
+int pb_world_before(long n, long nb, const long* order, const double* commands, const unsigned char* charging,
+                    const double* x, const double* energy_now, void* loop, const long long* li, double h,
+                    const unsigned long long* lp, double inv_dt, const unsigned char* alive_old,
+                    unsigned char* alive, double* x_new, double* motor_w, unsigned char* diverged, double* pm) {
+  double* x_old = (double*)(size_t)lp[0];
+  const double* states = (const double*)(size_t)lp[6];
+  const double* ret = (const double*)(size_t)lp[5];
+  const double* rejected = (const double*)(size_t)lp[9];
   long i, p;
+  if (loop) {
+    double* e_in = (double*)(size_t)lp[1];
+    double* inputs = (double*)(size_t)lp[3];
+    int rc;
+    for (i = 0; i < n; ++i) {
+      inputs[3 * i] = commands[2 * i];
+      inputs[3 * i + 1] = commands[2 * i + 1];
+      inputs[3 * i + 2] = charging[i] ? 1.0 : 0.0;
+      e_in[i] = energy_now[i];
+    }
+    memcpy(x_old, x, 8 * n * sizeof(double));
+    rc = ((pb_loop_t)loop)(li[0], li[1], li[2], h, x_old, e_in, (const double*)(size_t)lp[2], inputs,
+                           (const double*)(size_t)lp[4], li[3], (double*)(size_t)lp[5], (double*)(size_t)lp[6],
+                           (double*)(size_t)lp[7], (double*)(size_t)lp[8], (double*)(size_t)lp[9]);
+    if (rc) return rc;
+  }
   for (i = 0; i < n; ++i) {
+    alive[i] = alive_old[i];
     if (alive[i]) { memcpy(x_new + 8 * i, states + 8 * i, 8 * sizeof(double)); motor_w[i] = ret[i]; }
     else { memcpy(x_new + 8 * i, x_old + 8 * i, 8 * sizeof(double)); motor_w[i] = 0.0; }
     if (rejected[i] > 0) diverged[i] = 1;
@@ -210,6 +238,7 @@ void pb_world_before(long n, long nb, const long* order, const double* x_old, co
     b[0] = o[4]; b[1] = o[6]; b[2] = o[7];
     b[3] = (w[6] - o[6]) * inv_dt; b[4] = (w[7] - o[7]) * inv_dt; b[5] = (w[4] - o[4]) * inv_dt;
   }
+  return 0;
 }
 
 /* After pymunk: its poses are authoritative; a body it moved off the proposal (by more
@@ -312,8 +341,9 @@ def _step_lib():
 
                 lib = ctypes.CDLL(str(_compiled.compile_source(_STEP_SOURCE, "pb_world")))
                 L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
-                lib.pb_world_before.restype = lib.pb_world_after.restype = None
-                lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, D, P, P, P, P]
+                lib.pb_world_before.restype = ctypes.c_int
+                lib.pb_world_after.restype = None
+                lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, P, D, P, D, P, P, P, P, P, P]
                 lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P, D, D, P]
                 lib.pb_observe.restype = lib.pb_block.restype = None
                 lib.pb_observe.argtypes = [L, P, P, P, D, P, L, P, P]
@@ -383,6 +413,14 @@ class World:
         self._lib = _step_lib()
         #: data addresses of the state arrays for the compiled calls
         self.address = Addresses()
+        c_loop = getattr(self._run_kernel, "c_loop", None)
+        if c_loop is None:  # a numpy model kernel: the world's bookkeeping goes numpy too
+            self._lib = None
+        else:
+            self._loop = c_loop
+            self._loop_ints, self._loop_ptrs = c_loop[1].ctypes.data, c_loop[3].ctypes.data
+            self._memory_ptr = int(c_loop[3][8])
+        self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._BLOCK_STEPS
         self._upright_rad = math.radians(cfg.upright_deg)
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
@@ -496,7 +534,12 @@ class World:
         self._inv_dt = 1.0 / self.config.dt_s
         self._order = np.ascontiguousarray(self._order, dtype=np.int64)
         self._order_ptr = self._order.ctypes.data
-        self._fixed_ptrs = None  # the record buffer is new
+        self._fixed_ptrs = None
+        self._pm_ptr = self._pm_array.ctypes.data
+        # pymunk's records of a step are copied here for the compiled bookkeeping
+        self._pm_got = np.empty(self._pm_array.size)
+        self._pm_got_bytes = memoryview(self._pm_got).cast("B")
+        self._pm_got_ptr = self._pm_got.ctypes.data
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -550,6 +593,8 @@ class World:
         everyone = self._n_alive == self.n
         if screens is not None:
             self.screens = screens if everyone else np.where(alive, screens, self.screens)
+        if self._n_alive and self._lib is not None:
+            return self._advance_compiled(commands)
         if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
             inputs = self._inputs
@@ -558,8 +603,6 @@ class World:
             self._x_in[:] = self.x
             self._e_in[:, 0] = self.batteries.energy_j
             ret, states, _, memory, rejected = self._run_kernel()
-            if self._lib is not None:
-                return self._finish_compiled(ret, states, memory, rejected)
             x_old = self._x_in
             x_new = states[:, 0].copy()
             self.motor_w = ret.copy()
@@ -582,84 +625,73 @@ class World:
         self.stands = standing(self.x)
         return self._end_step(died)
 
-    def _finish_compiled(self, ret, states, memory, rejected) -> np.ndarray:
-        """The rest of :meth:`step` (the lines after the kernel) in two compiled calls
-        around pymunk's step; the numpy lines of :meth:`step` and :meth:`_contacts` are
-        the same computation. The new arrays of a step are views of two fresh blocks, so
-        arrays handed out earlier are never overwritten."""
-        cfg, lib, n = self.config, self._lib, self.n
-        bat = self.batteries
+    def _advance_compiled(self, commands) -> np.ndarray:
+        """:meth:`advance` for living robots in two compiled calls around pymunk's step:
+        the kernel's inputs, the kernel and the bookkeeping before pymunk in the first,
+        the contacts, encoders, batteries, charging and the stand-up predicate in the
+        second. The numpy lines of :meth:`advance` and :meth:`_contacts` are the same
+        computation (tested bit for bit). The arrays of a step are views of a fresh
+        block, so arrays handed out earlier are never overwritten."""
+        cfg, lib, n, bat, addr = self.config, self._lib, self.n, self.batteries, self.address
+        if not (isinstance(commands, np.ndarray) and commands.shape == (n, 2)):
+            commands = np.broadcast_to(np.asarray(commands, dtype=float), (n, 2))
         fixed = self._fixed_ptrs
-        if fixed is None or fixed[0] is not states or fixed[1] is not self.diverged or fixed[2] is not self.contact:
+        if fixed is None or fixed[0] is not self.diverged or fixed[1] is not self.contact:
             fixed = self._fixed_ptrs = (
-                states,
                 self.diverged,
                 self.contact,
-                *(a.ctypes.data for a in (self._x_in, states, ret, rejected, memory, self._pm_array)),
-                *(a.ctypes.data for a in (self.diverged, self.contact)),
+                self.diverged.ctypes.data,
+                self.contact.ctypes.data,
             )
-        _, _, _, p_x_in, p_states, p_ret, p_rej, p_mem, p_pm, p_div, p_contact = fixed
-        f64 = np.empty(12 * n + (4 * n + 7) // 8)
-        u8 = f64[12 * n :].view(bool)
-        pf = f64.ctypes.data
+        block, pf = self._block()
         pu = pf + 96 * n
-        x, motor_w, energy = f64[: 8 * n].reshape(n, 8), f64[8 * n : 9 * n], f64[9 * n : 10 * n]
-        rates = f64[10 * n : 12 * n].reshape(n, 2)
-        alive, died, charging, stands = u8[:n], u8[n : 2 * n], u8[2 * n : 3 * n], u8[3 * n : 4 * n]
-        alive[:] = bat.alive
-        lib.pb_world_before(
-            n,
-            len(self._order),
-            self._order_ptr,
-            p_x_in,
-            p_states,
-            p_ret,
-            p_rej,
-            pu,
-            self._inv_dt,
-            pf,
-            pf + 64 * n,
-            p_div,
-            p_pm,
-        )
+        x, motor_w, energy = block[: 8 * n].reshape(n, 8), block[8 * n : 9 * n], block[9 * n : 10 * n]
+        rates = block[10 * n : 12 * n].reshape(n, 2)
+        flags = block[12 * n :].view(bool)
+        alive, died, charging, stands = flags[:n], flags[n : 2 * n], flags[2 * n : 3 * n], flags[3 * n : 4 * n]
+        loop, li, h, lp = self._loop
+        if lib.pb_world_before(
+            n, len(self._order), self._order_ptr, addr("commands", commands, float),
+            addr("charging", self.charging, np.bool_), addr("x", self.x, float), addr("energy", bat.energy_j, float),
+            loop, self._loop_ints, h, self._loop_ptrs, self._inv_dt, addr("alive", bat.alive, np.bool_), pu, pf,
+            pf + 64 * n, fixed[2], self._pm_ptr,
+        ):  # fmt: skip
+            raise RuntimeError("compiled closed loop failed")
         pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
         self.space.step(cfg.dt_s)
         self._pm_out.clear()
         pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
-        got = np.frombuffer(self._pm_out.float_buf(), dtype=float)
-        plates = self.address("chargers", self.chargers, float)
+        got = self._pm_out.float_buf()
+        self._pm_got_bytes[: len(got)] = got
         lib.pb_world_after(
-            n,
-            len(self._order),
-            self._order_ptr,
-            got.ctypes.data,
-            pf,
-            cfg.robot.wheel_radius_m,
-            self._half,
-            p_contact,
-            pf + 80 * n,
-            p_mem,
-            self.address("energy", bat.energy_j, float),
-            pu,
-            pf + 72 * n,
-            pu + n,
-            len(self.chargers),
-            plates,
-            cfg.plate_radius_m,
-            self._upright_rad,
-            pu + 2 * n,
-            _UP_RAD,
-            _UP_RATE_RAD_S,
-            pu + 3 * n,
-        )
+            n, len(self._order), self._order_ptr, self._pm_got_ptr, pf, cfg.robot.wheel_radius_m, self._half,
+            fixed[3], pf + 80 * n, self._memory_ptr, addr("energy", bat.energy_j, float), pu, pf + 72 * n, pu + n,
+            len(self.chargers), addr("chargers", self.chargers, float), cfg.plate_radius_m, self._upright_rad,
+            pu + 2 * n, _UP_RAD, _UP_RATE_RAD_S, pu + 3 * n,
+        )  # fmt: skip
         self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
         bat.energy_j, bat.alive = energy, alive
-        addr = self.address
         addr.know("energy", energy, pf + 72 * n)
         addr.know("x", x, pf)
         addr.know("wheel_rates", rates, pf + 80 * n)
         addr.know("charging", charging, pu + 2 * n)
+        addr.know("alive", alive, pu)
         return self._end_step(died)
+
+    #: steps whose output arrays are carved from one allocation (one address look-up)
+    _BLOCK_STEPS = 32
+
+    def _block(self) -> tuple[np.ndarray, int]:
+        """A fresh block of 12 n doubles and 4 n flag bytes for one step's arrays, and its
+        address: slices of a chunk allocated every ``_BLOCK_STEPS`` steps."""
+        per = 12 * self.n + (4 * self.n + 7) // 8
+        k = self._chunk_next
+        if k >= self._BLOCK_STEPS:
+            self._chunk = np.empty(per * self._BLOCK_STEPS)
+            self._chunk_ptr = self._chunk.ctypes.data
+            k = 0
+        self._chunk_next = k + 1
+        return self._chunk[k * per : (k + 1) * per], self._chunk_ptr + 8 * k * per
 
     def _end_step(self, died) -> np.ndarray:
         if np.count_nonzero(died):
