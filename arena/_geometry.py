@@ -248,18 +248,19 @@ int pb_analytic(long n, const double* x, const long* screens, const unsigned cha
 }
 
 /* QR reading geometry for receivers rec (n_rec) of n robots (x and room as for
-   pb_analytic) and senders snd (n_snd).
+   pb_analytic) and senders snd (n_snd), of which those whose screen shows 3 count.
    Camera and screen poses from geom (pb_analytic's lengths). cam: F, W, H of the feature
    camera, Fq, Wq, Hq of the full-resolution view, the range limit, the cosine limit of
    the screen's angle, the near plane, the code's side (m). Per (receiver, sender) pair,
    row-major: ok (the screen centre in the feature view, within range, facing the
-   receiver within the angle limit, another robot in the same room), dist (m), and for
-   the geometric reader: inside (the whole code in front of and inside the
-   full-resolution view), pitch (px per module of the shortest projected side, modules
-   from mods[sender]) and angle (deg) from the line of sight; per receiver, best: the
+   receiver within the angle limit, another robot in the same room, showing a code),
+   dist (m), the screen's angle (deg) from the line of sight, and where ok, for the
+   geometric reader: inside (the whole code in front of and inside the full-resolution
+   view) and pitch (px per module of its shortest projected side, modules from
+   mods[robot]; both 0 elsewhere); per receiver, best: the
    nearest sender (the first on a tie) that is ok, inside, with pitch >= cam[10] and
    angle <= cam[11], or -1. */
-int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec,
+int pb_qr(long n, const double* x, const long* room, const long* screens, long n_rec, const long* rec,
           long n_snd, const long* snd, const long* mods, const double* geom, const double* cam,
           unsigned char* ok, double* dist, unsigned char* inside, double* pitch, double* angle, long* best) {
   static const double corner[4][2] = {{-0.5, 0.5}, {0.5, 0.5}, {0.5, -0.5}, {-0.5, -0.5}};
@@ -291,12 +292,15 @@ int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec
       d = sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]);
       fdot = -(sf[0] * rel[0] + sf[1] * rel[1] + sf[2] * rel[2]);
       dist[o] = d;
-      ok[o] = X[2] > near && fabs(X[0] / X[2]) < W / 2 / F && fabs(X[1] / X[2]) < H / 2 / F && fdot > cos_min * d
-              && d <= range && si != ri && room[si] == room[ri];
+      ok[o] = screens[si] == 3 && X[2] > near && fabs(X[0] / X[2]) < W / 2 / F && fabs(X[1] / X[2]) < H / 2 / F
+              && fdot > cos_min * d && d <= range && si != ri && room[si] == room[ri];
       cs = d > 0 ? fdot / d : 1.0;
       if (cs > 1) cs = 1;
       if (cs < -1) cs = -1;
       angle[o] = acos(cs) * (180.0 / M_PI);
+      inside[o] = 0;
+      pitch[o] = 0.0;
+      if (!ok[o]) continue;
       for (k = 0; k < 4; ++k) {
         double P[3], Y[3];
         for (e = 0; e < 3; ++e) P[e] = sc[e] + side * (corner[k][0] * sl[e] + corner[k][1] * sb[e]) - cm[e];
@@ -311,7 +315,7 @@ int pb_qr(long n, const double* x, const long* room, long n_rec, const long* rec
         if (len < minedge) minedge = len;
       }
       inside[o] = in;
-      pitch[o] = in && mods[q] > 0 ? minedge / mods[q] : 0.0;
+      pitch[o] = in && mods[si] > 0 ? minedge / mods[si] : 0.0;
       if (ok[o] && in && pitch[o] >= min_pitch && angle[o] <= max_angle
           && (best[a] < 0 || d < dist[a * n_snd + best[a]]))
         best[a] = q;
@@ -374,7 +378,7 @@ def _lib():
                 an.argtypes = [L, P, P, P, P, L, P, L, L, P, P, P, L, P, L, P, P, L, P, D, D, D, D, L, P, L, P, P]
                 qr = lib.pb_qr
                 qr.restype = ctypes.c_int
-                qr.argtypes = [L, P, P, L, P, L, P, P, P, P, P, P, P, P, P, P]
+                qr.argtypes = [L, P, P, P, L, P, L, P, P, P, P, P, P, P, P, P, P]
                 _LIB = (fn, pts, an, qr)
             except (RuntimeError, OSError) as exc:
                 warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
@@ -515,16 +519,17 @@ class AnalyticKernel:
         self._work_ptr = 0
         self.address = Addresses()
 
-    def __call__(self, x, screens, alive, room, cam_robot) -> np.ndarray:
+    def __call__(self, x, screens, alive, room, cam_robot, address: Addresses | None = None) -> np.ndarray:
         """Features (len(cam_robot), n_col, 6) of the cameras on robots ``cam_robot``
-        from the states ``x`` (n, 8), ``screens``, ``alive`` and ``room`` (n,)."""
+        from the states ``x`` (n, 8), ``screens``, ``alive`` and ``room`` (n,);
+        ``address``: whose remembered addresses to use for the arrays."""
         n, n_cam = len(x), len(cam_robot)
         size = 8 * self._cap + 4 * self._m + n * (3 * self._kf + 11)
         if self._work.size < size:
             self._work = np.empty(size)
             self._work_ptr = self._work.ctypes.data
         out = np.empty((n_cam, self.n_col, 6))
-        a = self.address
+        a = address or self.address
         if self._fn(
             n, a("x", x, float), a("screens", screens, np.int64), a("alive", alive, np.bool_),
             a("room", room, np.int64), n_cam, a("cams", cam_robot, np.int64), *self._const, out.ctypes.data,
@@ -550,25 +555,28 @@ class QrKernel:
         self._ptrs = tuple(k.ctypes.data for k in self._keep)
         self.address = Addresses()
 
-    def __call__(self, x, room, receivers, senders, modules):
+    def __call__(self, x, room, screens, receivers, senders, modules, address: Addresses | None = None):
         """``(ok, dist, inside, pitch, angle)``, each (receivers, senders), and ``best``
-        (receivers,): the index into ``senders`` of the nearest geometric read, or -1."""
-        rec = np.ascontiguousarray(receivers, dtype=np.int64)
-        snd = np.ascontiguousarray(senders, dtype=np.int64)
-        mods = np.ascontiguousarray(modules, dtype=np.int64)
-        shape = (len(rec), len(snd))
-        f64 = np.empty((3,) + shape)
-        u8 = np.empty((2,) + shape, dtype=bool)
-        best = np.empty(len(rec), dtype=np.int64)
-        pf, pu, a = f64.ctypes.data, u8.ctypes.data, self.address
-        cells = len(rec) * len(snd)
+        (receivers,): the index into ``senders`` of the nearest geometric read, or -1.
+        ``modules`` (n,): modules across each robot's code; ``address``: whose remembered
+        addresses to use for ``x``, ``room``, ``screens`` and the index arrays."""
+        a = address or self.address
+        n_rec, n_snd = len(receivers), len(senders)
+        cells = n_rec * n_snd
+        f64 = np.empty(3 * cells + n_rec)
+        u8 = np.empty(2 * cells, dtype=bool)
+        pf, pu = f64.ctypes.data, u8.ctypes.data
         if self._fn(
-            len(x), a("x", x, float), a("room", room, np.int64), len(rec), rec.ctypes.data, len(snd),
-            snd.ctypes.data, mods.ctypes.data, *self._ptrs, pu,
-            pf, pu + cells, pf + 8 * cells, pf + 16 * cells, best.ctypes.data,
+            len(x), a("x", x, float), a("room", room, np.int64), a("screens", screens, np.int64), n_rec,
+            a("qr_receivers", receivers, np.int64), n_snd, a("qr_senders", senders, np.int64),
+            a("qr_modules", modules, np.int64), *self._ptrs, pu, pf, pu + cells, pf + 8 * cells, pf + 16 * cells,
+            pf + 24 * cells,
         ):  # fmt: skip
             raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
-        return u8[0], f64[0], u8[1], f64[1], f64[2], best
+        shape = (n_rec, n_snd)
+        best = f64[3 * cells :].view(np.int64)
+        return (u8[:cells].reshape(shape), f64[:cells].reshape(shape), u8[cells:].reshape(shape),
+                f64[cells : 2 * cells].reshape(shape), f64[2 * cells : 3 * cells].reshape(shape), best)  # fmt: skip
 
 
 def analytic_numpy(

@@ -630,19 +630,21 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     """Blob features (n, 3 colours, 6) of the given robots (default: the living) from
     geometry: exact polygon area, centroid and extreme points inside the frame, in one
     call of the C kernel (:func:`arena._geometry.analytic`) or, without it, in numpy."""
+    if robots is None:
+        robots = world.indices if world.n_alive == world.n else np.flatnonzero(world.alive)
+    else:
+        robots = np.asarray(robots, dtype=np.int64)
+    scale_list = [scales[c] for c in TARGET_COLOURS]
+    if not force_numpy and robots is world.indices and _geometry.backend_name() == "compiled":
+        kernel = _kernels(world, cam, tuple(scale_list))[0]
+        return kernel(world.x, world.screens, world.alive, _room(world), robots, world.address)
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
-    robots = np.flatnonzero(world.alive) if robots is None else np.asarray(robots, dtype=np.int64)
     if robots.size == 0:
         return out
     rooms = _room(world)
-    scale_list = [scales[c] for c in TARGET_COLOURS]
     frustum, F = _frustum(cam), cam.focal_px()
     if not force_numpy and _geometry.backend_name() == "compiled":
-        kernel = _kernels(world, cam, tuple(scale_list))[0]
-        got = kernel(world.x, world.screens, world.alive, rooms, robots)
-        if len(robots) == world.n and robots[-1] == world.n - 1:  # all robots, in order
-            return got
-        out[robots] = got
+        out[robots] = _kernels(world, cam, tuple(scale_list))[0](world.x, world.screens, world.alive, rooms, robots)
         return out
     targets = _targets(world)
     if targets is None:
@@ -818,17 +820,23 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
 
 def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = False):
     """The QR geometry of every (receiver, sender) pair: ``(receivers, senders, ok, dist,
-    inside, pitch, angle, best)`` (see :func:`qr_candidates` for ``ok``, :func:`qr_geometry`
-    for the rest; ``best`` per receiver the index into ``senders`` of its nearest
-    geometric read, or -1), in one C call or in numpy; None when nobody shows a code."""
-    senders = np.flatnonzero((world.screens == 3) & world.alive)
-    receivers = np.flatnonzero(world.alive) if receivers is None else np.asarray(receivers, dtype=np.int64)
+    inside, pitch, angle, best)``. Receivers: the living (or those given); senders: the
+    living, of which only those showing a code can be ``ok`` (:func:`qr_candidates`);
+    ``inside`` and ``pitch`` (:func:`qr_geometry`) where ok, else False and 0; ``angle``
+    (:func:`qr_geometry`); ``best`` per receiver the index into ``senders`` of its nearest
+    geometric read, or -1. In one C call or in numpy; None when no screen shows a code."""
+    if not (world.screens == 3).any():
+        return None
+    living = world.indices if world.n_alive == world.n else np.flatnonzero(world.alive)
+    receivers = living if receivers is None else np.asarray(receivers, dtype=np.int64)
+    senders = living
     if senders.size == 0 or receivers.size == 0:
         return None
     rooms = _room(world)
-    modules = [_qr_size(world.payloads[j]) for j in senders]
+    modules = _modules(world)
     if not force_numpy and _geometry.backend_name() == "compiled":
-        return (receivers, senders, *_kernels(world, cam)[1](world.x, rooms, receivers, senders, modules))
+        kernel = _kernels(world, cam)[1]
+        return (receivers, senders, *kernel(world.x, rooms, world.screens, receivers, senders, modules, world.address))
     r = world.config.robot.wheel_radius_m
     C, R = camera_poses(world.x[receivers], r, cam)
     sc, lat, b, f = screen_frames(world.x[senders], r)
@@ -845,15 +853,25 @@ def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = Fals
     cos_min = max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0)
     facing = np.einsum("sj,rsj->rs", f, -rel) > cos_min * dist
     ok = in_view & facing & (dist <= cam.qr_max_range_m) & (receivers[:, None] != senders[None, :])
-    ok &= rooms[receivers][:, None] == rooms[senders][None, :]
+    ok &= (rooms[receivers][:, None] == rooms[senders][None, :]) & (world.screens[senders] == 3)[None, :]
     shape = ok.shape
     pairs = np.stack(np.meshgrid(receivers, senders, indexing="ij"), axis=-1).reshape(-1, 2)
-    inside, pitch, angle = qr_geometry(world, cam, pairs, modules=np.tile(modules, len(receivers)))
-    inside, pitch, angle = inside.reshape(shape), pitch.reshape(shape), angle.reshape(shape)
-    readable = ok & inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
+    inside, pitch, angle = qr_geometry(world, cam, pairs, modules=modules[pairs[:, 1]])
+    inside, pitch, angle = inside.reshape(shape) & ok, pitch.reshape(shape), angle.reshape(shape)
+    pitch = np.where(inside, pitch, 0.0)
+    readable = inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
     best = np.where(readable, dist, np.inf).argmin(axis=1)  # the nearest (the first on a tie)
     best = np.where(readable[np.arange(len(best)), best], best, -1)
     return receivers, senders, ok, dist, inside, pitch, angle, best
+
+
+def _modules(world) -> np.ndarray:
+    """Modules across each robot's QR code (n,), kept while the payloads stay the same."""
+    key = tuple(world.payloads)
+    cached = getattr(world, "_qr_modules", None)
+    if cached is None or cached[0] != key:
+        cached = world._qr_modules = (key, np.array([_qr_size(p) for p in key], dtype=np.int64))
+    return cached[1]
 
 
 def qr_candidates(world, cam: CameraParams, receivers=None, force_numpy: bool = False) -> list[tuple[int, int]]:

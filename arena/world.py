@@ -369,6 +369,9 @@ class World:
         self._p = np.asarray(cfg.robot.vector(), dtype=float)
         n = cfg.n_robots
         self.n = n
+        #: the robots' indices 0 .. n-1 (read-only)
+        self.indices = np.arange(n)
+        self.indices.flags.writeable = False
         self.time_s = 0.0
         self.steps = 0
         per_room = n // cfg.n_rooms
