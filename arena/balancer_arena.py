@@ -17,6 +17,8 @@ from arena.observer import Observer, qr_reader
 from arena.render import top_down
 from arena.world import SCREEN_STATES, ArenaConfig, World
 
+_SCREEN_VALUES = frozenset(range(len(SCREEN_STATES)))
+
 __all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
 
 
@@ -152,6 +154,7 @@ class BalancerArena(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._cycles = 0
         self.observer = Observer(self.world, self.camera, self.vision, self.read_qr, self._scales)
+        self._rooms = self.world.room.tolist()
         obs = self.observer.observe()
         self._living = set(self.agents)
         infos = self._infos()
@@ -171,7 +174,7 @@ class BalancerArena(ParallelEnv):
         w = self.world
         agents = self.agents
         if len(agents) == w.n and list(actions) == agents:  # every robot acts, in index order
-            commands, screens = self._parse(actions)
+            commands, screens = self._parse_all(actions)
         else:
             living, rows = self._living, []
             for agent in actions:
@@ -215,6 +218,22 @@ class BalancerArena(ParallelEnv):
         self._living = set(self.agents)
         return observations, rewards, terms, truncs, infos
 
+    def _parse_all(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_parse` for every robot acting in index order: the motor commands go
+        into the world's command buffer; anything unusual takes :meth:`_parse`."""
+        buf = self.world.command_buffer
+        try:
+            vals = actions.values()
+            buf[...] = [a["motors"] for a in vals]
+            screens = [a["screen"] for a in vals]
+            screen = np.array(screens)
+        except (TypeError, KeyError, ValueError, IndexError):
+            return self._parse(actions)
+        total = buf.sum()  # finite unless a command is not (or all are near 1e308)
+        if total - total == 0 and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
+            return buf, screen  # the motor model saturates commands beyond ±MAX_COMMAND
+        return self._parse(actions)
+
     def _parse(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
         """All agents' actions as arrays, validated together; an error names the agent."""
         try:
@@ -247,15 +266,23 @@ class BalancerArena(ParallelEnv):
     # -- observation --------------------------------------------------------------
     def _infos(self) -> list[dict]:
         w = self.world
-        level = w.batteries.level.tolist()
-        pos = w.local_positions().tolist()
+        level = (w.batteries.energy_j / w.batteries.params.capacity_j).tolist()
+        pos = (w.x[:, 6:8] - w.robot_origin).tolist()
         heading = w.x[:, 4].tolist()
         contact, diverged = w.contact.tolist(), w.diverged.tolist()
-        room = w.room.tolist()
-        qr = [None if q is None else {"from": self.possible_agents[q[0]], "text": q[1]} for q in self.observer.qr]
+        names = self.possible_agents
+        qr = [None if q is None else {"from": names[q[0]], "text": q[1]} for q in self.observer.qr]
         return [
-            {"room": r, "battery_level": b, "position": tuple(p), "heading": h, "contact": c, "diverged": d, "qr": q}
-            for r, b, p, h, c, d, q in zip(room, level, pos, heading, contact, diverged, qr)
+            {
+                "room": r,
+                "battery_level": b,
+                "position": (p[0], p[1]),
+                "heading": h,
+                "contact": c,
+                "diverged": d,
+                "qr": q,
+            }
+            for r, b, p, h, c, d, q in zip(self._rooms, level, pos, heading, contact, diverged, qr)
         ]
 
     # -- rendering ------------------------------------------------------------------

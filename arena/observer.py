@@ -55,6 +55,7 @@ class Observer:
         self._last_sign = np.ones((n, len(TARGET_COLOURS), 2))  # of the last visible c_x, delta
         self.qr: list = [None] * n
         self._address = Addresses()
+        self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._CHUNK
         self._next_frame_s = 0.0
         self.refresh()
 
@@ -102,6 +103,18 @@ class Observer:
             for i, got in cam_mod.read_all_qr(w, self.camera, reader=self.qr_reader).items():
                 self.qr[i] = got
 
+    #: observations carved from one allocation (one address look-up per chunk)
+    _CHUNK = 16
+
+    def _next_obs(self) -> tuple[np.ndarray, int]:
+        k = self._chunk_next
+        if k >= self._CHUNK:
+            self._chunk = np.empty((self._CHUNK, self.world.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+            self._chunk_ptr = self._chunk.ctypes.data
+            k = 0
+        self._chunk_next = k + 1
+        return self._chunk[k], self._chunk_ptr + k * self._chunk[0].nbytes
+
     def after_step(self) -> None:
         """Call after each world step: takes a frame when one is due."""
         if self.world.time_s + 1e-12 >= self._next_frame_s:
@@ -110,9 +123,9 @@ class Observer:
     def observe(self) -> np.ndarray:
         """A fresh (n, 21) float32 array (rows handed out earlier are never overwritten)."""
         w = self.world
-        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
         lib = getattr(w, "_lib", None)
         if lib is not None:
+            obs, ptr = self._next_obs()
             a = w.address
             bat = w.batteries
             lib.pb_observe(
@@ -124,9 +137,10 @@ class Observer:
                 a("charging", w.charging, np.bool_),
                 self._block.shape[1],
                 self._address("block", self._block, float),
-                obs.ctypes.data,
+                ptr,
             )
             return obs
+        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
         obs[:, 0:2] = w.x[:, 2:4]
         obs[:, 2:4] = w.wheel_rates
         obs[:, 4] = w.batteries.leds()

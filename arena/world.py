@@ -378,6 +378,8 @@ class World:
         #: each robot's room, and each room's south-west corner (rooms side by side in x)
         self.room = np.repeat(np.arange(cfg.n_rooms), per_room)
         self.room_origin = _room_origins(cfg)
+        #: the south-west corner of each robot's room (n, 2)
+        self.robot_origin = self.room_origin[self.room]
         self.charger_room = np.repeat(np.arange(cfg.n_rooms), cfg.n_chargers)
         # each room is laid out from its own generator when room_rngs is given (so a
         # room's episode does not depend on the other rooms), else all from rng
@@ -395,6 +397,8 @@ class World:
         self.chargers = np.concatenate(chargers).reshape(-1, 2)
         self.batteries = Batteries(cfg.battery, n, cfg.battery_level)
         self.screens = np.zeros(n, dtype=int)
+        #: where the environment parses the motor commands of a step (n, 2)
+        self.command_buffer = np.zeros((n, 2))
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
         self.charging = np.zeros(n, dtype=bool)
         self.diverged = np.zeros(n, dtype=bool)
@@ -565,7 +569,7 @@ class World:
 
     def local_positions(self) -> np.ndarray:
         """Each robot's position (m) in its room's frame, (n, 2)."""
-        return self.x[:, 6:8] - self.room_origin[self.room]
+        return self.x[:, 6:8] - self.robot_origin
 
     def plate_distance(self) -> np.ndarray:
         """Distance (m) from each robot's axle floor point to the nearest plate centre."""
@@ -682,7 +686,7 @@ class World:
         return self._end_step(died)
 
     #: steps whose output arrays are carved from one allocation (one address look-up)
-    _BLOCK_STEPS = 32
+    _BLOCK_STEPS = 16
 
     def _block(self) -> tuple[np.ndarray, int]:
         """A fresh block of 12 n doubles and 4 n flag bytes for one step's arrays, and its
