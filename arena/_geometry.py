@@ -554,18 +554,26 @@ class QrKernel:
         self._keep = (np.ascontiguousarray(geom, dtype=float), np.ascontiguousarray(cam, dtype=float))
         self._ptrs = tuple(k.ctypes.data for k in self._keep)
         self.address = Addresses()
+        self._scratch = None
 
-    def __call__(self, x, room, screens, receivers, senders, modules, address: Addresses | None = None):
+    def __call__(self, x, room, screens, receivers, senders, modules, address: Addresses | None = None, scratch=False):
         """``(ok, dist, inside, pitch, angle)``, each (receivers, senders), and ``best``
         (receivers,): the index into ``senders`` of the nearest geometric read, or -1.
         ``modules`` (n,): modules across each robot's code; ``address``: whose remembered
-        addresses to use for ``x``, ``room``, ``screens`` and the index arrays."""
+        addresses to use for ``x``, ``room``, ``screens`` and the index arrays;
+        ``scratch``: return only ``best`` (a view of a buffer the next call reuses)."""
         a = address or self.address
         n_rec, n_snd = len(receivers), len(senders)
         cells = n_rec * n_snd
-        f64 = np.empty(3 * cells + n_rec)
-        u8 = np.empty(2 * cells, dtype=bool)
-        pf, pu = f64.ctypes.data, u8.ctypes.data
+        if scratch:  # the tables into a kept buffer; only best is read
+            if self._scratch is None or self._scratch[0].size < 3 * cells + n_rec:
+                f64, u8 = np.empty(3 * cells + n_rec), np.empty(2 * cells, dtype=bool)
+                self._scratch = (f64, u8, f64.ctypes.data, u8.ctypes.data)
+            f64, u8, pf, pu = self._scratch
+        else:
+            f64 = np.empty(3 * cells + n_rec)
+            u8 = np.empty(2 * cells, dtype=bool)
+            pf, pu = f64.ctypes.data, u8.ctypes.data
         if self._fn(
             len(x), a("x", x, float), a("room", room, np.int64), a("screens", screens, np.int64), n_rec,
             a("qr_receivers", receivers, np.int64), n_snd, a("qr_senders", senders, np.int64),
@@ -575,6 +583,8 @@ class QrKernel:
             raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
         shape = (n_rec, n_snd)
         best = f64[3 * cells :].view(np.int64)
+        if scratch:
+            return best
         return (u8[:cells].reshape(shape), f64[:cells].reshape(shape), u8[cells:].reshape(shape),
                 f64[cells : 2 * cells].reshape(shape), f64[2 * cells : 3 * cells].reshape(shape), best)  # fmt: skip
 

@@ -682,6 +682,9 @@ def _kernels(world, cam: CameraParams, scales: tuple | None = None):
     scene): the analytic features for these scales (None when not asked) and the QR
     geometry."""
     scene = _static(world)
+    last = scene.__dict__.setdefault("last_kernels", {}).get(scales)  # the last camera asked, per scales
+    if last is not None and last[0] is cam:
+        return last[1]
     memo = scene.__dict__.setdefault("kernels", {})
     key = (cam, scales, world.config.robot.wheel_radius_m)
     hit = memo.get(key)
@@ -708,6 +711,7 @@ def _kernels(world, cam: CameraParams, scales: tuple | None = None):
             SCREEN_WIDTH_M, QR_MIN_PITCH_PX, QR_MAX_DECODE_DEG,
         )  # fmt: skip
         hit = memo[key] = (analytic, _geometry.QrKernel(geom, qr_cam))
+    scene.last_kernels[scales] = (cam, hit)
     return hit
 
 
@@ -897,17 +901,24 @@ def qr_candidates(world, cam: CameraParams, receivers=None, force_numpy: bool = 
 QR_MIN_PITCH_PX = 2.85
 QR_MAX_DECODE_DEG = 52.5
 
-_QR_SIZE: dict[str, int] = {}
+_QR_SIZE: dict[tuple, int] = {}
+_QR_ALNUM = frozenset("0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZ $%*+-./:")
 
 
 def _qr_size(text: str) -> int:
-    """Modules across the code of ``text``, quiet zone included."""
-    size = _QR_SIZE.get(text)
+    """Modules across the code of ``text``, quiet zone included. OpenCV's encoder picks
+    one mode for the whole text (numeric, alphanumeric or bytes) and the smallest
+    version that holds it, so the size depends only on the mode and the byte length
+    (tested against the encoder); one real encoding per (mode, length) is kept."""
+    data = text.encode()
+    mode = "numeric" if text.isdigit() and text.isascii() else "alnum" if set(text) <= _QR_ALNUM else "bytes"
+    key = (mode, len(data))
+    size = _QR_SIZE.get(key)
     if size is None:
         size = qr_modules(text).shape[0]
-        if len(_QR_SIZE) > 256:
+        if len(_QR_SIZE) > 4096:
             _QR_SIZE.clear()
-        _QR_SIZE[text] = size
+        _QR_SIZE[key] = size
     return size
 
 
@@ -959,6 +970,18 @@ def read_all_qr(world, cam: CameraParams, receivers=None, reader: str = "decode"
         raise ValueError(f"reader must be 'decode' or 'geometry', got {reader!r}")
     got: dict[int, tuple[int, str]] = {}
     if reader == "geometry":
+        if not (world.screens == 3).any():
+            return got
+        if receivers is None and world.n_alive == world.n and _geometry.backend_name() == "compiled":
+            # everyone receives and may send: the nearest read per robot, straight from C
+            idx = world.indices
+            best = _kernels(world, cam)[1](
+                world.x, _room(world), world.screens, idx, idx, _modules(world), world.address, scratch=True
+            )
+            for i in np.flatnonzero(best >= 0).tolist():
+                j = int(best[i])
+                got[i] = (j, world.payloads[j])
+            return got
         table = _qr_pairs(world, cam, receivers)
         if table is None:
             return got

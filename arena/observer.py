@@ -56,6 +56,8 @@ class Observer:
         self.qr: list = [None] * n
         self._address = Addresses()
         self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._CHUNK
+        if self.qr_reader == "geometry":
+            cam_mod._modules(world)  # the payloads' code sizes (one encoding per size class)
         self._next_frame_s = 0.0
         self.refresh()
 

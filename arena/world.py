@@ -193,25 +193,37 @@ _STEP_SOURCE = r"""
 typedef int (*pb_loop_t)(long long, long long, long long, double, const double*, const double*, const double*,
                          const double*, const double*, long long, double*, double*, double*, double*, double*);
 
-/* Before pymunk. With a kernel (loop, its integer arguments n, T, substeps, p_stride, h
-   and its ten array addresses): its inputs are filled (commands c_L, c_R and charging
-   per robot, the state x, the energy) and it runs. Then: the kernel's states for the
-   living (the dead keep x_old), the motors' power, the diverged flags, alive copied
-   from alive_old, and pymunk's body records (angle, position, velocity, spin) of the
-   nb bodies in pymunk's order: the old pose and the velocity that realizes the model's
+/* The constant arguments of a world, packed once (I: integers and addresses, D: reals). */
+enum { I_N, I_NB, I_ORDER, I_LOOP, I_LOOP_INTS, I_LOOP_PTRS, I_DIVERGED, I_CONTACT, I_PM, I_PM_GOT, I_MEMORY };
+enum { D_H, D_INV_DT, D_WHEEL_R, D_HALF, D_PLATE_R, D_UPRIGHT, D_UP_RAD, D_UP_RATE };
+#define ADDR(T, v) ((T)(size_t)(v))
+
+/* Before pymunk. With a kernel (I_LOOP, its integer arguments n, T, substeps, p_stride,
+   h and its ten array addresses x0, c0, theta, noise, p, returns, states, inputs,
+   memory, rejected): its inputs are filled (commands c_L, c_R and charging per robot,
+   the state x, the energy) and it runs. Then: the kernel's states for the living (the
+   dead keep x_old), the motors' power, the diverged flags, alive copied from
+   alive_old, and pymunk's body records (angle, position, velocity, spin) of the nb
+   bodies in pymunk's order: the old pose and the velocity that realizes the model's
    proposal, (new - old) * inv_dt. Returns the kernel's failure code. */
-int pb_world_before(long n, long nb, const long* order, const double* commands, const unsigned char* charging,
-                    const double* x, const double* energy_now, void* loop, const long long* li, double h,
-                    const unsigned long long* lp, double inv_dt, const unsigned char* alive_old,
-                    unsigned char* alive, double* x_new, double* motor_w, unsigned char* diverged, double* pm) {
-  double* x_old = (double*)(size_t)lp[0];
-  const double* states = (const double*)(size_t)lp[6];
-  const double* ret = (const double*)(size_t)lp[5];
-  const double* rejected = (const double*)(size_t)lp[9];
+int pb_world_before(const long long* I, const double* D, const double* commands, const unsigned char* charging,
+                    const double* x, const double* energy_now, const unsigned char* alive_old, double* x_new,
+                    double* motor_w, unsigned char* alive) {
+  const long n = (long)I[I_N], nb = (long)I[I_NB];
+  const long* order = ADDR(const long*, I[I_ORDER]);
+  const long long* li = ADDR(const long long*, I[I_LOOP_INTS]);
+  const unsigned long long* lp = ADDR(const unsigned long long*, I[I_LOOP_PTRS]);
+  unsigned char* diverged = ADDR(unsigned char*, I[I_DIVERGED]);
+  double* pm = ADDR(double*, I[I_PM]);
+  double* x_old = ADDR(double*, lp[0]);
+  const double* states = ADDR(const double*, lp[6]);
+  const double* ret = ADDR(const double*, lp[5]);
+  const double* rejected = ADDR(const double*, lp[9]);
+  const double inv_dt = D[D_INV_DT];
   long i, p;
-  if (loop) {
-    double* e_in = (double*)(size_t)lp[1];
-    double* inputs = (double*)(size_t)lp[3];
+  if (I[I_LOOP]) {
+    double* e_in = ADDR(double*, lp[1]);
+    double* inputs = ADDR(double*, lp[3]);
     int rc;
     for (i = 0; i < n; ++i) {
       inputs[3 * i] = commands[2 * i];
@@ -220,9 +232,9 @@ int pb_world_before(long n, long nb, const long* order, const double* commands, 
       e_in[i] = energy_now[i];
     }
     memcpy(x_old, x, 8 * n * sizeof(double));
-    rc = ((pb_loop_t)loop)(li[0], li[1], li[2], h, x_old, e_in, (const double*)(size_t)lp[2], inputs,
-                           (const double*)(size_t)lp[4], li[3], (double*)(size_t)lp[5], (double*)(size_t)lp[6],
-                           (double*)(size_t)lp[7], (double*)(size_t)lp[8], (double*)(size_t)lp[9]);
+    rc = ADDR(pb_loop_t, I[I_LOOP])(li[0], li[1], li[2], D[D_H], x_old, e_in, ADDR(const double*, lp[2]), inputs,
+                                   ADDR(const double*, lp[4]), li[3], ADDR(double*, lp[5]), ADDR(double*, lp[6]),
+                                   ADDR(double*, lp[7]), ADDR(double*, lp[8]), ADDR(double*, lp[9]));
     if (rc) return rc;
   }
   for (i = 0; i < n; ++i) {
@@ -241,17 +253,22 @@ int pb_world_before(long n, long nb, const long* order, const double* commands, 
   return 0;
 }
 
-/* After pymunk: its poses are authoritative; a body it moved off the proposal (by more
-   than 1e-9) gets phi_dot = (v . heading) / r and its spin as psi_dot, and is flagged in
-   contact. Then the encoder rates, the batteries (energy of the living, who died), and
-   who charges: alive, the axle within plate_r of a plate and |theta| <= upright; and who
-   stands (the stand-up reward's |theta| < up_rad, |theta_dot| < up_rate). */
-void pb_world_after(long n, long nb, const long* order, const double* got, double* x, double wheel_r, double half,
-                    unsigned char* contact, double* rates, const double* energy_kernel, const double* energy_old,
-                    unsigned char* alive, double* energy, unsigned char* died, long n_plates, const double* plates,
-                    double plate_r, double upright, unsigned char* charging, double up_rad, double up_rate,
-                    unsigned char* stands) {
-  long i, p, k;
+/* After pymunk (its records copied to I_PM_GOT): its poses are authoritative; a body it
+   moved off the proposal (by more than 1e-9) gets phi_dot = (v . heading) / r and its
+   spin as psi_dot, and is flagged in contact. Then the encoder rates, the batteries
+   (the kernel's energy for the living, who died), who charges (alive, the axle within
+   plate_r of one of the n_plates plates, |theta| <= upright) and who stands (the
+   stand-up reward's |theta| < up_rad, |theta_dot| < up_rate). Returns how many died. */
+long pb_world_after(const long long* I, const double* D, double* x, double* rates, const double* energy_old,
+                    unsigned char* alive, double* energy, unsigned char* died, unsigned char* charging,
+                    unsigned char* stands, long n_plates, const double* plates) {
+  const long n = (long)I[I_N], nb = (long)I[I_NB];
+  const long* order = ADDR(const long*, I[I_ORDER]);
+  const double* got = ADDR(const double*, I[I_PM_GOT]);
+  const double* energy_kernel = ADDR(const double*, I[I_MEMORY]);
+  unsigned char* contact = ADDR(unsigned char*, I[I_CONTACT]);
+  const double wheel_r = D[D_WHEEL_R], half = D[D_HALF];
+  long i, p, k, deaths = 0;
   memset(contact, 0, n);
   for (p = 0; p < nb; ++p) {
     double* xi = x + 8 * order[p];
@@ -271,15 +288,16 @@ void pb_world_after(long n, long nb, const long* order, const double* got, doubl
     rates[2 * i + 1] = (xi[1] - xi[3]) + half * xi[5];
     energy[i] = alive[i] ? energy_kernel[i] : energy_old[i];
     died[i] = alive[i] && energy[i] <= 0;
-    if (died[i]) alive[i] = 0;
+    if (died[i]) { alive[i] = 0; ++deaths; }
     for (k = 0; k < n_plates; ++k) {
       double d0 = xi[6] - plates[2 * k], d1 = xi[7] - plates[2 * k + 1];
       double d = sqrt(d0 * d0 + d1 * d1);
       if (d < best) best = d;
     }
-    charging[i] = alive[i] && best <= plate_r && fabs(xi[2]) <= upright;
-    stands[i] = fabs(xi[2]) < up_rad && fabs(xi[3]) < up_rate;
+    charging[i] = alive[i] && best <= D[D_PLATE_R] && fabs(xi[2]) <= D[D_UPRIGHT];
+    stands[i] = fabs(xi[2]) < D[D_UP_RAD] && fabs(xi[3]) < D[D_UP_RATE];
   }
+  return deaths;
 }
 
 /* The observation of :mod:`agents.observation` (n x (6 + nb) float32): theta,
@@ -342,9 +360,9 @@ def _step_lib():
                 lib = ctypes.CDLL(str(_compiled.compile_source(_STEP_SOURCE, "pb_world")))
                 L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
                 lib.pb_world_before.restype = ctypes.c_int
-                lib.pb_world_after.restype = None
-                lib.pb_world_before.argtypes = [L, L, P, P, P, P, P, P, P, D, P, D, P, P, P, P, P, P]
-                lib.pb_world_after.argtypes = [L, L, P, P, P, D, D, P, P, P, P, P, P, P, L, P, D, D, P, D, D, P]
+                lib.pb_world_after.restype = ctypes.c_long
+                lib.pb_world_before.argtypes = [P] * 10
+                lib.pb_world_after.argtypes = [P] * 10 + [L, P]
                 lib.pb_observe.restype = lib.pb_block.restype = None
                 lib.pb_observe.argtypes = [L, P, P, P, D, P, L, P, P]
                 lib.pb_block.argtypes = [L, P, P, P, D, D]
@@ -425,9 +443,8 @@ class World:
             self._lib = None
         else:
             self._loop = c_loop
-            self._loop_ints, self._loop_ptrs = c_loop[1].ctypes.data, c_loop[3].ctypes.data
             self._memory_ptr = int(c_loop[3][8])
-        self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._BLOCK_STEPS
+        self._chunk, self._chunk_next, self._const_for = None, self._CHUNK, (None, None)
         self._upright_rad = math.radians(cfg.upright_deg)
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
@@ -541,7 +558,7 @@ class World:
         self._inv_dt = 1.0 / self.config.dt_s
         self._order = np.ascontiguousarray(self._order, dtype=np.int64)
         self._order_ptr = self._order.ctypes.data
-        self._fixed_ptrs = None
+        self._const_for = (None, None)  # the packed constants need the new order and buffers
         self._pm_ptr = self._pm_array.ctypes.data
         # pymunk's records of a step are copied here for the compiled bookkeeping
         self._pm_got = np.empty(self._pm_array.size)
@@ -637,68 +654,83 @@ class World:
         the kernel's inputs, the kernel and the bookkeeping before pymunk in the first,
         the contacts, encoders, batteries, charging and the stand-up predicate in the
         second. The numpy lines of :meth:`advance` and :meth:`_contacts` are the same
-        computation (tested bit for bit). The arrays of a step are views of a fresh
-        block, so arrays handed out earlier are never overwritten."""
-        cfg, lib, n, bat, addr = self.config, self._lib, self.n, self.batteries, self.address
+        computation (tested bit for bit). The arrays of a step are views of fresh
+        chunks, so arrays handed out earlier are never overwritten."""
+        lib, n, bat, addr = self._lib, self.n, self.batteries, self.address
         if not (isinstance(commands, np.ndarray) and commands.shape == (n, 2)):
             commands = np.broadcast_to(np.asarray(commands, dtype=float), (n, 2))
-        fixed = self._fixed_ptrs
-        if fixed is None or fixed[0] is not self.diverged or fixed[1] is not self.contact:
-            fixed = self._fixed_ptrs = (
-                self.diverged,
-                self.contact,
-                self.diverged.ctypes.data,
-                self.contact.ctypes.data,
-            )
-        block, pf = self._block()
-        pu = pf + 96 * n
-        x, motor_w, energy = block[: 8 * n].reshape(n, 8), block[8 * n : 9 * n], block[9 * n : 10 * n]
-        rates = block[10 * n : 12 * n].reshape(n, 2)
-        flags = block[12 * n :].view(bool)
-        alive, died, charging, stands = flags[:n], flags[n : 2 * n], flags[2 * n : 3 * n], flags[3 * n : 4 * n]
-        loop, li, h, lp = self._loop
+        if self._const_for[0] is not self.diverged or self._const_for[1] is not self.contact:
+            self._pack_constants()
+        I, D = self._const_ptrs
+        x, motor_w, energy, rates, flags, (px, pm, pe, pr, pflags) = self._outputs()
+        alive, died, charging, stands = flags
         if lib.pb_world_before(
-            n, len(self._order), self._order_ptr, addr("commands", commands, float),
-            addr("charging", self.charging, np.bool_), addr("x", self.x, float), addr("energy", bat.energy_j, float),
-            loop, self._loop_ints, h, self._loop_ptrs, self._inv_dt, addr("alive", bat.alive, np.bool_), pu, pf,
-            pf + 64 * n, fixed[2], self._pm_ptr,
+            I, D, addr("commands", commands, float), addr("charging", self.charging, np.bool_),
+            addr("x", self.x, float), addr("energy", bat.energy_j, float), addr("alive", bat.alive, np.bool_), px,
+            pm, pflags,
         ):  # fmt: skip
             raise RuntimeError("compiled closed loop failed")
         pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
-        self.space.step(cfg.dt_s)
+        self.space.step(self.config.dt_s)
         self._pm_out.clear()
         pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
         got = self._pm_out.float_buf()
         self._pm_got_bytes[: len(got)] = got
-        lib.pb_world_after(
-            n, len(self._order), self._order_ptr, self._pm_got_ptr, pf, cfg.robot.wheel_radius_m, self._half,
-            fixed[3], pf + 80 * n, self._memory_ptr, addr("energy", bat.energy_j, float), pu, pf + 72 * n, pu + n,
-            len(self.chargers), addr("chargers", self.chargers, float), cfg.plate_radius_m, self._upright_rad,
-            pu + 2 * n, _UP_RAD, _UP_RATE_RAD_S, pu + 3 * n,
+        deaths = lib.pb_world_after(
+            I, D, px, pr, addr("energy", bat.energy_j, float), pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n,
+            len(self.chargers), addr("chargers", self.chargers, float),
         )  # fmt: skip
         self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
         bat.energy_j, bat.alive = energy, alive
-        addr.know("energy", energy, pf + 72 * n)
-        addr.know("x", x, pf)
-        addr.know("wheel_rates", rates, pf + 80 * n)
-        addr.know("charging", charging, pu + 2 * n)
-        addr.know("alive", alive, pu)
-        return self._end_step(died)
+        addr.know("energy", energy, pe)
+        addr.know("x", x, px)
+        addr.know("wheel_rates", rates, pr)
+        addr.know("charging", charging, pflags + 2 * n)
+        addr.know("alive", alive, pflags)
+        if deaths:
+            for i in np.flatnonzero(died):
+                self._bury(i)
+            self._n_alive = int(self.batteries.alive.sum())
+        self.time_s += self.config.dt_s
+        self.steps += 1
+        return died
 
-    #: steps whose output arrays are carved from one allocation (one address look-up)
-    _BLOCK_STEPS = 16
+    def _pack_constants(self) -> None:
+        """The constant arguments of the compiled step (``I_*``, ``D_*`` in the C source)."""
+        cfg = self.config
+        loop, li, h, lp = self._loop
+        ints = np.array(
+            [self.n, len(self._order), self._order_ptr, loop, li.ctypes.data, lp.ctypes.data,
+             self.diverged.ctypes.data, self.contact.ctypes.data, self._pm_ptr, self._pm_got_ptr, self._memory_ptr],
+            dtype=np.int64,
+        )  # fmt: skip
+        reals = np.array(
+            [h, self._inv_dt, cfg.robot.wheel_radius_m, self._half, cfg.plate_radius_m, self._upright_rad, _UP_RAD,
+             _UP_RATE_RAD_S],
+        )  # fmt: skip
+        self._const = (ints, reals)
+        self._const_ptrs = (ints.ctypes.data, reals.ctypes.data)
+        self._const_for = (self.diverged, self.contact)
 
-    def _block(self) -> tuple[np.ndarray, int]:
-        """A fresh block of 12 n doubles and 4 n flag bytes for one step's arrays, and its
-        address: slices of a chunk allocated every ``_BLOCK_STEPS`` steps."""
-        per = 12 * self.n + (4 * self.n + 7) // 8
+    #: steps whose output arrays are carved from one allocation per field
+    _CHUNK = 16
+
+    def _outputs(self):
+        """Fresh arrays for one step (x (n, 8), motor power, energy, encoder rates (n, 2),
+        flags (4, n): alive, died, charging, stands) and their addresses: rows of chunks
+        allocated every ``_CHUNK`` steps."""
         k = self._chunk_next
-        if k >= self._BLOCK_STEPS:
-            self._chunk = np.empty(per * self._BLOCK_STEPS)
-            self._chunk_ptr = self._chunk.ctypes.data
+        if k >= self._CHUNK:
+            S, n = self._CHUNK, self.n
+            arrays = (np.empty((S, n, 8)), np.empty((S, n)), np.empty((S, n)), np.empty((S, n, 2)))
+            flags = np.empty((S, 4, n), dtype=bool)
+            self._chunk = (*arrays, flags)
+            bases = [(a.ctypes.data, a[0].nbytes) for a in self._chunk]
+            self._chunk_ptrs = [tuple(b + j * s for b, s in bases) for j in range(S)]
             k = 0
         self._chunk_next = k + 1
-        return self._chunk[k * per : (k + 1) * per], self._chunk_ptr + 8 * k * per
+        c = self._chunk
+        return c[0][k], c[1][k], c[2][k], c[3][k], c[4][k], self._chunk_ptrs[k]
 
     def _end_step(self, died) -> np.ndarray:
         if np.count_nonzero(died):

@@ -299,3 +299,19 @@ def test_compiled_and_numpy_qr_geometry_agree_over_random_runs():
         pairs += int(a[2].sum())
         reads += len(C.read_all_qr(w, env.camera, reader="geometry"))
     assert pairs > 20 and reads > 5
+
+
+def test_qr_code_size_depends_only_on_the_mode_and_byte_length():
+    """The geometric reader's module count comes from one encoding per (mode, byte
+    length); it must equal the encoder's own size for any text of that class."""
+    from agents.perception import qr_modules
+
+    texts = ["hello", "HELLO", "12345", "robot_1234567890123", "robot_abcdefghijklm", "a" + "1" * 50, "A" + "1" * 50]
+    texts += ["é" * 10, "e" * 20, "0" * 151, "Z" * 90, '{"id": "robot_7"}', GENOME_PAYLOAD, GENOME_PAYLOAD.upper()]
+    rng = np.random.default_rng(0)
+    pool = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 $%*+-./:{}_,\"'éü€"
+    texts += ["".join(rng.choice(list(pool), size=k)) for k in (3, 29, 64, 120, 180)]
+    for t in texts:
+        C._QR_SIZE.clear()
+        C._qr_size(t[::-1] if not t.isdigit() else t)  # cache the class from another text
+        assert C._qr_size(t) == qr_modules(t).shape[0], t
