@@ -31,6 +31,7 @@ __all__ = ["polygons", "points", "AnalyticKernel", "QrKernel", "Addresses", "ana
 
 _SOURCE = r"""
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -268,11 +269,23 @@ int pb_qr(long n, const double* x, const long* room, const long* screens, long n
   const double range = cam[6], cos_min = cam[7], near = cam[8], side = cam[9];
   const double min_pitch = cam[10], max_angle = cam[11];
   long a, q, e, k;
+  double* frames = (double*)malloc((n_snd > 0 ? n_snd : 1) * 12 * sizeof(double)); /* sc, sl, sb, sf */
+  if (!frames) return 1;
+  for (q = 0; q < n_snd; ++q) {
+    const long si = snd[q];
+    const double* xs;
+    double* fr = frames + 12 * q;
+    if (si < 0 || si >= n) { free(frames); return 1; }
+    xs = x + 8 * si;
+    robot_axes(xs, fr + 3, fr + 6, fr + 9);
+    fr[0] = xs[6] + geom[3] * fr[6]; fr[1] = xs[7] + geom[3] * fr[7]; fr[2] = geom[0] + geom[3] * fr[8];
+    for (e = 0; e < 3; ++e) fr[e] = fr[e] + geom[4] * fr[9 + e];
+  }
   for (a = 0; a < n_rec; ++a) {
     const long ri = rec[a];
     const double* xr;
     double lat[3], bb[3], ff[3], cm[3], R[9];
-    if (ri < 0 || ri >= n) return 1;
+    if (ri < 0 || ri >= n) { free(frames); return 1; }
     xr = x + 8 * ri;
     robot_axes(xr, lat, bb, ff);
     cm[0] = xr[6] + geom[1] * bb[0]; cm[1] = xr[7] + geom[1] * bb[1]; cm[2] = geom[0] + geom[1] * bb[2];
@@ -280,14 +293,11 @@ int pb_qr(long n, const double* x, const long* room, const long* screens, long n
     best[a] = -1;
     for (q = 0; q < n_snd; ++q) {
       const long si = snd[q], o = a * n_snd + q;
-      const double* xs;
-      double sl[3], sb[3], sf[3], sc[3], rel[3], X[3], d, fdot, cs, minedge = INFINITY, u[4], v[4];
+      const double* sc = frames + 12 * q;
+      const double *sl = sc + 3, *sb = sc + 6, *sf = sc + 9;
+      double rel[3], X[3], d, fdot, cs, minedge = INFINITY, u[4], v[4];
       int in = 1;
-      if (si < 0 || si >= n) return 1;
-      xs = x + 8 * si;
-      robot_axes(xs, sl, sb, sf);
-      sc[0] = xs[6] + geom[3] * sb[0]; sc[1] = xs[7] + geom[3] * sb[1]; sc[2] = geom[0] + geom[3] * sb[2];
-      for (e = 0; e < 3; ++e) { sc[e] = sc[e] + geom[4] * sf[e]; rel[e] = sc[e] - cm[e]; }
+      for (e = 0; e < 3; ++e) rel[e] = sc[e] - cm[e];
       for (e = 0; e < 3; ++e) X[e] = rel[0] * R[3 * e] + rel[1] * R[3 * e + 1] + rel[2] * R[3 * e + 2];
       d = sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2]);
       fdot = -(sf[0] * rel[0] + sf[1] * rel[1] + sf[2] * rel[2]);
@@ -321,6 +331,7 @@ int pb_qr(long n, const double* x, const long* room, const long* screens, long n
         best[a] = q;
     }
   }
+  free(frames);
   return 0;
 }
 

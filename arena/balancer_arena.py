@@ -229,7 +229,7 @@ class BalancerArena(ParallelEnv):
             screen = np.array(screens)
         except (TypeError, KeyError, ValueError, IndexError):
             return self._parse(actions)
-        total = buf.sum()  # finite unless a command is not (or all are near 1e308)
+        total = np.dot(self.world.command_flat, self.world.command_flat)  # finite unless a command is not (or huge)
         if total - total == 0 and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
             return buf, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         return self._parse(actions)

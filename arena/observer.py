@@ -128,19 +128,12 @@ class Observer:
         lib = getattr(w, "_lib", None)
         if lib is not None:
             obs, ptr = self._next_obs()
-            a = w.address
-            bat = w.batteries
+            p_x, p_rates, p_energy, p_charging, _ = w.state_addresses()
+            block = self._block
             lib.pb_observe(
-                w.n,
-                a("x", w.x, float),
-                a("wheel_rates", w.wheel_rates, float),
-                a("energy", bat.energy_j, float),
-                bat.params.capacity_j,
-                a("charging", w.charging, np.bool_),
-                self._block.shape[1],
-                self._address("block", self._block, float),
-                ptr,
-            )
+                w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, p_charging, block.shape[1],
+                self._address("block", block, float), ptr,
+            )  # fmt: skip
             return obs
         obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
         obs[:, 0:2] = w.x[:, 2:4]

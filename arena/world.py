@@ -417,6 +417,7 @@ class World:
         self.screens = np.zeros(n, dtype=int)
         #: where the environment parses the motor commands of a step (n, 2)
         self.command_buffer = np.zeros((n, 2))
+        self.command_flat = self.command_buffer.reshape(-1)
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
         self.charging = np.zeros(n, dtype=bool)
         self.diverged = np.zeros(n, dtype=bool)
@@ -444,7 +445,7 @@ class World:
         else:
             self._loop = c_loop
             self._memory_ptr = int(c_loop[3][8])
-        self._chunk, self._chunk_next, self._const_for = None, self._CHUNK, (None, None)
+        self._chunk, self._chunk_next, self._const_for, self._state = None, self._CHUNK, (None, None), None
         self._upright_rad = math.radians(cfg.upright_deg)
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
@@ -662,13 +663,12 @@ class World:
         if self._const_for[0] is not self.diverged or self._const_for[1] is not self.contact:
             self._pack_constants()
         I, D = self._const_ptrs
+        p_x, _, p_energy, p_charging, p_alive = self.state_addresses()
         x, motor_w, energy, rates, flags, (px, pm, pe, pr, pflags) = self._outputs()
         alive, died, charging, stands = flags
         if lib.pb_world_before(
-            I, D, addr("commands", commands, float), addr("charging", self.charging, np.bool_),
-            addr("x", self.x, float), addr("energy", bat.energy_j, float), addr("alive", bat.alive, np.bool_), px,
-            pm, pflags,
-        ):  # fmt: skip
+            I, D, addr("commands", commands, float), p_charging, p_x, p_energy, p_alive, px, pm, pflags
+        ):
             raise RuntimeError("compiled closed loop failed")
         pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
         self.space.step(self.config.dt_s)
@@ -677,16 +677,12 @@ class World:
         got = self._pm_out.float_buf()
         self._pm_got_bytes[: len(got)] = got
         deaths = lib.pb_world_after(
-            I, D, px, pr, addr("energy", bat.energy_j, float), pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n,
-            len(self.chargers), addr("chargers", self.chargers, float),
+            I, D, px, pr, p_energy, pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n, len(self.chargers),
+            addr("chargers", self.chargers, float),
         )  # fmt: skip
         self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
         bat.energy_j, bat.alive = energy, alive
-        addr.know("energy", energy, pe)
-        addr.know("x", x, px)
-        addr.know("wheel_rates", rates, pr)
-        addr.know("charging", charging, pflags + 2 * n)
-        addr.know("alive", alive, pflags)
+        self._state = (x, rates, energy, charging, alive, (px, pr, pe, pflags + 2 * n, pflags))
         if deaths:
             for i in np.flatnonzero(died):
                 self._bury(i)
@@ -694,6 +690,29 @@ class World:
         self.time_s += self.config.dt_s
         self.steps += 1
         return died
+
+    def state_addresses(self) -> tuple[int, int, int, int, int]:
+        """Data addresses of ``x``, ``wheel_rates``, the batteries' energy, ``charging``
+        and ``alive``: those the last compiled step wrote while the arrays are still the
+        same objects, else looked up (and copied to C-contiguous arrays if needed)."""
+        st, bat = self._state, self.batteries
+        if (
+            st is not None
+            and st[0] is self.x
+            and st[1] is self.wheel_rates
+            and st[2] is bat.energy_j
+            and st[3] is self.charging
+            and st[4] is bat.alive
+        ):
+            return st[5]
+        a = self.address
+        return (
+            a("x", self.x, float),
+            a("wheel_rates", self.wheel_rates, float),
+            a("energy", bat.energy_j, float),
+            a("charging", self.charging, np.bool_),
+            a("alive", bat.alive, np.bool_),
+        )
 
     def _pack_constants(self) -> None:
         """The constant arguments of the compiled step (``I_*``, ``D_*`` in the C source)."""
