@@ -372,6 +372,24 @@ def _step_lib():
     return _STEP_LIB
 
 
+class _StateAddresses(Addresses):
+    """:class:`Addresses` that knows the state arrays the world's last compiled step
+    wrote (:meth:`World.state_addresses`)."""
+
+    _ROLES = {"x": 0, "wheel_rates": 1, "energy": 2, "charging": 3, "alive": 4}
+
+    def __init__(self, world) -> None:
+        super().__init__()
+        self._world = world
+
+    def __call__(self, role: str, arr, dtype, writable: bool = False) -> int:
+        st = self._world._state
+        k = self._ROLES.get(role)
+        if st is not None and k is not None and st[k] is arr:
+            return st[5][k]
+        return super().__call__(role, arr, dtype, writable)
+
+
 class World:
     """The batched simulation core; :class:`arena.BalancerArena` is its PettingZoo facade.
 
@@ -438,7 +456,7 @@ class World:
         self._half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
         self._lib = _step_lib()
         #: data addresses of the state arrays for the compiled calls
-        self.address = Addresses()
+        self.address = _StateAddresses(self)
         c_loop = getattr(self._run_kernel, "c_loop", None)
         if c_loop is None:  # a numpy model kernel: the world's bookkeeping goes numpy too
             self._lib = None
