@@ -34,7 +34,14 @@ reports the largest, as the contour pipeline does.
 QR codes (:func:`read_qr`) are decoded with ``cv2.QRCodeDetector`` from a crop of the
 receiver's view rendered at the phone camera's own resolution (default 1280 x 960, the
 Nexus 4 front camera's 1.3 MP), with the screen's code warped into it by its homography
-and a Gaussian blur of 0.8 px for the lens.
+and a Gaussian blur of 0.8 px for the lens (``reader="decode"``), or read by that
+decoder's envelope fitted to it (``reader="geometry"``): the whole code inside the
+full-resolution view, its shortest projected side at least ``QR_MIN_PITCH_PX`` pixels
+per module, the screen turned at most ``QR_MAX_DECODE_DEG`` from the line of sight
+(docs/arena.md gives the fit and its agreement with the decoder).
+
+The analytic features and the QR geometry run in C (:mod:`arena._geometry`), with the
+same computations in numpy as the fallback (tested equal).
 """
 
 from __future__ import annotations

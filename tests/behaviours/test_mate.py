@@ -2,6 +2,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from agents.observation import OBSERVATION_NAMES
 from arena.observer import Observer
@@ -22,9 +23,9 @@ def _pair():
     return w
 
 
-def _run(mate, steps):
+def _run(mate, steps, reader="decode"):
     w = _pair()
-    obs = Observer(w, vision="analytic", read_qr=True)
+    obs = Observer(w, vision="analytic", read_qr=reader)
     stack = Stack([Balance(FROZEN_BALANCE), mate])
     stack.reset(2)
     for t in range(steps):
@@ -39,10 +40,13 @@ def _run(mate, steps):
     return steps, w
 
 
-def test_handshake_end_to_end_with_real_qr_codes():
+@pytest.mark.parametrize("reader", ["decode", "geometry"])
+def test_handshake_end_to_end_with_real_qr_codes(reader):
+    """With OpenCV decoding the receiver's camera-resolution crop, and with the decoder's
+    fitted envelope (the analytic mode's default)."""
     genome = Genome("robot_1", "approach", tuple(float(v) for v in HAND))
     mate = Mate(HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=encode(genome))
-    steps, w = _run(mate, 6000)
+    steps, w = _run(mate, 6000, reader)
     assert mate.completed.all() and steps < 6000  # measured: about 9 s
     assert mate.received[0] == genome and mate.rejected[0] == 0 and mate.tries[1] == 0
     assert np.abs(w.x[:, 2]).max() < math.radians(20)  # both stayed up
