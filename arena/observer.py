@@ -56,6 +56,7 @@ class Observer:
         self.qr: list = [None] * n
         self._address = Addresses()
         self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._CHUNK
+        self._block_ptr, self._block_ptr_of = 0, None
         if self.qr_reader == "geometry":
             cam_mod._modules(world)  # the payloads' code sizes (one encoding per size class)
         self._next_frame_s = 0.0
@@ -75,15 +76,16 @@ class Observer:
         if lib is not None:
             block = np.empty((w.n, len(TARGET_COLOURS), 5))
             addr = self._address
+            self._block_ptr = block.ctypes.data
             lib.pb_block(
                 vis.shape[0] * vis.shape[1],
                 addr("features", vis, float),
                 addr("last_sign", self._last_sign, float, writable=True),
-                block.ctypes.data,
+                self._block_ptr,
                 INVISIBLE_CX,
                 INVISIBLE_D,
             )
-            self._block = block.reshape(w.n, -1)
+            self._block = self._block_ptr_of = block.reshape(w.n, -1)
             self._read_qr(w)
             return
         seen = vis[:, :, 0] > 0
@@ -130,10 +132,10 @@ class Observer:
             obs, ptr = self._next_obs()
             p_x, p_rates, p_energy, p_charging, _ = w.state_addresses()
             block = self._block
+            p_block = self._block_ptr if self._block_ptr_of is block else self._address("block", block, float)
             lib.pb_observe(
-                w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, p_charging, block.shape[1],
-                self._address("block", block, float), ptr,
-            )  # fmt: skip
+                w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, p_charging, block.shape[1], p_block, ptr
+            )
             return obs
         obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
         obs[:, 0:2] = w.x[:, 2:4]

@@ -372,6 +372,66 @@ def _step_lib():
     return _STEP_LIB
 
 
+class _BodyIO:
+    """pymunk's batched body records in and out of one space: ``put()`` writes the records
+    of ``source`` (a float64 array, pymunk's native body order) to the bodies, ``take()``
+    copies the bodies' records into ``target``. Through ``pymunk.batch``, or, when
+    pymunk's cffi internals are as pymunk 7 lays them out, through the same C iterator
+    functions called directly (the batch functions' Python wrapping costs 2 µs a call;
+    tested to give the same records)."""
+
+    def __init__(self, space, source: np.ndarray, target: np.ndarray, direct: bool = True) -> None:
+        self.space, self.source, self.target = space, source, target
+        self._in = pmb.Buffer()
+        self._in.set_float_buf(source.reshape(-1))
+        self._out = pmb.Buffer()
+        self._target_bytes = memoryview(target).cast("B")
+        self.direct = False
+        if direct:
+            try:
+                from pymunk._chipmunk_cffi import ffi, lib
+
+                put, take = ffi.new("pmBatchedData *"), ffi.new("pmBatchedData *")
+                for data, buf in ((put, self._in), (take, self._out)):
+                    data.fields = _FIELDS.value
+                    data.floatArray, data.intArray = buf._float_arr, buf._int_arr
+                self._fns = (
+                    lib.cpSpaceEachBody,
+                    space._space,
+                    ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched"),
+                    ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched"),
+                    put,
+                    take,
+                    ffi,
+                )
+                self.direct = True
+            except (ImportError, AttributeError, TypeError, KeyError):  # another pymunk layout
+                self.direct = False
+
+    def put(self) -> None:
+        if self.direct:
+            each, sp, f_set, _, put, _, _ = self._fns
+            arr = self._in._float_arr
+            num, arr.num = arr.num, 0
+            each(sp, f_set, put)
+            arr.num = num
+        else:
+            pmb.set_space_bodies(self.space, _FIELDS, self._in)
+
+    def take(self) -> None:
+        if self.direct:
+            each, sp, _, f_get, _, take, ffi = self._fns
+            arr = self._out._float_arr
+            arr.num = 0
+            each(sp, f_get, take)
+            ffi.memmove(self.target, arr.arr, 8 * min(arr.num, self.target.size))
+        else:
+            self._out.clear()
+            pmb.get_space_bodies(self.space, _FIELDS, self._out)
+            got = self._out.float_buf()
+            self._target_bytes[: len(got)] = got
+
+
 class _StateAddresses(Addresses):
     """:class:`Addresses` that knows the state arrays the world's last compiled step
     wrote (:meth:`World.state_addresses`)."""
@@ -383,6 +443,9 @@ class _StateAddresses(Addresses):
         self._world = world
 
     def __call__(self, role: str, arr, dtype, writable: bool = False) -> int:
+        hit = self._memo.get(role)
+        if hit is not None and hit[0] is arr:
+            return hit[2]
         st = self._world._state
         k = self._ROLES.get(role)
         if st is not None and k is not None and st[k] is arr:
@@ -436,6 +499,7 @@ class World:
         #: where the environment parses the motor commands of a step (n, 2)
         self.command_buffer = np.zeros((n, 2))
         self.command_flat = self.command_buffer.reshape(-1)
+        self._command_ptr = self.command_buffer.ctypes.data
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
         self.charging = np.zeros(n, dtype=bool)
         self.diverged = np.zeros(n, dtype=bool)
@@ -572,6 +636,10 @@ class World:
         self._pm_in = pmb.Buffer()
         self._pm_in.set_float_buf(self._pm_array.reshape(-1))
         self._pm_out = pmb.Buffer()
+        # pymunk's records of a step are copied here for the compiled bookkeeping
+        self._pm_got = np.empty(self._pm_array.size)
+        self._pm_got_ptr = self._pm_got.ctypes.data
+        self._bodies = _BodyIO(self.space, self._pm_array, self._pm_got)
         self._pose_cols = np.array([4, 6, 7])
         self._identity = len(self._order) == self.n and np.array_equal(self._order, np.arange(self.n))
         self._inv_dt = 1.0 / self.config.dt_s
@@ -579,10 +647,6 @@ class World:
         self._order_ptr = self._order.ctypes.data
         self._const_for = (None, None)  # the packed constants need the new order and buffers
         self._pm_ptr = self._pm_array.ctypes.data
-        # pymunk's records of a step are copied here for the compiled bookkeeping
-        self._pm_got = np.empty(self._pm_array.size)
-        self._pm_got_bytes = memoryview(self._pm_got).cast("B")
-        self._pm_got_ptr = self._pm_got.ctypes.data
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -676,24 +740,24 @@ class World:
         computation (tested bit for bit). The arrays of a step are views of fresh
         chunks, so arrays handed out earlier are never overwritten."""
         lib, n, bat, addr = self._lib, self.n, self.batteries, self.address
-        if not (isinstance(commands, np.ndarray) and commands.shape == (n, 2)):
-            commands = np.broadcast_to(np.asarray(commands, dtype=float), (n, 2))
+        if commands is self.command_buffer:
+            p_cmd = self._command_ptr
+        else:
+            if not (isinstance(commands, np.ndarray) and commands.shape == (n, 2)):
+                commands = np.broadcast_to(np.asarray(commands, dtype=float), (n, 2))
+            p_cmd = addr("commands", commands, float)
         if self._const_for[0] is not self.diverged or self._const_for[1] is not self.contact:
             self._pack_constants()
         I, D = self._const_ptrs
         p_x, _, p_energy, p_charging, p_alive = self.state_addresses()
         x, motor_w, energy, rates, flags, (px, pm, pe, pr, pflags) = self._outputs()
         alive, died, charging, stands = flags
-        if lib.pb_world_before(
-            I, D, addr("commands", commands, float), p_charging, p_x, p_energy, p_alive, px, pm, pflags
-        ):
+        if lib.pb_world_before(I, D, p_cmd, p_charging, p_x, p_energy, p_alive, px, pm, pflags):
             raise RuntimeError("compiled closed loop failed")
-        pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
+        bodies = self._bodies
+        bodies.put()
         self.space.step(self.config.dt_s)
-        self._pm_out.clear()
-        pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
-        got = self._pm_out.float_buf()
-        self._pm_got_bytes[: len(got)] = got
+        bodies.take()
         deaths = lib.pb_world_after(
             I, D, px, pr, p_energy, pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n, len(self.chargers),
             addr("chargers", self.chargers, float),

@@ -185,3 +185,28 @@ def test_compiled_and_numpy_world_steps_are_identical():
         assert np.array_equal(a.batteries.energy_j, b.batteries.energy_j)
         deaths, contacts, charging = deaths + da.sum(), contacts + a.contact.sum(), charging + a.charging.sum()
     assert deaths == 6 and contacts > 10 and charging > 100
+
+
+def test_direct_and_public_pymunk_body_records_agree():
+    """World._BodyIO's direct calls of pymunk's batch iterators write and read the same
+    records as pymunk.batch's public functions."""
+    from arena.world import _BodyIO
+
+    cfg = ArenaConfig(n_robots=6, n_chargers=0, size_m=(1.0, 1.0), start="upright")
+    worlds = [World(cfg, np.random.default_rng(2)) for _ in range(2)]
+    ios = []
+    for w, direct in zip(worlds, (True, False)):
+        io = _BodyIO(w.space, w._pm_array, np.zeros(w._pm_array.size), direct=direct)
+        ios.append(io)
+    if not ios[0].direct:
+        pytest.skip("this pymunk lays out its cffi internals differently: the public path is used")
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        records = np.column_stack([rng.uniform(-3, 3, 6), rng.uniform(0.1, 0.9, (6, 2)), rng.normal(size=(6, 3))])
+        for w, io in zip(worlds, ios):
+            w._pm_array[:6] = records
+            io.put()
+            w.space.step(0.005)
+            io.take()
+        assert np.array_equal(ios[0].target, ios[1].target)
+        assert np.abs(ios[0].target).sum() > 0
