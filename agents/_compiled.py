@@ -33,7 +33,7 @@ import numpy as np
 
 from agents.params import PARAM_NAMES
 
-__all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source"]
+__all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source", "optional_library"]
 
 #: The bumper's switching surface |x[GUARD_STATE_INDEX]| = p[GUARD_PARAM_INDEX]
 #: (|theta| = theta_0): integration steps are split where a trajectory crosses it.
@@ -573,6 +573,29 @@ def compile_source(code: str, stem: str) -> Path:
 def build_library(functions: dict[str, ca.Function]) -> Path:
     """Generate, compile (or find in the cache) and return the model library's path."""
     return compile_source(_source(functions), "pb_model")
+
+
+_OPTIONAL: dict[str, object] = {}
+
+
+def optional_library(source: str, stem: str, signatures: dict, what: str):
+    """A C helper library compiled from ``source`` (cached as :func:`compile_source`
+    does), its functions declared by ``signatures`` (name: (restype, argtypes)), or
+    None, with a warning, when no compiler works, and always with
+    ``PHONEBOTS_BACKEND=numpy``: the caller then runs its numpy lines. Built once per
+    ``stem`` and process."""
+    if stem not in _OPTIONAL:
+        _OPTIONAL[stem] = None
+        if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
+            try:
+                lib = ctypes.CDLL(str(compile_source(source, stem)))
+                for name, (restype, argtypes) in signatures.items():
+                    fn = getattr(lib, name)
+                    fn.restype, fn.argtypes = restype, argtypes
+                _OPTIONAL[stem] = lib
+            except (RuntimeError, OSError) as exc:
+                warnings.warn(f"phonebots: compiled {what} unavailable ({exc}); using numpy", stacklevel=3)
+    return _OPTIONAL[stem]
 
 
 _BACKENDS: dict[int, object] = {}

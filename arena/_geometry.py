@@ -20,8 +20,6 @@ the same numbers (tested to 1e-9).
 from __future__ import annotations
 
 import ctypes
-import os
-import warnings
 
 import numpy as np
 
@@ -366,34 +364,26 @@ void pb_points(long n, long cap, const double* uv, const long* count, double W, 
 }
 """
 
-_LIB = None
-_TRIED = False
+_LIB = None  # None: not tried yet; False: unavailable
+
+
+_L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+_SIGNATURES = {
+    "pb_polygons": (ctypes.c_int, [_L, _L, _P, _P, _P, _P, _L, _P, _D, _D, _D, _L, _P, _P, _P, _P]),
+    "pb_points": (None, [_L, _L, _P, _P, _D, _D, _P, _P]),
+    "pb_analytic": (ctypes.c_int, [_L, _P, _P, _P, _P, _L, _P, _L, _L, _P, _P, _P, _L, _P, _L, _P, _P, _L, _P, _D, _D,
+                                   _D, _D, _L, _P, _L, _P, _P]),
+    "pb_qr": (ctypes.c_int, [_L, _P, _P, _P, _L, _P, _L, _P, _P, _P, _P, _P, _P, _P, _P, _P, _P]),
+}  # fmt: skip
 
 
 def _lib():
-    global _LIB, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
-            try:
-                lib = ctypes.CDLL(str(_compiled.compile_source(_SOURCE, "pb_geometry")))
-                fn = lib.pb_polygons
-                fn.restype = ctypes.c_int
-                L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
-                fn.argtypes = [L, L, P, P, P, P, L, P, D, D, D, L, P, P, P, P]
-                pts = lib.pb_points
-                pts.restype = None
-                pts.argtypes = [L, L, P, P, D, D, P, P]
-                an = lib.pb_analytic
-                an.restype = ctypes.c_int
-                an.argtypes = [L, P, P, P, P, L, P, L, L, P, P, P, L, P, L, P, P, L, P, D, D, D, D, L, P, L, P, P]
-                qr = lib.pb_qr
-                qr.restype = ctypes.c_int
-                qr.argtypes = [L, P, P, P, L, P, L, P, P, P, P, P, P, P, P, P, P]
-                _LIB = (fn, pts, an, qr)
-            except (RuntimeError, OSError) as exc:
-                warnings.warn(f"phonebots: compiled camera geometry unavailable ({exc}); using numpy", stacklevel=3)
-    return _LIB
+    """The compiled kernels ``(pb_polygons, pb_points, pb_analytic, pb_qr)``, or None."""
+    global _LIB
+    if _LIB is None:
+        lib = _compiled.optional_library(_SOURCE, "pb_geometry", _SIGNATURES, "camera geometry")
+        _LIB = False if lib is None else tuple(getattr(lib, name) for name in _SIGNATURES)
+    return _LIB or None
 
 
 def backend_name() -> str:

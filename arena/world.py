@@ -52,8 +52,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
-import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -340,36 +338,23 @@ void pb_block(long m, const double* vis, double* last_sign, double* block, doubl
 }
 """
 
-_STEP_LIB = None
-_STEP_TRIED = False
-
 
 def _step_lib():
     """The compiled bookkeeping of :meth:`World.step` and the observation readout of
     :class:`arena.observer.Observer` (None without a compiler, or with
     ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
-    global _STEP_LIB, _STEP_TRIED
-    if not _STEP_TRIED:
-        _STEP_TRIED = True
-        if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
-            try:
-                import ctypes
+    import ctypes
 
-                from agents import _compiled
+    from agents import _compiled
 
-                lib = ctypes.CDLL(str(_compiled.compile_source(_STEP_SOURCE, "pb_world")))
-                L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
-                lib.pb_world_before.restype = ctypes.c_int
-                lib.pb_world_after.restype = ctypes.c_long
-                lib.pb_world_before.argtypes = [P] * 10
-                lib.pb_world_after.argtypes = [P] * 10 + [L, P]
-                lib.pb_observe.restype = lib.pb_block.restype = None
-                lib.pb_observe.argtypes = [L, P, P, P, D, P, L, P, P]
-                lib.pb_block.argtypes = [L, P, P, P, D, D]
-                _STEP_LIB = lib
-            except (RuntimeError, OSError) as exc:
-                warnings.warn(f"phonebots: compiled world step unavailable ({exc}); using numpy", stacklevel=3)
-    return _STEP_LIB
+    L, D, P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+    signatures = {
+        "pb_world_before": (ctypes.c_int, [P] * 10),
+        "pb_world_after": (ctypes.c_long, [P] * 10 + [L, P]),
+        "pb_observe": (None, [L, P, P, P, D, P, L, P, P]),
+        "pb_block": (None, [L, P, P, P, D, D]),
+    }
+    return _compiled.optional_library(_STEP_SOURCE, "pb_world", signatures, "world step")
 
 
 class _BodyIO:
@@ -730,7 +715,7 @@ class World:
             alive & (self.plate_distance() <= cfg.plate_radius_m) & (np.abs(self.x[:, 2]) <= self._upright_rad)
         )
         self.stands = standing(self.x)
-        return self._end_step(died)
+        return self._end_step(died, int(np.count_nonzero(died)))
 
     def _advance_compiled(self, commands) -> np.ndarray:
         """:meth:`advance` for living robots in two compiled calls around pymunk's step:
@@ -765,13 +750,7 @@ class World:
         self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
         bat.energy_j, bat.alive = energy, alive
         self._state = (x, rates, energy, charging, alive, (px, pr, pe, pflags + 2 * n, pflags))
-        if deaths:
-            for i in np.flatnonzero(died):
-                self._bury(i)
-            self._n_alive = int(self.batteries.alive.sum())
-        self.time_s += self.config.dt_s
-        self.steps += 1
-        return died
+        return self._end_step(died, deaths)
 
     def state_addresses(self) -> tuple[int, int, int, int, int]:
         """Data addresses of ``x``, ``wheel_rates``, the batteries' energy, ``charging``
@@ -833,8 +812,8 @@ class World:
         c = self._chunk
         return c[0][k], c[1][k], c[2][k], c[3][k], c[4][k], self._chunk_ptrs[k]
 
-    def _end_step(self, died) -> np.ndarray:
-        if np.count_nonzero(died):
+    def _end_step(self, died, deaths: int) -> np.ndarray:
+        if deaths:
             for i in np.flatnonzero(died):
                 self._bury(i)
             self._n_alive = int(self.batteries.alive.sum())
