@@ -229,8 +229,7 @@ class BalancerArena(ParallelEnv):
             screen = np.array(screens)
         except (TypeError, KeyError, ValueError, IndexError):
             return self._parse(actions)
-        total = np.dot(self.world.command_flat, self.world.command_flat)  # finite unless a command is not (or huge)
-        if total - total == 0 and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
+        if self.world.commands_finite() and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
             return buf, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         return self._parse(actions)
 
@@ -239,24 +238,23 @@ class BalancerArena(ParallelEnv):
         try:
             motors = np.array([a["motors"] for a in actions.values()], dtype=float).reshape(len(actions), 2)
             screen = np.array([a["screen"] for a in actions.values()])
-            if screen.dtype.kind not in "iu":
+            if screen.dtype.kind not in "iub":  # integers (a bool counts as 0 or 1, as in gymnasium)
                 raise ValueError
+            screen = screen.astype(np.int64, copy=False)
         except (TypeError, KeyError, ValueError, IndexError):
             for agent, act in actions.items():
                 try:
                     np.asarray(act["motors"], dtype=float).reshape(2)
-                    int(act["screen"])
+                    if np.asarray(act["screen"]).dtype.kind not in "iub":
+                        raise ValueError("the screen state must be an integer")
                 except (TypeError, KeyError, ValueError, IndexError) as exc:
                     raise ValueError(
                         f"action of {agent!r} must be {{'motors': [c_L, c_R], 'screen': 0..3}}, got {act!r}"
                     ) from exc
             raise ValueError("actions must be {'motors': [c_L, c_R], 'screen': 0..3} per agent") from None
-        total = motors.sum()  # finite unless a command is not (or all are near 1e308)
-        if total - total == 0 and screen.min() >= 0 and screen.max() < len(SCREEN_STATES):
-            return motors, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         bad = ~np.all(np.isfinite(motors), axis=1) | (screen < 0) | (screen >= len(SCREEN_STATES))
-        if not bad.any():  # finite commands whose sum overflowed
-            return motors, screen
+        if not bad.any():
+            return motors, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         k = int(np.flatnonzero(bad)[0])
         agent = list(actions)[k]
         if not np.all(np.isfinite(motors[k])):

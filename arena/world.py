@@ -316,6 +316,13 @@ void pb_observe(long n, const double* x, const double* rates, const double* ener
   }
 }
 
+/* 1 when all m values are finite (no floating-point flags raised), else 0. */
+int pb_all_finite(long m, const double* v) {
+  long i;
+  for (i = 0; i < m; ++i) if (!isfinite(v[i])) return 0;
+  return 1;
+}
+
 /* The vision block of m (robot, colour) features (m x 6: visible, c_x, c_y, area, D,
    delta) into m x 5 (visible, c_x, c_y, D, delta), an invisible target reading the
    thesis's substitutes (c_x = delta = inv_cx times the sign of the last visible value,
@@ -353,6 +360,7 @@ def _step_lib():
         "pb_world_after": (ctypes.c_long, [P] * 10 + [L, P]),
         "pb_observe": (None, [L, P, P, P, D, P, L, P, P]),
         "pb_block": (None, [L, P, P, P, D, D]),
+        "pb_all_finite": (ctypes.c_int, [L, P]),
     }
     return _compiled.optional_library(_STEP_SOURCE, "pb_world", signatures, "world step")
 
@@ -483,7 +491,6 @@ class World:
         self.screens = np.zeros(n, dtype=int)
         #: where the environment parses the motor commands of a step (n, 2)
         self.command_buffer = np.zeros((n, 2))
-        self.command_flat = self.command_buffer.reshape(-1)
         self._command_ptr = self.command_buffer.ctypes.data
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
         self.charging = np.zeros(n, dtype=bool)
@@ -751,6 +758,12 @@ class World:
         bat.energy_j, bat.alive = energy, alive
         self._state = (x, rates, energy, charging, alive, (px, pr, pe, pflags + 2 * n, pflags))
         return self._end_step(died, deaths)
+
+    def commands_finite(self) -> bool:
+        """Whether every value in :attr:`command_buffer` is finite."""
+        if self._lib is not None:
+            return bool(self._lib.pb_all_finite(2 * self.n, self._command_ptr))
+        return bool(np.isfinite(self.command_buffer).all())
 
     def state_addresses(self) -> tuple[int, int, int, int, int]:
         """Data addresses of ``x``, ``wheel_rates``, the batteries' energy, ``charging``

@@ -1,5 +1,6 @@
 import json
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -97,6 +98,17 @@ def test_bad_actions_get_clear_errors():
         env.step({"robot_0": [1, 2]})
     with pytest.raises(ValueError, match="vision must be"):
         arena.parallel_env(vision="sonar")
+    three = arena.parallel_env(n_robots=3, vision="analytic")
+    three.reset(seed=0)
+    good = {a: {"motors": [0.0, 0.0], "screen": 0} for a in three.agents}
+    with pytest.raises(ValueError, match="motor commands of 'robot_2' must be finite"):
+        three.step({**good, "robot_2": {"motors": [0.0, -np.inf], "screen": 0}})
+    with pytest.raises(ValueError, match="action of 'robot_1' must be"):  # not an integer screen state
+        three.step({**good, "robot_1": {"motors": [0.0, 0.0], "screen": 2.5}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # huge finite commands saturate, without floating-point warnings
+        three.step({**good, "robot_0": {"motors": [1e300, -1e300], "screen": 1}})
+    assert three.world.screens.tolist() == [1, 0, 0]
 
 
 def test_invisible_targets_read_the_thesis_substitutes_and_a_qr_reaches_infos():
