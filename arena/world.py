@@ -42,6 +42,11 @@ Batteries
     an empty battery ends the robot's life: its body stays where it died as a static
     obstacle and it never moves again. The motors, the model and the batteries of all
     robots advance in one compiled call per period.
+Compiled bookkeeping
+    With a C compiler, a period is two calls of ``_STEP_SOURCE`` around pymunk's step
+    (the kernel's inputs, the kernel and pymunk's body records; then the contact rule,
+    encoders, batteries, charging and the stand-up predicate). The numpy lines of
+    :meth:`World.advance` are the same computation and the fallback (tested bit for bit).
 Screens
     Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
     QR code of the robot's payload text (3); other robots' cameras see it
