@@ -12,7 +12,14 @@ For each polygon ``p`` (``k`` vertices in world coordinates) seen by camera ``c`
    and rightmost vertices (the topmost where several lie within 1e-6 px of the extreme).
 
 :func:`points` turns the projected polygons into OpenCV ``fillPoly`` points.
-Both run in C (compiled once with the system compiler, cached like the model,
+:class:`AnalyticKernel` does all of a frame's analytic vision in one call: the screen
+figures and camera poses from the robots' states, culling by bounding spheres, the
+steps above, and the largest blob per colour with its features (``D = a / sqrt(area)``,
+``c_x``, ``c_y`` and ``delta`` scaled as :mod:`agents.perception` defines them).
+:class:`QrKernel` gives, per (receiver, sender) pair, whether a QR screen is a
+candidate, its distance, whether the whole code lies in the full-resolution view, its
+pitch in px per module and its angle, and per receiver the nearest geometric read.
+All run in C (compiled once with the system compiler, cached like the model,
 :func:`agents._compiled.compile_source`) or, without a compiler, in numpy; both give
 the same numbers (tested to 1e-9).
 """
@@ -593,7 +600,7 @@ class QrKernel:
 def analytic_numpy(
     C, R, cam_room, cam_robot, verts, nverts, colour, owner, normals, room, planes, F, W, H, view_range, scales
 ):
-    """:func:`analytic` in numpy, from camera poses ``C``, ``R`` and target polygons
+    """:class:`AnalyticKernel` in numpy, from camera poses ``C``, ``R`` and target polygons
     (``verts`` (m, k, 3) with own vertex counts, colour index, owner robot or -1, normal,
     room) in the order the C kernel takes them."""
     cap = 2 * verts.shape[1] + 4 * len(planes) + 4

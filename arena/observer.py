@@ -117,7 +117,7 @@ class Observer:
             self._chunk_ptr = self._chunk.ctypes.data
             k = 0
         self._chunk_next = k + 1
-        return self._chunk[k], self._chunk_ptr + k * self._chunk[0].nbytes
+        return self._chunk[k], self._chunk_ptr + k * self._chunk.strides[0]
 
     def after_step(self) -> None:
         """Call after each world step: takes a frame when one is due."""

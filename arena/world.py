@@ -630,10 +630,7 @@ class World:
         # the batched record buffer: robots first, then the static body's own record
         self._pm_array = np.empty((len(ids), 6))
         self._pm_array[robots.sum() :] = records[~robots]
-        self._pm_in = pmb.Buffer()
-        self._pm_in.set_float_buf(self._pm_array.reshape(-1))
-        self._pm_out = pmb.Buffer()
-        # pymunk's records of a step are copied here for the compiled bookkeeping
+        # pymunk's records of a step are copied here
         self._pm_got = np.empty(self._pm_array.size)
         self._pm_got_ptr = self._pm_got.ctypes.data
         self._bodies = _BodyIO(self.space, self._pm_array, self._pm_got)
@@ -852,11 +849,10 @@ class World:
         buf[:nb, 3:5] = new[:, 1:3] - old[:, 1:3]
         buf[:nb, 5] = new[:, 0] - old[:, 0]
         buf[:nb, 3:] *= self._inv_dt
-        pmb.set_space_bodies(self.space, _FIELDS, self._pm_in)
+        self._bodies.put()
         self.space.step(self.config.dt_s)
-        self._pm_out.clear()
-        pmb.get_space_bodies(self.space, _FIELDS, self._pm_out)
-        got = np.frombuffer(self._pm_out.float_buf(), dtype=float).reshape(-1, 6)[:nb]
+        self._bodies.take()
+        got = self._pm_got.reshape(-1, 6)[:nb]
         moved = (np.abs(got[:, :3] - new) > 1e-9).any(axis=1)
         x = x_new
         if self._identity:
