@@ -695,11 +695,10 @@ def _kernels(world, cam: CameraParams, scales: tuple | None = None):
     memo = scene.__dict__.setdefault("kernels", {})
     key = (cam, scales, world.config.robot.wheel_radius_m)
     hit = memo.get(key)
-    if hit is None:
+    if hit is None and scales is not None:  # the QR kernel does not depend on the scales
         geom = _analytic_geometry(world.config.robot.wheel_radius_m, cam)
-        analytic = None
-        if scales is not None:
-            analytic = _geometry.AnalyticKernel(
+        hit = memo[key] = (
+            _geometry.AnalyticKernel(
                 scene.circles,
                 scene.circle_room,
                 geom,
@@ -711,13 +710,17 @@ def _kernels(world, cam: CameraParams, scales: tuple | None = None):
                 cam.height_px,
                 cam.view_range_m,
                 scales,
-            )
+            ),
+            _kernels(world, cam)[1],
+        )
+    elif hit is None:
+        geom = _analytic_geometry(world.config.robot.wheel_radius_m, cam)
         qr_cam = (
             cam.focal_px(), cam.width_px, cam.height_px, cam.focal_px(cam.qr_width_px), cam.qr_width_px,
             cam.qr_height_px, cam.qr_max_range_m, max(math.cos(math.radians(cam.qr_max_angle_deg)), 0.0), NEAR_M,
             SCREEN_WIDTH_M, QR_MIN_PITCH_PX, QR_MAX_DECODE_DEG,
         )  # fmt: skip
-        hit = memo[key] = (analytic, _geometry.QrKernel(geom, qr_cam))
+        hit = memo[key] = (None, _geometry.QrKernel(geom, qr_cam))
     scene.last_kernels[scales] = (cam, hit)
     return hit
 
@@ -829,13 +832,15 @@ def qr_view(world, i: int, j: int, cam: CameraParams) -> np.ndarray | None:
     return crop
 
 
-def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = False):
+def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = False, best_only: bool = False):
     """The QR geometry of every (receiver, sender) pair: ``(receivers, senders, ok, dist,
     inside, pitch, angle, best)``. Receivers: the living (or those given); senders: the
     living, of which only those showing a code can be ``ok`` (:func:`qr_candidates`);
     ``inside`` and ``pitch`` (:func:`qr_geometry`) where ok, else False and 0; ``angle``
     (:func:`qr_geometry`); ``best`` per receiver the index into ``senders`` of its nearest
-    geometric read, or -1. In one C call or in numpy; None when no screen shows a code."""
+    geometric read, or -1. In one C call or in numpy; None when no screen shows a code.
+    ``best_only``: just ``(receivers, senders, best)`` (the compiled tables then go to a
+    reused buffer)."""
     if not (world.screens == 3).any():
         return None
     living = world.indices if world.n_alive == world.n else np.flatnonzero(world.alive)
@@ -846,8 +851,10 @@ def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = Fals
     rooms = _room(world)
     modules = _modules(world)
     if not force_numpy and _geometry.backend_name() == "compiled":
-        kernel = _kernels(world, cam)[1]
-        return (receivers, senders, *kernel(world.x, rooms, world.screens, receivers, senders, modules, world.address))
+        got = _kernels(world, cam)[1](
+            world.x, rooms, world.screens, receivers, senders, modules, world.address, scratch=best_only
+        )
+        return (receivers, senders, got) if best_only else (receivers, senders, *got)
     r = world.config.robot.wheel_radius_m
     C, R = camera_poses(world.x[receivers], r, cam)
     sc, lat, b, f = screen_frames(world.x[senders], r)
@@ -873,6 +880,8 @@ def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = Fals
     readable = inside & (pitch >= QR_MIN_PITCH_PX) & (angle <= QR_MAX_DECODE_DEG)
     best = np.where(readable, dist, np.inf).argmin(axis=1)  # the nearest (the first on a tie)
     best = np.where(readable[np.arange(len(best)), best], best, -1)
+    if best_only:
+        return receivers, senders, best
     return receivers, senders, ok, dist, inside, pitch, angle, best
 
 
@@ -977,22 +986,10 @@ def read_all_qr(world, cam: CameraParams, receivers=None, reader: str = "decode"
         raise ValueError(f"reader must be 'decode' or 'geometry', got {reader!r}")
     got: dict[int, tuple[int, str]] = {}
     if reader == "geometry":
-        if not (world.screens == 3).any():
-            return got
-        if receivers is None and world.n_alive == world.n and _geometry.backend_name() == "compiled":
-            # everyone receives and may send: the nearest read per robot, straight from C
-            idx = world.indices
-            best = _kernels(world, cam)[1](
-                world.x, _room(world), world.screens, idx, idx, _modules(world), world.address, scratch=True
-            )
-            for i in np.flatnonzero(best >= 0).tolist():
-                j = int(best[i])
-                got[i] = (j, world.payloads[j])
-            return got
-        table = _qr_pairs(world, cam, receivers)
+        table = _qr_pairs(world, cam, receivers, best_only=True)
         if table is None:
             return got
-        receivers, senders, best = table[0], table[1], table[-1]
+        receivers, senders, best = table
         for k in np.flatnonzero(best >= 0).tolist():
             j = int(senders[best[k]])
             got[int(receivers[k])] = (j, world.payloads[j])

@@ -10,6 +10,7 @@ from pettingzoo.test import parallel_api_test
 
 import arena
 from arena.balancer_arena import OBSERVATION_NAMES
+from arena.world import _step_lib
 
 
 @pytest.mark.parametrize("vision", ["analytic", "camera"])
@@ -141,14 +142,13 @@ def test_single_robot_gymnasium_env_passes_the_checker():
     assert obs.shape == (len(OBSERVATION_NAMES),)
 
 
+@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")
 def test_compiled_and_numpy_step_readouts_are_identical():
     """The compiled world bookkeeping, vision block and observation readout give the same
     observations, rewards, terminations and infos, bit for bit, as their numpy lines."""
     envs = [arena.parallel_env(n_robots=8, n_chargers=1, vision="analytic", size_m=(2.0, 2.0)) for _ in range(2)]
     for env in envs:
         env.reset(seed=11)
-    if envs[0].world._lib is None:
-        pytest.skip("no C compiler: both run the numpy lines")
     envs[1].world._lib = None
     rng = np.random.default_rng(11)
     seen = 0

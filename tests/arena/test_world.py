@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from arena.world import ARENA_ROBOT, ArenaConfig, World
+from arena.world import ARENA_ROBOT, ArenaConfig, World, _step_lib
 
 
 def _world(n=1, **kw):
@@ -161,14 +161,13 @@ def test_step_rejects_screen_states_out_of_range():
     assert w.screens.tolist() == [3, 1]
 
 
+@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")
 def test_compiled_and_numpy_world_steps_are_identical():
-    """The compiled bookkeeping around pymunk (World._finish_compiled) and the numpy lines
+    """The compiled bookkeeping around pymunk (World._advance_compiled) and the numpy lines
     it replaces give the same states, wheel rates, batteries, deaths, contacts and
     charging, bit for bit."""
     cfg = ArenaConfig(n_robots=12, n_chargers=2, size_m=(2.0, 2.0), start="upright", obstacles=((0.8, 0.8, 1.1, 1.1),))
     a, b = World(cfg, np.random.default_rng(3)), World(cfg, np.random.default_rng(3))
-    if a._lib is None:
-        pytest.skip("no C compiler: both run the numpy lines")
     b._lib = None
     for w in (a, b):
         w.x[:2, 6:8] = w.chargers[:2]
@@ -198,8 +197,8 @@ def test_direct_and_public_pymunk_body_records_agree():
     for w, direct in zip(worlds, (True, False)):
         io = _BodyIO(w.space, w._pm_array, np.zeros(w._pm_array.size), direct=direct)
         ios.append(io)
-    if not ios[0].direct:
-        pytest.skip("this pymunk lays out its cffi internals differently: the public path is used")
+    # with the pymunk this project installs, the direct path is the one taken
+    assert ios[0].direct, "pymunk's cffi layout changed: the slower public batch path is in use"
     rng = np.random.default_rng(3)
     for _ in range(200):
         records = np.column_stack([rng.uniform(-3, 3, 6), rng.uniform(0.1, 0.9, (6, 2)), rng.normal(size=(6, 3))])
