@@ -47,6 +47,14 @@ Compiled bookkeeping
     (the kernel's inputs, the kernel and pymunk's body records; then the contact rule,
     encoders, batteries, charging and the stand-up predicate). The numpy lines of
     :meth:`World.advance` are the same computation and the fallback (tested bit for bit).
+pymunk's lifetime
+    Chipmunk does not survive every order in which a space, its bodies and its shapes
+    are freed, and pymunk leaves that order to the garbage collector (pymunk's shapes and
+    bodies sit in reference cycles through their own handles). So nothing here is left to
+    it: a world's space holds its own static body (never pymunk's lazily made one), and
+    before a space is dropped, by :meth:`World.sync`, :meth:`World.close` or the world's
+    own end (a ``weakref.finalize``), every shape and body is removed from it
+    (:func:`_empty_space`). Each object is then alone, and frees in any order.
 Screens
     Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
     QR code of the robot's payload text (3); other robots' cameras see it
@@ -57,6 +65,7 @@ from __future__ import annotations
 
 import functools
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -430,6 +439,12 @@ class _BodyIO:
             self._target_bytes[: len(got)] = got
 
 
+def _empty_space(space: pymunk.Space) -> None:
+    """Remove every constraint, shape and body from ``space``, in that order, so that the
+    space, its bodies and its shapes can be freed in any order afterwards."""
+    space.remove(*list(space.constraints), *list(space.shapes), *list(space.bodies))
+
+
 class _StateAddresses(Addresses):
     """:class:`Addresses` that knows the state arrays the world's last compiled step
     wrote (:meth:`World.state_addresses`)."""
@@ -583,13 +598,28 @@ class World:
             taken.append((p, r))
         return np.array([p for p, _ in taken])
 
+    def close(self) -> None:
+        """Empty the contact space now (see "pymunk's lifetime" in the module
+        docstring); the world cannot step after this. Dropping a world does the same."""
+        self._release_space()
+
+    def _release_space(self) -> None:
+        release = getattr(self, "_space_release", None)
+        if release is not None:
+            release()  # runs _empty_space once, and never again at the world's end
+        self._space_release = None
+
     def _build_space(self) -> None:
         cfg = self.config
         W, H = cfg.size_m
+        self._release_space()
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.collision_slop = 1e-3  # m: pymunk's default 0.1 assumes pixels, not metres
-        static = space.static_body
+        # the space's own static body, added like any other so that it is removed like one
+        static = pymunk.Body(body_type=pymunk.Body.STATIC)
+        space.add(static)
+        self._static = static
         walls, boxes = [], []
         for ox, oy in self.room_origin:
             corners = ((ox, oy), (ox + W, oy), (ox + W, oy + H), (ox, oy + H))
@@ -603,15 +633,20 @@ class World:
         space.add(*walls, *boxes)
         mass = cfg.robot.body_mass_kg + 2 * cfg.robot.wheel_mass_kg
         self.bodies = []
+        alive = self.batteries.alive
         for i in range(self.n):
             body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, cfg.footprint_radius_m))
             body.position = tuple(self.x[i, 6:8])
             body.angle = float(self.x[i, 4])
             shape = pymunk.Circle(body, cfg.footprint_radius_m)
             shape.elasticity, shape.friction, shape.collision_type = 0.0, 0.5, _ROBOT
-            space.add(body, shape)
+            if alive[i]:
+                space.add(body, shape)
             self.bodies.append(body)
         self.space = space
+        self._space_release = weakref.finalize(self, _empty_space, space)
+        for i in np.flatnonzero(~alive):
+            self._add_tomb(i)
         self._reindex()
 
     def _reindex(self) -> None:
@@ -874,8 +909,11 @@ class World:
         for s in list(body.shapes):
             self.space.remove(s)
         self.space.remove(body)
-        tomb = pymunk.Circle(self.space.static_body, self.config.footprint_radius_m, offset=tuple(self.x[i, 6:8]))
-        tomb.elasticity, tomb.friction = 0.0, 0.5
-        self.space.add(tomb)
+        self._add_tomb(i)
         self.x[i, [1, 3, 5]] = 0.0
         self._reindex()
+
+    def _add_tomb(self, i: int) -> None:
+        tomb = pymunk.Circle(self._static, self.config.footprint_radius_m, offset=tuple(self.x[i, 6:8]))
+        tomb.elasticity, tomb.friction = 0.0, 0.5
+        self.space.add(tomb)

@@ -209,3 +209,75 @@ def test_direct_and_public_pymunk_body_records_agree():
             io.take()
         assert np.array_equal(ios[0].target, ios[1].target)
         assert np.abs(ios[0].target).sum() > 0
+
+
+def test_a_dropped_space_is_emptied_before_it_is_freed():
+    """No pymunk space is left for the garbage collector to free with its bodies and
+    shapes in it (Chipmunk crashes on some orders of freeing): sync() empties the space
+    it replaces, and a world's end empties its last one."""
+    import gc
+
+    w = World(ArenaConfig(n_robots=4, n_chargers=0, size_m=(2.0, 2.0), obstacles=((0.1, 0.1, 0.3, 0.3),)),
+              np.random.default_rng(0))  # fmt: skip
+    first = w.space
+    assert len(first.bodies) == 5 and len(first.shapes) == 9  # 4 robots + static; 4 walls, 1 box, 4 circles
+    w.batteries.energy_j[0] = 1e-9  # dies in its first step: its body becomes a tomb
+    w.step(np.zeros((4, 2)))
+    assert not w.alive[0] and len(first.bodies) == 4 and len(first.shapes) == 9
+    w.sync()
+    assert len(first.bodies) == 0 and len(first.shapes) == 0
+    second = w.space
+    assert len(second.bodies) == 4 and len(second.shapes) == 9  # sync rebuilds from x; the dead stay tombs
+    w.close()
+    assert len(second.bodies) == 0 and len(second.shapes) == 0
+    third = World(ArenaConfig(n_robots=2, n_chargers=0), np.random.default_rng(1)).space
+    gc.collect()
+    assert len(third.bodies) == 0 and len(third.shapes) == 0
+
+
+_STRESS = r"""
+import gc, sys
+import numpy as np
+from arena.world import ArenaConfig, World
+rng = np.random.default_rng(int(sys.argv[1]))
+cfg = ArenaConfig(n_robots=4, n_rooms=2, n_chargers=1, size_m=(1.2, 1.2), obstacles=((0.05, 0.05, 0.15, 0.15),))
+kept, deaths, rebuilds = [], 0, 0
+for i in range(int(sys.argv[2])):
+    w = World(cfg, np.random.default_rng(i))
+    if i % 2:
+        w._lib = None  # the numpy bookkeeping
+    w.batteries.energy_j = rng.uniform(0.001, 0.2, 4)  # most die within 30 steps
+    for _ in range(int(rng.integers(1, 30))):
+        w.x[:, 6:8] += rng.normal(0.0, 0.05, (4, 2)) * (rng.random() < 0.2)  # pushed into walls and each other
+        deaths += int(w.step(rng.uniform(-1000, 1000, (4, 2))).sum())
+        if rng.random() < 0.4:
+            w.sync()
+            rebuilds += 1
+        if rng.random() < 0.02:
+            gc.collect()
+    if rng.random() < 0.3:
+        kept.append(w)  # some worlds outlive later ones
+    if len(kept) > 4:
+        kept.pop(int(rng.integers(len(kept))))
+    if rng.random() < 0.05:
+        gc.collect()
+print(deaths, rebuilds)
+"""
+
+
+@pytest.mark.parametrize("backend", ["auto", "numpy"])
+def test_worlds_and_spaces_rebuilt_thousands_of_times_never_crash(backend):
+    """400 worlds and about 2 400 more spaces (sync rebuilds them) with deaths, contacts
+    and gc.collect() at random points, in a child process so that a crash is reported as
+    a signal, on both backends."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PHONEBOTS_BACKEND=backend)
+    done = subprocess.run(
+        [sys.executable, "-c", _STRESS, "7", "400"], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, f"signal {-done.returncode}" if done.returncode < 0 else done.stderr[-2000:]
+    deaths, rebuilds = map(int, done.stdout.split())
+    assert deaths > 600 and rebuilds > 2000, (deaths, rebuilds)
