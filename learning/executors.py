@@ -1,7 +1,9 @@
 """Executors: where the episodes of a batch (or independent runs) are evaluated.
 
 * :class:`InProcess` -- in this process, one call;
-* :class:`ProcessPool` -- a local process pool (the default for scenario runs);
+* :class:`ProcessPool` -- a local process pool (the default for scenario runs); its
+  workers die with their parent (Linux), and a worker that dies anyway raises
+  :class:`WorkerDied` naming the signal and the lost items' task, size and seeds;
 * :class:`RayExecutor` -- Ray (``pip install phonebots[ray]``), for more machines.
 
 ``executor.map(fn, items)`` applies a picklable top-level function to each item and
@@ -12,12 +14,16 @@ so every executor returns bit-identical returns for the same seed.
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
+import sys
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-__all__ = ["InProcess", "ProcessPool", "RayExecutor", "make_executor", "evaluate_batch"]
+__all__ = ["InProcess", "ProcessPool", "RayExecutor", "WorkerDied", "make_executor", "evaluate_batch"]
 
 
 class InProcess:
@@ -36,16 +42,64 @@ class InProcess:
         self.close()
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initializer: on Linux, ask the kernel to kill this process when its
+    parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a killed run leaves no
+    orphans; elsewhere nothing."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - no prctl
+            return
+        if os.getppid() != parent:  # the parent died before the request took effect
+            os._exit(1)
+
+
+def describe_item(item) -> str:
+    """A work item ``(problem, thetas, rngs)`` as words: the problem's name, the number
+    of episodes and the seed sequences of their generators (entropy, spawn key)."""
+    problem, thetas, rngs = item
+    name = getattr(problem, "name", type(problem).__name__)
+    seeds = []
+    for g in list(rngs)[:3]:
+        ss = getattr(g.bit_generator, "seed_seq", None)
+        seeds.append(f"entropy {ss.entropy}, spawn key {ss.spawn_key}" if ss is not None else "unknown seed")
+    more = f" and {len(rngs) - 3} more" if len(rngs) > 3 else ""
+    return f"task {name!r}, {len(thetas)} episodes, generators [{'; '.join(seeds)}{more}]"
+
+
+class WorkerDied(RuntimeError):
+    """A pool worker died (a signal, or an exit) while evaluating a work item."""
+
+
 class ProcessPool(InProcess):
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        self._pool = ProcessPoolExecutor(
+            max_workers=self.workers, initializer=_die_with_parent, initargs=(os.getpid(),)
+        )
 
     def map(self, fn, items):
         futures = [self._pool.submit(fn, *item) for item in items]
-        return [f.result() for f in futures]
+        try:
+            return [f.result() for f in futures]
+        except BrokenProcessPool:
+            raise WorkerDied(self._death_report(futures, items)) from None
+
+    def _death_report(self, futures, items) -> str:
+        codes = sorted({p.exitcode for p in list(getattr(self._pool, "_processes", {}).values()) if p.exitcode})
+        how = ", ".join(
+            f"signal {-c} ({signal.Signals(-c).name})" if c < 0 and -c in signal.valid_signals() else f"exit status {c}"
+            for c in codes
+        ) or "an unknown cause"
+        lost = [describe_item(item) for f, item in zip(futures, items) if f.exception() is not None]
+        return (
+            f"a worker process died ({how}) while evaluating: {' | '.join(lost)}. "
+            "A learning run can be continued from its last completed iteration with --resume."
+        )
 
     def close(self) -> None:
         self._pool.shutdown()

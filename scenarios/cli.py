@@ -4,6 +4,7 @@
 
     phonebots list                         # bundled scenarios with their descriptions
     phonebots run [NAME|FILE] [--out DIR] [--seed N] [--workers N] [--executor local|ray] [--quick] [--quiet]
+                  [--force] [--resume]
     phonebots hil BUNDLE | identify LOG --bundle B | deploy BUNDLE --to HOST | phone --hil   (hw.cli)
 
 ``run`` without a scenario runs the default (:data:`scenarios.runner.DEFAULT_SCENARIO`).
@@ -62,6 +63,8 @@ def _run(args) -> int:
             seed=args.seed,
             quick=args.quick,
             executor=args.executor,
+            force=args.force,
+            resume=args.resume,
         )
     finally:
         bar.close()
@@ -92,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
         "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes"
     )
     p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
+    p_run.add_argument("--force", action="store_true", help="replace a non-empty results folder")
+    p_run.add_argument(
+        "--resume", action="store_true", help="continue a killed learning run into the same results folder"
+    )
     hw_cli.add_parsers(sub)
     args = parser.parse_args(argv)
     try:

@@ -3,21 +3,64 @@
 Every run writes into ``out``: ``scenario.json`` (the resolved, validated scenario with
 all defaults filled in), the kind's records and figures (for ``ch2``: ``sweep.csv``,
 ``summary.json``, PNGs) -- see :mod:`scenarios.ch2`.
+
+A run cannot be mistaken for another:
+
+* the outputs are written to a sibling folder ``.NAME.partial`` and renamed to ``out``
+  only when everything is written, so ``out`` is either a complete run or absent;
+* ``summary.json`` carries ``"complete": true`` and ``"versions"`` (phonebots, Python
+  and the libraries that compute: numpy, scipy, casadi, pymunk, OpenCV, pydantic);
+* a non-empty ``out`` named by the caller (``--out``) is refused unless ``force``
+  (``--force``) is given; the default folder ``results/NAME`` is the scenario's own and
+  a new run replaces it (only once the new run is complete);
+* a scenario's default folder is ``results/NAME`` and NAME is a plain folder name
+  (the schema refuses ``../x`` and absolute paths); ``--out`` names any folder;
+* pool workers die with their parent (:mod:`learning.executors`).
+
+A learning (``ch3``) run keeps a checkpoint in its partial folder after every
+iteration; ``resume`` (``--resume``) continues a killed run from it, and its outputs are
+byte-identical to an uninterrupted run's (:func:`learning.runs.independent_runs`).
+
+Resource bounds: ``workers`` at most :data:`MAX_WORKERS` (4 per core, at most 256);
+the schema bounds the rest (:mod:`scenarios.schema`).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from importlib import resources
+import platform
+import shutil
+from importlib import metadata, resources
 from pathlib import Path
 
 from scenarios.schema import ScenarioError, load_scenario
 
-__all__ = ["DEFAULT_SCENARIO", "bundled", "resolve", "run"]
+__all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "bundled", "resolve", "run", "partial_folder", "versions"]
 
 #: What ``phonebots run`` runs without a scenario argument.
 DEFAULT_SCENARIO = "forage_demo"
+
+#: the most worker processes a run may ask for
+MAX_WORKERS = min(256, 4 * (os.cpu_count() or 1))
+
+_VERSIONED = ("phonebots", "numpy", "scipy", "casadi", "pymunk", "opencv-python-headless", "pydantic")
+
+
+def versions() -> dict[str, str]:
+    """The versions that computed a run (recorded in its summary)."""
+    found = {"python": platform.python_version()}
+    for dist in _VERSIONED:
+        try:
+            found[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            found[dist] = "not installed"
+    return found
+
+
+def partial_folder(out: Path) -> Path:
+    """Where a run into ``out`` writes until it is complete."""
+    return out.parent / f".{out.name}.partial"
 
 
 def bundled() -> dict[str, Path]:
@@ -81,41 +124,70 @@ def run(
     seed: int | None = None,
     quick: bool = False,
     executor: str = "local",
+    force: bool = False,
+    resume: bool = False,
 ) -> dict:
     """Validate and run a scenario; returns its summary (also written to ``out``).
 
     ``seed`` replaces a learning scenario's ``experiment.seed``; ``quick`` shrinks it to
     a smoke run (at most 2 runs of 3 iterations, episodes of at most 2000 periods where
     the task takes a ``horizon``); ``executor`` is "local" (processes on this machine) or
-    "ray" (the optional extra)."""
+    "ray" (the optional extra). ``force`` replaces a non-empty ``out``; ``resume``
+    continues a killed learning run into the same ``out`` (see the module docstring)."""
     path = resolve(name_or_path)
     sc = _override(load_scenario(path), path, seed, quick)
     if executor not in ("local", "ray"):
         raise ScenarioError(f"--executor must be local or ray, got {executor!r}")
-    out = Path(out) if out is not None else Path("results") / sc.scenario.name
+    if executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ScenarioError("--executor ray needs Ray, which is not installed: pip install 'phonebots[ray]'") from None
+    named = out is not None
+    out = Path(out) if named else Path("results") / sc.scenario.name
     if workers is None:
         workers = os.cpu_count() or 1
-    if workers < 1:
-        raise ScenarioError(f"--workers must be >= 1, got {workers}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scenario.json").write_text(
-        json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
-    )
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+        raise ScenarioError(f"--workers must be an integer in [1, {MAX_WORKERS}] (4 per core), got {workers!r}")
+    resolved = json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n"
+    partial = partial_folder(out)
     kind = sc.scenario.kind
+    if resume:
+        if kind != "ch3":
+            raise ScenarioError(f"--resume continues learning (ch3) runs, not {kind!r} scenarios")
+        if not (partial / "scenario.json").is_file():
+            raise ScenarioError(f"--resume: {partial} holds no interrupted run to continue")
+        if (partial / "scenario.json").read_text(encoding="utf-8") != resolved:
+            raise ScenarioError(f"--resume: the run in {partial} is of another scenario or seed; run it again without --resume")
+    else:
+        if named and out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+            raise ScenarioError(f"{out}: not empty; pass --force to replace it, or --out another folder")
+        if partial.exists():
+            shutil.rmtree(partial)
+        partial.mkdir(parents=True)
+        (partial / "scenario.json").write_text(resolved, encoding="utf-8")
     if kind == "ch2":
         from scenarios import ch2
 
-        return ch2.run(sc, out, workers, progress)
-    if kind == "ch3":
+        summary = ch2.run(sc, partial, workers, progress)
+    elif kind == "ch3":
         from scenarios import ch3
 
-        return ch3.run(sc, out, workers, progress, executor)
-    if kind == "weights":
+        summary = ch3.run(sc, partial, workers, progress, executor)
+    elif kind == "weights":
         from scenarios import weights
 
-        return weights.run(sc, out)
-    if kind == "population":
+        summary = weights.run(sc, partial)
+    elif kind == "population":
         from scenarios import population
 
-        return population.run(sc, out, progress)
-    raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")  # pragma: no cover - schema guards
+        summary = population.run(sc, partial, progress)
+    else:  # pragma: no cover - the schema guards
+        raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
+    summary = {**summary, "complete": True, "versions": versions()}
+    (partial / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    (partial / "checkpoint.json").unlink(missing_ok=True)
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    os.replace(partial, out)
+    return summary

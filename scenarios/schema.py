@@ -50,11 +50,12 @@ import math
 import tomllib
 from dataclasses import fields as dc_fields
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 from agents.params import BalancerParams
+from untrusted import UntrustedError, check_tree
 
 __all__ = ["ScenarioError", "Ch2Scenario", "load_scenario", "parse_scenario", "CONTROLLERS"]
 
@@ -93,9 +94,10 @@ def _grid(value: Any) -> tuple[float, ...]:
             raise ValueError("start, stop and step must be numbers")
         if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(step)) or step <= 0 or stop < start:
             raise ValueError(f"needs finite start <= stop and step > 0, got start={start}, stop={stop}, step={step}")
-        count = int(math.floor((stop - start) / step + 1e-9)) + 1
-        if count > _MAX_GRID:
-            raise ValueError(f"has {count} values, more than {_MAX_GRID}")
+        span = (stop - start) / step  # may be inf for a tiny step
+        if not span < _MAX_GRID:
+            raise ValueError(f"has more than {_MAX_GRID} values (start={start}, stop={stop}, step={step})")
+        count = int(math.floor(span + 1e-9)) + 1
         values = [round(start + i * step, 10) for i in range(count)]
     else:
         raise ValueError("must be a number, a list of numbers or {start, stop, step}")
@@ -106,29 +108,33 @@ def _grid(value: Any) -> tuple[float, ...]:
 
 Grid = Annotated[tuple[float, ...], BeforeValidator(_grid)]
 
-_STRICT = ConfigDict(extra="forbid", frozen=True, strict=False)
+_STRICT = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
+
+#: numbers in scenario files: a bool is never a number, and floats are finite
+Int = Annotated[int, Strict()]
+Float = Annotated[float, Strict()]
 
 
 class Meta(BaseModel):
     model_config = _STRICT
     kind: Literal["ch2", "ch3", "weights", "population"]
-    name: str = Field(min_length=1, max_length=200)
+    name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
     description: str = ""
 
 
 class Ch2Protocol(BaseModel):
     model_config = _STRICT
-    duration_s: float = Field(10.0, gt=0, le=3600)
-    dt_s: float = Field(0.01, gt=0, le=1)
-    substeps: int = Field(100, ge=1, le=10_000)
-    theta_start_deg: float = Field(60.0, gt=-180, lt=180)
-    inner_deg: float = Field(12.0, gt=0, lt=90)
-    outer_deg: float = Field(40.0, gt=0, lt=90)
-    fail_deg: float = Field(80.0, gt=0, le=180)
-    band_deg: float = Field(1.2, gt=0, lt=90)
-    hold_s: float = Field(3.0, ge=0)
-    lqr_q: float = Field(0.01, gt=0)
-    lqr_r: float = Field(500.0, gt=0)
+    duration_s: Float = Field(10.0, gt=0, le=3600)
+    dt_s: Float = Field(0.01, gt=0, le=1)
+    substeps: Int = Field(100, ge=1, le=10_000)
+    theta_start_deg: Float = Field(60.0, gt=-180, lt=180)
+    inner_deg: Float = Field(12.0, gt=0, lt=90)
+    outer_deg: Float = Field(40.0, gt=0, lt=90)
+    fail_deg: Float = Field(80.0, gt=0, le=180)
+    band_deg: Float = Field(1.2, gt=0, lt=90)
+    hold_s: Float = Field(3.0, ge=0)
+    lqr_q: Float = Field(0.01, gt=0)
+    lqr_r: Float = Field(500.0, gt=0)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -150,11 +156,18 @@ class Ch2Sweep(BaseModel):
     k_n_per_m: Grid = (1000.0,)
     f_hz: Grid = (7.0,)
 
-    @field_validator("t_max_nm", "f_hz")
+    #: the grid's ranges: torques up to 10 N m (15 x where the thesis's torque limit stops
+    #: mattering, 0.65 N m), frequencies up to the 50 Hz Nyquist rate of a 10 ms period,
+    #: springs up to 1e6 N/m (the thesis sweeps 500-4000)
+    RANGES: ClassVar[dict] = {"t_max_nm": (0.0, 10.0), "f_hz": (0.0, 50.0), "k_n_per_m": (0.0, 1e6)}
+
+    @field_validator("t_max_nm", "f_hz", "k_n_per_m")
     @classmethod
-    def _non_negative(cls, v):
-        if any(x < 0 for x in v):
-            raise ValueError("values must be >= 0")
+    def _in_range(cls, v, info):
+        lo, hi = cls.RANGES[info.field_name]
+        bad = [x for x in v if not lo <= x <= hi]
+        if bad:
+            raise ValueError(f"values must lie in [{lo:g}, {hi:g}], got {bad[0]:g}")
         return v
 
     @field_validator("k_n_per_m")
@@ -216,20 +229,54 @@ class Ch2Scenario(BaseModel):
         return BalancerParams(**base)
 
 
-Number = Union[float, list[float]]
+def _numbers(value: Any):
+    """A number or a non-empty list of at most 10 000 numbers (bools are not numbers)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, list) and 0 < len(value) <= 10_000:
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return [float(v) for v in value]
+    raise ValueError(f"must be a number or a non-empty list of numbers, got {_short(value)}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+Number = Annotated[Union[float, list[float]], BeforeValidator(_numbers)]
+
+#: the largest episode a task option may ask for (control periods; 1e6 periods of 5 ms
+#: are 83 simulated minutes, and one episode's trace is then 8 MB per robot)
+MAX_HORIZON = 1_000_000
+
+
+def _check_task_options(value: Any):
+    """Task options: ``horizon`` an integer in [1, MAX_HORIZON]; other options text."""
+    if not isinstance(value, dict):
+        raise ValueError(f"must be a table, got {_short(value)}")
+    for key, v in value.items():
+        if key == "horizon":
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_HORIZON:
+                raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}], got {_short(v)}")
+        elif isinstance(v, bool) or not isinstance(v, (str, int)):
+            raise ValueError(f"{key} must be text or an integer, got {_short(v)}")
+    return value
 
 
 class Ch3Experiment(BaseModel):
     model_config = _STRICT
     task: Literal["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate"]
-    runs: int = Field(20, ge=1, le=1000)
-    iterations: int = Field(20, ge=1, le=10_000)
-    popsize: int = Field(20, ge=2, le=10_000)
-    seed: int = Field(0, ge=0)
-    n_starts: int = Field(1, ge=1, le=100)
+    runs: Int = Field(20, ge=1, le=1000)
+    iterations: Int = Field(20, ge=1, le=10_000)
+    popsize: Int = Field(20, ge=2, le=10_000)
+    seed: Int = Field(0, ge=0)
+    n_starts: Int = Field(1, ge=1, le=100)
     init: Literal["mean", "uniform"] = "mean"
-    record_returns: bool = False  # also write every episode's return (returns.csv, Fig. 41)
-    task_options: dict[str, Union[int, float, str]] = Field(default_factory=dict, max_length=20)
+    record_returns: Annotated[bool, Strict()] = False  # also write every episode's return (returns.csv, Fig. 41)
+    task_options: Annotated[dict[str, Union[int, str]], BeforeValidator(_check_task_options)] = Field(
+        default_factory=dict, max_length=20
+    )
 
     @model_validator(mode="after")
     def _task_options(self):
@@ -251,18 +298,18 @@ class Ch3Method(BaseModel):
     label: str = Field(min_length=1, max_length=100)
     strategy: Literal["ephe", "pgpe", "nes", "fem", "fd", "power", "cem", "cmaes"]
     weighting: Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"] | None = None
-    k: int | None = Field(None, ge=1)
-    m: float | None = Field(None, ge=0)
-    epsilon: float | None = Field(None, gt=0)
-    reuse: int | None = Field(None, ge=0, le=100)
+    k: Int | None = Field(None, ge=1)
+    m: Float | None = Field(None, ge=0)
+    epsilon: Float | None = Field(None, gt=0)
+    reuse: Int | None = Field(None, ge=0, le=100)
     sigma0: Number | None = None
     alpha_eta: Number | None = None
     alpha_sigma: Number | None = None
     alpha: Number | None = None
     perturbation: Number | None = None
-    symmetric: bool | None = None
-    beta: float | None = Field(None, gt=0, le=1)
-    smoothing: float | None = Field(None, gt=0, le=1)
+    symmetric: Annotated[bool, Strict()] | None = None
+    beta: Float | None = Field(None, gt=0, le=1)
+    smoothing: Float | None = Field(None, gt=0, le=1)
 
     @model_validator(mode="after")
     def _finite(self):
@@ -288,20 +335,35 @@ class Ch3Scenario(BaseModel):
         labels = [m.label for m in self.method]
         if len(set(labels)) != len(labels):
             raise ValueError("method labels must be unique")
+        from arena.tasks import TASKS
         from scenarios.ch3 import check_method  # the strategy's own signature decides
 
+        ex = self.experiment
+        try:
+            dim = TASKS[ex.task](**ex.task_options).dim
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"experiment.task_options: {exc}") from None
         for i, m in enumerate(self.method):
             check_method(m, f"method.{i}")
+            if m.k is not None and m.k > ex.popsize:
+                raise ValueError(f"method.{i}.k: {m.k} is more than experiment.popsize ({ex.popsize})")
+            for key in ("sigma0", "alpha_eta", "alpha_sigma", "alpha", "perturbation"):
+                v = getattr(m, key)
+                if isinstance(v, list) and len(v) != dim:
+                    raise ValueError(
+                        f"method.{i}.{key}: has {len(v)} values; the task {ex.task!r} has {dim} parameters "
+                        "(give one number or one per parameter)"
+                    )
         return self
 
 
 class WeightsSpec(BaseModel):
     model_config = _STRICT
-    n: int = Field(20, ge=2, le=10_000)
-    k: int = Field(10, ge=1)
-    return_mean: float = 10.0
-    return_std: float = Field(2.0, gt=0)
-    seed: int = Field(0, ge=0)
+    n: Int = Field(20, ge=2, le=10_000)
+    k: Int = Field(10, ge=1)
+    return_mean: Float = Field(10.0, ge=-1e12, le=1e12)
+    return_std: Float = Field(2.0, gt=0, le=1e12)
+    seed: Int = Field(0, ge=0)
     weightings: tuple[Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"], ...] = Field(
         ("ab-mean", "k-elite", "none"), min_length=1
     )
@@ -326,15 +388,15 @@ class WeightsScenario(BaseModel):
 
 class PopulationWorld(BaseModel):
     model_config = _STRICT
-    n_robots: int = Field(8, ge=2, le=200)
-    n_chargers: int = Field(3, ge=1, le=50)
-    size_m: tuple[float, float] = (4.0, 4.0)
-    minutes: float = Field(5.0, gt=0, le=600)
-    battery_wh: float = Field(0.1, gt=0, le=100)  # small, so that robots get hungry in minutes
-    battery_level: float = Field(1.0, gt=0, le=1)
+    n_robots: Int = Field(8, ge=2, le=200)
+    n_chargers: Int = Field(3, ge=1, le=50)
+    size_m: tuple[Float, Float] = (4.0, 4.0)
+    minutes: Float = Field(5.0, gt=0, le=600)
+    battery_wh: Float = Field(0.1, gt=0, le=100)  # small, so that robots get hungry in minutes
+    battery_level: Float = Field(1.0, gt=0, le=1)
     vision: Literal["analytic", "camera"] = "analytic"
-    hungry_leds: int = Field(2, ge=1, le=3)  # forage from this many lit LEDs or fewer
-    seed: int = Field(0, ge=0)
+    hungry_leds: Int = Field(2, ge=1, le=3)  # forage from this many lit LEDs or fewer
+    seed: Int = Field(0, ge=0)
 
     @field_validator("size_m")
     @classmethod
@@ -347,8 +409,8 @@ class PopulationWorld(BaseModel):
 class PopulationGenome(BaseModel):
     model_config = _STRICT
     rule: Literal["adopt", "mix", "record"] = "mix"  # what a receiver does with a genome
-    spread: float = Field(0.05, ge=0, le=1)  # initial relative perturbation of the genes
-    cooldown_s: float = Field(10.0, ge=0, le=600)  # after a mating, before the next
+    spread: Float = Field(0.05, ge=0, le=1)  # initial relative perturbation of the genes
+    cooldown_s: Float = Field(10.0, ge=0, le=600)  # after a mating, before the next
 
 
 class PopulationScenario(BaseModel):
@@ -386,8 +448,12 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     if not isinstance(meta, dict) or "kind" not in meta:
         raise ScenarioError(f"{source}: scenario.kind: missing (allowed: {', '.join(_KINDS)})")
     kind = meta["kind"]
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise ScenarioError(f"{source}: scenario.kind: unknown kind {kind!r} (allowed: {', '.join(_KINDS)})")
+    try:
+        check_tree(data, source, max_depth=8, max_int=2**63 - 1)
+    except UntrustedError as exc:
+        raise ScenarioError(f"{source}: {exc.path.removeprefix('$.')}: {exc.reason}") from None
     try:
         return _KINDS[kind].model_validate(data)
     except ValidationError as err:

@@ -41,8 +41,8 @@ def test_grid_expansion_and_defaults(tmp_path):
     [
         (('controllers = ["sine-"]', 'controllers = ["cosine"]'), "sweep.controllers.0", "'lqr', 'energy_pumping'"),
         (("[sweep]", "[sweep]\ncolour = 3"), "sweep.colour", "unknown key"),
-        (("f_hz = 5", "f_hz = -5"), "sweep.f_hz", "values must be >= 0"),
-        (("k_n_per_m = [1000.0]", "k_n_per_m = [-1.0]"), "sweep.k_n_per_m", "spring_n_per_m must be >= 0"),
+        (("f_hz = 5", "f_hz = -5"), "sweep.f_hz", "values must lie in [0, 50], got -5"),
+        (("k_n_per_m = [1000.0]", "k_n_per_m = [-1.0]"), "sweep.k_n_per_m", "values must lie in [0, 1e+06], got -1"),
         (("step = 0.05", "step = 0"), "sweep.t_max_nm", "step > 0"),
         (("step = 0.05 }", "stride = 0.05 }"), "sweep.t_max_nm", "unknown: stride"),
         (('kind = "ch2"', 'kind = "ch9"'), "scenario.kind", "allowed: ch2"),
