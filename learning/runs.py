@@ -15,6 +15,15 @@ Per iteration and run the record holds: ``episodes`` (cumulative), ``return_mean
 ``return_std`` (of the batch), ``eval_return`` (one episode of the distribution's mean,
 from the run's own evaluation generator), ``success`` (the problem's criterion on the
 mean), ``discarded`` (samples with zero weight in the update) and ``degenerate``.
+
+Resume: ``checkpoint(state)`` is called after every iteration with the whole search as
+JSON-able data (every strategy's :meth:`~learning.base.Strategy.to_dict` with its
+generator's seed sequence, the evaluation generators, the episode counts and the
+records so far); ``resume=state`` continues from it, and the records it returns are
+the ones an uninterrupted call gives, bit for bit. Strategies that cannot save their
+state (CMA-ES, whose state lives in pycma's objects) are never
+checkpointed (their ``to_dict`` raises NotImplementedError), so such a run restarts
+from its beginning.
 """
 
 from __future__ import annotations
@@ -23,7 +32,9 @@ from typing import Callable
 
 import numpy as np
 
+from learning.base import Strategy
 from learning.executors import InProcess, evaluate_batch
+from learning.generators import generator_from_dict, generator_to_dict
 
 __all__ = ["independent_runs"]
 
@@ -38,6 +49,8 @@ def independent_runs(
     n_starts: int = 1,
     progress=None,
     keep_returns: bool = False,
+    checkpoint: Callable[[dict], None] | None = None,
+    resume: dict | None = None,
 ) -> list[dict]:
     """Run ``n_runs`` independent searches for ``iterations`` updates; returns records.
 
@@ -58,7 +71,10 @@ def independent_runs(
         eval_rngs.append(np.random.Generator(np.random.PCG64(eval_ss)))
     episodes = np.zeros(n_runs, dtype=int)
     records: list[dict] = []
-    for it in range(iterations + 1):
+    first = 0
+    if resume is not None:
+        first, records, episodes, strategies, eval_rngs = _restore(resume, n_runs, iterations)
+    for it in range(first, iterations + 1):
         means = np.array([s.mean for s in strategies])
         eval_ret = evaluate_batch(executor, problem, means, [g.spawn(1)[0] for g in eval_rngs])
         success = problem.successes(means) if hasattr(problem, "successes") else np.zeros(n_runs, dtype=bool)
@@ -98,4 +114,40 @@ def independent_runs(
             )
         if progress:
             progress(1, {"episodes": int(episodes.sum()), "best": float(returns.max()), "mean": float(returns.mean())})
+        if checkpoint is not None:
+            try:
+                saved = [{**s.to_dict(), "generator": generator_to_dict(s.rng)} for s in strategies]
+            except NotImplementedError:  # a strategy that cannot save its state
+                checkpoint = None
+            else:
+                checkpoint(
+                    {
+                        "next_iteration": it + 1,
+                        "records": records,
+                        "episodes": episodes.tolist(),
+                        "strategies": saved,
+                        "eval_rngs": [generator_to_dict(g) for g in eval_rngs],
+                    }
+                )
     return records
+
+
+def _restore(state: dict, n_runs: int, iterations: int):
+    """The loop's variables from a checkpoint (ValueError when it does not fit)."""
+    try:
+        first = state["next_iteration"]
+        if isinstance(first, bool) or not isinstance(first, int) or not 1 <= first <= iterations:
+            raise ValueError(f"next_iteration must be an integer in [1, {iterations}], got {first!r}")
+        if len(state["strategies"]) != n_runs or len(state["eval_rngs"]) != n_runs or len(state["episodes"]) != n_runs:
+            raise ValueError(f"the checkpoint holds another number of runs than {n_runs}")
+        strategies = []
+        for saved in state["strategies"]:
+            s = Strategy.from_dict(saved)
+            s.rng = generator_from_dict(saved["generator"])
+            strategies.append(s)
+        eval_rngs = [generator_from_dict(g) for g in state["eval_rngs"]]
+        records = list(state["records"])
+        episodes = np.array(state["episodes"], dtype=int)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"not a checkpoint of independent runs: {exc!r}") from None
+    return first, records, episodes, strategies, eval_rngs

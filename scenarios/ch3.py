@@ -29,6 +29,7 @@ import csv
 import inspect
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +116,35 @@ def _summary(sc, rows: list[dict]) -> dict:
     return out
 
 
+CHECKPOINT = "checkpoint.json"
+
+
+def _write_checkpoint(out: Path, state: dict) -> None:
+    """The run so far, replaced atomically (a killed write leaves the previous one)."""
+    tmp = out / (CHECKPOINT + ".tmp")
+    tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
+    os.replace(tmp, out / CHECKPOINT)
+
+
+def _read_checkpoint(out: Path) -> dict | None:
+    path = out / CHECKPOINT
+    if not path.is_file():
+        return None
+    from untrusted import UntrustedError, loads
+
+    try:
+        # generator states hold 128-bit integers
+        state = loads(path.read_bytes(), str(path), max_bytes=1 << 30, max_depth=16, max_int=2**128)
+        if not isinstance(state, dict) or not isinstance(state.get("rows"), list):
+            raise ValueError(f"{path}: not a learning checkpoint")
+        method = state.get("method")
+        if isinstance(method, bool) or not isinstance(method, int) or method < 0:
+            raise ValueError(f"{path}: method must be a non-negative integer")
+    except (UntrustedError, ValueError) as exc:
+        raise ScenarioError(f"--resume: {exc}") from None
+    return state
+
+
 def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
     from arena.tasks import TASKS
 
@@ -125,8 +155,16 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
         raise ScenarioError(f"{sc.scenario.name}: experiment.task_options: {exc}") from None
     rows: list[dict] = []
     kind = "ray" if executor == "ray" else ("process" if workers > 1 else "inprocess")
+    out.mkdir(parents=True, exist_ok=True)
+    saved = _read_checkpoint(out)
+    if saved is not None:
+        rows = saved["rows"]
+        if progress:  # the iterations already done
+            progress(saved["method"] * ex.iterations + saved["runs"]["next_iteration"] - 1)
     with make_executor(kind, workers) as executor:
-        for m in sc.method:
+        for i, m in enumerate(sc.method):
+            if saved is not None and i < saved["method"]:
+                continue
             records = independent_runs(
                 _factory(m, task, ex.popsize, ex.init),
                 task,
@@ -137,9 +175,10 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
                 n_starts=ex.n_starts,
                 progress=progress,
                 keep_returns=ex.record_returns,
+                checkpoint=lambda state, i=i: _write_checkpoint(out, {"method": i, "rows": rows, "runs": state}),
+                resume=saved["runs"] if saved is not None and i == saved["method"] else None,
             )
             rows += [{"task": ex.task, "method": m.label, **r} for r in records]
-    out.mkdir(parents=True, exist_ok=True)
     with (out / "curves.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_COLUMNS)

@@ -1,0 +1,126 @@
+"""Resume: a killed learning run continues from its last completed iteration, and its
+outputs are byte-identical to an uninterrupted run's."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from learning import STRATEGIES
+from learning.runs import independent_runs
+from scenarios import ScenarioError, run
+from scenarios.runner import partial_folder
+
+SCENARIO = """
+[scenario]
+kind = "ch3"
+name = "resumable"
+
+[experiment]
+task = "{task}"
+runs = 2
+iterations = {iterations}
+popsize = 8
+seed = 3
+record_returns = true
+
+[[method]]
+label = "EPHE-AB-mean"
+strategy = "ephe"
+weighting = "ab-mean"
+reuse = 1
+
+[[method]]
+label = "PGPE"
+strategy = "pgpe"
+
+[[method]]
+label = "CEM"
+strategy = "cem"
+"""
+
+
+class _Quadratic:
+    name = "quadratic"
+
+    def episodes(self, thetas, rngs):
+        return np.array([-np.sum((t - 1.0) ** 2) + 0.1 * g.standard_normal() for t, g in zip(thetas, rngs)])
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_independent_runs_resumed_from_any_iteration_give_the_same_records(name):
+    def make(run, init_rng, rng):
+        return STRATEGIES[name](np.zeros(3), np.full(3, 0.5), popsize=6, seed=rng)
+
+    saved = []
+    if name == "cmaes":  # pycma's state cannot be saved without pickle: never checkpointed
+        independent_runs(make, _Quadratic(), 2, 2, seed=5, checkpoint=saved.append)
+        assert saved == []
+        return
+    whole = independent_runs(make, _Quadratic(), 2, 6, seed=5, checkpoint=lambda s: saved.append(json.dumps(s)))
+    assert len(saved) == 6
+    for k in (0, 2, 5):
+        again = independent_runs(make, _Quadratic(), 2, 6, seed=5, resume=json.loads(saved[k]))
+        assert json.dumps(again) == json.dumps(json.loads(json.dumps(whole))), f"resumed after iteration {k + 1}"
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            data = p.read_bytes()
+            if p.name == "summary.json":
+                summary = json.loads(data)
+                summary.pop("versions")
+                data = json.dumps(summary).encode()
+            out[str(p.relative_to(folder))] = data
+    return out
+
+
+def test_a_run_killed_with_sigkill_resumes_to_byte_identical_outputs(tmp_path):
+    """A real ``kill -9`` of ``phonebots run`` (2 pool workers) mid-run, then ``--resume``."""
+    path = tmp_path / "resumable.toml"
+    path.write_text(SCENARIO.format(task="pendulum", iterations=6))
+    ref = tmp_path / "ref"
+    run(str(path), ref, workers=1)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "scenarios", "run", str(path), "--out", str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    checkpoint = partial_folder(out) / "checkpoint.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if checkpoint.exists() and json.loads(checkpoint.read_text())["method"] >= 1:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() and checkpoint.exists()  # nothing looks complete
+    with pytest.raises(ScenarioError, match="not empty|holds no interrupted run|another scenario"):
+        run(str(path), out, workers=2, resume=True, seed=4)
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert not partial_folder(out).exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is True and set(summary["versions"]) >= {"phonebots", "numpy", "pymunk", "python"}
+    assert _files(out) == _files(ref)
+
+
+def test_resume_needs_an_interrupted_run_and_a_non_empty_out_needs_force(tmp_path):
+    path = tmp_path / "resumable.toml"
+    path.write_text(SCENARIO.format(task="cartpole", iterations=2))
+    out = tmp_path / "out"
+    with pytest.raises(ScenarioError, match="holds no interrupted run to continue"):
+        run(str(path), out, workers=1, resume=True)
+    run(str(path), out, workers=1)
+    with pytest.raises(ScenarioError, match="not empty; pass --force"):
+        run(str(path), out, workers=1)
+    first = (out / "curves.csv").read_bytes()
+    run(str(path), out, workers=1, force=True, seed=9)
+    assert (out / "curves.csv").read_bytes() != first
