@@ -42,7 +42,7 @@ class InProcess:
         self.close()
 
 
-def _die_with_parent(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """Pool worker initializer: on Linux, ask the kernel to kill this process when its
     parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a killed run leaves no
     orphans; elsewhere nothing."""
@@ -79,7 +79,7 @@ class ProcessPool(InProcess):
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self._pool = ProcessPoolExecutor(
-            max_workers=self.workers, initializer=_die_with_parent, initargs=(os.getpid(),)
+            max_workers=self.workers, initializer=die_with_parent, initargs=(os.getpid(),)
         )
 
     def map(self, fn, items):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +43,8 @@ from behaviours.standup import (
     SquareWave,
     SwitchingController,
 )
-from scenarios.schema import WAVES, Ch2Scenario
+from learning.executors import die_with_parent
+from scenarios.schema import WAVES, Ch2Scenario, ScenarioError
 
 __all__ = ["Trial", "expand", "run_trials", "run", "CSV_COLUMNS"]
 
@@ -123,26 +125,82 @@ def _chunks(trials: list[Trial], workers: int) -> list[list[int]]:
     return [idx[j : j + size] for idx in groups.values() for j in range(0, len(idx), size)]
 
 
-def execute(sc: Ch2Scenario, workers: int = 1, progress=None) -> tuple[list[Trial], dict, dict | None]:
-    """Run every trial; returns (trials, metrics as column lists, trajectory or None)."""
+#: the sweep's checkpoint in the run's partial folder: a header line with the chunks,
+#: then one line per completed chunk (a line cut short by a kill is ignored)
+CHECKPOINT = "sweep_chunks.jsonl"
+
+
+def _read_chunks(folder: Path | None):
+    """The chunks and completed results a killed sweep left, or (None, {})."""
+    path = None if folder is None else folder / CHECKPOINT
+    if path is None or not path.is_file():
+        return None, {}
+    from untrusted import UntrustedError, loads
+
+    lines = path.read_bytes().split(b"\n")
+    try:
+        chunks = loads(lines[0], f"{path} line 1", max_depth=4)["chunks"]
+        done = {}
+        for k, line in enumerate(lines[1:], start=2):
+            try:
+                rec = loads(line, f"{path} line {k}", max_bytes=1 << 26, max_depth=6)
+            except UntrustedError:
+                if k == len(lines) or not line.strip():  # the last line, cut short by the kill
+                    continue
+                raise
+            done[int(rec["chunk"])] = rec["result"]
+    except (UntrustedError, KeyError, TypeError, ValueError) as exc:
+        raise ScenarioError(f"--resume: {path}: not a sweep checkpoint ({exc})") from None
+    return chunks, done
+
+
+def execute(
+    sc: Ch2Scenario, workers: int = 1, progress=None, checkpoint: Path | None = None
+) -> tuple[list[Trial], dict, dict | None]:
+    """Run every trial; returns (trials, metrics as column lists, trajectory or None).
+
+    With ``checkpoint`` (a folder), every completed chunk is appended to
+    :data:`CHECKPOINT` there, and the chunks already in it are not run again."""
     trials = expand(sc)
     K = gain(sc).tolist()
     single = len(trials) == 1
-    chunks = _chunks(trials, workers)
+    chunks, done = _read_chunks(checkpoint)
+    log = None
+    if chunks is None:
+        chunks = _chunks(trials, workers)
+        if checkpoint is not None:
+            log = (checkpoint / CHECKPOINT).open("w", encoding="utf-8")
+            log.write(json.dumps({"chunks": chunks}) + "\n")
+            log.flush()
+    elif checkpoint is not None:
+        log = (checkpoint / CHECKPOINT).open("a", encoding="utf-8")
+        log.write("\n")  # ends a line a kill cut short (an empty line is skipped on reading)
     sc_dict = sc.model_dump(mode="json")
-    results: list[dict | None] = [None] * len(chunks)
-    if workers <= 1 or len(chunks) == 1:
-        for ci, idx in enumerate(chunks):
-            results[ci] = run_trials(sc_dict, K, [trials[i] for i in idx], keep_trajectory=single)
-            if progress:
-                progress(len(idx))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(run_trials, sc_dict, K, [trials[i] for i in idx], single) for idx in chunks]
-            for ci, fut in enumerate(futures):
-                results[ci] = fut.result()
-                if progress:
-                    progress(len(chunks[ci]))
+    results: list[dict | None] = [done.get(ci) for ci in range(len(chunks))]
+    todo = [ci for ci in range(len(chunks)) if results[ci] is None]
+    if progress and len(todo) < len(chunks):
+        progress(sum(len(chunks[ci]) for ci in range(len(chunks)) if results[ci] is not None))
+
+    def finish(ci, res):
+        results[ci] = res
+        if log is not None:
+            log.write(json.dumps({"chunk": ci, "result": res}, allow_nan=False) + "\n")
+            log.flush()
+        if progress:
+            progress(len(chunks[ci]))
+
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for ci in todo:
+                finish(ci, run_trials(sc_dict, K, [trials[i] for i in chunks[ci]], keep_trajectory=single))
+        else:
+            with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+                futures = {ci: pool.submit(run_trials, sc_dict, K, [trials[i] for i in chunks[ci]], single) for ci in todo}
+                for ci, fut in futures.items():
+                    finish(ci, fut.result())
+    finally:
+        if log is not None:
+            log.close()
     metrics = {key: [None] * len(trials) for key in ("success", "settling_time_s", "max_travel_m")}
     trajectory = None
     for idx, res in zip(chunks, results):
@@ -241,7 +299,11 @@ def write_outputs(out: Path, sc: Ch2Scenario, trials, metrics, summary, trajecto
 
 
 def run(sc: Ch2Scenario, out: Path, workers: int = 1, progress=None) -> dict:
-    trials, metrics, trajectory = execute(sc, workers, progress)
+    """Run the sweep into ``out`` (the run's partial folder: completed chunks are kept in
+    it, and a resumed run does not repeat them)."""
+    out.mkdir(parents=True, exist_ok=True)
+    trials, metrics, trajectory = execute(sc, workers, progress, checkpoint=out)
     summary = summarize(sc, trials, metrics)
     write_outputs(out, sc, trials, metrics, summary, trajectory)
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return summary

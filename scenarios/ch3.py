@@ -225,4 +225,5 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
     from scenarios import plots
 
     plots.ch3_figures(out, sc, rows)
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return summary

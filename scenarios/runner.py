@@ -18,8 +18,9 @@ A run cannot be mistaken for another:
 * pool workers die with their parent (:mod:`learning.executors`).
 
 A learning (``ch3``) run keeps a checkpoint in its partial folder after every
-iteration; ``resume`` (``--resume``) continues a killed run from it, and its outputs are
-byte-identical to an uninterrupted run's (:func:`learning.runs.independent_runs`).
+iteration (:func:`learning.runs.independent_runs`), a sweep (``ch2``) after every chunk
+of trials (:func:`scenarios.ch2.execute`); ``resume`` (``--resume``) continues a killed
+run from it, and its outputs are byte-identical to an uninterrupted run's.
 
 Resource bounds: ``workers`` at most :data:`MAX_WORKERS` (4 per core, at most 256);
 the schema bounds the rest (:mod:`scenarios.schema`).
@@ -153,8 +154,8 @@ def run(
     partial = partial_folder(out)
     kind = sc.scenario.kind
     if resume:
-        if kind != "ch3":
-            raise ScenarioError(f"--resume continues learning (ch3) runs, not {kind!r} scenarios")
+        if kind not in ("ch2", "ch3"):
+            raise ScenarioError(f"--resume continues learning (ch3) and sweep (ch2) runs, not {kind!r} scenarios")
         if not (partial / "scenario.json").is_file():
             raise ScenarioError(f"--resume: {partial} holds no interrupted run to continue")
         if (partial / "scenario.json").read_text(encoding="utf-8") != resolved:
@@ -186,7 +187,6 @@ def run(
         raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
     summary = {**summary, "complete": True, "versions": versions()}
     (partial / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    (partial / "checkpoint.json").unlink(missing_ok=True)
     if out.exists():
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     os.replace(partial, out)

@@ -47,6 +47,7 @@ see :mod:`behaviours.standup`).
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import fields as dc_fields
 from pathlib import Path
@@ -427,16 +428,28 @@ Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario]
 _KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario}
 
 
+_KEYED = re.compile(r"^[A-Za-z_][\w]*(\.[\w]+)*: ")
+
+
 def _format_error(source: str, err: ValidationError) -> str:
+    """One line per independent error: ``FILE: KEY: what is wrong``. An error at a key
+    above another error's key is a knock-on of it (pydantic reports a tuple that lost its
+    invalid item as too short) and is left out."""
+    errors = [(tuple(str(p) for p in e["loc"] if not str(p).startswith("function-")), e) for e in err.errors()]
     lines = []
-    for e in err.errors():
-        key = ".".join(str(part) for part in e["loc"] if not str(part).startswith("function-"))
+    for loc, e in errors:
+        if any(len(other) > len(loc) and other[: len(loc)] == loc for other, _ in errors):
+            continue
+        key = ".".join(loc)
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         if e["type"] == "literal_error":
             msg = msg.replace("Input should be", "must be one of:")
-        lines.append(f"{source}: {key or '(top level)'}: {msg}")
+        if not key and _KEYED.match(msg):  # a whole-scenario check that names its key
+            lines.append(f"{source}: {msg}")
+        else:
+            lines.append(f"{source}: {key or '(top level)'}: {msg}")
     return "\n".join(lines)
 
 

@@ -124,3 +124,42 @@ def test_resume_needs_an_interrupted_run_and_a_non_empty_out_needs_force(tmp_pat
     first = (out / "curves.csv").read_bytes()
     run(str(path), out, workers=1, force=True, seed=9)
     assert (out / "curves.csv").read_bytes() != first
+
+
+SWEEP = """
+[scenario]
+kind = "ch2"
+name = "sweep"
+
+[sweep]
+controllers = ["energy_pumping", "sine-", "square-"]
+t_max_nm = {start = 0.03, stop = 0.18, step = 0.03}
+k_n_per_m = [500.0, 1000.0, 2000.0, 4000.0]
+f_hz = 7.0
+"""
+
+
+def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outputs(tmp_path):
+    from scenarios.ch2 import CHECKPOINT
+
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP)
+    ref = tmp_path / "ref"
+    run(str(path), ref, workers=2)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "scenarios", "run", str(path), "--out", str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = partial_folder(out) / CHECKPOINT
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if log.exists() and log.read_bytes().count(b"\n") >= 3:  # the header and two chunks
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the sweep ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = log.read_bytes().count(b"\n") - 1
+    assert not out.exists() and 2 <= done_before < 8
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert _files(out) == _files(ref)
