@@ -590,7 +590,7 @@ class QrKernel:
         ):  # fmt: skip
             raise RuntimeError("camera geometry: a QR receiver or sender index is out of range")
         shape = (n_rec, n_snd)
-        best = f64[3 * cells :].view(np.int64)
+        best = f64[3 * cells : 3 * cells + n_rec].view(np.int64)  # the buffer may be longer
         if scratch:
             return best
         return (u8[:cells].reshape(shape), f64[:cells].reshape(shape), u8[cells:].reshape(shape),

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from agents.snapshot import load_attrs, pack, save_attrs, unpack
+
 from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
 from arena import camera as cam_mod
 from arena._geometry import Addresses
@@ -61,6 +63,18 @@ class Observer:
             cam_mod._modules(world)  # the payloads' code sizes (one encoding per size class)
         self._next_frame_s = 0.0
         self.refresh()
+
+    _STATE = ("features", "_last_sign", "_next_frame_s", "_block")
+
+    def snapshot(self) -> dict:
+        """The observer's state as JSON data (the last frame's features, blocks and QR
+        reads, and when the next frame is due)."""
+        return {**save_attrs(self, self._STATE), "qr": pack([None if q is None else list(q) for q in self.qr])}
+
+    def restore(self, data: dict) -> None:
+        load_attrs(self, self._STATE, data)
+        self.qr = [None if q is None else tuple(q) for q in unpack(data["qr"])]
+        self._block_ptr_of = None
 
     def refresh(self) -> None:
         """Take a camera frame now (vision features, QR codes)."""

@@ -75,6 +75,7 @@ import pymunk.batch as pmb
 
 from agents import BalancerParams, derive_balancer
 from agents.params import ARENA_ROBOT, check_numbers
+from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
 from arena._geometry import Addresses
@@ -597,6 +598,29 @@ class World:
                 )
             taken.append((p, r))
         return np.array([p for p, _ in taken])
+
+    #: the world's runtime state (with the batteries' energy and alive flags)
+    _STATE = ("x", "screens", "payloads", "charging", "diverged", "contact", "motor_w", "wheel_rates", "stands",
+              "time_s", "steps")  # fmt: skip
+
+    def snapshot(self) -> dict:
+        """The world's state as JSON data (:mod:`agents.snapshot`); pymunk's contact
+        caches are not in it, so a world restored from it continues exactly as one
+        that called :meth:`sync` at the same moment."""
+        return {**save_attrs(self, self._STATE), "energy_j": pack(self.batteries.energy_j),
+                "alive": pack(self.batteries.alive)}  # fmt: skip
+
+    def restore(self, data: dict) -> None:
+        """Continue from a :meth:`snapshot` of a world of the same configuration."""
+        load_attrs(self, self._STATE, data)
+        energy, alive = unpack(data["energy_j"]), unpack(data["alive"])
+        if self.x.shape != (self.n, 8) or energy.shape != (self.n,) or alive.shape != (self.n,):
+            raise ValueError(f"the snapshot is of a world of another size than {self.n} robots")
+        self.batteries.energy_j, self.batteries.alive = energy, alive
+        self.payloads = list(self.payloads)
+        self._n_alive = int(alive.sum())
+        self._state, self._const_for = None, (None, None)
+        self.sync()
 
     def close(self) -> None:
         """Empty the contact space now (see "pymunk's lifetime" in the module

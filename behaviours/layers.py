@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.motor import MAX_COMMAND
+from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.observation import INDEX, vision_index
 from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS
 
@@ -112,6 +113,8 @@ class _CPG:
     def reset(self, n: int) -> None:
         self.xc, self.yc = np.zeros(n), np.zeros(n)
 
+    _STATE = ("c", "s", "a", "b", "xc", "yc")
+
     def __call__(self, rate: np.ndarray) -> np.ndarray:
         xc, yc = self.xc, self.yc
         self.xc = xc * self.c + yc * self.s + rate * self.a
@@ -166,6 +169,25 @@ class Layer:
 
     def act(self, obs: np.ndarray, below: Command) -> Command:
         raise NotImplementedError
+
+    #: a layer's runtime state beyond its parameters and its CPG (a subclass's names)
+    _STATE: tuple = ()
+
+    def snapshot(self) -> dict:
+        """The layer's parameters and runtime state as JSON data (:mod:`agents.snapshot`)."""
+        data = {"params": pack(self.params), **save_attrs(self, self._STATE)}
+        if getattr(self, "cpg", None) is not None:
+            data["cpg"] = save_attrs(self.cpg, _CPG._STATE)
+        return data
+
+    def restore(self, data: dict) -> None:
+        params = unpack(data["params"])
+        if params.ndim != 2 or params.shape[1] != self.spec.dim:
+            raise ValueError(f"the snapshot of {type(self).__name__} has parameters of shape {params.shape}")
+        self.params = params
+        load_attrs(self, self._STATE, data)
+        if "cpg" in data:
+            load_attrs(self.cpg, _CPG._STATE, data["cpg"])
 
 
 def _drive(u_th_left, u_th_right) -> np.ndarray:
@@ -293,6 +315,8 @@ class Forage(Approach):
         self.low = float(low_leds) / 4.0
         self.hungry = None
 
+    _STATE = ("hungry",)
+
     def reset(self, n: int) -> None:
         super().reset(n)
         self.hungry = np.zeros(n, dtype=bool)
@@ -362,6 +386,19 @@ class Mate(Approach):
         self.rejected = np.zeros(n, dtype=int)
         self.received: list = [None] * n
         self._inbox: list = [None] * n
+
+    _STATE = ("roles_n", "state", "timer", "tries", "completed", "failed", "rejected", "_inbox", "payload")
+
+    def snapshot(self) -> dict:
+        from behaviours.genome import encode
+
+        return {**super().snapshot(), "received": [None if g is None else encode(g) for g in self.received]}
+
+    def restore(self, data: dict) -> None:
+        from behaviours.genome import decode
+
+        super().restore(data)
+        self.received = [None if t is None else decode(t) for t in data["received"]]
 
     def receive(self, messages: list) -> None:
         self._inbox = list(messages)
@@ -472,6 +509,16 @@ class Stack:
     def reset(self, n: int) -> None:
         for layer in self.layers:
             layer.reset(n)
+
+    def snapshot(self) -> list:
+        """Every layer's :meth:`Layer.snapshot`, bottom to top."""
+        return [layer.snapshot() for layer in self.layers]
+
+    def restore(self, data: list) -> None:
+        if not isinstance(data, list) or len(data) != len(self.layers):
+            raise ValueError(f"the snapshot is of a stack of another size than {len(self.layers)} layers")
+        for layer, d in zip(self.layers, data):
+            layer.restore(d)
 
     def act(self, obs: np.ndarray, messages: list | None = None) -> Command:
         """The stack's command; ``driver`` records which layer (index) drove each robot.

@@ -18,23 +18,31 @@ fraction at the end, charges per robot-minute, handshakes attempted and complete
 battery at mating, lifespans, genome diversity at the start and the end) and
 ``population.png``. Genome diversity is the mean over genes of the population's standard
 deviation divided by the gene's initial mean magnitude.
+
+Resume: at every simulated minute the world's pymunk space is rebuilt (its contact
+caches cleared) and the whole state (world, observer, stack, counters) is kept in the
+run's partial folder; ``phonebots run ... --resume`` continues a killed run from it, to
+byte-identical outputs.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 from agents.battery import BatteryParams
+from agents.snapshot import pack, unpack
 from arena.observer import Observer
 from arena.tasks import FROZEN_BALANCE
 from arena.tasks import HAND_GENES as _HAND
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack
+from scenarios.schema import ScenarioError
 
 #: The hand-written genes the population starts from (docs/behaviours.md).
 HAND_GENES = np.array(_HAND)
@@ -81,7 +89,25 @@ def run(sc, out: Path, progress=None) -> dict:
     died_at = np.full(n, np.nan)
     battery_at_mating = []
     diversity0 = _diversity(genes, world.alive)
-    for step in range(steps):
+    minute = int(round(60.0 / cfg.dt_s))
+    first = 0
+    saved = _read_checkpoint(out)
+    if saved is not None:
+        try:
+            world.restore(saved["world"])
+            obs.restore(saved["observer"])
+            stack.restore(saved["stack"])
+            loop = {k: unpack(v) for k, v in saved["loop"].items()}
+            first = int(saved["step"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc})") from None
+        genes, charges, attempts, completions = loop["genes"], loop["charges"], loop["attempts"], loop["completions"]
+        was_charging, last_charging, was_showing = loop["was_charging"], loop["last_charging"], loop["was_showing"]
+        done_at, died_at, battery_at_mating = loop["done_at"], loop["died_at"], loop["battery_at_mating"]
+        events, metrics = [tuple(e) for e in loop["events"]], [tuple(m) for m in loop["metrics"]]
+        if progress:
+            progress(first // per_s)
+    for step in range(first, steps):
         t = step * cfg.dt_s
         o = obs.observe()
         cmd = stack.act(o, [None if q is None else q[1] for q in obs.qr])
@@ -145,6 +171,16 @@ def run(sc, out: Path, progress=None) -> dict:
             )
             if progress:
                 progress(1)
+        if (step + 1) % minute == 0 and step + 1 < steps:
+            # every simulated minute, resumed or not: pymunk's contact caches are cleared
+            # (a snapshot does not hold them), then the state is kept
+            world.sync()
+            loop = dict(genes=genes, charges=charges, attempts=attempts, completions=completions,
+                        was_charging=was_charging, last_charging=last_charging, was_showing=was_showing,
+                        done_at=done_at, died_at=died_at, battery_at_mating=battery_at_mating,
+                        events=events, metrics=metrics)  # fmt: skip
+            _write_checkpoint(out, {"step": step + 1, "world": world.snapshot(), "observer": obs.snapshot(),
+                                    "stack": stack.snapshot(), "loop": {k: pack(v) for k, v in loop.items()}})  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     with (out / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -181,4 +217,28 @@ def run(sc, out: Path, progress=None) -> dict:
     from scenarios import plots
 
     plots.population_figure(out, metrics)
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return summary
+
+
+#: the population's state at its last completed simulated minute, in the run's partial folder
+CHECKPOINT = "population_checkpoint.json"
+
+
+def _write_checkpoint(out: Path, state: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (CHECKPOINT + ".tmp")
+    tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
+    os.replace(tmp, out / CHECKPOINT)
+
+
+def _read_checkpoint(out: Path) -> dict | None:
+    path = out / CHECKPOINT
+    if not path.is_file():
+        return None
+    from untrusted import UntrustedError, loads
+
+    try:
+        return loads(path.read_bytes(), str(path), max_bytes=1 << 30, max_depth=12)
+    except UntrustedError as exc:
+        raise ScenarioError(f"--resume: {exc}") from None

@@ -19,7 +19,8 @@ A run cannot be mistaken for another:
 
 A learning (``ch3``) run keeps a checkpoint in its partial folder after every
 iteration (:func:`learning.runs.independent_runs`), a sweep (``ch2``) after every chunk
-of trials (:func:`scenarios.ch2.execute`); ``resume`` (``--resume``) continues a killed
+of trials (:func:`scenarios.ch2.execute`), a population after every simulated minute
+(:mod:`scenarios.population`); ``resume`` (``--resume``) continues a killed
 run from it, and its outputs are byte-identical to an uninterrupted run's.
 
 Resource bounds: ``workers`` at most :data:`MAX_WORKERS` (4 per core, at most 256);
@@ -154,8 +155,8 @@ def run(
     partial = partial_folder(out)
     kind = sc.scenario.kind
     if resume:
-        if kind not in ("ch2", "ch3"):
-            raise ScenarioError(f"--resume continues learning (ch3) and sweep (ch2) runs, not {kind!r} scenarios")
+        if kind not in ("ch2", "ch3", "population"):
+            raise ScenarioError(f"--resume continues learning, sweep and population runs, not {kind!r} scenarios")
         if not (partial / "scenario.json").is_file():
             raise ScenarioError(f"--resume: {partial} holds no interrupted run to continue")
         if (partial / "scenario.json").read_text(encoding="utf-8") != resolved:

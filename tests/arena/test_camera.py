@@ -315,3 +315,20 @@ def test_qr_code_size_depends_only_on_the_mode_and_byte_length():
         C._QR_SIZE.clear()
         C._qr_size(t[::-1] if not t.isdigit() else t)  # cache the class from another text
         assert C._qr_size(t) == qr_modules(t).shape[0], t
+
+
+def test_qr_reads_stay_valid_when_the_living_shrink():
+    """The compiled QR table's reused buffer is longer after a death: ``best`` is cut to
+    the receivers (it once ran on into stale cells and returned garbage sender indices)."""
+    from arena.camera import _qr_pairs
+    from arena.world import ArenaConfig, World
+
+    w = World(ArenaConfig(n_robots=6, n_chargers=0, start="upright", size_m=(2.0, 2.0)), np.random.default_rng(4))
+    w.screens[:] = 3
+    cam = C.CameraParams()
+    for alive in (6, 5, 3, 2):
+        w.batteries.alive[alive:] = False
+        w._n_alive = alive
+        receivers, senders, best = _qr_pairs(w, cam, best_only=True)
+        assert len(best) == len(receivers) == alive and ((best >= -1) & (best < len(senders))).all()
+        assert set(C.read_all_qr(w, cam, reader="geometry")) <= set(range(alive))

@@ -163,3 +163,48 @@ def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outp
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert _files(out) == _files(ref)
+
+
+POPULATION = """
+[scenario]
+kind = "population"
+name = "pop"
+
+[world]
+n_robots = 4
+n_chargers = 2
+size_m = [3.0, 3.0]
+minutes = 2.2
+battery_wh = 0.05
+battery_level = 0.6
+seed = 1
+
+[genome]
+cooldown_s = 5.0
+"""
+
+
+def test_a_killed_population_resumes_from_its_last_minute_to_byte_identical_outputs(tmp_path):
+    from scenarios.population import CHECKPOINT
+
+    path = tmp_path / "pop.toml"
+    path.write_text(POPULATION)
+    ref = tmp_path / "ref"
+    run(str(path), ref)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "scenarios", "run", str(path), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    checkpoint = partial_folder(out) / CHECKPOINT
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not checkpoint.exists():
+        time.sleep(0.02)
+    time.sleep(0.5)  # into the second minute
+    assert proc.poll() is None, "the population ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() and json.loads(checkpoint.read_text())["step"] == 12_000
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert _files(out) == _files(ref)
+    events = (out / "events.csv").read_text().splitlines()
+    assert any(",death," in e for e in events) and any(",charge," in e for e in events)
