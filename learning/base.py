@@ -6,24 +6,48 @@ to **maximize** the expected return:
 * ``ask() -> thetas`` of shape ``(popsize, d)``;
 * ``tell(thetas, returns) -> info`` updates the state from the evaluated batch and
   returns a dict describing the update (always ``iteration`` and ``discarded``, plus
-  ``degenerate`` with a reason when the batch could not move the distribution; a batch
-  with a non-finite return never reaches the update rule);
+  ``degenerate`` with a reason when the batch could not move the distribution);
 * ``stop() -> list[str]``: the reasons to stop (empty while the search should go on);
 * ``mean`` and ``sigma``: the current search distribution's centre and spread.
+
+What ``tell`` accepts: ``thetas`` a 2-D array of real numbers (ints or floats -- not
+bools, complex numbers, strings or objects) with ``d`` columns and at least one row,
+``returns`` one real number per row, everything finite, and the rows as the strategy
+needs them (FD: the ``popsize + 1`` rows of ``ask``; symmetric PGPE: mirrored pairs;
+CMA-ES: ``popsize`` rows). Anything else raises ValueError naming the argument, and the
+state is untouched.
+
+A valid batch reaches the update rule as a transaction: when the state the update
+gives is not usable -- a non-finite number, sigma <= 0, a covariance that is not
+symmetric positive definite, a mean, sigma or covariance entry beyond ``LIMIT`` =
+1e300 in magnitude (so that ``ask``'s samples stay finite) -- the previous state is
+kept and ``degenerate`` names the field. Where rescaling by a power of two avoids an
+overflow it is done first (:func:`power_of_two_scale`: returns, and CEM's and EPHE's
+thetas, beyond 2**480 in magnitude); a power of two scales exactly, and inputs below
+2**480 are not touched, so their results are bit-identical to the plain formulas.
 
 Hyperparameters (``self.hyper``, a plain dict of numbers and strings fixed at
 construction) are kept apart from the state (``self.state``, a dict of numpy arrays and
 numbers that ``tell`` changes). ``save(path)`` writes both, the random generator's
 state included, as JSON; ``Strategy.load(path)`` rebuilds the strategy so that it
 continues exactly as the uninterrupted one would (floats round-trip exactly through
-JSON's shortest repr). No pickle anywhere: a saved file is data.
+JSON's shortest repr; ``best_return`` before the first return, -inf, is saved as
+null). No pickle anywhere: a saved file is data.
+
+A saved file is untrusted input: ``load`` parses it with :func:`untrusted.loads`
+(bounded size, depth and integers, finite numbers, no repeated keys) and ``from_dict``
+checks every field -- type, shape, finiteness and range of the hyperparameters, the
+state (the same checks ``tell`` applies to the state an update gives), the random
+generator's state and the history -- raising ValueError that names the file and the
+field's JSON path (``$.state.sigma[1]``). A file that loads works in ``ask`` and ``tell``.
 
 Randomness comes only from ``self.rng`` (a ``numpy.random.Generator``), made from
-``seed`` (an int, or a Generator to share).
+``seed`` (an int, or a Generator to share); ``tell`` draws nothing from it.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -31,10 +55,28 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Strategy", "as_vector", "make_rng", "STRATEGIES"]
+from untrusted import UntrustedError, check_tree, loads
+
+__all__ = ["Strategy", "as_vector", "make_rng", "power_of_two_scale", "DegenerateUpdate", "STRATEGIES", "LIMIT"]
 
 #: name -> class, filled by each strategy module (for loading and for scenario files).
 STRATEGIES: dict[str, type["Strategy"]] = {}
+
+#: the largest magnitude of a mean, sigma or covariance entry (ask's samples stay finite)
+LIMIT = 1e300
+#: the largest batch, popsize * d numbers (512 MiB of float64)
+MAX_ELEMENTS = 2**26
+#: the largest count (iterations, k, reuse)
+MAX_COUNT = 2**53
+#: the largest saved file (128 MiB: FEM's covariance for d = 1000 is about 20 MiB)
+MAX_FILE_BYTES = 1 << 27
+_RNG_INT = 2**128  # PCG64's state and increment are 128-bit integers
+_SCALE_ABOVE = 2.0**480  # sums of 2**26 squares of numbers up to 2**481 stay finite
+
+
+class DegenerateUpdate(Exception):
+    """Raised inside ``_tell`` when a valid batch cannot move the distribution: the
+    previous state is kept and the message becomes the ``degenerate`` reason."""
 
 
 def make_rng(seed) -> np.random.Generator:
@@ -61,6 +103,34 @@ def as_vector(name: str, value, d: int | None = None, positive: bool = False) ->
     return v
 
 
+def power_of_two_scale(*arrays) -> float:
+    """A power of two ``s`` with ``max |x| * s <= 2**480`` over the (finite) arrays;
+    exactly 1.0 when every entry is within 2**480 already.
+
+    Multiplying by a power of two is exact (short of underflow), so an update computed
+    on ``x * s`` and scaled back by ``1 / s`` equals the plain one wherever the plain one
+    does not overflow, and stays finite where it would."""
+    m = 0.0
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        if a.size:
+            m = max(m, float(np.max(np.abs(a))))
+    if not (m > _SCALE_ABOVE and math.isfinite(m)):
+        return 1.0
+    return math.ldexp(1.0, 480 - math.frexp(m)[1])
+
+
+def _real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float64 array, or ValueError if it is not an array of real numbers."""
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise ValueError(f"{name} must be an array of real numbers ({exc})") from None
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers (ints or floats), got dtype {a.dtype}")
+    return a.astype(float)  # a copy: the caller's array is never kept or changed
+
+
 def _encode(value: Any):
     if isinstance(value, np.ndarray):
         return {"__array__": value.tolist(), "dtype": str(value.dtype)}
@@ -73,31 +143,223 @@ def _encode(value: Any):
     return value
 
 
-def _decode(value: Any):
-    if isinstance(value, dict):
-        if "__array__" in value:
-            return np.array(value["__array__"], dtype=value["dtype"])
-        return {k: _decode(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_decode(v) for v in value]
-    return value
+def _short(v) -> str:
+    text = repr(v) if not isinstance(v, (dict, list)) else type(v).__name__
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _kind(v) -> str:
+    return "null" if v is None else type(v).__name__
+
+
+class Check:
+    """Checks of one strategy's fields, shared by ``from_dict`` (saved JSON: arrays are
+    ``{"__array__": [...], "dtype": "float64"}``) and by ``tell`` and the constructor
+    (in memory: numpy arrays). Every failure is an :class:`UntrustedError` naming the
+    field's JSON path; the checks return the decoded values."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def fail(self, path: str, reason: str):
+        raise UntrustedError(self.what, path, reason)
+
+    def keys(self, v, path: str, required, optional=()) -> dict:
+        if not isinstance(v, dict):
+            self.fail(path, f"must be an object, got {_kind(v)}")
+        missing = [k for k in required if k not in v]
+        if missing:
+            self.fail(path, f"missing {', '.join(missing)}")
+        unknown = [k for k in v if k not in required and k not in optional]
+        if unknown:
+            self.fail(path, f"unknown field {_short(unknown[0])} (allowed: {', '.join(list(required) + list(optional))})")
+        return v
+
+    def integer(self, v, path: str, lo: int, hi: int) -> int:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            self.fail(path, f"must be an integer, got {_short(v)}")
+        v = int(v)
+        if not lo <= v <= hi:
+            self.fail(path, f"must lie in [{lo}, {hi}], got {_short(v)}")
+        return v
+
+    def real(self, v, path: str, lo: float = -LIMIT, hi: float = LIMIT, above: float | None = None) -> float:
+        """A finite number in [lo, hi] (and > ``above`` if given); ints become floats."""
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            self.fail(path, f"must be a number, got {_short(v)}")
+        x = float(v)
+        if not math.isfinite(x):
+            self.fail(path, f"must be finite, got {x!r}")
+        if above is not None and not x > above:
+            self.fail(path, f"must be > {above:g}, got {x!r}")
+        if not lo <= x <= hi:
+            self.fail(path, f"must lie in [{lo:g}, {hi:g}], got {x!r}")
+        return x
+
+    def flag(self, v, path: str) -> bool:
+        if not isinstance(v, (bool, np.bool_)):
+            self.fail(path, f"must be true or false, got {_short(v)}")
+        return bool(v)
+
+    def choice(self, v, path: str, options) -> str:
+        if not isinstance(v, str) or v not in options:
+            self.fail(path, f"must be one of {', '.join(options)}, got {_short(v)}")
+        return v
+
+    def vector(self, v, path: str, n: int, lo: float = -LIMIT, hi: float = LIMIT, above: float | None = None) -> list[float]:
+        """A list of ``n`` numbers (a per-coordinate hyperparameter)."""
+        if not isinstance(v, (list, tuple)):
+            self.fail(path, f"must be a list of {n} numbers, got {_kind(v)}")
+        if len(v) != n:
+            self.fail(path, f"must have {n} entries, got {len(v)}")
+        return [self.real(x, f"{path}[{i}]", lo, hi, above) for i, x in enumerate(v)]
+
+    def _row(self, v, path: str, n: int | None) -> None:
+        if not isinstance(v, list):
+            self.fail(path, f"must be a list of numbers, got {_kind(v)}")
+        if n is not None and len(v) != n:
+            self.fail(path, f"must have {n} entries, got {len(v)}")
+        for i, x in enumerate(v):
+            if type(x) is not float and type(x) is not int:
+                self.fail(f"{path}[{i}]", f"must be a number, got {_short(x)}")
+
+    def array(self, v, path: str, shape: tuple, *, bound: float = math.inf, positive: bool = False, nonnegative: bool = False) -> np.ndarray:
+        """A finite float64 array of ``shape`` (None: any length) with entries within
+        ``±bound``, > 0 if ``positive``, >= 0 if ``nonnegative``."""
+        if isinstance(v, np.ndarray):
+            a = v
+            if a.dtype != np.float64:
+                self.fail(path, f"must hold float64 numbers, got dtype {a.dtype}")
+        else:
+            self.keys(v, path, ("__array__", "dtype"))
+            if v["dtype"] != "float64":
+                self.fail(f"{path}.dtype", f"must be 'float64', got {_short(v['dtype'])}")
+            rows = v["__array__"]
+            if len(shape) == 1:
+                self._row(rows, path, shape[0])
+                a = np.array(rows, dtype=float)
+            else:
+                if not isinstance(rows, list):
+                    self.fail(path, f"must be a list of rows, got {_kind(rows)}")
+                for i, row in enumerate(rows):
+                    self._row(row, f"{path}[{i}]", shape[1])
+                a = np.array(rows, dtype=float).reshape(len(rows), shape[1])
+        if a.ndim != len(shape) or any(n is not None and m != n for m, n in zip(a.shape, shape)):
+            want = "(" + ", ".join("n" if n is None else str(n) for n in shape) + ("," if len(shape) == 1 else "") + ")"
+            self.fail(path, f"must have shape {want}, got {a.shape}")
+        for bad, reason in (
+            (~np.isfinite(a), "must be finite"),
+            (np.abs(a) > bound, f"must lie in [-{bound:g}, {bound:g}]"),
+            (a <= 0 if positive else None, "must be > 0"),
+            (a < 0 if nonnegative else None, "must be >= 0"),
+        ):
+            if bad is not None and bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                self.fail(path + "".join(f"[{i}]" for i in idx), f"{reason}, got {float(a[idx])!r}")
+        return a
+
+    def uints(self, v, path: str, n: int, bits: int) -> np.ndarray:
+        """``n`` unsigned ``bits``-bit integers saved as ``{"__array__": [...], "dtype": "uint<bits>"}``."""
+        self.keys(v, path, ("__array__", "dtype"))
+        if v["dtype"] != f"uint{bits}":
+            self.fail(f"{path}.dtype", f"must be 'uint{bits}', got {_short(v['dtype'])}")
+        vals = v["__array__"]
+        if not isinstance(vals, list) or len(vals) != n:
+            self.fail(path, f"must be a list of {n} integers")
+        for i, x in enumerate(vals):
+            self.integer(x, f"{path}[{i}]", 0, 2**bits - 1)
+        return np.array(vals, dtype=f"uint{bits}")
+
+
+# The layout of each bit generator's state: ("int", bits), ("uints", n, bits) or ("in", lo, hi).
+_WORD = {"has_uint32": ("int", 1), "uinteger": ("int", 32)}
+_BIT_GENERATORS = {
+    "PCG64": {"state": {"state": ("int", 128), "inc": ("int", 128)}, **_WORD},
+    "PCG64DXSM": {"state": {"state": ("int", 128), "inc": ("int", 128)}, **_WORD},
+    "SFC64": {"state": {"state": ("uints", 4, 64)}, **_WORD},
+    "Philox": {"state": {"counter": ("uints", 4, 64), "key": ("uints", 2, 64)}, "buffer": ("uints", 4, 64), "buffer_pos": ("in", 0, 4), **_WORD},
+    "MT19937": {"state": {"key": ("uints", 624, 32), "pos": ("in", 0, 624)}},
+}
+
+
+def _rng_fields(c: Check, v, path: str, layout: dict) -> dict:
+    c.keys(v, path, tuple(layout))
+    out = {}
+    for key, spec in layout.items():
+        p = f"{path}.{key}"
+        if isinstance(spec, dict):
+            out[key] = _rng_fields(c, v[key], p, spec)
+        elif spec[0] == "int":
+            out[key] = c.integer(v[key], p, 0, 2 ** spec[1] - 1)
+        elif spec[0] == "uints":
+            out[key] = c.uints(v[key], p, spec[1], spec[2])
+        else:
+            out[key] = c.integer(v[key], p, spec[1], spec[2])
+    return out
+
+
+def _check_rng(c: Check, v) -> np.random.Generator:
+    """The generator of a saved ``bit_generator.state`` (checked field by field, then
+    set and read back unchanged)."""
+    if not isinstance(v, dict):
+        c.fail("$.rng", f"must be an object, got {_kind(v)}")
+    name = c.choice(v.get("bit_generator"), "$.rng.bit_generator", tuple(_BIT_GENERATORS))
+    state = {"bit_generator": name, **_rng_fields(c, {k: x for k, x in v.items() if k != "bit_generator"}, "$.rng", _BIT_GENERATORS[name])}
+    bitgen = getattr(np.random, name)()
+    try:
+        bitgen.state = state
+    except (ValueError, TypeError, OverflowError) as exc:
+        c.fail("$.rng", f"refused by numpy's {name}: {exc}")
+    if _encode(bitgen.state) != v:
+        c.fail("$.rng", f"numpy's {name} reads this state back differently")
+    return np.random.Generator(bitgen)
+
+
+def _check_history(c: Check, v) -> list[dict]:
+    if not isinstance(v, list):
+        c.fail("$.history", f"must be a list, got {_kind(v)}")
+    out = []
+    for i, entry in enumerate(v):
+        p = f"$.history[{i}]"
+        if not isinstance(entry, dict):
+            c.fail(p, f"must be an object, got {_kind(entry)}")
+        for key, x in entry.items():
+            if not (x is None or isinstance(x, (str, bool, int, float))):
+                c.fail(f"{p}[{json.dumps(key)}]", f"must be a number, text, bool or null, got {_kind(x)}")
+        c.integer(entry.get("iteration"), f"{p}.iteration", 1, MAX_COUNT)
+        c.integer(entry.get("discarded"), f"{p}.discarded", 0, MAX_COUNT)
+        out.append(dict(entry))
+    return out
 
 
 class Strategy:
-    """Base class: subclasses implement ``_ask`` and ``_tell`` and set ``name``."""
+    """Base class: subclasses implement ``_ask`` and ``_tell``, set ``name``, and declare
+    their own hyperparameters and state fields (``_hyper_keys``, ``_state_keys``) with
+    their checks (``_check_own_hyper``, ``_check_own_state``)."""
 
     name = "strategy"
+    #: the subclass's hyperparameters beyond popsize and max_iterations, in saved order
+    _hyper_keys: tuple[str, ...] = ()
+    #: the subclass's state fields beyond mean, sigma, iteration and best_return
+    _state_keys: tuple[str, ...] = ()
+    #: False where sigma only reports the spread (FEM: sqrt(diag Sigma), may reach 0)
+    _sigma_positive = True
+    #: False where the state cannot be written as JSON (CMA-ES)
+    savable = True
 
     def __init__(self, mean, sigma, popsize: int, seed=None, max_iterations: int | None = None, **hyper) -> None:
         mean = as_vector("mean", mean)
         sigma = as_vector("sigma", sigma, mean.size, positive=True)
-        if int(popsize) != popsize or popsize < 2:
+        if isinstance(popsize, bool) or int(popsize) != popsize or popsize < 2:
             raise ValueError(f"popsize must be an integer >= 2, got {popsize!r}")
         self.rng = make_rng(seed)
         self.hyper: dict[str, Any] = {"popsize": int(popsize), "max_iterations": max_iterations, **hyper}
         self.state: dict[str, Any] = {"mean": mean.copy(), "sigma": sigma.copy(), "iteration": 0, "best_return": -math.inf}
         self.history: list[dict] = []
         self._init_state()
+        c = Check(f"{type(self).__name__} arguments")
+        self.hyper = self._check_hyper(c, self.hyper, self.dim)
+        self._check_state(c, self.state, self.hyper, self.dim)
 
     # -- to override -------------------------------------------------------------
     def _init_state(self) -> None:
@@ -112,6 +374,22 @@ class Strategy:
 
     def _tell(self, thetas: np.ndarray, returns: np.ndarray) -> dict:
         raise NotImplementedError
+
+    def _check_rows(self, thetas: np.ndarray) -> None:
+        """ValueError when the batch is not the kind of batch ``ask`` gives, where the
+        update needs that (row count, mirrored pairs)."""
+        return None
+
+    @classmethod
+    def _check_own_hyper(cls, c: Check, h: dict, d: int, popsize: int) -> dict:
+        """The subclass's hyperparameters (``_hyper_keys`` but sigma_floor and
+        sigma_tol, which are checked here), checked and decoded."""
+        return {}
+
+    @classmethod
+    def _check_own_state(cls, c: Check, s: dict, h: dict, d: int, out: dict) -> dict:
+        """The subclass's state fields, checked and decoded (``out`` holds the common ones)."""
+        return {}
 
     # -- the contract ------------------------------------------------------------
     @property
@@ -133,24 +411,62 @@ class Strategy:
     def ask(self) -> np.ndarray:
         return self._ask()
 
+    def check_batch(self, thetas, returns) -> tuple[np.ndarray, np.ndarray]:
+        """``(thetas, returns)`` as float64 arrays if ``tell`` accepts them, else ValueError
+        naming the argument (see the module docstring)."""
+        T = _real_array("thetas", thetas)
+        if T.ndim != 2 or T.shape[1] != self.dim:
+            raise ValueError(f"thetas must have shape (n, {self.dim}), one row per evaluated vector, got shape {T.shape}")
+        if len(T) == 0:
+            raise ValueError("thetas is an empty batch: tell needs at least one evaluated row")
+        R = _real_array("returns", returns)
+        if R.shape != (len(T),):
+            raise ValueError(f"returns must have shape ({len(T)},), one per row of thetas, got {R.shape}")
+        for name, a in (("thetas", T), ("returns", R)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise ValueError(f"{name} must be finite: {name}[{', '.join(map(str, idx))}] is {float(a[idx])!r}")
+        self._check_rows(T)
+        return T, R
+
     def tell(self, thetas, returns) -> dict:
-        thetas = np.array(thetas, dtype=float, ndmin=2)
-        returns = np.array(returns, dtype=float, ndmin=1)
-        if thetas.shape[1] != self.dim:
-            raise ValueError(f"thetas must have {self.dim} columns, got shape {thetas.shape}")
-        if returns.shape != (len(thetas),):
-            raise ValueError(f"returns must have shape ({len(thetas)},), got {returns.shape}")
-        finite = np.isfinite(returns)
-        if finite.any():
-            self.state["best_return"] = max(self.state["best_return"], float(returns[finite].max()))
-        if finite.all():
-            info = self._tell(thetas, returns)
-        else:  # one NaN would poison every update rule: keep the distribution, say so
-            info = {"degenerate": "non-finite returns: distribution kept", "discarded": len(returns)}
+        thetas, returns = self.check_batch(thetas, returns)
+        saved = self._snapshot()
+        try:
+            with np.errstate(all="ignore"):  # overflow is caught below, as a state check
+                info = self._tell(thetas, returns)
+                problem = self._state_problem()
+        except DegenerateUpdate as exc:
+            problem = str(exc)
+        except np.linalg.LinAlgError as exc:
+            problem = f"linear algebra failed ({exc})"
+        except BaseException:
+            self._rollback(saved)
+            raise
+        if problem is not None:
+            self._rollback(saved)
+            info = {"degenerate": f"{problem}: distribution kept", "discarded": len(returns)}
+        self.state["best_return"] = max(self.state["best_return"], float(returns.max()))
         self.state["iteration"] += 1
         info = {"iteration": self.state["iteration"], "discarded": 0, **info}
+        info = {k: v for k, v in info.items() if not (isinstance(v, float) and not math.isfinite(v))}
         self.history.append(info)
         return info
+
+    def _snapshot(self):
+        return copy.deepcopy(self.state)
+
+    def _rollback(self, saved) -> None:
+        self.state = saved
+
+    def _state_problem(self) -> str | None:
+        """What is wrong with the state an update gave (None: it may be kept)."""
+        try:
+            self._check_state(Check("state"), self.state, self.hyper, self.dim)
+        except UntrustedError as exc:
+            return f"update rejected, {exc.path.replace('$.', '', 1)} {exc.reason}"
+        return None
 
     def stop(self) -> list[str]:
         reasons = []
@@ -164,44 +480,94 @@ class Strategy:
             reasons.append(f"sigma_tol: every sigma <= {tol}")
         return reasons
 
+    # -- validation ----------------------------------------------------------------
+    @classmethod
+    def _check_hyper(cls, c: Check, h, d: int) -> dict:
+        c.keys(h, "$.hyper", ("popsize", "max_iterations") + cls._hyper_keys)
+        rows = MAX_ELEMENTS // max(d, 1) - 1
+        popsize = c.integer(h["popsize"], "$.hyper.popsize", 2, max(rows, 2))
+        out = {"popsize": popsize, "max_iterations": None}
+        if h["max_iterations"] is not None:
+            out["max_iterations"] = c.integer(h["max_iterations"], "$.hyper.max_iterations", 0, MAX_COUNT)
+        own = cls._check_own_hyper(c, h, d, popsize)
+        if "sigma_floor" in cls._hyper_keys:
+            own["sigma_floor"] = c.real(h["sigma_floor"], "$.hyper.sigma_floor", hi=math.sqrt(LIMIT), above=0.0)  # squared by FEM
+        if "sigma_tol" in cls._hyper_keys:
+            tol = h["sigma_tol"]
+            own["sigma_tol"] = None if tol is None else c.real(tol, "$.hyper.sigma_tol", 0.0)
+        out.update((k, own[k]) for k in cls._hyper_keys)
+        return out
+
+    @classmethod
+    def _check_state(cls, c: Check, s, h: dict, d: int) -> dict:
+        c.keys(s, "$.state", ("mean", "sigma", "iteration", "best_return") + cls._state_keys)
+        if d < 1:
+            c.fail("$.state.mean", "must have at least one entry")
+        out = {
+            "mean": c.array(s["mean"], "$.state.mean", (d,), bound=LIMIT),
+            "sigma": c.array(s["sigma"], "$.state.sigma", (d,), bound=LIMIT, positive=cls._sigma_positive, nonnegative=True),
+            "iteration": c.integer(s["iteration"], "$.state.iteration", 0, MAX_COUNT),
+        }
+        best = s["best_return"]
+        if best is None or (isinstance(best, float) and best == -math.inf):  # no return yet
+            out["best_return"] = -math.inf
+        else:
+            out["best_return"] = c.real(best, "$.state.best_return", -math.inf, math.inf)
+        own = cls._check_own_state(c, s, h, d, out)
+        out.update((k, own[k]) for k in cls._state_keys)
+        return out
+
     # -- persistence -------------------------------------------------------------
     def to_dict(self) -> dict:
+        state = _encode(self.state)
+        if state["best_return"] == -math.inf:
+            state["best_return"] = None  # JSON has no -inf
         return {
             "strategy": self.name,
             "hyper": _encode(self.hyper),
-            "state": _encode(self.state),
+            "state": state,
             "rng": _encode(self.rng.bit_generator.state),
             "history": _encode(self.history),
         }
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict()))
+        Path(path).write_text(json.dumps(self.to_dict(), allow_nan=False))
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Strategy":
+    def from_dict(cls, data: dict, source: str | None = None) -> "Strategy":
+        """The strategy ``to_dict`` gave, every field checked (see the module docstring);
+        ValueError names ``source`` (a file) and the bad field. Top-level keys other than
+        strategy, hyper, state, rng and history are left to the caller (a run checkpoint
+        keeps the generator's seed sequence beside them)."""
+        where = f" ({source})" if source else ""
+        if not isinstance(data, dict):
+            raise UntrustedError(f"not a saved strategy{where}", "$", f"must be an object, got {_kind(data)}")
         name = data.get("strategy")
-        klass = STRATEGIES.get(name)
+        klass = STRATEGIES.get(name) if isinstance(name, str) else None
         if klass is None:
-            raise ValueError(f"unknown strategy {name!r} (known: {', '.join(sorted(STRATEGIES))})")
+            raise ValueError(f"unknown strategy {_short(name)}{where} (known: {', '.join(sorted(STRATEGIES))})")
         if cls is not Strategy and klass is not cls:
-            raise ValueError(f"saved strategy is {name!r}, not {cls.name!r}")
+            raise ValueError(f"saved strategy is {name!r}, not {cls.name!r}{where}")
+        c = Check(f"not a valid saved {name} strategy{where}")
+        if not klass.savable:
+            c.fail("$.strategy", f"{name} strategies cannot be saved or loaded")
+        for key in ("hyper", "state", "rng"):
+            if key not in data:
+                c.fail("$", f"missing {key}")
+        history = data.get("history", [])
+        for key, value in (("hyper", data["hyper"]), ("state", data["state"]), ("rng", data["rng"]), ("history", history)):
+            check_tree(value, c.what, max_int=_RNG_INT, path=f"$.{key}")
+        state = data["state"]
+        if not isinstance(state, dict):
+            c.fail("$.state", f"must be an object, got {_kind(state)}")
+        if "mean" not in state:
+            c.fail("$.state", "missing mean")
+        d = len(c.array(state["mean"], "$.state.mean", (None,), bound=LIMIT))
         obj = klass.__new__(klass)
-        try:
-            obj.hyper = _decode(data["hyper"])
-            obj.state = _decode(data["state"])
-            obj.history = _decode(data.get("history", []))
-            rng_state = _decode(data["rng"])
-            if rng_state.get("bit_generator") not in ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937"):
-                raise ValueError(f"unknown bit generator {rng_state.get('bit_generator')!r}")
-            bitgen = getattr(np.random, rng_state["bit_generator"])()
-            bitgen.state = rng_state
-            mean = as_vector("state.mean", obj.state["mean"])
-            as_vector("state.sigma", obj.state["sigma"], mean.size, positive=True)
-            if int(obj.hyper["popsize"]) < 2:
-                raise ValueError("hyper.popsize must be >= 2")
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise ValueError(f"not a valid saved {name} strategy: {exc}") from None
-        obj.rng = np.random.Generator(bitgen)
+        obj.hyper = klass._check_hyper(c, data["hyper"], d)
+        obj.state = klass._check_state(c, state, obj.hyper, d)
+        obj.history = _check_history(c, history)
+        obj.rng = _check_rng(c, data["rng"])
         obj._restore()
         return obj
 
@@ -210,7 +576,8 @@ class Strategy:
 
     @classmethod
     def load(cls, path: str | Path) -> "Strategy":
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        data = loads(Path(path).read_bytes(), f"strategy file {path}", max_bytes=MAX_FILE_BYTES, max_int=_RNG_INT)
+        return cls.from_dict(data, source=str(path))
 
 
 def register(cls):

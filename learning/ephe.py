@@ -11,8 +11,14 @@ variant) and sets the distribution to the weighted maximum-likelihood Gaussian:
 ``sigma'`` is floored at ``sigma_floor`` (default 1e-10 in each coordinate).
 
 Degenerate batches keep ``eta`` and ``sigma`` and say so in the ``tell`` info
-(``degenerate``): a non-finite return in the batch, or weights that are all zero
-(e.g. all returns equal under a baseline), or a non-positive total weight.
+(``degenerate``): weights that are all zero (e.g. all returns equal under a baseline),
+a non-positive or non-finite total weight, or an update whose result is not a usable
+state (e.g. ``weighting="none"`` with negative returns gives a negative variance); a
+non-finite return or theta is refused by ``tell`` with ValueError
+(:mod:`learning.base`). Returns beyond 2**480 in magnitude (and the fixed baseline with
+them) are scaled by a power of two before weighting, and so are thetas beyond 2**480 in
+the weighted estimate: every weighting is scale-free up to the normalization by
+``sum w``, so the update is the same, without overflow.
 
 **Sample reuse** (``reuse=L``, the thesis's future work §3.4.4): the last L batches are
 kept with the distribution they were drawn from; at each update their returns join the
@@ -32,14 +38,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import Strategy, register
+from learning.base import LIMIT, MAX_COUNT, Strategy, power_of_two_scale, register
 from learning.weightings import WEIGHTINGS, weights
 
 __all__ = ["EPHE", "weighted_gaussian", "log_density", "importance_ratio"]
 
 
 def weighted_gaussian(thetas: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted maximum-likelihood diagonal Gaussian (mean, std) of the rows of ``thetas``."""
+    """Weighted maximum-likelihood diagonal Gaussian (mean, std) of the rows of ``thetas``.
+
+    Thetas beyond 2**480 in magnitude: the same estimate on ``thetas`` scaled by a power
+    of two with the weights normalized to a maximum of 1, scaled back."""
+    s = power_of_two_scale(thetas)
+    if s != 1.0:
+        eta, sd = weighted_gaussian(thetas * s, w / w.max())
+        return eta / s, sd / s
     total = w.sum()
     eta = (w[:, None] * thetas).sum(axis=0) / total
     var = (w[:, None] * (thetas - eta) ** 2).sum(axis=0) / total
@@ -110,6 +123,48 @@ class EPHE(Strategy):
             sigma_tol=sigma_tol,
         )
 
+    _hyper_keys = ("weighting", "k", "m", "epsilon", "reuse", "sigma_floor", "sigma_tol")
+    _state_keys = ("fixed_baseline", "memory")
+
+    @classmethod
+    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
+        return {
+            "weighting": c.choice(h["weighting"], "$.hyper.weighting", tuple(WEIGHTINGS)),
+            "k": c.integer(h["k"], "$.hyper.k", 1, popsize),
+            "m": c.real(h["m"], "$.hyper.m"),
+            "epsilon": c.real(h["epsilon"], "$.hyper.epsilon", above=0.0),
+            "reuse": c.integer(h["reuse"], "$.hyper.reuse", 0, MAX_COUNT),
+        }
+
+    @classmethod
+    def _check_own_state(cls, c, s, h, d, out) -> dict:
+        b = s["fixed_baseline"]
+        if b is not None:
+            if h["weighting"] != "fixed":
+                c.fail("$.state.fixed_baseline", f"must be null for the {h['weighting']} weighting")
+            b = c.real(b, "$.state.fixed_baseline", -np.inf, np.inf)
+        memory = s["memory"]
+        if not isinstance(memory, list):
+            c.fail("$.state.memory", f"must be a list, got {type(memory).__name__}")
+        if len(memory) > h["reuse"]:
+            c.fail("$.state.memory", f"holds {len(memory)} batches, more than reuse = {h['reuse']}")
+        batches = []
+        for i, old in enumerate(memory):
+            p = f"$.state.memory[{i}]"
+            c.keys(old, p, ("thetas", "returns", "mean", "sigma"))
+            thetas = c.array(old["thetas"], f"{p}.thetas", (None, d))
+            if len(thetas) == 0:
+                c.fail(f"{p}.thetas", "must hold at least one row")
+            batches.append(
+                {
+                    "thetas": thetas,
+                    "returns": c.array(old["returns"], f"{p}.returns", (len(thetas),)),
+                    "mean": c.array(old["mean"], f"{p}.mean", (d,), bound=LIMIT),
+                    "sigma": c.array(old["sigma"], f"{p}.sigma", (d,), bound=LIMIT, positive=True),
+                }
+            )
+        return {"fixed_baseline": b, "memory": batches}
+
     def _init_state(self) -> None:
         self.state["fixed_baseline"] = None
         self.state["memory"] = []  # [{thetas, returns, mean, sigma}] of the last L batches
@@ -117,15 +172,21 @@ class EPHE(Strategy):
     def _ask(self) -> np.ndarray:
         return self._gaussian_batch()
 
-    def _weights(self, returns: np.ndarray) -> np.ndarray:
+    def _weights(self, returns: np.ndarray) -> tuple[np.ndarray, float]:
+        """The weights of ``returns`` scaled by a power of two ``s`` (1.0 unless some
+        return or the baseline exceeds 2**480), and ``s``."""
         h = self.hyper
         name = h["weighting"]
         if name == "fixed":
             if self.state["fixed_baseline"] is None:
-                self.state["fixed_baseline"] = float(np.median(returns))
-            return weights(name, returns, baseline=self.state["fixed_baseline"])
+                s = power_of_two_scale(returns)
+                self.state["fixed_baseline"] = float(np.median(returns * s)) / s
+            b = self.state["fixed_baseline"]
+            s = power_of_two_scale(returns, b)
+            return weights(name, returns * s, baseline=b * s), s
         k = h["k"] if len(returns) == self.popsize else max(1, round(h["k"] * len(returns) / self.popsize))
-        return weights(name, returns, k=k, m=h["m"], epsilon=h["epsilon"])
+        s = power_of_two_scale(returns)
+        return weights(name, returns * s, k=k, m=h["m"], epsilon=h["epsilon"]), s
 
     def _tell(self, thetas: np.ndarray, returns: np.ndarray) -> dict:
         mean, sigma = self.state["mean"], self.state["sigma"]
@@ -135,16 +196,22 @@ class EPHE(Strategy):
             pool_r.append(old["returns"])
             ratio.append(importance_ratio(old["thetas"], mean, sigma, old["mean"], old["sigma"]))
         T, R, rho = np.vstack(pool_t), np.concatenate(pool_r), np.concatenate(ratio)
-        w = self._weights(R) * rho
+        w, scale = self._weights(R)
+        w = w * rho
         discarded = int(np.sum(w[: len(returns)] <= 0))
         if self.hyper["reuse"]:
             self.state["memory"] = [
                 {"thetas": thetas.copy(), "returns": returns.copy(), "mean": mean.copy(), "sigma": sigma.copy()}
             ] + self.state["memory"][: self.hyper["reuse"] - 1]
         total = w.sum()
-        if not np.isfinite(total) or total <= 0:
+        if not np.isfinite(total):
+            return {"degenerate": f"total weight {total}: distribution kept", "discarded": discarded}
+        if total <= 0:
             return {"degenerate": "all weights zero: distribution kept", "discarded": discarded}
         eta, sd = weighted_gaussian(T, w)
         self.state["mean"] = eta
         self.state["sigma"] = np.maximum(sd, self.hyper["sigma_floor"])
-        return {"discarded": discarded, "weight_sum": float(total)}
+        info = {"discarded": discarded, "weight_sum": float(total)}
+        if scale != 1.0:
+            info["returns_scaled_by"] = scale
+        return info

@@ -12,14 +12,19 @@ paper leaves it open). With forgetting factor ``beta`` and ``eps = theta - eta``
 
 ``Sigma`` is a full covariance; ``ask`` samples from ``N(eta, Sigma)`` through its
 Cholesky factor (with ``sigma_floor^2`` on the diagonal for safety); ``sigma`` reports
-``sqrt(diag Sigma)``.
+``sqrt(diag Sigma)`` (so it may be 0 where ``Sigma`` has a zero diagonal entry).
+
+An update whose ``Sigma`` is not symmetric, has an entry beyond 1e300, or has no
+finite Cholesky factor with that floor (e.g. ``beta = 1`` with ``m = 1``: the best
+sample alone makes ``Sigma`` rank one) is not kept: the batch is degenerate
+(:mod:`learning.base`). Ranking makes the update independent of the returns' scale.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from learning.base import Strategy, register
+from learning.base import LIMIT, Strategy, register
 
 __all__ = ["FEM", "rank_utility"]
 
@@ -55,8 +60,38 @@ class FEM(Strategy):
             mean, sigma, popsize, seed, max_iterations, beta=float(beta), m=m, sigma_floor=float(sigma_floor), sigma_tol=sigma_tol
         )
 
+    _hyper_keys = ("beta", "m", "sigma_floor", "sigma_tol")
+    _state_keys = ("cov", "window")
+    _sigma_positive = False
+
+    @classmethod
+    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
+        return {"beta": c.real(h["beta"], "$.hyper.beta", hi=1.0, above=0.0), "m": c.integer(h["m"], "$.hyper.m", 1, popsize)}
+
+    @classmethod
+    def _check_own_state(cls, c, s, h, d, out) -> dict:
+        cov = c.array(s["cov"], "$.state.cov", (d, d), bound=LIMIT)
+        if not np.array_equal(cov, cov.T):
+            c.fail("$.state.cov", "must be symmetric")
+        if np.any(np.diag(cov) < 0):
+            c.fail("$.state.cov", "must have a non-negative diagonal")
+        try:
+            L = np.linalg.cholesky(cov + h["sigma_floor"] ** 2 * np.eye(d))
+        except np.linalg.LinAlgError:
+            L = None
+        if L is None or not np.all(np.isfinite(L)):
+            c.fail("$.state.cov", "must be positive definite (with sigma_floor^2 added to its diagonal)")
+        if not np.array_equal(out["sigma"], np.sqrt(np.diag(cov))):
+            c.fail("$.state.sigma", "must be sqrt(diag(cov))")
+        window = c.array(s["window"], "$.state.window", (None,))
+        if len(window) > h["popsize"]:
+            c.fail("$.state.window", f"holds {len(window)} returns, more than popsize = {h['popsize']}")
+        return {"cov": cov, "window": window}
+
     def _init_state(self) -> None:
-        self.state["cov"] = np.diag(self.state["sigma"] ** 2)
+        with np.errstate(over="ignore"):  # sigma > 1e154: refused by the state check
+            self.state["cov"] = np.diag(self.state["sigma"] ** 2)
+        self.state["sigma"] = np.sqrt(np.diag(self.state["cov"]))  # the same numbers (sqrt(x*x) == x), or 0 on underflow
         self.state["window"] = np.zeros(0)
 
     def _ask(self) -> np.ndarray:

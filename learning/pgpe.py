@@ -18,14 +18,19 @@ The update uses separate learning rates: ``eta += alpha_eta grad_eta``,
 ``symmetric=True`` draws pairs ``eta +- eps`` (Sehnke 2010, §3.4): with ``r+-`` the pair's
 returns and ``b`` the batch mean,
 ``grad_eta = mean eps (r+ - r-) / (2 sigma^2)`` and
-``grad_sigma = mean ((eps^2 - sigma^2)/sigma^3) ((r+ + r-)/2 - b)``.
+``grad_sigma = mean ((eps^2 - sigma^2)/sigma^3) ((r+ + r-)/2 - b)``; ``tell`` then needs
+the mirrored pairs ``ask`` gave (row ``i + n/2`` = 2 eta - row ``i``).
+
+The gradient is linear in the returns: returns beyond 2**480 in magnitude are scaled by
+a power of two and the gradient scaled back (exact; smaller returns give the plain
+result), so the baselines never overflow.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from learning.base import Strategy, as_vector, register
+from learning.base import Strategy, as_vector, power_of_two_scale, register
 
 __all__ = ["PGPE", "gaussian_scores", "ascend"]
 
@@ -35,11 +40,12 @@ def gaussian_scores(thetas: np.ndarray, mean: np.ndarray, sigma: np.ndarray) -> 
     return (thetas - mean) / sigma**2, ((thetas - mean) ** 2 - sigma**2) / sigma**3
 
 
-def ascend(strategy: Strategy, step_eta: np.ndarray, step_sigma: np.ndarray) -> None:
-    """``eta += alpha_eta step_eta``, ``sigma += alpha_sigma step_sigma`` (floored)."""
+def ascend(strategy: Strategy, step_eta: np.ndarray, step_sigma: np.ndarray, scale: float = 1.0) -> None:
+    """``eta += alpha_eta step_eta / scale``, ``sigma += alpha_sigma step_sigma / scale``
+    (floored); ``scale`` is the power of two the returns were multiplied by."""
     h, st = strategy.hyper, strategy.state
-    st["mean"] = st["mean"] + np.asarray(h["alpha_eta"]) * step_eta
-    st["sigma"] = np.maximum(st["sigma"] + np.asarray(h["alpha_sigma"]) * step_sigma, h["sigma_floor"])
+    st["mean"] = st["mean"] + np.asarray(h["alpha_eta"]) * step_eta / scale
+    st["sigma"] = np.maximum(st["sigma"] + np.asarray(h["alpha_sigma"]) * step_sigma / scale, h["sigma_floor"])
 
 
 @register
@@ -75,6 +81,29 @@ class PGPE(Strategy):
             sigma_tol=sigma_tol,
         )
 
+    _hyper_keys = ("alpha_eta", "alpha_sigma", "symmetric", "sigma_floor", "sigma_tol")
+
+    @classmethod
+    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
+        symmetric = c.flag(h["symmetric"], "$.hyper.symmetric")
+        if symmetric and popsize % 2:
+            c.fail("$.hyper.popsize", f"must be even for symmetric sampling, got {popsize}")
+        return {
+            "alpha_eta": c.vector(h["alpha_eta"], "$.hyper.alpha_eta", d),
+            "alpha_sigma": c.vector(h["alpha_sigma"], "$.hyper.alpha_sigma", d),
+            "symmetric": symmetric,
+        }
+
+    def _check_rows(self, thetas) -> None:
+        if not self.hyper["symmetric"]:
+            return
+        n, mean = len(thetas), self.state["mean"]
+        if n % 2:
+            raise ValueError(f"thetas must be the mirrored pairs ask() gave (symmetric PGPE), got an odd {n} rows")
+        plus, minus = thetas[: n // 2] - mean, mean - thetas[n // 2 :]
+        if not np.all(np.abs(plus - minus) <= 1e-9 * (np.abs(mean) + np.abs(plus))):
+            raise ValueError("thetas must be the mirrored pairs ask() gave (symmetric PGPE): row i + n/2 = 2 mean - row i")
+
     def _ask(self) -> np.ndarray:
         mean, sigma = self.state["mean"], self.state["sigma"]
         if self.hyper["symmetric"]:
@@ -102,6 +131,7 @@ class PGPE(Strategy):
         return out[0], out[1]
 
     def _tell(self, thetas, returns) -> dict:
-        g_eta, g_sig = self.gradient(thetas, returns)
-        ascend(self, g_eta, g_sig)
-        return {"grad_norm": float(np.linalg.norm(np.concatenate([g_eta, g_sig])))}
+        s = power_of_two_scale(returns)  # 1.0 unless |R| > 2**480
+        g_eta, g_sig = self.gradient(thetas, returns * s)
+        ascend(self, g_eta, g_sig, s)
+        return {"grad_norm": float(np.linalg.norm(np.concatenate([g_eta, g_sig]))) / s}

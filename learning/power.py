@@ -10,14 +10,17 @@ discard low-importance ones, Algorithm 6 line 7): a memory of the ``k`` best
     eta'   = eta + sum_j R_j eps_j / sum_j R_j
     sigma' = sqrt( sum_j R_j eps_j^2 / sum_j R_j )
 
-Returns must be positive (the EM weights); samples with ``R <= 0`` get weight 0.
+Returns must be positive (the EM weights); samples with ``R <= 0`` get weight 0. The
+update is independent of the returns' scale: returns beyond 2**480 in magnitude are
+scaled by a power of two before weighting (exact; smaller returns give the plain
+result), so ``sum_j R_j`` never overflows.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from learning.base import Strategy, register
+from learning.base import MAX_COUNT, Strategy, power_of_two_scale, register
 
 __all__ = ["PoWER"]
 
@@ -31,6 +34,20 @@ class PoWER(Strategy):
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
         super().__init__(mean, sigma, popsize, seed, max_iterations, k=k, sigma_floor=float(sigma_floor), sigma_tol=sigma_tol)
+
+    _hyper_keys = ("k", "sigma_floor", "sigma_tol")
+    _state_keys = ("memory_thetas", "memory_returns")
+
+    @classmethod
+    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
+        return {"k": c.integer(h["k"], "$.hyper.k", 1, MAX_COUNT)}
+
+    @classmethod
+    def _check_own_state(cls, c, s, h, d, out) -> dict:
+        T = c.array(s["memory_thetas"], "$.state.memory_thetas", (None, d))
+        if len(T) > h["k"]:
+            c.fail("$.state.memory_thetas", f"holds {len(T)} rollouts, more than k = {h['k']}")
+        return {"memory_thetas": T, "memory_returns": c.array(s["memory_returns"], "$.state.memory_returns", (len(T),))}
 
     def _init_state(self) -> None:
         self.state["memory_thetas"] = np.zeros((0, self.dim))
@@ -47,7 +64,7 @@ class PoWER(Strategy):
         discarded = len(returns) - int(np.sum(keep >= n_before))  # current samples left out
         T, R = T[keep], R[keep]
         self.state["memory_thetas"], self.state["memory_returns"] = T, R
-        w = np.maximum(R, 0.0)
+        w = np.maximum(R * power_of_two_scale(R), 0.0)  # the scale is 1.0 unless |R| > 2**480
         if w.sum() <= 0:
             return {"degenerate": "no positive return in memory: distribution kept", "discarded": len(returns)}
         eps = T - self.state["mean"]

@@ -22,7 +22,10 @@ Gaussian maximum-likelihood estimate (:func:`learning.ephe.weighted_gaussian`):
   scipy on ``log eta``; the weights then have KL divergence ``eps`` from uniform
   (EPHE-RW = episodic REPS).
 
-Ties are broken by sample order (a stable sort), so results are deterministic.
+Ties are broken by sample order (a stable sort), so results are deterministic. The
+REPS temperature is found on returns scaled by a power of two when they exceed 2**480
+(exact; the span of returns near ±1e308 would overflow); EPHE scales the returns it
+passes here the same way, so no weighting overflows there.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ import math
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+
+from learning.base import power_of_two_scale
 
 __all__ = ["WEIGHTINGS", "weights", "reps_temperature", "kl_from_uniform"]
 
@@ -75,6 +80,8 @@ def w_cmaes_rank(R: np.ndarray, k: int, **_) -> np.ndarray:
 def reps_temperature(R: np.ndarray, epsilon: float = 0.1) -> float:
     """The temperature eta > 0 minimizing g(eta) = eta eps + eta log mean exp(R / eta)."""
     R = np.asarray(R, dtype=float)
+    s = power_of_two_scale(R)  # 1.0 unless |R| > 2**480: then the span cannot overflow
+    R = R * s
     span = float(R.max() - R.min())
     if span == 0.0:
         return math.inf
@@ -85,7 +92,7 @@ def reps_temperature(R: np.ndarray, epsilon: float = 0.1) -> float:
         return eta * epsilon + eta * (math.log(np.mean(np.exp(Rs / eta))))
 
     res = minimize_scalar(g, bounds=(-12.0, 12.0), method="bounded", options={"xatol": 1e-12})
-    return math.exp(res.x) * span
+    return math.exp(res.x) * span / s
 
 
 def kl_from_uniform(w: np.ndarray) -> float:
