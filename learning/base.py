@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from learning.generators import generator_from_dict, generator_to_dict
 from untrusted import UntrustedError, check_tree, loads
 
 __all__ = ["Strategy", "as_vector", "make_rng", "power_of_two_scale", "DegenerateUpdate", "STRATEGIES", "LIMIT"]
@@ -422,16 +423,18 @@ class Strategy:
         R = _real_array("returns", returns)
         if R.shape != (len(T),):
             raise ValueError(f"returns must have shape ({len(T)},), one per row of thetas, got {R.shape}")
-        for name, a in (("thetas", T), ("returns", R)):
-            bad = ~np.isfinite(a)
-            if bad.any():
-                idx = tuple(int(i) for i in np.argwhere(bad)[0])
-                raise ValueError(f"{name} must be finite: {name}[{', '.join(map(str, idx))}] is {float(a[idx])!r}")
+        bad = ~np.isfinite(T)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(f"thetas must be finite: thetas[{', '.join(map(str, idx))}] is {float(T[idx])!r}")
         self._check_rows(T)
         return T, R
 
     def tell(self, thetas, returns) -> dict:
         thetas, returns = self.check_batch(thetas, returns)
+        bad = np.flatnonzero(~np.isfinite(returns))
+        if bad.size:  # an episode that blew up: one NaN would poison the update (docs/learning.md)
+            return self._kept(f"non-finite return: returns[{int(bad[0])}] is {float(returns[bad[0]])!r}", returns)
         saved = self._snapshot()
         try:
             with np.errstate(all="ignore"):  # overflow is caught below, as a state check
@@ -446,8 +449,17 @@ class Strategy:
             raise
         if problem is not None:
             self._rollback(saved)
-            info = {"degenerate": f"{problem}: distribution kept", "discarded": len(returns)}
-        self.state["best_return"] = max(self.state["best_return"], float(returns.max()))
+            return self._kept(problem, returns)
+        return self._record(info, returns)
+
+    def _kept(self, problem: str, returns: np.ndarray) -> dict:
+        """The iteration of a batch that leaves the distribution as it was."""
+        return self._record({"degenerate": f"{problem}: distribution kept", "discarded": len(returns)}, returns)
+
+    def _record(self, info: dict, returns: np.ndarray) -> dict:
+        finite = returns[np.isfinite(returns)]
+        if finite.size:
+            self.state["best_return"] = max(self.state["best_return"], float(finite.max()))
         self.state["iteration"] += 1
         info = {"iteration": self.state["iteration"], "discarded": 0, **info}
         info = {k: v for k, v in info.items() if not (isinstance(v, float) and not math.isfinite(v))}
@@ -527,6 +539,7 @@ class Strategy:
             "hyper": _encode(self.hyper),
             "state": state,
             "rng": _encode(self.rng.bit_generator.state),
+            "seed_seq": generator_to_dict(self.rng)["seed_seq"],  # for rng.spawn() after a load
             "history": _encode(self.history),
         }
 
@@ -537,8 +550,7 @@ class Strategy:
     def from_dict(cls, data: dict, source: str | None = None) -> "Strategy":
         """The strategy ``to_dict`` gave, every field checked (see the module docstring);
         ValueError names ``source`` (a file) and the bad field. Top-level keys other than
-        strategy, hyper, state, rng and history are left to the caller (a run checkpoint
-        keeps the generator's seed sequence beside them)."""
+        strategy, hyper, state, rng, seed_seq and history are left to the caller."""
         where = f" ({source})" if source else ""
         if not isinstance(data, dict):
             raise UntrustedError(f"not a saved strategy{where}", "$", f"must be an object, got {_kind(data)}")
@@ -568,6 +580,11 @@ class Strategy:
         obj.state = klass._check_state(c, state, obj.hyper, d)
         obj.history = _check_history(c, history)
         obj.rng = _check_rng(c, data["rng"])
+        if data.get("seed_seq") is not None:  # files from before seed sequences were saved lack it
+            try:
+                obj.rng = generator_from_dict({"state": obj.rng.bit_generator.state, "seed_seq": data["seed_seq"]})
+            except ValueError as exc:
+                c.fail("$.seed_seq", str(exc).removeprefix("not a saved generator: "))
         obj._restore()
         return obj
 

@@ -116,7 +116,7 @@ def independent_runs(
             progress(1, {"episodes": int(episodes.sum()), "best": float(returns.max()), "mean": float(returns.mean())})
         if checkpoint is not None:
             try:
-                saved = [{**s.to_dict(), "generator": generator_to_dict(s.rng)} for s in strategies]
+                saved = [s.to_dict() for s in strategies]
             except NotImplementedError:  # a strategy that cannot save its state
                 checkpoint = None
             else:
@@ -140,11 +140,7 @@ def _restore(state: dict, n_runs: int, iterations: int):
             raise ValueError(f"next_iteration must be an integer in [1, {iterations}], got {first!r}")
         if len(state["strategies"]) != n_runs or len(state["eval_rngs"]) != n_runs or len(state["episodes"]) != n_runs:
             raise ValueError(f"the checkpoint holds another number of runs than {n_runs}")
-        strategies = []
-        for saved in state["strategies"]:
-            s = Strategy.from_dict(saved)
-            s.rng = generator_from_dict(saved["generator"])
-            strategies.append(s)
+        strategies = [Strategy.from_dict(saved) for saved in state["strategies"]]
         eval_rngs = [generator_from_dict(g) for g in state["eval_rngs"]]
         records = list(state["records"])
         episodes = np.array(state["episodes"], dtype=int)

@@ -570,7 +570,6 @@ def test_malformed_batches_are_refused_naming_the_argument_and_change_nothing(na
             (T.astype(object), R, "thetas must hold real numbers.*object"),
             ([[1.0, 2.0], [3.0]], R, "thetas must be an array of real numbers"),
             (T + 1j, R, "thetas must hold real numbers.*complex"),
-            (T, np.where(np.arange(len(R)) == 1, np.nan, R), r"returns must be finite: returns\[1\] is nan"),
             (np.where(np.arange(T.size).reshape(T.shape) == 4, np.inf, T), R, r"thetas must be finite: thetas\[1, 1\] is inf"),
         ]
         for thetas, returns, match in cases:
@@ -722,3 +721,40 @@ def test_the_reps_temperature_of_returns_near_1e308_is_the_rescaled_one():
     R = np.array([1e308, -1e308, 0.0, 5e307])
     eta = reps_temperature(R)  # the span, 2e308, overflows: computed at 2^-544 of the scale
     assert math.isfinite(eta) and eta == reps_temperature(R * 2.0**-600) * 2.0**600
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_return_flags_the_batch_and_keeps_the_distribution(name, bad):
+    """docs/learning.md: an episode that blew up keeps eta and sigma; the batch is flagged
+    degenerate (the run goes on), and nothing in the state turns non-finite."""
+    es = _fresh(name)
+    T = es.ask()
+    R = objective(T)
+    R[1] = bad
+    mean, sigma = es.mean, es.sigma
+    info = es.tell(T, R)
+    assert info["degenerate"].startswith(f"non-finite return: returns[1] is {bad!r}") and info["discarded"] == len(R)
+    assert np.array_equal(es.mean, mean) and np.array_equal(es.sigma, sigma) and es.state["iteration"] == 1
+    T = es.ask()  # and the search goes on
+    es.tell(T, objective(T))
+    assert np.isfinite(es.mean).all() and es.state["iteration"] == 2
+
+
+@pytest.mark.parametrize("name", sorted(n for n in VARIANTS if n != "cmaes"))
+def test_a_loaded_strategy_spawns_the_generators_an_uninterrupted_one_does(name, tmp_path):
+    """save/load is exact for rng.spawn() too: the seed sequence is saved beside the state."""
+    es = _fresh(name)
+    T = es.ask()
+    es.tell(T, objective(T))
+    es.rng.spawn(3)
+    es.save(tmp_path / "s.json")
+    back = type(es).load(tmp_path / "s.json")
+    a, b = es.rng.spawn(2), back.rng.spawn(2)
+    assert [g.random() for g in a] == [g.random() for g in b]
+    assert np.array_equal(es.ask(), back.ask())
+    data = json.loads((tmp_path / "s.json").read_text())
+    data["seed_seq"]["pool_size"] = 10**9
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"\$\.seed_seq: seed_seq\.pool_size must be an integer in \[4, 64\]"):
+        type(es).load(tmp_path / "bad.json")

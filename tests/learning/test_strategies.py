@@ -42,9 +42,9 @@ def test_ephe_reports_discarded_samples_and_degenerate_batches():
     info = es.tell(es.ask(), np.full(6, 2.0))  # equal returns: every weight 0
     assert "all weights zero" in info["degenerate"]
     assert np.array_equal(es.mean, m) and np.array_equal(es.sigma, s)
-    with pytest.raises(ValueError, match=r"returns must be finite: returns\[1\] is nan"):
-        es.tell(es.ask(), np.array([1.0, np.nan, 3.0, 4.0, 5.0, 6.0]))  # refused, nothing changes
-    assert np.array_equal(es.mean, m) and es.state["iteration"] == 2 and len(es.history) == 2
+    info = es.tell(es.ask(), np.array([1.0, np.nan, 3.0, 4.0, 5.0, 6.0]))
+    assert "non-finite" in info["degenerate"]
+    assert np.array_equal(es.mean, m) and es.state["iteration"] == 3 and len(es.history) == 3
     es = EPHE(np.zeros(2), 1.0, weighting="k-elite", k=1, popsize=4, sigma_floor=1e-3, seed=0)
     es.tell(es.ask(), np.array([1.0, 2.0, 3.0, 4.0]))  # one elite: zero spread
     assert np.all(es.sigma == 1e-3)
