@@ -29,7 +29,6 @@ import csv
 import inspect
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +36,7 @@ import numpy as np
 from learning import STRATEGIES
 from learning.executors import make_executor
 from learning.runs import independent_runs
+from scenarios.checkpoints import read_checkpoint, write_checkpoint
 
 __all__ = ["check_method", "run", "CSV_COLUMNS"]
 
@@ -119,29 +119,15 @@ def _summary(sc, rows: list[dict]) -> dict:
 CHECKPOINT = "checkpoint.json"
 
 
-def _write_checkpoint(out: Path, state: dict) -> None:
-    """The run so far, replaced atomically (a killed write leaves the previous one)."""
-    tmp = out / (CHECKPOINT + ".tmp")
-    tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
-    os.replace(tmp, out / CHECKPOINT)
-
-
-def _read_checkpoint(out: Path) -> dict | None:
-    path = out / CHECKPOINT
-    if not path.is_file():
+def _read_learning_checkpoint(out: Path) -> dict | None:
+    state = read_checkpoint(out / CHECKPOINT)
+    if state is None:
         return None
-    from untrusted import UntrustedError, loads
-
-    try:
-        # generator states hold 128-bit integers
-        state = loads(path.read_bytes(), str(path), max_bytes=1 << 30, max_depth=16, max_int=2**128)
-        if not isinstance(state, dict) or not isinstance(state.get("rows"), list):
-            raise ValueError(f"{path}: not a learning checkpoint")
-        method = state.get("method")
-        if isinstance(method, bool) or not isinstance(method, int) or method < 0:
-            raise ValueError(f"{path}: method must be a non-negative integer")
-    except (UntrustedError, ValueError) as exc:
-        raise ScenarioError(f"--resume: {exc}") from None
+    method = state.get("method") if isinstance(state, dict) else None
+    if not isinstance(state, dict) or not isinstance(state.get("rows"), list) or not isinstance(state.get("runs"), dict):
+        raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a learning checkpoint")
+    if isinstance(method, bool) or not isinstance(method, int) or method < 0:
+        raise ScenarioError(f"--resume: {out / CHECKPOINT}: method must be a non-negative integer")
     return state
 
 
@@ -156,7 +142,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
     rows: list[dict] = []
     kind = "ray" if executor == "ray" else ("process" if workers > 1 else "inprocess")
     out.mkdir(parents=True, exist_ok=True)
-    saved = _read_checkpoint(out)
+    saved = _read_learning_checkpoint(out)
     if saved is not None:
         rows = saved["rows"]
         if progress:  # the iterations already done
@@ -175,7 +161,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
                 n_starts=ex.n_starts,
                 progress=progress,
                 keep_returns=ex.record_returns,
-                checkpoint=lambda state, i=i: _write_checkpoint(out, {"method": i, "rows": rows, "runs": state}),
+                checkpoint=lambda state, i=i: write_checkpoint(out / CHECKPOINT, {"method": i, "rows": rows, "runs": state}),
                 resume=saved["runs"] if saved is not None and i == saved["method"] else None,
             )
             rows += [{"task": ex.task, "method": m.label, **r} for r in records]

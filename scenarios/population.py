@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +41,11 @@ from arena.tasks import HAND_GENES as _HAND
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack
+from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.schema import ScenarioError
+
+#: the population's state at its last completed simulated minute, in the run's partial folder
+CHECKPOINT = "population_checkpoint.json"
 
 #: The hand-written genes the population starts from (docs/behaviours.md).
 HAND_GENES = np.array(_HAND)
@@ -91,7 +94,7 @@ def run(sc, out: Path, progress=None) -> dict:
     diversity0 = _diversity(genes, world.alive)
     minute = int(round(60.0 / cfg.dt_s))
     first = 0
-    saved = _read_checkpoint(out)
+    saved = read_checkpoint(out / CHECKPOINT, max_depth=12)
     if saved is not None:
         try:
             world.restore(saved["world"])
@@ -179,7 +182,7 @@ def run(sc, out: Path, progress=None) -> dict:
                         was_charging=was_charging, last_charging=last_charging, was_showing=was_showing,
                         done_at=done_at, died_at=died_at, battery_at_mating=battery_at_mating,
                         events=events, metrics=metrics)  # fmt: skip
-            _write_checkpoint(out, {"step": step + 1, "world": world.snapshot(), "observer": obs.snapshot(),
+            write_checkpoint(out / CHECKPOINT, {"step": step + 1, "world": world.snapshot(), "observer": obs.snapshot(),
                                     "stack": stack.snapshot(), "loop": {k: pack(v) for k, v in loop.items()}})  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     with (out / "metrics.csv").open("w", newline="") as fh:
@@ -219,26 +222,3 @@ def run(sc, out: Path, progress=None) -> dict:
     plots.population_figure(out, metrics)
     (out / CHECKPOINT).unlink(missing_ok=True)
     return summary
-
-
-#: the population's state at its last completed simulated minute, in the run's partial folder
-CHECKPOINT = "population_checkpoint.json"
-
-
-def _write_checkpoint(out: Path, state: dict) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / (CHECKPOINT + ".tmp")
-    tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
-    os.replace(tmp, out / CHECKPOINT)
-
-
-def _read_checkpoint(out: Path) -> dict | None:
-    path = out / CHECKPOINT
-    if not path.is_file():
-        return None
-    from untrusted import UntrustedError, loads
-
-    try:
-        return loads(path.read_bytes(), str(path), max_bytes=1 << 30, max_depth=12)
-    except UntrustedError as exc:
-        raise ScenarioError(f"--resume: {exc}") from None

@@ -1,0 +1,35 @@
+"""A run's checkpoint: one JSON file in the run's partial folder, replaced atomically
+(a temporary file, then ``os.replace``: a kill mid-write leaves the previous one), and
+read back as untrusted input (:mod:`untrusted`; any problem is a :class:`ScenarioError`
+naming the file and the field). Generator states hold 128-bit integers, so integers up
+to 2**128 pass."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from scenarios.schema import ScenarioError
+from untrusted import UntrustedError, loads
+
+__all__ = ["write_checkpoint", "read_checkpoint"]
+
+MAX_BYTES = 1 << 30
+
+
+def write_checkpoint(path: Path, state) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(state, allow_nan=False), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def read_checkpoint(path: Path, max_depth: int = 16):
+    """The checkpoint at ``path``, or None when there is none."""
+    if not path.is_file():
+        return None
+    try:
+        return loads(path.read_bytes(), str(path), max_bytes=MAX_BYTES, max_depth=max_depth, max_int=2**128)
+    except UntrustedError as exc:
+        raise ScenarioError(f"--resume: {exc}") from None
