@@ -1,3 +1,4 @@
+import hashlib
 import io
 import json
 import socket
@@ -44,15 +45,21 @@ def test_an_authenticated_push_replaces_the_bundle(receiver):
     assert not list(receiver.bundle_path.parent.glob(".*.tmp"))  # no temporary left
 
 
+ZEROS = b'"' + b"0" * 64 + b'"'
+
+
 @pytest.mark.parametrize(
     "make, reason",
     [
         (lambda: (b'{"op": "push", "size": 5}\n', b"hello"), "unauthenticated: no mac"),
-        (lambda: (b'{"op": "push", "size": 5, "mac": "00"}\n', b"hello"), "unauthenticated: wrong mac"),
-        (lambda: (b"not json\n", b""), "the header is not JSON"),
-        (lambda: (b'{"op": "format_disk"}\n', b""), "op 'push' or 'telemetry'"),
+        (lambda: (b'{"op": "push", "size": 5, "mac": "00"}\n', b"hello"), "$.mac: must be 64 lowercase hex digits"),
+        (lambda: (b'{"op": "push", "size": 5, "sha256": ' + ZEROS + b', "mac": ' + ZEROS + b"}\n", b"hello"),
+         "unauthenticated: wrong mac"),  # fmt: skip
+        (lambda: (b'{"op": "push", "size": 5, "mac": ' + ZEROS + b"}\n", b"hello"), "$.sha256: must be"),
+        (lambda: (b"not json\n", b""), "the header: not JSON"),
+        (lambda: (b'{"op": "format_disk"}\n', b""), "$.op: must be 'push' or 'telemetry'"),
         (lambda: (b'{"op": "push", "size": 99999999, "mac": "x"}\n', b""), "over the limit"),
-        (lambda: (b'{"op": "push", "size": -1, "mac": "x"}\n', b""), "non-negative integer"),
+        (lambda: (b'{"op": "push", "size": -1, "mac": "x"}\n', b""), "$.size: must be a non-negative integer"),
         (lambda: (b"{" + b" " * 5000 + b"\n", b""), "header line over 4096"),
     ],
 )
@@ -71,7 +78,14 @@ def test_a_wrong_token_or_a_tampered_or_truncated_bundle_is_refused(receiver):
         bridge.push_bundle("127.0.0.1", receiver.port, TOKEN, tampered)
     with pytest.raises(bridge.BridgeError, match="invalid bundle: not JSON"):
         bridge.push_bundle("127.0.0.1", receiver.port, TOKEN, GOOD[:-40])
-    reply = _raw(receiver, b'{"op": "push", "size": 100, "mac": "x"}\n', b"short", close_early=True)
+    with socket.create_connection(("127.0.0.1", receiver.port), timeout=3.0) as s:  # authenticated, then cut
+        nonce = json.loads(s.makefile("rb").readline())["nonce"]
+        whole = b"x" * 100
+        head = {"op": "push", "size": 100, "sha256": hashlib.sha256(whole).hexdigest()}
+        head["mac"] = bridge.mac_for(TOKEN, "push", nonce, whole)
+        s.sendall(json.dumps(head).encode() + b"\n" + whole[:5])
+        s.shutdown(socket.SHUT_WR)
+        reply = json.loads(s.makefile("rb").readline())
     assert "ended after 5 of 100 bytes" in reply["error"]
     assert receiver.bundle_path.read_bytes() == OLD
     with pytest.raises(bridge.BridgeError, match="at least 16"):
