@@ -16,23 +16,51 @@ Format (UTF-8 JSON, at most 1 MB)::
 robot's: encoder counts and signs, PWM frequency, IMU offsets, camera frame, and the
 runtime's safety thresholds. Layers are listed bottom (survival) to top; ``params`` follow the layer's
 :class:`behaviours.layers.ParamSpec` order. A bundle is untrusted input: it is parsed
-with ``json`` only (never eval, exec or pickle), and every layer type, parameter count,
-number and option is checked, and the content hash must match (a changed or truncated
-bundle is refused); a problem raises :class:`BundleError` naming it.
+by :func:`untrusted.loads` only (never eval, exec or pickle: at most 1 MB, nested at
+most 16 deep, finite numbers, integers within ±2**53, no repeated key), and every
+layer type, parameter count, number and option is checked, ``version`` must be the
+integer 1, and the content hash must be there and match (a changed or truncated
+bundle is refused); a problem raises :class:`BundleError` naming the field's JSON path
+(:func:`behaviours.bundle_format.check_bundle` lists the checks).
 """
 
 from __future__ import annotations
 
 import json
+import numbers
 from pathlib import Path
 
-from behaviours.bundle_format import DEFAULT_CALIBRATION, FORMAT, MAX_BYTES, VERSION, BundleError, content_hash
+from numpy import bool_ as np_bool
+
+from behaviours.bundle_format import (
+    DEFAULT_CALIBRATION,
+    FORMAT,
+    MAX_BYTES,
+    VERSION,
+    BundleError,
+    check_body,
+    content_hash,
+    parse_bundle,
+)
 from behaviours.bundle_format import check_bundle as _check
 from behaviours.layers import Approach, Balance, Forage, Mate, Stack
 
 __all__ = ["BundleError", "LAYER_TYPES", "bundle_dict", "write_bundle", "read_bundle", "stack_from_bundle"]
 
 LAYER_TYPES = {"balance": Balance, "approach": Approach, "forage": Forage, "mate": Mate}
+
+
+def _floats(params, k: int) -> list[float]:
+    out = []
+    for j, v in enumerate(params):
+        if isinstance(v, (bool, np_bool)) or not isinstance(v, numbers.Real):
+            raise BundleError(f"must be a number, got {v!r:.60}", f"$.layers[{k}].params[{j}]")
+        try:
+            out.append(float(v))
+        except OverflowError:  # an int beyond any float
+            raise BundleError("must be a finite number of size at most 1e9, got an integer beyond any float",
+                              f"$.layers[{k}].params[{j}]") from None
+    return out
 
 
 def bundle_dict(
@@ -46,11 +74,11 @@ def bundle_dict(
     data = {
         "format": FORMAT,
         "version": VERSION,
-        "layers": [{"type": t, "params": [float(v) for v in p], "options": dict(o)} for t, p, o in layers],
+        "layers": [{"type": t, "params": _floats(p, k), "options": dict(o)} for k, (t, p, o) in enumerate(layers)],
         "calibration": cal,
         "source": dict(source or {}),
     }
-    _check(data)  # before hashing: a non-finite number gets its message, not json's
+    check_body(data)  # before hashing: a non-finite number gets its message, not json's
     data["hash"] = content_hash(data)
     return data
 
@@ -62,29 +90,18 @@ def write_bundle(path, data: dict) -> Path:
     return path
 
 
-def _reject(name):
-    raise BundleError(f"non-finite number {name}")
-
-
 def read_bundle(path) -> dict:
+    """The checked bundle in the file ``path`` (:func:`behaviours.bundle_format.parse_bundle`);
+    a :class:`BundleError` naming the file and the bad field."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_BYTES + 1)  # a larger file is refused without reading it all
     except OSError as exc:
-        raise BundleError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        raise BundleError(f"cannot read: {exc.strerror or exc}", what=str(path)) from None
     if len(raw) > MAX_BYTES:
-        raise BundleError(f"{path}: larger than {MAX_BYTES} bytes")
-    try:
-        data = json.loads(raw.decode("utf-8"), parse_constant=_reject)
-    except BundleError as exc:
-        raise BundleError(f"{path}: {exc}") from None
-    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise BundleError(f"{path}: not JSON ({exc})") from None
-    try:
-        _check(data)
-    except BundleError as exc:
-        raise BundleError(f"{path}: {exc}") from None
-    return data
+        raise BundleError(f"larger than the limit of {MAX_BYTES} bytes", what=str(path))
+    return parse_bundle(raw, str(path))
 
 
 def stack_from_bundle(data: dict) -> Stack:

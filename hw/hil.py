@@ -24,6 +24,18 @@ unmodified; only its IMU and the far end of its board link are simulated.
   socket; the harness waits for them to arrive before the other side acts, so a run
   is deterministic for a seed.
 
+The disturbance of an upright start: :func:`run_hil` with ``start="upright"`` starts
+the body tilted by :data:`UPRIGHT_TILT_DEG` (5 deg), forward or back by the seed, at
+rest. Exactly upright is an equilibrium that even a zero controller (all gains 0)
+"holds" forever, so a success from there would prove nothing; from 5 deg a robot with
+no control falls onto its bumper and fails, and a balancing controller must first
+bring the tilt back within the +-5 deg band (standing is only counted from there).
+:func:`run_hil_realtime` (a timing tool with no success verdict) starts exactly upright.
+
+Arguments are checked: ``seconds`` a finite time > 0, ``excite`` in [0,
+:data:`MAX_EXCITE`] (the command range), ``stand_within_s`` finite > 0, every fault
+time finite and >= 0; a bad one raises :class:`ValueError` naming it.
+
 Fault injection (``faults``, each at a time ``t_s``): ``stall`` (the phone's tick thread
 blocks for ``duration_s``), ``drop_link`` (the connection breaks), ``corrupt`` (the
 board sends a byte outside the protocol) and ``stale_imu`` (the IMU stops
@@ -51,9 +63,23 @@ from hw.runtime import Runtime, Safety
 from hw.telemetry import Telemetry
 from hw.transport import LinkLost, TcpLink
 
-__all__ = ["ImuNoise", "SimRobot", "SimBoard", "HilResult", "run_hil", "run_hil_realtime", "FAULTS"]
+__all__ = [
+    "ImuNoise",
+    "SimRobot",
+    "SimBoard",
+    "HilResult",
+    "run_hil",
+    "run_hil_realtime",
+    "FAULTS",
+    "UPRIGHT_TILT_DEG",
+    "MAX_EXCITE",
+]
 
 FAULTS = ("stall", "drop_link", "corrupt", "stale_imu")
+#: the initial tilt of :func:`run_hil`'s upright start (module docstring)
+UPRIGHT_TILT_DEG = 5.0
+#: the largest excitation step: the motor command range
+MAX_EXCITE = 1000.0
 _GRAY = ((0, 0), (0, 1), (1, 1), (1, 0))
 SUPPORTED_INTERFACES = (b"IOIO0003", b"IOIO0004", b"IOIO0005")
 
@@ -99,7 +125,9 @@ def _physics(motor: MotorParams, half: float):
 
 
 class SimRobot:
-    """The simulated body, motors, encoders and IMU (module docstring)."""
+    """The simulated body, motors, encoders and IMU (module docstring). ``start``:
+    ``"lying"`` on the bumper (front or back by ``rng``) or ``"upright"``, tilted by
+    ``tilt_rad`` (0: exactly upright), at rest."""
 
     def __init__(
         self,
@@ -110,6 +138,7 @@ class SimRobot:
         imu: ImuNoise | None = None,
         physics_dt_s: float = 0.001,
         counts_per_rev: int = 1920,
+        tilt_rad: float = 0.0,
     ) -> None:
         self.params, self.rng = params, rng
         self.motor = DCMotor(motor)
@@ -121,6 +150,10 @@ class SimRobot:
             self.x[2] = (1.0 if rng.random() < 0.5 else -1.0) * params.bumper_angle_rad
         elif start != "upright":
             raise ValueError(f"start must be 'lying' or 'upright', got {start!r}")
+        elif _finite(tilt_rad) is None or not abs(tilt_rad) < params.bumper_angle_rad:
+            raise ValueError(f"tilt_rad must be finite and short of the bumper, got {tilt_rad!r}")
+        else:
+            self.x[2] = tilt_rad
         self.t = 0.0
         self.dt = physics_dt_s
         self.commands = np.zeros(2)
@@ -370,21 +403,50 @@ class HilResult:
     tick_compute_us: dict = field(default_factory=dict)
     telemetry: list = field(default_factory=list)
     diverged: str = ""  # why the simulation stopped, if its state stopped being finite
+    start_tilt_deg: float = 0.0  # the body's tilt at t = 0 (the upright start's disturbance)
 
     def summary(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "telemetry"}
         return out
 
 
+def _finite(value) -> float | None:
+    """``value`` as a float if it is a real, finite number (not a bool), else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        v = float(value)  # an int beyond any float overflows here, not later
+    except OverflowError:
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _check_time(name: str, value, positive: bool = True) -> float:
+    if _finite(value) is None:
+        raise ValueError(f"{name} must be a finite time in seconds, got {_short(value)}")
+    value = float(value)
+    if value < 0 or (positive and value == 0):
+        raise ValueError(f"{name} must be {'> 0' if positive else '>= 0'} s, got {value!r}")
+    return float(value)
+
+
+def _short(value) -> str:
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**15:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _check_faults(faults) -> list[dict]:
     out = []
     for f in faults or ():
         if not isinstance(f, dict) or f.get("kind") not in FAULTS:
-            raise ValueError(f"a fault is a dict with kind in {FAULTS}, got {f!r}")
+            raise ValueError(f"a fault is a dict with kind in {FAULTS}, got {_short(f)}")
         t = f.get("t_s")
-        if not (isinstance(t, (int, float)) and math.isfinite(t) and t >= 0):
-            raise ValueError(f"fault {f['kind']}: t_s must be a finite time >= 0, got {t!r}")
-        out.append({"kind": f["kind"], "t_s": float(t), "duration_s": float(f.get("duration_s", 0.1))})
+        if _finite(t) is None or t < 0:
+            raise ValueError(f"fault {f['kind']}: t_s must be a finite time >= 0, got {_short(t)}")
+        duration = _check_time(f"fault {f['kind']}: duration_s", f.get("duration_s", 0.1), positive=False)
+        out.append({"kind": f["kind"], "t_s": float(t), "duration_s": duration})
     return sorted(out, key=lambda f: f["t_s"])
 
 
@@ -412,10 +474,18 @@ def run_hil(
     +-5 deg over the last 10 s. ``excite`` adds a random step to each wheel's command
     (uniform in +-``excite``, new every 50 ms, independent per wheel) for
     identification runs (:mod:`hw.identify`). With faults the run stops 0.5 s after
-    the last one."""
+    the last one. Starting upright, the body is tilted :data:`UPRIGHT_TILT_DEG` at
+    t = 0 (the disturbance of the module docstring; ``start_tilt_deg`` in the result)."""
+    seconds = _check_time("seconds", seconds)
+    stand_within_s = _check_time("stand_within_s", stand_within_s)
+    if _finite(excite) is None or not 0 <= excite <= MAX_EXCITE:
+        raise ValueError(f"excite must be a command step in [0, {MAX_EXCITE:g}], got {_short(excite)}")
     rng = np.random.default_rng(seed)
     faults = _check_faults(faults)
-    robot = SimRobot(rng, start=start, imu=imu)
+    tilt = 0.0
+    if start == "upright":
+        tilt = (1.0 if rng.random() < 0.5 else -1.0) * math.radians(UPRIGHT_TILT_DEG)
+    robot = SimRobot(rng, start=start, imu=imu, tilt_rad=tilt)
     board = SimBoard(robot)
     link = TcpLink.connect("127.0.0.1", board.port)
     board.accept()
@@ -514,6 +584,7 @@ def run_hil(
         tick_compute_us={k: v * 1e6 for k, v in runtime.jitter_percentiles().items()},
         telemetry=telem.records,
         diverged=diverged,
+        start_tilt_deg=math.degrees(tilt),
     )
 
 
@@ -571,7 +642,11 @@ def run_hil_realtime(
     """The phone loop (:meth:`hw.phone.PhoneLoop.run`) against the simulated board in
     real time: the board in its own thread, the watchdog in another, the same loopback
     protocol. For the loop's timing on this machine (lateness and period percentiles)
-    and for ``phonebots phone --hil``; the outcome is what the wall clock allowed."""
+    and for ``phonebots phone --hil``; the outcome is what the wall clock allowed.
+    ``seconds`` may be ``math.inf`` (until ``stop`` is set); the start is exactly
+    upright or lying (no disturbance: there is no success verdict here)."""
+    if not (seconds == math.inf or (_finite(seconds) is not None and seconds >= 0)):
+        raise ValueError(f"seconds must be a time >= 0 (inf: until stopped), got {seconds!r}")
     rng = np.random.default_rng(seed)
     robot = SimRobot(rng, start=start, imu=imu)
     board = SimBoard(robot)

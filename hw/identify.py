@@ -258,8 +258,19 @@ def retune(bundle: dict, A, B, Q=DEFAULT_Q, R=DEFAULT_R, source: dict | None = N
     """A new bundle whose balance layer has the dlqr gains of ``(A, B)``; and ``K``."""
     check_bundle(bundle)
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    shapes = A.shape == (4, 4) and B.shape in ((4, 2), (4, 1), (4,))
+    if not (shapes and np.isfinite(A).all() and np.isfinite(B).all()):
+        raise ValueError(f"A must be a finite 4x4 and B a finite 4x2 matrix, got shapes {A.shape} and {B.shape}")
+    try:
+        q, r = np.asarray(Q, dtype=float), float(R)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"Q must be 4 weights and R one, got Q = {Q!r:.80} and R = {R!r:.40}") from None
+    if q.shape != (4,) or not np.all(np.isfinite(q) & (q >= 0)):
+        raise ValueError(f"Q must be 4 finite weights >= 0, got {Q!r:.80}")
+    if isinstance(R, bool) or not (math.isfinite(r) and r > 0):
+        raise ValueError(f"R must be a finite weight > 0, got {R!r:.40}")
     Bc = B.sum(axis=1, keepdims=True) if B.ndim == 2 and B.shape[1] == 2 else B.reshape(-1, 1)
-    K, _, E = dlqr(A, Bc, np.diag(np.asarray(Q, dtype=float)), np.array([[float(R)]]))
+    K, _, E = dlqr(A, Bc, np.diag(q), np.array([[r]]))
     if not np.all(np.abs(E) < 1.0):
         raise ValueError(f"the re-tuned loop is not stable (closed-loop eigenvalue moduli {np.abs(E).round(4)})")
     k = K[0]

@@ -24,6 +24,12 @@ Safety, applied after the stack on every tick:
 
 The bundle's ``calibration.thresholds`` and ``motor.max_command`` set these
 (:class:`Safety`); a ``safety`` argument overrides them.
+
+A bundle is untrusted (it may have come over the bridge): :class:`Runtime` checks it
+with :func:`behaviours.bundle_format.check_bundle` first, so a bundle nested too deep,
+with a number beyond any float, a bool for a number, the wrong version or a missing or
+wrong hash is refused with a :class:`behaviours.bundle_format.BundleError` (a
+``ValueError``) before any layer is built.
 """
 
 from __future__ import annotations
@@ -256,7 +262,9 @@ class Runtime:
         role: str = "sender",
         robot_id: str = "robot_0",
     ) -> None:
-        check_bundle(bundle)
+        check_bundle(bundle)  # the one validator (behaviours.bundle_format): limits, schema, hash
+        if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float)) or not 0.0 < dt_s <= 1.0:
+            raise ValueError(f"dt_s must be a control period in (0, 1] s, got {dt_s!r:.60}")
         self.dt_s = dt_s
         self.bundle = bundle
         self.layers = []

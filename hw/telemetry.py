@@ -14,8 +14,12 @@ One JSON object per line (pure Python, written by :class:`hw.phone.PhoneLoop`):
 ==============  ================================================================
 
 :func:`read_log` reads a log back for :func:`hw.identify.identify_log` and is meant
-for files from elsewhere: a line that is not a JSON object with finite numbers in
-these fields, or a file beyond ``max_bytes``, is refused with its line number.
+for files from elsewhere: each line is parsed by :func:`untrusted.loads` (at most
+:data:`MAX_LINE_BYTES`, nested at most :data:`MAX_DEPTH` deep, every float finite,
+every integer within ±2**53, no repeated key), and a line that is not a JSON object with
+real numbers in these fields (a bool is not one), or a file beyond ``max_bytes``, is
+refused with a :class:`LogError` naming the file, the line and the field's JSON path
+(``log.ndjson:4: $.theta: ...``).
 """
 
 from __future__ import annotations
@@ -23,11 +27,17 @@ from __future__ import annotations
 import json
 import math
 
+from untrusted import UntrustedError, loads
+
 __all__ = ["Telemetry", "read_log", "FIELDS", "LogError"]
 
 FIELDS = ("t", "stamp", "theta", "theta_dot", "phi_dot_L", "phi_dot_R", "u_L", "u_R", "stopped")
 _NUMBERS = ("t", "theta", "theta_dot", "phi_dot_L", "phi_dot_R", "u_L", "u_R")
 MAX_LOG_BYTES = 256 * 1024 * 1024
+#: one record's line: the phone writes about 200 bytes
+MAX_LINE_BYTES = 4096
+#: a record is a flat object (one level more is allowed for a list-valued field)
+MAX_DEPTH = 2
 
 
 class LogError(ValueError):
@@ -63,7 +73,13 @@ class Telemetry:
 
 
 def _finite(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    """A real number, finite (ints are within ±2**53 after :func:`untrusted.loads`)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and (isinstance(v, int) or math.isfinite(v))
+
+
+def _short(v) -> str:
+    text = json.dumps(v) if isinstance(v, (str, list, dict)) else repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def read_log(source, max_bytes: int = MAX_LOG_BYTES) -> list[dict]:
@@ -93,21 +109,22 @@ def read_log(source, max_bytes: int = MAX_LOG_BYTES) -> list[dict]:
             raise LogError(f"{name}: over the limit of {max_bytes} bytes")
         if not line.strip():
             continue
+        where = f"{name}:{k}"
         try:
-            rec = json.loads(line)
-        except (json.JSONDecodeError, RecursionError) as exc:
-            raise LogError(f"{name}:{k}: not JSON ({exc.msg if hasattr(exc, 'msg') else exc})") from None
+            rec = loads(line, where, max_bytes=MAX_LINE_BYTES, max_depth=MAX_DEPTH)
+        except UntrustedError as exc:
+            raise LogError(str(exc)) from None
         if not isinstance(rec, dict):
-            raise LogError(f"{name}:{k}: a record must be a JSON object")
+            raise LogError(f"{where}: a record must be a JSON object")
         for key in _NUMBERS:
             if not _finite(rec.get(key)):
-                raise LogError(f"{name}:{k}: {key!r} must be a finite number, got {rec.get(key)!r}")
+                raise LogError(f"{where}: $.{key}: must be a finite number, got {_short(rec.get(key))}")
         if not (rec.get("stamp") is None or _finite(rec["stamp"])):
-            raise LogError(f"{name}:{k}: 'stamp' must be a finite number or null")
+            raise LogError(f"{where}: $.stamp: must be a finite number or null, got {_short(rec['stamp'])}")
         if not isinstance(rec.get("stopped", ""), str):
-            raise LogError(f"{name}:{k}: 'stopped' must be a string")
+            raise LogError(f"{where}: $.stopped: must be a string, got {_short(rec['stopped'])}")
         if out and rec["t"] <= out[-1]["t"]:
-            raise LogError(f"{name}:{k}: times must increase ({rec['t']} after {out[-1]['t']})")
+            raise LogError(f"{where}: $.t: times must increase ({rec['t']} after {out[-1]['t']})")
         out.append(rec)
     if not out:
         raise LogError(f"{name}: no records")

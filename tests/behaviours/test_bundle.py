@@ -22,12 +22,12 @@ def test_round_trip_builds_the_stack(tmp_path):
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda d: d.update(version=2), "unsupported version 2"),
-        (lambda d: d["layers"][0].update(type="fly"), "layers.0.type: 'fly' is not a layer"),
-        (lambda d: d["layers"][0].update(params=[1.0]), "layers.0.params: balance takes 5 numbers"),
-        (lambda d: d["layers"][1]["params"].__setitem__(3, 1e12), "layers.1.params.3: must be a finite number"),
-        (lambda d: d["layers"][1]["options"].update(speed=3), "layers.1.options.speed: unknown"),
-        (lambda d: d["layers"][1]["options"].update(low_leds="two"), r"layers.1.options.low_leds: must be a number in \[0, 4\], got 'two'"),
+        (lambda d: d.update(version=2), r"\$.version: unsupported version 2"),
+        (lambda d: d["layers"][0].update(type="fly"), r"\$.layers\[0\].type: 'fly' is not a layer"),
+        (lambda d: d["layers"][0].update(params=[1.0]), r"\$.layers\[0\].params: balance takes 5 numbers"),
+        (lambda d: d["layers"][1]["params"].__setitem__(3, 1e12), r"\$.layers\[1\].params\[3\]: must be a finite"),
+        (lambda d: d["layers"][1]["options"].update(speed=3), r"\$.layers\[1\].options.speed: unknown"),
+        (lambda d: d["layers"][1]["options"].update(low_leds="two"), r"\$.layers\[1\].options.low_leds: must be a number in \[0, 4\], got 'two'"),
         (lambda d: d.update(extra=1), "unknown keys"),
         (lambda d: d.update(layers=[]), "1 to 16 layers"),
     ],
@@ -52,7 +52,7 @@ def test_files_that_are_not_bundles(tmp_path):
     with pytest.raises(BundleError, match="not JSON"):
         read_bundle(f)
     f.write_bytes(b" " * 1_000_001)
-    with pytest.raises(BundleError, match="larger than"):
+    with pytest.raises(BundleError, match="larger than the limit of 1000000 bytes"):
         read_bundle(f)
     with pytest.raises(BundleError, match="cannot read"):
         read_bundle(tmp_path / "missing.json")

@@ -187,8 +187,10 @@ def test_the_hil_command_exit_codes(tmp_path, capsys):
     assert main(["hil", str(tmp_path / "limp.json"), "--seconds", "5"]) == 1
     assert json.loads(capsys.readouterr().out)["stood_up_at_s"] is None
     assert main(["hil", str(tmp_path / "good.json"), "--start", "upright", "--fault", "stall@1"]) == 0
-    assert main(["hil", str(tmp_path / "good.json"), "--fault", "meteor@1"]) == 2
-    assert "kind in" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as done:  # refused by argparse, one line, status 2
+        main(["hil", str(tmp_path / "good.json"), "--fault", "meteor@1"])
+    assert done.value.code == 2
+    assert "argument --fault: the kind in 'meteor@1' must be one of" in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{}")
     assert main(["hil", str(tmp_path / "bad.json")]) == 2
 
@@ -206,3 +208,57 @@ def test_a_diverging_simulation_is_flagged_not_raised(monkeypatch):
     monkeypatch.setattr(hil.SimRobot, "advance", poisoned)
     r = hil.run_hil(BALANCE, seconds=2.0, seed=0, start="upright")
     assert not r.success and "not finite" in r.diverged and r.duration_s < 0.6
+
+
+ZERO = bundle_dict([("balance", [0.0] * 5, {})])  # no control at all
+
+
+def test_an_upright_start_is_disturbed_so_a_zero_controller_fails():
+    """Exactly upright is an equilibrium a zero controller 'holds'; the upright start is
+    tilted 5 deg (by the seed, forward or back), so only a controller that rejects it passes."""
+    tilts = set()
+    for seed in (0, 1, 2, 3):
+        r = hil.run_hil(ZERO, seconds=11.0, seed=seed, start="upright")
+        tilts.add(r.start_tilt_deg)
+        assert not r.success and r.stood_up_at_s is None, r.summary()
+    assert tilts == {5.0, -5.0}  # both directions among these seeds
+    for bundle in (BALANCE, read_bundle(LEARNED)):  # the LQR and the learned controllers reject it
+        for seed in (0, 1, 2, 3):
+            r = hil.run_hil(bundle, seconds=11.0, seed=seed, start="upright")
+            assert r.success and abs(r.start_tilt_deg) == hil.UPRIGHT_TILT_DEG, (seed, r.summary())
+
+
+def test_the_hil_command_fails_a_zero_controller_started_upright(tmp_path, capsys):
+    import json
+
+    from behaviours.bundle import write_bundle
+    from scenarios.cli import main
+
+    write_bundle(tmp_path / "zero.json", ZERO)
+    assert main(["hil", str(tmp_path / "zero.json"), "--start", "upright", "--seconds", "11"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] is False and out["stood_up_at_s"] is None and abs(out["start_tilt_deg"]) == 5.0
+    write_bundle(tmp_path / "lqr.json", BALANCE)
+    assert main(["hil", str(tmp_path / "lqr.json"), "--start", "upright", "--seconds", "11"]) == 0
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        ({"seconds": -5.0}, "seconds must be > 0"),
+        ({"seconds": 0.0}, "seconds must be > 0"),
+        ({"seconds": math.nan}, "seconds must be a finite time"),
+        ({"seconds": math.inf}, "seconds must be a finite time"),
+        ({"seconds": True}, "seconds must be a finite time"),
+        ({"stand_within_s": math.inf}, "stand_within_s must be a finite time"),
+        ({"excite": math.nan}, r"excite must be a command step in \[0, 1000\]"),
+        ({"excite": math.inf}, r"excite must be a command step"),
+        ({"excite": -600.0}, r"excite must be a command step"),
+        ({"excite": 10**400}, r"excite must be a command step"),
+        ({"faults": [{"kind": "stall", "t_s": 1.0, "duration_s": math.nan}]}, "duration_s must be a finite time"),
+        ({"faults": [{"kind": "stall", "t_s": 10**400}]}, "t_s must be a finite time"),
+    ],
+)
+def test_run_hil_refuses_bad_arguments_before_it_runs(kw, message):
+    with pytest.raises(ValueError, match=message):
+        hil.run_hil(BALANCE, **{"seconds": 1.0, **kw})

@@ -62,10 +62,33 @@ def test_identify_command_writes_the_retuned_bundle(hil_log, tmp_path, capsys):
     bad = tmp_path / "bad.ndjson"
     bad.write_text(json.dumps({"t": 0.0}) + "\n")
     assert main(["identify", str(bad), "--bundle", str(tmp_path / "b.json")]) == 2
-    assert "bad.ndjson:1: 'theta' must be a finite number" in capsys.readouterr().err
+    assert "bad.ndjson:1: $.theta: must be a finite number, got None" in capsys.readouterr().err
 
 
 def test_a_log_without_excitation_is_refused_clearly():
     r = hil.run_hil(BALANCE, seconds=3.0, seed=0, start="upright", keep_telemetry=True)
     with pytest.raises(ValueError, match="usable ticks|excite"):
         identify_log(r.telemetry[:400])
+
+
+@pytest.mark.parametrize(
+    "q, r, message",
+    [
+        ((1.0, 0.1, 0.05, float("nan")), 1e-5, "Q must be 4 finite weights"),
+        ((1.0, 0.1, 0.05, -1.0), 1e-5, "Q must be 4 finite weights"),
+        ((1.0, 0.1, 0.05), 1e-5, "Q must be 4 finite weights"),
+        ((1.0, 0.1, 0.05, 10**400), 1e-5, "Q must be 4 weights and R one"),
+        ((1.0, 0.1, 0.05, 0.05), float("nan"), "R must be a finite weight > 0"),
+        ((1.0, 0.1, 0.05, 0.05), 0.0, "R must be a finite weight > 0"),
+        ((1.0, 0.1, 0.05, 0.05), float("inf"), "R must be a finite weight > 0"),
+        ((1.0, 0.1, 0.05, 0.05), True, "R must be a finite weight > 0"),
+    ],
+)
+def test_retune_refuses_bad_weights(q, r, message):
+    A0, B0 = model_ab()
+    with pytest.raises(ValueError, match=message):
+        retune(BALANCE, A0, B0, q, r)
+    bad = A0.copy()
+    bad[0, 0] = float("nan")
+    with pytest.raises(ValueError, match="finite 4x4"):
+        retune(BALANCE, bad, B0)

@@ -59,12 +59,13 @@ def test_read_log_accepts_good_records_and_names_the_bad_line(tmp_path):
     good = [_line(t=0.005 * k) for k in range(3)]
     assert len(read_log(good)) == 3
     cases = [
-        (good + ['{"t": 1.0, "theta": NaN}'], "4: 'theta_dot' must be a finite number|4: 'theta' must be"),
+        (good + ['{"t": 1.0, "theta": NaN}'], r"4: \$.theta: non-finite number NaN"),
         (good + ["[1, 2]"], "4: a record must be a JSON object"),
         (good + ["{oops"], "4: not JSON"),
-        (good + [_line(t=0.0)], "4: times must increase"),
-        (good + [_line(t=1.0, stopped=3)], "4: 'stopped' must be a string"),
-        (good + [_line(t=1.0, u_L=1e400)], "4: 'u_L' must be a finite number"),
+        (good + ['{"t": 1.0, "theta": 0.1}'], r"4: \$.theta_dot: must be a finite number, got None"),
+        (good + [_line(t=0.0)], r"4: \$.t: times must increase"),
+        (good + [_line(t=1.0, stopped=3)], r"4: \$.stopped: must be a string"),
+        (good + [_line(t=1.0, u_L=1e400)], r"4: \$.u_L: non-finite number Infinity"),  # json writes inf so
         ([], "no records"),
     ]
     for lines, msg in cases:
@@ -79,6 +80,35 @@ def test_read_log_accepts_good_records_and_names_the_bad_line(tmp_path):
         read_log(tmp_path / "bin.ndjson")
     with pytest.raises(LogError, match="cannot read"):
         read_log(tmp_path / "missing.ndjson")
+
+
+HUGE = 10**400
+GOOD_LINES = [_line(t=0.005 * k) for k in range(3)]
+#: name -> (line 4 of a log after three good ones, what the error must say)
+HOSTILE_LOGS = {
+    "theta 10**400": (_line(t=1.0, theta=HUGE), "telemetry:4: $.theta: integer of 401 digits is beyond"),
+    "t 10**400": (_line(t=HUGE), "telemetry:4: $.t: integer of 401 digits"),
+    "stamp 10**400": (_line(t=1.0, stamp=HUGE), "telemetry:4: $.stamp: integer of 401 digits"),
+    "u_L -10**400": (_line(t=1.0, u_L=-HUGE), "telemetry:4: $.u_L: integer of 402 digits"),
+    "theta 1e400": (_line(t=1.0, theta=0.5).replace("0.5", "1e400"), "telemetry:4: $.theta: non-finite number inf"),
+    "theta NaN": (_line(t=1.0, theta=0.5).replace("0.5", "NaN"), "telemetry:4: $.theta: non-finite number NaN"),
+    "theta repeated": (_line(t=1.0)[:-1] + ', "theta": 99.0}', "telemetry:4: repeats the key 'theta'"),
+    "theta nested 30 deep": (_line(t=1.0, theta=0.5).replace("0.5", "[" * 30 + "0.5" + "]" * 30), "telemetry:4: "),
+    "theta true": (_line(t=1.0, theta=True), "telemetry:4: $.theta: must be a finite number, got True"),
+    "line nested 100000 deep": ('{"t": ' + "[" * 100_000 + "]" * 100_000 + "}", "telemetry:4: "),
+}
+
+
+@pytest.mark.parametrize("name", list(HOSTILE_LOGS))
+def test_hostile_log_lines_are_refused_naming_the_line_and_field(tmp_path, name):
+    line, message = HOSTILE_LOGS[name]
+    with pytest.raises(LogError) as err:
+        read_log(GOOD_LINES + [line])
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+    f = tmp_path / "hostile.ndjson"
+    f.write_text("\n".join(GOOD_LINES + [line]) + "\n")
+    with pytest.raises(LogError, match="hostile.ndjson:4: "):
+        read_log(f)
 
 
 @settings(max_examples=200, deadline=None)
@@ -105,7 +135,7 @@ def test_bundle_calibration_is_validated_and_used():
         ({"motor": {"counts_per_rev": 1.5}}, "calibration.motor.counts_per_rev: must be an integer"),
         ({"motor": {"encoder_sign_L": 0}}, "must be -1 or 1"),
         ({"thresholds": {"stale_s": 5.0}}, r"calibration.thresholds.stale_s: must be a number in \[0.001, 0.5\]"),
-        ({"imu": {"tilt_offset_rad": float("nan")}}, "tilt_offset_rad: must be a number"),
+        ({"imu": {"tilt_offset_rad": float("nan")}}, r"\$.calibration.imu.tilt_offset_rad: non-finite number nan"),
         ({"camera": {"width_px": True}}, r"width_px: must be a number in \[16, 4096\], got True"),
         ({"camera": {"width_px": 160.5}}, "width_px: must be an integer"),
     ]

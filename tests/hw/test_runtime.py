@@ -142,3 +142,21 @@ def test_the_phone_loop_passes_decoded_qr_texts_to_the_mate_layer():
     assert screens == [1, 1, 1, 1, 1, 2, 2, 2]  # heart; the bad text is refused; blue after the genome
     mate = phone.runtime.layers[1]
     assert mate.rejected == 1 and mate.received.id == "robot_7"
+
+
+@pytest.mark.parametrize("dt_s", [0.0, -0.005, float("nan"), float("inf"), True, 10**400])
+def test_the_runtime_refuses_a_bad_control_period(dt_s):
+    with pytest.raises(ValueError, match=r"dt_s must be a control period in \(0, 1\] s"):
+        Runtime(bundle_dict([("balance", list(FROZEN_BALANCE), {})]), dt_s=dt_s)
+
+
+def test_the_runtime_refuses_an_unhashed_or_changed_bundle():
+    from behaviours.bundle_format import BundleError
+
+    data = bundle_dict([("balance", list(FROZEN_BALANCE), {})])
+    unhashed = {k: v for k, v in data.items() if k != "hash"}
+    with pytest.raises(BundleError, match=r"^\$\.hash: missing"):
+        Runtime(unhashed)
+    flipped = {**data, "layers": [{**data["layers"][0], "params": [-v for v in data["layers"][0]["params"]]}]}
+    with pytest.raises(BundleError, match="^hash does not match"):
+        Runtime(flipped)
