@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -33,7 +34,8 @@ import numpy as np
 
 from agents.params import PARAM_NAMES
 
-__all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source", "optional_library"]
+__all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source", "optional_library", "kernel_library",
+           "header_signatures", "KERNEL_WARNINGS"]
 
 #: The bumper's switching surface |x[GUARD_STATE_INDEX]| = p[GUARD_PARAM_INDEX]
 #: (|theta| = theta_0): integration steps are split where a trajectory crosses it.
@@ -548,26 +550,79 @@ def _source(functions: dict[str, ca.Function]) -> str:
     return code
 
 
-def compile_source(code: str, stem: str) -> Path:
-    """Compile C source into a shared library (or find it in the cache); its path."""
+#: the compiler's warnings for each kernel built with ``warn=True`` in this process
+#: (empty text: none); tests assert every kernel builds without one
+KERNEL_WARNINGS: dict[str, str] = {}
+
+_WARN = ["-Wall", "-Wextra"]
+
+
+def compile_source(code: str, stem: str, warn: bool = False) -> Path:
+    """Compile C source into a shared library (or find it in the cache); its path.
+    ``warn``: build with ``-Wall -Wextra`` and keep what the compiler says in
+    :data:`KERNEL_WARNINGS` (the casadi-generated model code is built without them)."""
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
-    digest = hashlib.sha256((code + cc + " ".join(_FLAGS) + ca.__version__).encode()).hexdigest()[:16]
+    flags = _FLAGS + (_WARN if warn else [])
+    digest = hashlib.sha256((code + cc + " ".join(flags) + ca.__version__).encode()).hexdigest()[:16]
     cache = _cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     lib = cache / f"{stem}_{digest}.so"
+    said = cache / f"{stem}_{digest}.warnings"
     if lib.exists():
+        if warn:
+            KERNEL_WARNINGS[stem] = said.read_text() if said.exists() else ""
         return lib
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
         src = Path(tmp) / f"{stem}.c"
         src.write_text(code)
         tmp_lib = Path(tmp) / lib.name
-        proc = subprocess.run([cc, *_FLAGS, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *flags, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"C compiler failed: {proc.stderr.strip()[:2000]}")
+        if warn:
+            KERNEL_WARNINGS[stem] = proc.stderr.strip()
+            said.write_text(proc.stderr.strip())
         os.replace(tmp_lib, lib)  # atomic: concurrent builders agree on the result
     return lib
+
+
+_C_TYPES = {"void": None, "int": ctypes.c_int, "long": ctypes.c_long, "long long": ctypes.c_longlong,
+            "double": ctypes.c_double}  # fmt: skip
+_PROTOTYPE = re.compile(r"^(\w[\w ]*?)\s+(pb_\w+)\s*\(([^)]*)\)\s*;", re.M)
+
+
+def header_signatures(header: str) -> dict[str, tuple]:
+    """ctypes ``(restype, argtypes)`` of every ``pb_*`` prototype in a kernel header:
+    pointers are addresses (``c_void_p``), scalars ``int``, ``long``, ``long long`` or
+    ``double``; anything else is an error, so a prototype and its call cannot drift."""
+    text = re.sub(r"/\*.*?\*/", " ", header, flags=re.S)
+    text = "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
+    out = {}
+    for m in _PROTOTYPE.finditer(" ".join(text.split()).replace("; ", ";\n")):
+        ret, name, args = m.group(1).strip(), m.group(2), m.group(3)
+
+        def ctype(decl: str, where: str):
+            decl = " ".join(decl.replace("const ", " ").split())
+            if "*" in decl:
+                return ctypes.c_void_p
+            base = decl.rsplit(" ", 1)[0] if where == "argument" else decl
+            if base not in _C_TYPES:
+                raise ValueError(f"{name}: unsupported {where} type {base!r} in the header")
+            return _C_TYPES[base]
+
+        out[name] = (ctype(ret, "return"), [ctype(a, "argument") for a in args.split(",") if a.strip() != "void"])
+    return out
+
+
+def kernel_library(folder: Path, name: str, what: str):
+    """The kernel ``folder/name.c`` (which includes ``name.h``) compiled with warnings on,
+    its functions declared from the header's prototypes; None as for
+    :func:`optional_library` (no compiler, or ``PHONEBOTS_BACKEND=numpy``)."""
+    header = (folder / f"{name}.h").read_text()
+    source = (folder / f"{name}.c").read_text().replace(f'#include "{name}.h"', header)
+    return optional_library(source, f"pb_{name}", header_signatures(header), what, warn=True)
 
 
 def build_library(functions: dict[str, ca.Function]) -> Path:
@@ -578,7 +633,7 @@ def build_library(functions: dict[str, ca.Function]) -> Path:
 _OPTIONAL: dict[str, object] = {}
 
 
-def optional_library(source: str, stem: str, signatures: dict, what: str):
+def optional_library(source: str, stem: str, signatures: dict, what: str, warn: bool = False):
     """A C helper library compiled from ``source`` (cached as :func:`compile_source`
     does), its functions declared by ``signatures`` (name: (restype, argtypes)), or
     None, with a warning, when no compiler works, and always with
@@ -588,7 +643,7 @@ def optional_library(source: str, stem: str, signatures: dict, what: str):
         _OPTIONAL[stem] = None
         if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
             try:
-                lib = ctypes.CDLL(str(compile_source(source, stem)))
+                lib = ctypes.CDLL(str(compile_source(source, stem, warn=warn)))
                 for name, (restype, argtypes) in signatures.items():
                     fn = getattr(lib, name)
                     fn.restype, fn.argtypes = restype, argtypes
