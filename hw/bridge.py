@@ -36,7 +36,7 @@ not an object, an op other than ``push``/``telemetry``, an unknown field, a ``si
 that is not an integer (bools are not integers) or is negative or over the bundle limit
 (1 MB), a ``sha256`` or ``mac`` that is not a string of 64 lowercase hex digits, a
 missing or wrong MAC, a body shorter than announced or not matching ``sha256``, and a
-body that is not a valid bundle (:func:`behaviours.bundle_format.check_bundle`: schema,
+body that is not a valid bundle (:func:`behaviours.bundle_format.parse_bundle`: schema,
 finite numbers, known layers, content hash). An accepted bundle replaces the old one
 atomically (a temporary file, then ``os.replace``), so a crash mid-write never leaves
 half a bundle; concurrent pushes are stored one at a time, the last one wins.
@@ -94,7 +94,7 @@ import threading
 import time
 from pathlib import Path
 
-from behaviours.bundle_format import MAX_BYTES, BundleError, check_bundle
+from behaviours.bundle_format import MAX_BYTES, BundleError, parse_bundle
 from untrusted import UntrustedError, loads
 
 __all__ = ["BridgeError", "BundleReceiver", "push_bundle", "stream_telemetry", "mac_for", "MIN_TOKEN_CHARS"]
@@ -516,11 +516,7 @@ class BundleReceiver:
         if not hmac.compare_digest(hashlib.sha256(body).hexdigest().encode(), digest.encode()):
             raise _Refuse("the body does not match the header's sha256")
         try:
-            data = loads(body, "the bundle", max_bytes=MAX_BYTES)
-            check_bundle(data)
-        except UntrustedError as exc:
-            raise _Refuse(f"invalid bundle: {exc.reason}" if exc.path == "$" else f"invalid bundle: {exc.path}: "
-                          f"{exc.reason}") from None  # fmt: skip
+            data = parse_bundle(body)  # the one bundle reader: limits, schema, hash
         except BundleError as exc:
             raise _Refuse(f"invalid bundle: {exc}") from None
         with self._bundle_lock:
