@@ -1,6 +1,8 @@
 """Every case the hardening probe found in scenario files and the CLI: one line naming
 the file and the field, and what is allowed; never a traceback, never a silent run."""
 
+import sys
+
 import pytest
 
 from scenarios import ScenarioError, load_scenario, run
@@ -103,15 +105,8 @@ def test_a_bad_method_table_gives_no_knock_on_lines(tmp_path):
         (["--executor", "ray"], "--executor ray needs Ray, which is not installed: pip install 'phonebots[ray]'"),
     ],
 )
-def test_cli_resource_options_are_bounded_and_missing_ray_is_one_line(tmp_path, capsys, argv, words):
-    pytest.importorskip("numpy")
-    if argv[:2] == ["--executor", "ray"]:
-        try:
-            import ray  # noqa: F401
-
-            pytest.skip("Ray is installed here: the missing-Ray message cannot show")
-        except ImportError:
-            pass
+def test_cli_resource_options_are_bounded_and_missing_ray_is_one_line(tmp_path, capsys, monkeypatch, argv, words):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed: import ray fails
     path = tmp_path / "s.toml"
     path.write_text(CH3)
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", *argv]) == 2
