@@ -39,6 +39,8 @@ __all__ = [
     "MAX_BYTES",
     "LAYER_PARAMS",
     "MATE_DEFAULTS",
+    "OPTION_DEFAULTS",
+    "THETA_THRE_RAD",
     "OPTIONS",
     "BundleError",
     "CALIBRATION",
@@ -88,9 +90,22 @@ LAYER_PARAMS = {
 #: waits for blue and backs off (s), its retries, and how long the receiver shows blue
 MATE_DEFAULTS = {"d_thre": 3.0, "qr_timeout_s": 8.0, "backoff_s": 1.0, "retries": 3, "blue_s": 2.0}
 
+#: the switching threshold of thesis §6: linear feedback inside, the CPG outside (rad)
+THETA_THRE_RAD = math.radians(20.0)
+
+#: the layers' option defaults, shared by the simulator's layers and the phone runtime
+#: (a bundle without an option runs the same on both): target colour, target distance
+#: D (dm), the forage layer's hunger threshold (lit LEDs) and the mate handshake's
+OPTION_DEFAULTS = {
+    "balance": {},
+    "approach": {"colour": "green", "d_target": 5.0},
+    "forage": {"colour": "green", "d_target": 0.0, "low_leds": 1},
+    "mate": {"colour": "red", "d_target": 3.0, **MATE_DEFAULTS},
+}
+
 _UNIT = (str, ("rad", "deg"))
 #: options each layer type accepts from a bundle: key -> (int or float, min, max) or
-#: (str, allowed values); distances in dm, times in s (the layers hold the defaults)
+#: (str, allowed values); distances in dm, times in s (defaults: OPTION_DEFAULTS)
 OPTIONS = {
     "balance": {"angle_unit": _UNIT},
     "approach": {"angle_unit": _UNIT, "colour": (str, TARGET_COLOURS), "d_target": (float, 0.0, 15.0)},

@@ -48,7 +48,7 @@ import numpy as np
 from agents.motor import MAX_COMMAND
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.observation import INDEX, vision_index
-from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS
+from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS, OPTION_DEFAULTS, THETA_THRE_RAD
 
 __all__ = [
     "ParamSpec",
@@ -64,7 +64,6 @@ __all__ = [
 ]
 
 #: The switching threshold of the thesis's robot tasks (§6).
-THETA_THRE_RAD = math.radians(20.0)
 DT_S = 0.005
 
 _TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
@@ -247,8 +246,8 @@ class Approach(Layer):
     def __init__(
         self,
         params=None,
-        colour: str = "green",
-        d_target: float = 5.0,
+        colour: str = OPTION_DEFAULTS["approach"]["colour"],
+        d_target: float = OPTION_DEFAULTS["approach"]["d_target"],
         theta_thre_rad: float = THETA_THRE_RAD,
         dt_s: float = DT_S,
         angle_unit: str = "rad",
@@ -308,9 +307,9 @@ class Forage(Approach):
         sigma0=(50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10),
     )
 
-    def __init__(self, params=None, low_leds: int = 1, **kw) -> None:
-        kw.setdefault("colour", "green")
-        kw.setdefault("d_target", 0.0)
+    def __init__(self, params=None, low_leds: int = OPTION_DEFAULTS["forage"]["low_leds"], **kw) -> None:
+        kw.setdefault("colour", OPTION_DEFAULTS["forage"]["colour"])
+        kw.setdefault("d_target", OPTION_DEFAULTS["forage"]["d_target"])
         super().__init__(params, **kw)
         self.low = float(low_leds) / 4.0
         self.hungry = None
@@ -364,8 +363,8 @@ class Mate(Approach):
         blue_s: float = MATE_DEFAULTS["blue_s"],
         **kw,
     ) -> None:
-        kw.setdefault("colour", "red")
-        kw.setdefault("d_target", 3.0)
+        kw.setdefault("colour", OPTION_DEFAULTS["mate"]["colour"])
+        kw.setdefault("d_target", OPTION_DEFAULTS["mate"]["d_target"])
         super().__init__(params, **kw)
         self.roles = None if roles is None else np.asarray(roles, dtype=int)
         self.payload = payload

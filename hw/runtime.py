@@ -37,14 +37,21 @@ from __future__ import annotations
 import math
 import time
 
-from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS, OBS_INDEX, calibration, check_bundle
+from behaviours.bundle_format import (
+    LAYER_PARAMS,
+    MATE_DEFAULTS,
+    OBS_INDEX,
+    OPTION_DEFAULTS,
+    THETA_THRE_RAD,
+    calibration,
+    check_bundle,
+)
 from behaviours.genome import Genome, GenomeError
 from behaviours.genome import decode as decode_genome
 from behaviours.genome import encode as encode_genome
 
 __all__ = ["Runtime", "Safety", "Tick", "percentiles"]
 
-THETA_THRE_RAD = math.radians(20.0)
 _TH, _THD, _PL, _PR = OBS_INDEX["theta"], OBS_INDEX["theta_dot"], OBS_INDEX["phi_dot_L"], OBS_INDEX["phi_dot_R"]
 _LEDS, _CHARGING = OBS_INDEX["battery_leds"], OBS_INDEX["charging"]
 
@@ -100,8 +107,9 @@ class _Approach(_Layer):
 
     def __init__(self, kind, params, options, dt_s) -> None:
         super().__init__(kind, params, options, dt_s)
-        colour = options.get("colour", "green" if kind == "forage" else "blue")
-        self.d_target = float(options.get("d_target", 0.0 if kind == "forage" else 5.0))
+        options = {**OPTION_DEFAULTS[kind], **options}
+        colour = options["colour"]
+        self.d_target = float(options["d_target"])
         self.ic, self.idist = OBS_INDEX[f"{colour}_{self.cue}"], OBS_INDEX[f"{colour}_D"]
         self.ivisible = OBS_INDEX[f"{colour}_visible"]
 
@@ -130,7 +138,7 @@ class _Forage(_Approach):
 
     def __init__(self, kind, params, options, dt_s) -> None:
         super().__init__(kind, params, options, dt_s)
-        self.low = float(options.get("low_leds", 1)) / 4.0
+        self.low = float(options.get("low_leds", OPTION_DEFAULTS["forage"]["low_leds"])) / 4.0
         self.hungry = False
 
     def act(self, obs, below, message):
@@ -150,7 +158,6 @@ class _Mate(_Approach):
     BLUE_S, BACKOFF_S = MATE_DEFAULTS["blue_s"], MATE_DEFAULTS["backoff_s"]
 
     def __init__(self, kind, params, options, dt_s, role="sender", payload=None) -> None:
-        options = {"colour": "red", "d_target": 3.0, **options}
         super().__init__(kind, params, options, dt_s)
         if role not in ("sender", "receiver"):
             raise ValueError(f"a mate role is 'sender' or 'receiver', got {role!r}")

@@ -160,3 +160,18 @@ def test_the_runtime_refuses_an_unhashed_or_changed_bundle():
     flipped = {**data, "layers": [{**data["layers"][0], "params": [-v for v in data["layers"][0]["params"]]}]}
     with pytest.raises(BundleError, match="^hash does not match"):
         Runtime(flipped)
+
+
+def test_a_bundle_without_options_runs_the_same_layer_on_the_phone_and_in_the_simulator():
+    """The option defaults have one home (bundle_format.OPTION_DEFAULTS): the approach
+    layer's target colour once differed (green in the simulator, blue on the phone)."""
+    from behaviours.bundle_format import OPTION_DEFAULTS, OBS_INDEX
+    from behaviours.layers import Approach, Forage, Mate
+    from hw import runtime
+
+    for kind, layer in (("approach", Approach()), ("forage", Forage()), ("mate", Mate())):
+        twin = runtime._KINDS[kind](kind, list(layer.spec.eta0), {}, 0.005) if kind != "mate" else \
+            runtime._KINDS[kind](kind, list(layer.spec.eta0), {}, 0.005, role="sender")  # fmt: skip
+        colour = OPTION_DEFAULTS[kind]["colour"]
+        assert layer.colour == colour and twin.ic == OBS_INDEX[f"{colour}_{twin.cue}"]
+        assert layer.d_target == twin.d_target == OPTION_DEFAULTS[kind]["d_target"]
