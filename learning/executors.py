@@ -81,16 +81,21 @@ class ProcessPool(InProcess):
         self._pool = ProcessPoolExecutor(
             max_workers=self.workers, initializer=die_with_parent, initargs=(os.getpid(),)
         )
+        self._workers: dict = {}
 
     def map(self, fn, items):
         futures = [self._pool.submit(fn, *item) for item in items]
+        # the workers, kept here: a broken pool forgets its processes before we can ask them
+        self._workers.update(getattr(self._pool, "_processes", None) or {})
         try:
             return [f.result() for f in futures]
         except BrokenProcessPool:
             raise WorkerDied(self._death_report(futures, items)) from None
 
     def _death_report(self, futures, items) -> str:
-        codes = sorted({p.exitcode for p in list(getattr(self._pool, "_processes", {}).values()) if p.exitcode})
+        for proc in self._workers.values():
+            proc.join(timeout=2.0)  # a dead worker's exit code is known once it is reaped
+        codes = sorted({p.exitcode for p in self._workers.values() if p.exitcode})
         how = ", ".join(
             f"signal {-c} ({signal.Signals(-c).name})" if c < 0 and -c in signal.valid_signals() else f"exit status {c}"
             for c in codes
