@@ -44,12 +44,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from agents.command import MAX_COMMAND
 from agents.params import check_numbers
 
 __all__ = ["MotorParams", "DCMotor", "MAX_COMMAND"]
 
-#: The command range of the phone-side motor API (thesis §2.2).
-MAX_COMMAND = 1000.0
 
 
 @dataclass(frozen=True)

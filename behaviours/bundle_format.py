@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 
+from agents.command import MAX_COMMAND
 from agents.observation import INDEX as OBS_INDEX
 from agents.observation import TARGET_COLOURS
 from untrusted import UntrustedError, check_tree, loads
@@ -130,7 +131,7 @@ CALIBRATION = {
         "pwm_freq_hz": (float, 10.0, 100_000.0, 1000.0),
         "encoder_sign_L": (int, -1, 1, 1),
         "encoder_sign_R": (int, -1, 1, 1),
-        "max_command": (float, 1.0, 1000.0, 1000.0),
+        "max_command": (float, 1.0, MAX_COMMAND, MAX_COMMAND),
     },
     "imu": {
         "tilt_offset_rad": (float, -0.5, 0.5, 0.0),

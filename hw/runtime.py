@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import time
 
+from agents.command import MAX_COMMAND
 from behaviours.bundle_format import (
     LAYER_PARAMS,
     MATE_DEFAULTS,
@@ -97,7 +98,7 @@ class _Balance(_Layer):
         y = self.cpg(a * thd)
         lin = -a * (p["k_th"] * th + p["k_thd"] * thd + p["k_phid"] * phid)
         u = lin if abs(th) < THETA_THRE_RAD else y
-        c = _clip(-u, 1000.0)
+        c = _clip(-u, MAX_COMMAND)
         return (c, c), below[1], True, below[2]
 
 
@@ -126,7 +127,7 @@ class _Approach(_Layer):
         )
         if abs(obs[_TH]) >= THETA_THRE_RAD:
             left = right = y
-        return _clip(-left, 1000.0), _clip(-right, 1000.0)
+        return _clip(-left, MAX_COMMAND), _clip(-right, MAX_COMMAND)
 
     def act(self, obs, below, message):
         return self.command(obs), below[1], True, below[2]
@@ -224,7 +225,7 @@ class Safety:
         stale_s=0.012,
         stall_s=0.02,
         fall_cutoff_rad=math.radians(80.0),
-        max_command=1000.0,
+        max_command=MAX_COMMAND,
         max_slew=200.0,
         forced_stop_dm=1.0,
     ):
