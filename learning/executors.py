@@ -15,6 +15,7 @@ so every executor returns bit-identical returns for the same seed.
 from __future__ import annotations
 
 import ctypes
+import multiprocessing
 import os
 import signal
 import sys
@@ -23,7 +24,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-__all__ = ["InProcess", "ProcessPool", "RayExecutor", "WorkerDied", "make_executor", "evaluate_batch"]
+__all__ = ["InProcess", "ProcessPool", "RayExecutor", "WorkerDied", "make_executor", "evaluate_batch", "pool_options"]
 
 
 class InProcess:
@@ -56,6 +57,16 @@ def die_with_parent(parent: int) -> None:
             os._exit(1)
 
 
+def pool_options() -> dict:
+    """Keyword arguments for a ``ProcessPoolExecutor`` whose workers die with this
+    process: on Linux the ``fork`` start method (a worker's parent is then this process,
+    not a fork server, as Python 3.14's default would make it) and :func:`die_with_parent`."""
+    if not sys.platform.startswith("linux"):
+        return {}
+    return {"mp_context": multiprocessing.get_context("fork"), "initializer": die_with_parent,
+            "initargs": (os.getpid(),)}  # fmt: skip
+
+
 def describe_item(item) -> str:
     """A work item ``(problem, thetas, rngs)`` as words: the problem's name, the number
     of episodes and the seed sequences of their generators (entropy, spawn key)."""
@@ -78,9 +89,7 @@ class ProcessPool(InProcess):
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self._pool = ProcessPoolExecutor(
-            max_workers=self.workers, initializer=die_with_parent, initargs=(os.getpid(),)
-        )
+        self._pool = ProcessPoolExecutor(max_workers=self.workers, **pool_options())
         self._workers: dict = {}
 
     def map(self, fn, items):

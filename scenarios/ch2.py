@@ -27,7 +27,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +42,7 @@ from behaviours.standup import (
     SquareWave,
     SwitchingController,
 )
-from learning.executors import die_with_parent
+from learning.executors import pool_options
 from scenarios.schema import WAVES, Ch2Scenario, ScenarioError
 
 __all__ = ["Trial", "expand", "run_trials", "run", "CSV_COLUMNS"]
@@ -117,17 +116,35 @@ def run_trials(sc_dict: dict, K: list[float], trials: list[Trial], keep_trajecto
     return out
 
 
-def _chunks(trials: list[Trial], workers: int) -> list[list[int]]:
+#: the most trial-steps one chunk holds (a rollout keeps every step's state: about 40 B
+#: per trial-step, so 400 MB per worker at most)
+_CHUNK_STEPS = 10_000_000
+
+
+def _chunks(trials: list[Trial], workers: int, n_steps: int = 1000) -> list[list[int]]:
     groups: dict[str, list[int]] = {}
     for i, t in enumerate(trials):
         groups.setdefault(t.controller, []).append(i)
     size = max(8, math.ceil(len(trials) / max(1, 4 * workers)))
+    size = min(size, max(8, _CHUNK_STEPS // max(1, n_steps)))
     return [idx[j : j + size] for idx in groups.values() for j in range(0, len(idx), size)]
 
 
 #: the sweep's checkpoint in the run's partial folder: a header line with the chunks,
-#: then one line per completed chunk (a line cut short by a kill is ignored)
+#: then one line per completed chunk (a line cut short by a kill is ignored: that chunk
+#: runs again)
 CHECKPOINT = "sweep_chunks.jsonl"
+
+
+_METRICS = ("success", "settling_time_s", "max_travel_m")
+
+
+def _covers(chunks, n: int) -> bool:
+    """Whether ``chunks`` (from a checkpoint) is a partition of the trials 0 .. n-1."""
+    if not isinstance(chunks, list) or not all(isinstance(c, list) and c for c in chunks):
+        return False
+    flat = [i for c in chunks for i in c]
+    return all(isinstance(i, int) and not isinstance(i, bool) for i in flat) and sorted(flat) == list(range(n))
 
 
 def _read_chunks(folder: Path | None):
@@ -144,11 +161,15 @@ def _read_chunks(folder: Path | None):
         for k, line in enumerate(lines[1:], start=2):
             try:
                 rec = loads(line, f"{path} line {k}", max_bytes=1 << 26, max_depth=6)
-            except UntrustedError:
-                if k == len(lines) or not line.strip():  # the last line, cut short by the kill
-                    continue
-                raise
-            done[int(rec["chunk"])] = rec["result"]
+                chunk, result = rec["chunk"], rec["result"]
+            except (UntrustedError, KeyError, TypeError):  # a line a kill cut short: run that chunk again
+                continue
+            if (
+                isinstance(chunk, int) and not isinstance(chunk, bool) and 0 <= chunk < len(chunks)
+                and isinstance(result, dict)
+                and all(isinstance(result.get(key), list) and len(result[key]) == len(chunks[chunk]) for key in _METRICS)
+            ):  # fmt: skip
+                done[chunk] = result
     except (UntrustedError, KeyError, TypeError, ValueError) as exc:
         raise ScenarioError(f"--resume: {path}: not a sweep checkpoint ({exc})") from None
     return chunks, done
@@ -165,9 +186,11 @@ def execute(
     K = gain(sc).tolist()
     single = len(trials) == 1
     chunks, done = _read_chunks(checkpoint)
+    if chunks is not None and not _covers(chunks, len(trials)):
+        raise ScenarioError(f"--resume: {checkpoint / CHECKPOINT}: its chunks are not this sweep's trials")
     log = None
     if chunks is None:
-        chunks = _chunks(trials, workers)
+        chunks = _chunks(trials, workers, int(round(sc.protocol.duration_s / sc.protocol.dt_s)))
         if checkpoint is not None:
             log = (checkpoint / CHECKPOINT).open("w", encoding="utf-8")
             log.write(json.dumps({"chunks": chunks}) + "\n")
@@ -194,14 +217,14 @@ def execute(
             for ci in todo:
                 finish(ci, run_trials(sc_dict, K, [trials[i] for i in chunks[ci]], keep_trajectory=single))
         else:
-            with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+            with ProcessPoolExecutor(max_workers=workers, **pool_options()) as pool:
                 futures = {ci: pool.submit(run_trials, sc_dict, K, [trials[i] for i in chunks[ci]], single) for ci in todo}
                 for ci, fut in futures.items():
                     finish(ci, fut.result())
     finally:
         if log is not None:
             log.close()
-    metrics = {key: [None] * len(trials) for key in ("success", "settling_time_s", "max_travel_m")}
+    metrics = {key: [None] * len(trials) for key in _METRICS}
     trajectory = None
     for idx, res in zip(chunks, results):
         for key in metrics:

@@ -128,6 +128,9 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
         raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a learning checkpoint")
     if isinstance(method, bool) or not isinstance(method, int) or method < 0:
         raise ScenarioError(f"--resume: {out / CHECKPOINT}: method must be a non-negative integer")
+    done = state["runs"].get("next_iteration")
+    if isinstance(done, bool) or not isinstance(done, int) or done < 1:
+        raise ScenarioError(f"--resume: {out / CHECKPOINT}: runs.next_iteration must be a positive integer")
     return state
 
 
@@ -146,7 +149,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
     if saved is not None:
         rows = saved["rows"]
         if progress:  # the iterations already done
-            progress(saved["method"] * ex.iterations + saved["runs"]["next_iteration"] - 1)
+            progress(saved["method"] * ex.iterations + saved["runs"]["next_iteration"])
     with make_executor(kind, workers) as executor:
         for i, m in enumerate(sc.method):
             if saved is not None and i < saved["method"]:

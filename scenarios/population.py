@@ -102,12 +102,14 @@ def run(sc, out: Path, progress=None) -> dict:
             stack.restore(saved["stack"])
             loop = {k: unpack(v) for k, v in saved["loop"].items()}
             first = int(saved["step"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc})") from None
-        genes, charges, attempts, completions = loop["genes"], loop["charges"], loop["attempts"], loop["completions"]
-        was_charging, last_charging, was_showing = loop["was_charging"], loop["last_charging"], loop["was_showing"]
-        done_at, died_at, battery_at_mating = loop["done_at"], loop["died_at"], loop["battery_at_mating"]
-        events, metrics = [tuple(e) for e in loop["events"]], [tuple(m) for m in loop["metrics"]]
+            if not 0 < first < steps:
+                raise ValueError(f"step must lie in (0, {steps}), got {first}")
+            genes, charges, attempts, completions = loop["genes"], loop["charges"], loop["attempts"], loop["completions"]
+            was_charging, last_charging, was_showing = loop["was_charging"], loop["last_charging"], loop["was_showing"]
+            done_at, died_at, battery_at_mating = loop["done_at"], loop["died_at"], loop["battery_at_mating"]
+            events, metrics = [tuple(e) for e in loop["events"]], [tuple(m) for m in loop["metrics"]]
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
+            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc!r})") from None
         if progress:
             progress(first // per_s)
     for step in range(first, steps):

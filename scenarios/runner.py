@@ -147,6 +147,7 @@ def run(
             raise ScenarioError("--executor ray needs Ray, which is not installed: pip install 'phonebots[ray]'") from None
     named = out is not None
     out = Path(out) if named else Path("results") / sc.scenario.name
+    _check_out(out)
     if workers is None:
         workers = os.cpu_count() or 1
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
@@ -188,7 +189,23 @@ def run(
         raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
     summary = {**summary, "complete": True, "versions": versions()}
     (partial / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    # the earlier results are set aside, not deleted, until the new ones are in place
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
     if out.exists():
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
+        os.replace(out, old)
     os.replace(partial, out)
+    if old.exists():
+        shutil.rmtree(old) if old.is_dir() else old.unlink()
     return summary
+
+
+def _check_out(out: Path) -> None:
+    """A results folder the run may replace: not a symbolic link, and not this folder
+    or one above it (replacing it would delete where the run stands)."""
+    if out.is_symlink():
+        raise ScenarioError(f"{out}: is a symbolic link; give the folder it points to as --out")
+    here, target = Path.cwd().resolve(), out.resolve()
+    if target == here or target in here.parents or target.parent == target:
+        raise ScenarioError(f"{out}: is the current folder or one above it; give a folder of its own as --out")

@@ -247,6 +247,9 @@ def _short(value: Any) -> str:
 
 Number = Annotated[Union[float, list[float]], BeforeValidator(_numbers)]
 
+#: the most episodes one learning iteration may run (all runs, samples and starts)
+MAX_EPISODES_PER_ITERATION = 100_000
+
 #: the largest episode a task option may ask for (control periods; 1e6 periods of 5 ms
 #: are 83 simulated minutes, and one episode's trace is then 8 MB per robot)
 MAX_HORIZON = 1_000_000
@@ -285,6 +288,11 @@ class Ch3Experiment(BaseModel):
 
         from arena.tasks import TASKS
 
+        episodes = self.runs * self.popsize * self.n_starts
+        if episodes > MAX_EPISODES_PER_ITERATION:
+            raise ValueError(
+                f"runs x popsize x n_starts is {episodes} episodes per iteration, more than {MAX_EPISODES_PER_ITERATION}"
+            )
         accepted = [p for p in inspect.signature(TASKS[self.task].__init__).parameters if p != "self"]
         unknown = sorted(set(self.task_options) - set(accepted))
         if unknown:

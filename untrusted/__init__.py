@@ -31,7 +31,9 @@ MAX_INT = 2**53
 MAX_DEPTH = 32
 MAX_BYTES = 1 << 20
 
-_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
+#: a string, or an unterminated one to the end of the text: possessive, so each quote is
+#: scanned once (an unterminated string must not make every later quote rescan the rest)
+_STRING = re.compile(r'"(?:[^"\\]++|\\.)*+(?:"|\\?\Z)', re.S)
 _BRACKET = re.compile(r"[\[\]{}]")
 
 

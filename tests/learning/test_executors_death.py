@@ -67,3 +67,18 @@ def _exists(pid: int) -> bool:
             return fh.read().split()[2] != "Z"
     except FileNotFoundError:
         return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_pools_fork_so_that_their_workers_parent_is_the_run():
+    """With a fork server (Python 3.14's default start method) a worker's parent would be
+    the server, and die_with_parent would end every worker at once."""
+    from learning.executors import pool_options
+
+    assert pool_options()["mp_context"].get_start_method() == "fork"
+    with ProcessPool(2) as pool:
+        assert pool.map(_ppid, [(), ()]) == [os.getpid(), os.getpid()]
+
+
+def _ppid():
+    return os.getppid()

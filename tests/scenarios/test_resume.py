@@ -208,3 +208,56 @@ def test_a_killed_population_resumes_from_its_last_minute_to_byte_identical_outp
     assert _files(out) == _files(ref)
     events = (out / "events.csv").read_text().splitlines()
     assert any(",death," in e for e in events) and any(",charge," in e for e in events)
+
+
+def test_out_may_not_be_the_current_folder_or_a_link(tmp_path, monkeypatch):
+    """--out . --force once deleted the working folder (the partial folder sat inside it)."""
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO.format(task="cartpole", iterations=1))
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "keep.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    for out in (".", "..", str(tmp_path)):
+        with pytest.raises(ScenarioError, match="is the current folder or one above it"):
+            run(str(path), out, workers=1, force=True)
+    target = tmp_path / "target"
+    target.mkdir()
+    (tmp_path / "link").symlink_to(target)
+    with pytest.raises(ScenarioError, match="is a symbolic link"):
+        run(str(path), tmp_path / "link", workers=1, force=True)
+    assert (work / "keep.txt").read_text() == "mine"
+    run(str(path), tmp_path / "out", workers=1)
+    run(str(path), tmp_path / "out", workers=1, force=True)  # replaced through a rename, nothing left aside
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "out", "s.toml", "target", "work"]
+
+
+def test_a_sweep_killed_twice_mid_line_still_resumes(tmp_path):
+    """A chunk line cut short by a kill is run again, wherever it ends up in the log."""
+    from scenarios.ch2 import CHECKPOINT, execute
+    from scenarios.schema import load_scenario
+
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP)
+    sc = load_scenario(path)
+    whole = execute(sc, 1)[1]
+    folder = tmp_path / "partial"
+    folder.mkdir()
+    execute(sc, 1, checkpoint=folder)
+    log = folder / CHECKPOINT
+    lines = log.read_bytes().split(b"\n")
+    log.write_bytes(b"\n".join(lines[:3]) + b"\n" + lines[3][:40])  # killed mid-line
+    log.write_bytes(log.read_bytes() + b"\n" + lines[4][:25])  # resumed, and killed mid-line again
+    assert execute(sc, 1, checkpoint=folder)[1] == whole
+
+
+def test_a_checkpoint_keeps_non_finite_records(tmp_path):
+    """An episode that blew up (a NaN return) is a record like any other: the checkpoint
+    carries it and a resume gives it back."""
+    from scenarios.checkpoints import read_checkpoint, write_checkpoint
+
+    state = {"records": [{"return_mean": float("nan"), "eval_return": float("-inf")}], "x": [1.5, float("inf")]}
+    write_checkpoint(tmp_path / "c.json", state)
+    back = read_checkpoint(tmp_path / "c.json")
+    assert np.isnan(back["records"][0]["return_mean"]) and back["records"][0]["eval_return"] == -np.inf
+    assert back["x"] == [1.5, np.inf]

@@ -71,3 +71,15 @@ def test_number_refuses_bools_non_finite_and_out_of_range(value, kw, reason):
 
 def test_number_accepts_integral_floats_as_integers():
     assert number(3.0, "x", "$.n", integer=True) == 3 and isinstance(number(3.0, "x", "$.n", integer=True), int)
+
+
+def test_the_depth_check_is_linear_even_for_unterminated_strings():
+    """An unterminated string full of escaped quotes once made the pre-check rescan the
+    rest of the text at every quote (21 s for 80 KB); 1 MB now takes well under a second."""
+    import time
+
+    text = '"' + '\\"' * 500_000
+    start = time.perf_counter()
+    with pytest.raises(UntrustedError, match="not JSON"):
+        loads(text, max_bytes=2 << 20)
+    assert time.perf_counter() - start < 2.0
