@@ -613,6 +613,9 @@ def header_signatures(header: str) -> dict[str, tuple]:
             return _C_TYPES[base]
 
         out[name] = (ctype(ret, "return"), [ctype(a, "argument") for a in args.split(",") if a.strip() != "void"])
+    declared = set(re.findall(r"\b(pb_\w+)\s*\(", text))
+    if declared != set(out):  # e.g. a pointer return type, which the pattern does not read
+        raise ValueError(f"unsupported prototypes in the header: {', '.join(sorted(declared - set(out)))}")
     return out
 
 

@@ -31,6 +31,8 @@ def test_signatures_come_from_the_header():
     }
     with pytest.raises(ValueError, match="pb_d: unsupported argument type 'float'"):
         _compiled.header_signatures("int pb_d(float f);")
+    with pytest.raises(ValueError, match="unsupported prototypes in the header: pb_e"):
+        _compiled.header_signatures("double* pb_e(long n);")
 
 
 def test_the_shipped_headers_declare_every_kernel_the_code_calls():
