@@ -32,7 +32,7 @@ import math
 from agents.command import MAX_COMMAND
 from agents.observation import INDEX as OBS_INDEX
 from agents.observation import TARGET_COLOURS
-from untrusted import UntrustedError, check_tree, loads
+from untrusted import UntrustedError, check_tree, loads, short
 
 __all__ = [
     "FORMAT",
@@ -181,20 +181,17 @@ def _key(path: str, key) -> str:
     return f"{path}.{key}" if isinstance(key, str) and key.isidentifier() else f"{path}[{json.dumps(str(key))}]"
 
 
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _number(value, path: str, lo: float, hi: float, integer: bool = False) -> None:
     """A real number (an int if ``integer``; never a bool) in ``[lo, hi]``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise BundleError(f"must be a number in [{lo}, {hi}], got {_short(value)}", path)
+        raise BundleError(f"must be a number in [{lo}, {hi}], got {short(value)}", path)
     if integer and not isinstance(value, int):
-        raise BundleError(f"must be an integer, got {_short(value)}", path)
+        raise BundleError(f"must be an integer, got {short(value)}", path)
     # an int is compared exactly (no float conversion, so no overflow); a float is finite first
     if (isinstance(value, float) and not math.isfinite(value)) or not lo <= value <= hi:
-        raise BundleError(f"must be a number in [{lo}, {hi}], got {_short(value)}", path)
+        raise BundleError(f"must be a number in [{lo}, {hi}], got {short(value)}", path)
 
 
 def _check_table(where: str, table, spec: dict) -> None:
@@ -210,7 +207,7 @@ def _check_table(where: str, table, spec: dict) -> None:
         kind = entry[0]
         if kind is str:
             if not isinstance(value, str) or value not in entry[1]:
-                raise BundleError(f"must be one of {', '.join(entry[1])}, got {_short(value)}", path)
+                raise BundleError(f"must be one of {', '.join(entry[1])}, got {short(value)}", path)
             continue
         _number(value, path, entry[1], entry[2], integer=kind is int)
         if key.startswith("encoder_sign") and value not in (-1, 1):
@@ -246,12 +243,12 @@ def check_body(data) -> None:
     if not isinstance(data, dict):
         raise BundleError(f"a bundle is a JSON object, got {type(data).__name__}")
     if data.get("format") != FORMAT:
-        raise BundleError(f"must be {FORMAT!r}, got {_short(data.get('format'))}", "$.format")
+        raise BundleError(f"must be {FORMAT!r}, got {short(data.get('format'))}", "$.format")
     if "version" not in data:
         raise BundleError(f"missing (this phonebots reads version {VERSION})", "$.version")
     version = data["version"]
     if type(version) is not int:  # not a bool, not 1.0
-        raise BundleError(f"must be an integer, got {_short(version)}", "$.version")
+        raise BundleError(f"must be an integer, got {short(version)}", "$.version")
     if version != VERSION:
         raise BundleError(f"unsupported version {version!r} (this phonebots reads {VERSION})", "$.version")
     extra = set(data) - {"format", "version", "layers", "calibration", "source", "hash"}
@@ -266,16 +263,16 @@ def check_body(data) -> None:
             raise BundleError("a layer is {type, params, options}", where)
         t = layer["type"]
         if not isinstance(t, str) or t not in LAYER_PARAMS:
-            raise BundleError(f"{_short(t)} is not a layer (allowed: {', '.join(LAYER_PARAMS)})", f"{where}.type")
+            raise BundleError(f"{short(t)} is not a layer (allowed: {', '.join(LAYER_PARAMS)})", f"{where}.type")
         params = layer.get("params")
         dim = len(LAYER_PARAMS[t])
         if not isinstance(params, list) or len(params) != dim:
             raise BundleError(f"{t} takes {dim} numbers", f"{where}.params")
         for j, v in enumerate(params):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise BundleError(f"must be a number, got {_short(v)}", f"{where}.params[{j}]")
+                raise BundleError(f"must be a number, got {short(v)}", f"{where}.params[{j}]")
             if (isinstance(v, float) and not math.isfinite(v)) or abs(v) > MAX_ABS_PARAM:
-                reason = f"must be a finite number of size at most {MAX_ABS_PARAM:g}, got {_short(v)}"
+                reason = f"must be a finite number of size at most {MAX_ABS_PARAM:g}, got {short(v)}"
                 raise BundleError(reason, f"{where}.params[{j}]")
         _check_table(f"{where}.options", layer.get("options", {}), OPTIONS[t])
     _check_calibration(data.get("calibration", {}))
@@ -293,7 +290,7 @@ def check_bundle(data) -> None:
             "$.hash",
         )
     if not isinstance(data["hash"], str):
-        raise BundleError(f"must be a string, got {_short(data['hash'])}", "$.hash")
+        raise BundleError(f"must be a string, got {short(data['hash'])}", "$.hash")
     if data["hash"] != content_hash(data):
         raise BundleError("hash does not match the content: the bundle was changed or truncated")
 

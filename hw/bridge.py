@@ -95,7 +95,7 @@ import time
 from pathlib import Path
 
 from behaviours.bundle_format import MAX_BYTES, BundleError, parse_bundle
-from untrusted import UntrustedError, loads
+from untrusted import UntrustedError, loads, short
 
 __all__ = ["BridgeError", "BundleReceiver", "push_bundle", "stream_telemetry", "mac_for", "MIN_TOKEN_CHARS"]
 
@@ -157,13 +157,10 @@ def mac_for(token: str, op: str, nonce: str, body: bytes | None = None) -> str:
     return hmac.new(_check_token(token), msg, hashlib.sha256).hexdigest()
 
 
-def _short(v) -> str:
-    text = repr(v)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _path(key) -> str:
-    return f"$.{key}" if isinstance(key, str) and key.isidentifier() and len(key) <= 40 else f"$[{_short(key)}]"
+    return f"$.{key}" if isinstance(key, str) and key.isidentifier() and len(key) <= 40 else f"$[{short(key)}]"
 
 
 def _kind(v) -> str:
@@ -636,7 +633,7 @@ def _parse_header(line: bytes) -> dict:
         raise _Refuse(f"the header: must be a JSON object with op 'push' or 'telemetry', got {_kind(head)}")
     op = head.get("op")
     if not isinstance(op, str) or op not in _FIELDS:
-        raise _Refuse(f"the header: $.op: must be 'push' or 'telemetry', got {_short(op)}")
+        raise _Refuse(f"the header: $.op: must be 'push' or 'telemetry', got {short(op)}")
     for key in head:
         if key not in _FIELDS[op]:
             raise _Refuse(f"the header: {_path(key)}: not a field of a {op} request (fields: {', '.join(_FIELDS[op])})")
@@ -645,7 +642,7 @@ def _parse_header(line: bytes) -> dict:
         if "size" not in head:
             raise _Refuse("the header: $.size: missing")
         if isinstance(size, bool) or not isinstance(size, int):
-            raise _Refuse(f"the header: $.size: must be a non-negative integer, got {_kind(size)} {_short(size)}")
+            raise _Refuse(f"the header: $.size: must be a non-negative integer, got {_kind(size)} {short(size)}")
         if size < 0:
             raise _Refuse(f"the header: $.size: must be a non-negative integer, got {size}")
         if size > MAX_BYTES:
@@ -654,11 +651,11 @@ def _parse_header(line: bytes) -> dict:
         raise _Refuse("unauthenticated: no mac (the header: $.mac: missing)")
     mac = head["mac"]
     if not isinstance(mac, str) or not _HEX64.fullmatch(mac):
-        raise _Refuse(f"unauthenticated: the header: $.mac: must be 64 lowercase hex digits, got {_short(mac)}")
+        raise _Refuse(f"unauthenticated: the header: $.mac: must be 64 lowercase hex digits, got {short(mac)}")
     if op == "push":
         digest = head.get("sha256")
         if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
-            got = "nothing (update the host)" if "sha256" not in head else _short(digest)
+            got = "nothing (update the host)" if "sha256" not in head else short(digest)
             raise _Refuse(f"the header: $.sha256: must be the body's SHA-256 in 64 lowercase hex digits, got {got}")
     return head
 
@@ -727,9 +724,9 @@ def _connect(host: str, port: int, timeout_s: float) -> tuple[socket.socket, str
         if hello.get("bridge") != "phonebots":
             raise BridgeError(f"{host}:{port} is not a phonebots bridge")
         if isinstance(version, bool) or version != 1:
-            raise BridgeError(f"{host}:{port} speaks bridge version {_short(version)}, this host speaks 1")
+            raise BridgeError(f"{host}:{port} speaks bridge version {short(version)}, this host speaks 1")
         if not isinstance(nonce, str) or not _HEX32.fullmatch(nonce):
-            raise BridgeError(f"the hello of {host}:{port}: $.nonce: must be 32 hex digits, got {_short(nonce)}")
+            raise BridgeError(f"the hello of {host}:{port}: $.nonce: must be 32 hex digits, got {short(nonce)}")
     except BaseException:
         sock.close()
         raise

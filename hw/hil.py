@@ -62,6 +62,7 @@ from hw.phone import ImuSample, PhoneLoop
 from hw.runtime import Runtime, Safety
 from hw.telemetry import Telemetry
 from hw.transport import LinkLost, TcpLink
+from untrusted import short
 
 __all__ = [
     "ImuNoise",
@@ -423,28 +424,23 @@ def _finite(value) -> float | None:
 
 def _check_time(name: str, value, positive: bool = True) -> float:
     if _finite(value) is None:
-        raise ValueError(f"{name} must be a finite time in seconds, got {_short(value)}")
+        raise ValueError(f"{name} must be a finite time in seconds, got {short(value)}")
     value = float(value)
     if value < 0 or (positive and value == 0):
         raise ValueError(f"{name} must be {'> 0' if positive else '>= 0'} s, got {value!r}")
     return float(value)
 
 
-def _short(value) -> str:
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**15:
-        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _check_faults(faults) -> list[dict]:
     out = []
     for f in faults or ():
         if not isinstance(f, dict) or f.get("kind") not in FAULTS:
-            raise ValueError(f"a fault is a dict with kind in {FAULTS}, got {_short(f)}")
+            raise ValueError(f"a fault is a dict with kind in {FAULTS}, got {short(f)}")
         t = f.get("t_s")
         if _finite(t) is None or t < 0:
-            raise ValueError(f"fault {f['kind']}: t_s must be a finite time >= 0, got {_short(t)}")
+            raise ValueError(f"fault {f['kind']}: t_s must be a finite time >= 0, got {short(t)}")
         duration = _check_time(f"fault {f['kind']}: duration_s", f.get("duration_s", 0.1), positive=False)
         out.append({"kind": f["kind"], "t_s": float(t), "duration_s": duration})
     return sorted(out, key=lambda f: f["t_s"])
@@ -479,7 +475,7 @@ def run_hil(
     seconds = _check_time("seconds", seconds)
     stand_within_s = _check_time("stand_within_s", stand_within_s)
     if _finite(excite) is None or not 0 <= excite <= MAX_EXCITE:
-        raise ValueError(f"excite must be a command step in [0, {MAX_EXCITE:g}], got {_short(excite)}")
+        raise ValueError(f"excite must be a command step in [0, {MAX_EXCITE:g}], got {short(excite)}")
     rng = np.random.default_rng(seed)
     faults = _check_faults(faults)
     tilt = 0.0

@@ -56,7 +56,7 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 from agents.params import BalancerParams
-from untrusted import UntrustedError, check_tree
+from untrusted import UntrustedError, check_tree, short
 
 __all__ = ["ScenarioError", "Ch2Scenario", "load_scenario", "parse_scenario", "CONTROLLERS"]
 
@@ -237,12 +237,9 @@ def _numbers(value: Any):
     if isinstance(value, list) and 0 < len(value) <= 10_000:
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             return [float(v) for v in value]
-    raise ValueError(f"must be a number or a non-empty list of numbers, got {_short(value)}")
+    raise ValueError(f"must be a number or a non-empty list of numbers, got {short(value)}")
 
 
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 Number = Annotated[Union[float, list[float]], BeforeValidator(_numbers)]
@@ -258,13 +255,13 @@ MAX_HORIZON = 1_000_000
 def _check_task_options(value: Any):
     """Task options: ``horizon`` an integer in [1, MAX_HORIZON]; other options text."""
     if not isinstance(value, dict):
-        raise ValueError(f"must be a table, got {_short(value)}")
+        raise ValueError(f"must be a table, got {short(value)}")
     for key, v in value.items():
         if key == "horizon":
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_HORIZON:
-                raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}], got {_short(v)}")
+                raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}], got {short(v)}")
         elif isinstance(v, bool) or not isinstance(v, (str, int)):
-            raise ValueError(f"{key} must be text or an integer, got {_short(v)}")
+            raise ValueError(f"{key} must be text or an integer, got {short(v)}")
     return value
 
 

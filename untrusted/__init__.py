@@ -24,7 +24,7 @@ import json
 import math
 import re
 
-__all__ = ["UntrustedError", "loads", "check_tree", "number", "MAX_INT"]
+__all__ = ["UntrustedError", "loads", "check_tree", "number", "short", "MAX_INT"]
 
 #: the largest integer magnitude accepted by default: every integer up to it is a float
 MAX_INT = 2**53
@@ -124,7 +124,7 @@ def check_tree(data, what: str = "input", *, max_depth: int = MAX_DEPTH, max_int
             continue
         if isinstance(v, int):
             if abs(v) > max_int:
-                raise UntrustedError(what, p, f"integer {_short(v)} is beyond ±{max_int}")
+                raise UntrustedError(what, p, f"integer {_size(v)} is beyond ±{max_int}")
         elif isinstance(v, float):
             if not math.isfinite(v):
                 raise UntrustedError(what, p, f"non-finite number {v!r}")
@@ -147,7 +147,7 @@ def number(value, what: str, path: str, *, minimum=None, maximum=None, integer: 
     ``[minimum, maximum]``; else :class:`UntrustedError` naming ``path``."""
     kind = "an integer" if integer else "a number"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UntrustedError(what, path, f"must be {kind}, got {_short(value)}")
+        raise UntrustedError(what, path, f"must be {kind}, got {short(value)}")
     if isinstance(value, float) and not math.isfinite(value):
         raise UntrustedError(what, path, f"must be a finite number, got {value!r}")
     if integer and not isinstance(value, int):
@@ -157,7 +157,7 @@ def number(value, what: str, path: str, *, minimum=None, maximum=None, integer: 
     if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
         lo = "-inf" if minimum is None else minimum
         hi = "inf" if maximum is None else maximum
-        raise UntrustedError(what, path, f"must lie in [{lo}, {hi}], got {_short(value)}")
+        raise UntrustedError(what, path, f"must lie in [{lo}, {hi}], got {short(value)}")
     return value
 
 
@@ -165,8 +165,15 @@ def _plain(key) -> bool:
     return isinstance(key, str) and key.isidentifier()
 
 
-def _short(v) -> str:
+def short(v) -> str:
+    """``v`` as it is quoted in an error message: its repr cut to 60 characters, and an
+    integer of more than 15 digits by its size (its digits may be too many to print)."""
     if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**15:
-        return f"of about {int(v.bit_length() * 0.30103) + 1} digits"
+        return f"an integer {_size(v)}"
     text = repr(v)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _size(v: int) -> str:
+    """An integer by its value, or by its size past 15 digits."""
+    return str(v) if abs(v) <= 10**15 else f"of about {int(v.bit_length() * 0.30103) + 1} digits"

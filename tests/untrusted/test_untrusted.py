@@ -60,7 +60,7 @@ def test_parsed_trees_from_toml_are_checked_too():
         (float("inf"), {}, "must be a finite number, got inf"),
         (2.5, {"integer": True}, "must be an integer, got 2.5"),
         (0, {"minimum": 1}, "must lie in [1, inf], got 0"),
-        (10**400, {"maximum": 5}, "must lie in [-inf, 5], got of about 401 digits"),
+        (10**400, {"maximum": 5}, "must lie in [-inf, 5], got an integer of about 401 digits"),
     ],
 )
 def test_number_refuses_bools_non_finite_and_out_of_range(value, kw, reason):
