@@ -11,8 +11,9 @@ Two backends evaluate the same casadi expression graphs over a batch of rows:
 * ``numpy``: the same expression graphs replayed instruction by instruction as
   vectorized numpy operations over the batch (:class:`NumpyBackend`); no compiler needed.
 
-``PHONEBOTS_BACKEND`` selects: ``auto`` (default: compiled when a compiler works),
-``compiled`` (fail loudly without a compiler) or ``numpy``. The C is compiled without
+:mod:`agents.backend` is the one switch (``PHONEBOTS_BACKEND``, or ``backend.use`` in a
+process): ``auto`` (default: compiled when a compiler works), ``compiled`` (fail loudly
+without a compiler) or ``numpy``. The C is compiled without
 ``-ffast-math`` or machine-specific flags, so every row's arithmetic is the same whatever
 the batch size or its position in the batch.
 """
@@ -26,12 +27,12 @@ import re
 import shutil
 import subprocess
 import tempfile
-import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from agents import backend as backend_switch
 from agents.params import PARAM_NAMES
 
 __all__ = ["backend", "CompiledBackend", "NumpyBackend", "compile_source", "optional_library", "kernel_library",
@@ -639,31 +640,34 @@ _OPTIONAL: dict[str, object] = {}
 def optional_library(source: str, stem: str, signatures: dict, what: str, warn: bool = False):
     """A C helper library compiled from ``source`` (cached as :func:`compile_source`
     does), its functions declared by ``signatures`` (name: (restype, argtypes)), or
-    None, with a warning, when no compiler works, and always with
-    ``PHONEBOTS_BACKEND=numpy``: the caller then runs its numpy lines. Built once per
-    ``stem`` and process."""
+    None when the numpy path is to run: under :func:`agents.backend.use` ``numpy`` (or
+    ``PHONEBOTS_BACKEND=numpy``), or when no compiler works (said once, see
+    :func:`agents.backend.unavailable`). Built once per ``stem`` and process."""
+    if not backend_switch.compiled_allowed():
+        return None
     if stem not in _OPTIONAL:
-        _OPTIONAL[stem] = None
-        if os.environ.get("PHONEBOTS_BACKEND", "auto").lower() != "numpy":
-            try:
-                lib = ctypes.CDLL(str(compile_source(source, stem, warn=warn)))
-                for name, (restype, argtypes) in signatures.items():
-                    fn = getattr(lib, name)
-                    fn.restype, fn.argtypes = restype, argtypes
-                _OPTIONAL[stem] = lib
-            except (RuntimeError, OSError) as exc:
-                warnings.warn(f"phonebots: compiled {what} unavailable ({exc}); using numpy", stacklevel=3)
-    return _OPTIONAL[stem]
+        try:
+            lib = ctypes.CDLL(str(compile_source(source, stem, warn=warn)))
+            for name, (restype, argtypes) in signatures.items():
+                fn = getattr(lib, name)
+                fn.restype, fn.argtypes = restype, argtypes
+            _OPTIONAL[stem] = lib
+        except (RuntimeError, OSError) as exc:
+            _OPTIONAL[stem] = exc
+    lib = _OPTIONAL[stem]
+    if isinstance(lib, Exception):
+        backend_switch.unavailable(what, str(lib))
+        return None
+    return lib
 
 
 _BACKENDS: dict[int, object] = {}
 
 
 def backend(functions: dict[str, ca.Function], choice: str | None = None):
-    """The backend for one set of model functions: ``choice``, else ``$PHONEBOTS_BACKEND``."""
-    choice = (choice or os.environ.get("PHONEBOTS_BACKEND", "auto")).lower()
-    if choice not in ("auto", "compiled", "numpy"):
-        raise ValueError(f"backend must be auto, compiled or numpy, got {choice!r}")
+    """The backend for one set of model functions: ``choice``, else the switch of
+    :mod:`agents.backend`."""
+    choice = backend_switch.requested() if choice is None else backend_switch._check(choice, "backend")
     key = (id(functions), choice)
     if key in _BACKENDS:
         return _BACKENDS[key]
@@ -675,7 +679,7 @@ def backend(functions: dict[str, ca.Function], choice: str | None = None):
         except (RuntimeError, OSError) as exc:
             if choice == "compiled":
                 raise
-            warnings.warn(f"phonebots: compiled model unavailable ({exc}); using the numpy backend", stacklevel=3)
+            backend_switch.unavailable("model", str(exc))
             made = NumpyBackend(functions)
     _BACKENDS[key] = made
     return made

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import _compiled
+from agents import _compiled, backend
 
 __all__ = ["polygons", "points", "AnalyticKernel", "QrKernel", "Addresses", "analytic_numpy", "backend_name"]
 
@@ -45,6 +45,8 @@ _KERNELS = ("pb_polygons", "pb_points", "pb_analytic", "pb_qr")
 def _lib():
     """The compiled kernels ``(pb_polygons, pb_points, pb_analytic, pb_qr)``, or None."""
     global _LIB
+    if not backend.compiled_allowed():
+        return None
     if _LIB is None:
         lib = _compiled.kernel_library(Path(__file__).parent / "kernels", "geometry", "camera geometry")
         _LIB = False if lib is None else tuple(getattr(lib, name) for name in _KERNELS)

@@ -87,7 +87,7 @@ def test_batch_shapes_and_per_row_parameters():
         m.f(np.zeros((2, 3)), np.zeros(2))
     with pytest.raises(ValueError, match="substeps must be a positive integer"):
         m.step(x, np.zeros(3), 0.01, 0)
-    with pytest.raises(ValueError, match="backend must be auto, compiled or numpy"):
+    with pytest.raises(ValueError, match="backend must be one of auto, compiled, numpy, got .fortran."):
         derive_balancer(backend="fortran")
 
 
