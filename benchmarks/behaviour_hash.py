@@ -33,7 +33,7 @@ import numpy as np
 
 import arena
 from agents.command import MAX_COMMAND
-from arena.tasks import TASKS
+from arena import TASKS
 from behaviours.bundle import LAYER_TYPES, bundle_dict
 
 LAYER_TASKS = ("standup", "forage", "approach", "mate")

@@ -27,7 +27,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 import numpy as np  # noqa: E402
 
-from arena.tasks import TASKS  # noqa: E402
+from arena import TASKS  # noqa: E402
 from learning import CMAES, EPHE  # noqa: E402
 
 

@@ -19,7 +19,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 import numpy as np  # noqa: E402
 
-from arena.tasks import Forage  # noqa: E402
+from arena.layer_tasks import Forage  # noqa: E402
 from learning import EPHE  # noqa: E402
 from learning.executors import evaluate_batch, make_executor  # noqa: E402
 

@@ -135,7 +135,7 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
 
 
 def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
-    from arena.tasks import TASKS
+    from arena import TASKS
 
     ex = sc.experiment
     try:

@@ -36,8 +36,8 @@ import numpy as np
 from agents.battery import BatteryParams
 from agents.snapshot import pack, unpack
 from arena.observer import Observer
-from arena.tasks import FROZEN_BALANCE
-from arena.tasks import HAND_GENES as _HAND
+from arena.layer_tasks import FROZEN_BALANCE
+from arena.layer_tasks import HAND_GENES as _HAND
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack

@@ -94,7 +94,7 @@ def _override(sc, path, seed, quick):
     if quick:
         import inspect
 
-        from arena.tasks import TASKS
+        from arena import TASKS
 
         update["runs"] = min(ex.runs, 2)
         update["iterations"] = min(ex.iterations, 3)

@@ -283,7 +283,7 @@ class Ch3Experiment(BaseModel):
     def _task_options(self):
         import inspect
 
-        from arena.tasks import TASKS
+        from arena import TASKS
 
         episodes = self.runs * self.popsize * self.n_starts
         if episodes > MAX_EPISODES_PER_ITERATION:
@@ -341,7 +341,7 @@ class Ch3Scenario(BaseModel):
         labels = [m.label for m in self.method]
         if len(set(labels)) != len(labels):
             raise ValueError("method labels must be unique")
-        from arena.tasks import TASKS
+        from arena import TASKS
         from scenarios.ch3 import check_method  # the strategy's own signature decides
 
         ex = self.experiment

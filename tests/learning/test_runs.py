@@ -51,7 +51,7 @@ def test_ray_executor_gives_the_same_batch():
     pytest.importorskip("ray", reason="Ray is the optional extra phonebots[ray]")
     from learning.executors import RayExecutor
 
-    from arena.tasks import CartPole  # importable by Ray's workers, unlike this module
+    from arena.classic import CartPole  # importable by Ray's workers, unlike this module
 
     thetas = np.random.default_rng(4).normal(size=(10, 4)) * 10
     a = evaluate_batch(InProcess(), CartPole(), thetas, np.random.default_rng(3).spawn(10))

@@ -1,0 +1,58 @@
+"""The approach task: the approach layer on a partner's figure (thesis §3.4.3.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.observation import INDEX
+from arena.layer_tasks.base import FROZEN_BALANCE, _approach_reward, _PairTask
+from behaviours.layers import Approach as ApproachLayer
+from behaviours.layers import Balance, Masked, Stack
+
+__all__ = ["Approach"]
+
+
+class Approach(_PairTask):
+    """Approach a visual target (thesis §3.4.3.2): the 14-parameter approach layer on a
+    partner robot's blue figure, to D = 5 dm, above a frozen balance layer.
+
+    Starts X1..X4: 0.2 m facing it, 1 m facing it, 1 m turned 30 deg away, 1 m facing
+    away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
+    episode. 12 000 periods. Thesis initialization. Success: from each start the mean
+    policy ends (last 5 s) seeing the target at |D - 5| <= 1.5 with |c_x| <= 0.1, in at
+    least 3 of the 4 starts."""
+
+    name = "approach"
+    horizon = 12_000
+    starts = ((0.2, 0.0), (1.0, 0.0), (1.0, 30.0), (1.0, 180.0))
+
+    @property
+    def layer_class(self):
+        return ApproachLayer
+
+    def stack(self, thetas):
+        n = len(thetas)
+        params = np.repeat(thetas, 2, axis=0)
+        learner = np.tile([True, False], n)
+        layer = ApproachLayer(params, colour="blue", d_target=5.0, angle_unit=self.angle_unit)
+        return Stack([Balance(FROZEN_BALANCE), Masked(layer, learner)])
+
+    def bundle_layers(self, theta):
+        options = {"angle_unit": self.angle_unit, "colour": "blue", "d_target": 5.0}
+        return [("balance", list(FROZEN_BALANCE), {}), ("approach", list(theta), options)]
+
+    def screens(self, screen):
+        screen = screen.copy()
+        screen[1::2] = 2  # the partner shows the blue figure
+        return screen
+
+    def reward(self, world, obs, stack):
+        stop = (obs[:, INDEX["blue_visible"]] > 0) & (obs[:, INDEX["blue_D"]] <= 1.0)
+        return _approach_reward(obs, "blue", 5.0, 5.0), stop
+
+    def final_ok(self, obs) -> np.ndarray:
+        seen = obs[:, INDEX["blue_visible"]] > 0
+        return seen & (np.abs(obs[:, INDEX["blue_D"]] - 5.0) <= 1.5) & (np.abs(obs[:, INDEX["blue_c_x"]]) <= 0.1)
+
+    def succeeded(self, out) -> np.ndarray:
+        return out["final_fraction"] >= 0.8

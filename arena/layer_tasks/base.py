@@ -1,0 +1,202 @@
+"""What the layer-learning tasks share (thesis §3.4.3, §4): :class:`ArenaLayerTask`, one
+robot learning one behaviour layer of a stack in its own room of one :class:`World`;
+:class:`_PairTask`, a learner with a fixed partner robot per room; the hand-tuned genes
+the upper layers' tasks keep frozen or start from; and the thesis's approach reward.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.observation import INDEX
+from arena.observer import Observer
+from arena.task import Task
+from arena.world import ArenaConfig, World
+
+__all__ = ["ArenaLayerTask", "FROZEN_BALANCE", "HAND_GENES"]
+
+#: The hand-tuned balance layer the upper layers' tasks keep frozen below them: the
+#: LQR gains of the arena robot with the motor model (docs/behaviours.md) and a CPG
+#: that stands it up from its bumper.
+FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
+#: The hand-written 14 genes of the approach-shaped layers (forage, approach, mate): the
+#: balance gains per wheel, a forward offset, steering on the cue (docs/behaviours.md).
+HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+
+
+def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x") -> np.ndarray:
+    """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c / Z_c)^2 - 0.6 ((D - d) / Z_D)^2)`` with
+    Z_thd = 173 deg/s, the steering cue c (c_x, or delta for foraging) over Z_c = 0.3
+    (its range) and Z_D the distance cue's span."""
+    seen = obs[:, INDEX[f"{colour}_visible"]] > 0
+    r = np.exp(
+        -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
+        - 1.2 * (obs[:, INDEX[f"{colour}_{cue}"]] / 0.3) ** 2
+        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
+    )
+    return np.where(seen, r, 0.0)
+
+
+class ArenaLayerTask(Task):
+    """Learn one behaviour layer of a stack in the arena (thesis §3.4.3, §4).
+
+    Every episode of a batch is one robot in its own room of one :class:`World` (rooms
+    never interact), stepped together at dt = 5 ms; each episode's room is laid out from
+    its own generator. Subclasses give the layer, the layers frozen below it, the start,
+    the reward and the success criterion.
+    """
+
+    dt_s = 0.005
+    vision = "none"
+    size_m = (3.0, 3.0)
+    n_chargers = 0
+    battery_level = 1.0
+    success_starts = 4
+
+    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
+        if angle_unit not in ("rad", "deg"):
+            raise ValueError(f"angle_unit must be 'rad' or 'deg', got {angle_unit!r}")
+        self.angle_unit = angle_unit
+        if horizon is not None:
+            if int(horizon) != horizon or horizon < 1:
+                raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+            self.horizon = int(horizon)
+        spec = self.layer_class.spec
+        self.dim = spec.dim
+        self.initial_mean = np.asarray(spec.eta0, dtype=float)
+        self.initial_sigma = np.asarray(spec.sigma0, dtype=float)
+        self.initial_low = self.initial_high = self.initial_mean
+
+    robots_per_room = 1  # the learner is each room's first robot; the others are partners
+    read_qr = False
+
+    def world(self, rngs) -> World:
+        k = self.robots_per_room
+        cfg = ArenaConfig(
+            n_robots=len(rngs) * k,
+            n_rooms=len(rngs),
+            n_chargers=self.n_chargers,
+            size_m=self.size_m,
+            start="lying",
+            battery_level=self.battery_level,
+            dt_s=self.dt_s,
+            room_layout="exact",
+        )
+        return World(cfg, np.random.default_rng(0), room_rngs=rngs)
+
+    def stack(self, thetas):
+        raise NotImplementedError
+
+    def record(self, theta, path, seed: int = 0, fps: float = 5.0, scale_px_per_m: float = 150.0):
+        """Write a GIF of one episode of ``theta``: the room from above with the
+        learner's camera frame as an inset."""
+        from arena import camera as cam_mod
+        from arena.render import top_down, with_inset, write_gif
+
+        frames = []
+        every = max(1, int(round(1.0 / (fps * self.dt_s))))
+        cam = cam_mod.CameraParams()
+
+        def grab(t, world):
+            if t % every == 0:
+                frames.append(
+                    with_inset(top_down(world, scale_px_per_m, rooms=[0]), cam_mod.render(world, 0, cam), scale=1)
+                )
+
+        self.run(np.atleast_2d(np.asarray(theta, dtype=float)), [np.random.default_rng(seed)], on_step=grab)
+        return write_gif(frames, path, fps)
+
+    def run(self, thetas, rngs, on_step=None) -> dict:
+        n, k = len(thetas), self.robots_per_room
+        w = self.world(rngs)
+        self.place(w, rngs)
+        w.sync()
+        obs_ = Observer(w, vision=self.vision, read_qr=self.read_qr)
+        stack = self.stack(thetas)
+        stack.reset(n * k)
+        self.learners = np.arange(n) * k
+        ret = np.zeros(n)
+        done = np.zeros(n, dtype=bool)
+        trace = np.zeros((self.horizon, n))
+        window = min(self.horizon, int(round(5.0 / self.dt_s)))
+        final = np.zeros(n)
+        obs = obs_.observe()
+        for t in range(self.horizon):
+            messages = [None if q is None else q[1] for q in obs_.qr] if self.read_qr else None
+            cmd = stack.act(obs, messages)
+            for i, text in enumerate(cmd.payloads or ()):
+                if text is not None:
+                    w.payloads[i] = text
+            w.step(cmd.motors, self.screens(cmd.screen))
+            obs_.after_step()
+            obs = obs_.observe()  # also the next period's observation
+            seen = obs[self.learners]
+            r, end = self.reward(w, seen, stack)
+            ret += np.where(done, 0.0, r)
+            done |= end
+            trace[t] = w.x[self.learners, 2]
+            if t >= self.horizon - window:
+                final += self.final_ok(seen)
+            if on_step is not None:
+                on_step(t, w)
+        return {"returns": ret, "theta": trace, "done": done, "final_fraction": final / window}
+
+    def final_ok(self, obs) -> np.ndarray:
+        """Whether each learner is where the task wants it, counted over the last 5 s."""
+        return np.zeros(len(obs), dtype=bool)
+
+    def screens(self, screen: np.ndarray) -> np.ndarray:
+        """The screens to show this period (default: the stack's)."""
+        return screen
+
+    def place(self, world, rngs) -> None:
+        """Adjust the start poses after the world laid out its rooms (default: as laid out)."""
+
+    def _fixed_rngs(self, n_rows: int) -> list:
+        seeds = np.random.SeedSequence(12345).spawn(self.success_starts)
+        return [np.random.default_rng(seeds[k]) for _ in range(n_rows) for k in range(self.success_starts)]
+
+
+class _PairTask(ArenaLayerTask):
+    """A learner and a fixed partner per room; the partner stands at the room's centre
+    facing the learner's start. Start poses (distance from the partner's screen in m,
+    the learner's heading off the line to the partner in degrees) are drawn per episode
+    from its generator (the thesis cycled them every 5 episodes)."""
+
+    robots_per_room = 2
+    vision = "analytic"
+    starts = ((1.0, 0.0),)
+
+    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
+        super().__init__(horizon, angle_unit)
+        self.forced_starts = None
+
+    def place(self, world, rngs) -> None:
+        for i, g in enumerate(rngs):
+            k = self.forced_starts[i] if self.forced_starts is not None else int(g.integers(len(self.starts)))
+            dist, off = self.starts[k]
+            a = g.uniform(-np.pi, np.pi)
+            target, learner = 2 * i + 1, 2 * i
+            centre = world.room_origin[i] + np.array(self.size_m) / 2
+            facing = np.array([math.cos(a), math.sin(a)])
+            world.x[target, :] = 0.0
+            world.x[target, 6:8], world.x[target, 4] = centre, a
+            world.x[learner, :] = 0.0
+            world.x[learner, 6:8] = centre + (dist + 0.17) * facing  # axle behind the camera and screen
+            world.x[learner, 4] = a + math.pi + math.radians(off)
+
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        k = len(self.starts)
+        self.forced_starts = [j for _ in range(len(thetas)) for j in range(k)]
+        try:
+            out = self.run(
+                np.repeat(thetas, k, axis=0), [np.random.default_rng(j) for _ in range(len(thetas)) for j in range(k)]
+            )
+        finally:
+            self.forced_starts = None
+        ok = self.succeeded(out)
+        return ok.reshape(len(thetas), k).sum(axis=1) >= k - 1

@@ -1,0 +1,58 @@
+"""The foraging task: the forage layer above a frozen balance layer (thesis §4.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from arena.layer_tasks.base import FROZEN_BALANCE, ArenaLayerTask, _approach_reward
+from behaviours.layers import Balance, Stack
+from behaviours.layers import Forage as ForageLayer
+
+__all__ = ["Forage"]
+
+
+class Forage(ArenaLayerTask):
+    """Find the charger and start charging (thesis §4.2): the forage layer above a frozen
+    balance layer (:data:`FROZEN_BALANCE`), analytic vision.
+
+    Start: upright on the green circle's edge (0.44 m from the plate), heading random, the
+    battery at one LED (hungry). Reward per period while the circle is seen:
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (delta / Z_delta)^2 - 0.6 (D / Z_D)^2)`` with
+    Z_thd = 173 deg/s (the balance limit), Z_delta = 0.3 and Z_D = 10 dm (the ranges of
+    the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
+    r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. Thesis
+    stage-one initialization. Success: from 4 fixed starts, charging starts in at least 3."""
+
+    name = "forage"
+    horizon = 12_000
+    vision = "analytic"
+    n_chargers = 1
+    battery_level = 0.2
+    start_distance_m = 0.44
+
+    @property
+    def layer_class(self):
+        return ForageLayer
+
+    def stack(self, thetas):
+        return Stack([Balance(FROZEN_BALANCE), ForageLayer(thetas, angle_unit=self.angle_unit)])
+
+    def bundle_layers(self, theta):
+        return [("balance", list(FROZEN_BALANCE), {}), ("forage", list(theta), {"angle_unit": self.angle_unit})]
+
+    def place(self, world, rngs) -> None:
+        for i, g in enumerate(rngs):
+            a = g.uniform(-np.pi, np.pi)
+            world.x[i, 6:8] = world.chargers[i] + self.start_distance_m * np.array([np.cos(a), np.sin(a)])
+            world.x[i, 2] = world.x[i, 3] = 0.0
+
+    def reward(self, world, obs, stack):
+        charging = world.charging[self.learners]
+        r = _approach_reward(obs, "green", 0.0, 10.0, cue="delta")
+        return r + np.where(charging, self.horizon / 3, 0.0), charging
+
+    def successes(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        k = self.success_starts
+        out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
+        return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3
