@@ -14,14 +14,18 @@ Format (UTF-8 JSON, at most 1 MB)::
 ``calibration`` (optional; every key has a default,
 :data:`behaviours.bundle_format.CALIBRATION` lists them with their ranges) is the
 robot's: encoder counts and signs, PWM frequency, IMU offsets, camera frame, and the
-runtime's safety thresholds. Layers are listed bottom (survival) to top; ``params`` follow the layer's
-:class:`behaviours.layers.ParamSpec` order. A bundle is untrusted input: it is parsed
-by :func:`untrusted.loads` only (never eval, exec or pickle: at most 1 MB, nested at
-most 16 deep, finite numbers, integers within ±2**53, no repeated key), and every
-layer type, parameter count, number and option is checked, ``version`` must be the
-integer 1, and the content hash must be there and match (a changed or truncated
-bundle is refused); a problem raises :class:`BundleError` naming the field's JSON path
-(:func:`behaviours.bundle_format.check_bundle` lists the checks).
+runtime's safety thresholds. Layers are listed bottom (survival) to top; ``type`` is a
+layer of :data:`behaviours.contract.LAYERS`, ``params`` follow its spec's order and
+``options`` are the ones its spec lets a bundle set; the simulator builds each layer
+with the numpy class registered for it (:data:`behaviours.layers.LAYER_CLASSES`).
+
+A bundle is untrusted input: it is parsed by :func:`untrusted.loads` only (never eval,
+exec or pickle: at most 1 MB, nested at most 16 deep, finite numbers, integers within
+±2**53, no repeated key), and every layer type, parameter count, number and option is
+checked, ``version`` must be the integer 1, and the content hash must be there and
+match (a changed or truncated bundle is refused); a problem raises :class:`BundleError`
+naming the field's JSON path (:func:`behaviours.bundle_format.check_bundle` lists the
+checks).
 """
 
 from __future__ import annotations
@@ -43,11 +47,9 @@ from behaviours.bundle_format import (
     parse_bundle,
 )
 from behaviours.bundle_format import check_bundle as _check
-from behaviours.layers import Approach, Balance, Forage, Mate, Stack
+from behaviours.layers import LAYER_CLASSES, Stack
 
-__all__ = ["BundleError", "LAYER_TYPES", "bundle_dict", "write_bundle", "read_bundle", "stack_from_bundle"]
-
-LAYER_TYPES = {"balance": Balance, "approach": Approach, "forage": Forage, "mate": Mate}
+__all__ = ["BundleError", "bundle_dict", "write_bundle", "read_bundle", "stack_from_bundle"]
 
 
 def _floats(params, k: int) -> list[float]:
@@ -109,7 +111,7 @@ def stack_from_bundle(data: dict) -> Stack:
     _check(data)
     try:
         return Stack(
-            [LAYER_TYPES[layer["type"]](layer["params"], **layer.get("options", {})) for layer in data["layers"]]
+            [LAYER_CLASSES.of(layer["type"])(layer["params"], **layer.get("options", {})) for layer in data["layers"]]
         )
     except (TypeError, ValueError) as exc:
         raise BundleError(f"cannot build the stack: {exc}") from None

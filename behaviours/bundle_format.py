@@ -1,7 +1,9 @@
-"""The behaviour-bundle format, in pure Python (no numpy): the layer types and their
-parameter names, the options each accepts, and the validation of an untrusted bundle.
-:mod:`behaviours.bundle` (simulator side), :mod:`hw.runtime` and :mod:`hw.bridge`
-(phone side) share it. See :mod:`behaviours.bundle` for the format.
+"""The behaviour-bundle format, in pure Python (no numpy): the calibration a bundle
+carries and the validation of an untrusted bundle. The layer types, their parameter
+counts and the options each accepts come from the layer contract
+(:data:`behaviours.contract.LAYERS`). :mod:`behaviours.bundle` (simulator side),
+:mod:`hw.runtime` and :mod:`hw.bridge` (phone side) share it. See :mod:`behaviours.bundle`
+for the format.
 
 One way in for untrusted bytes, one validator:
 
@@ -30,19 +32,13 @@ import json
 import math
 
 from agents.command import MAX_COMMAND
-from agents.observation import INDEX as OBS_INDEX
-from agents.observation import TARGET_COLOURS
+from behaviours.contract import LAYERS
 from untrusted import UntrustedError, check_tree, loads, short
 
 __all__ = [
     "FORMAT",
     "VERSION",
     "MAX_BYTES",
-    "LAYER_PARAMS",
-    "MATE_DEFAULTS",
-    "OPTION_DEFAULTS",
-    "THETA_THRE_RAD",
-    "OPTIONS",
     "BundleError",
     "CALIBRATION",
     "DEFAULT_CALIBRATION",
@@ -52,7 +48,6 @@ __all__ = [
     "parse_bundle",
     "content_hash",
     "MAX_DEPTH",
-    "OBS_INDEX",
 ]
 
 FORMAT, VERSION = "phonebots-bundle", 1
@@ -62,62 +57,6 @@ MAX_BYTES = 1_000_000
 MAX_DEPTH = 16
 #: the largest size of a layer parameter
 MAX_ABS_PARAM = 1e9
-
-_APPROACH = (
-    "k_th_L",
-    "k_thd_L",
-    "k_phid_L",
-    "k_th_R",
-    "k_thd_R",
-    "k_phid_R",
-    "ref_L",
-    "ref_R",
-    "k_c_L",
-    "k_d_L",
-    "k_c_R",
-    "k_d_R",
-    "omega",
-    "beta",
-)
-#: each layer type's parameters, in order (behaviours.layers' ParamSpec names)
-LAYER_PARAMS = {
-    "balance": ("k_th", "k_thd", "k_phid", "omega", "beta"),
-    "approach": _APPROACH,
-    "forage": _APPROACH[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta"),
-    "mate": _APPROACH,
-}
-#: the mate handshake's timings and thresholds (thesis Table 6), shared by the simulator's
-#: layer and the phone runtime: D at which the sender shows its code (dm), how long it
-#: waits for blue and backs off (s), its retries, and how long the receiver shows blue
-MATE_DEFAULTS = {"d_thre": 3.0, "qr_timeout_s": 8.0, "backoff_s": 1.0, "retries": 3, "blue_s": 2.0}
-
-#: the switching threshold of thesis §6: linear feedback inside, the CPG outside (rad)
-THETA_THRE_RAD = math.radians(20.0)
-
-#: the layers' option defaults, shared by the simulator's layers and the phone runtime
-#: (a bundle without an option runs the same on both): target colour, target distance
-#: D (dm), the forage layer's hunger threshold (lit LEDs) and the mate handshake's
-OPTION_DEFAULTS = {
-    "balance": {},
-    "approach": {"colour": "green", "d_target": 5.0},
-    "forage": {"colour": "green", "d_target": 0.0, "low_leds": 1},
-    "mate": {"colour": "red", "d_target": 3.0, **MATE_DEFAULTS},
-}
-
-_UNIT = (str, ("rad", "deg"))
-#: options each layer type accepts from a bundle: key -> (int or float, min, max) or
-#: (str, allowed values); distances in dm, times in s (defaults: OPTION_DEFAULTS)
-OPTIONS = {
-    "balance": {"angle_unit": _UNIT},
-    "approach": {"angle_unit": _UNIT, "colour": (str, TARGET_COLOURS), "d_target": (float, 0.0, 15.0)},
-    "forage": {"angle_unit": _UNIT, "low_leds": (int, 0, 4)},
-    "mate": {
-        "angle_unit": _UNIT,
-        "d_thre": (float, 0.1, 15.0),
-        "qr_timeout_s": (float, 0.1, 600.0),
-        "retries": (int, 0, 100),
-    },
-}
 
 #: the robot's calibration a bundle carries: section -> key -> (type, min, max, default).
 #: ``motor``: encoder counts per wheel turn, the PWM frequency, the encoder signs that
@@ -262,10 +201,10 @@ def check_body(data) -> None:
         if not isinstance(layer, dict) or set(layer) - {"type", "params", "options"} or "type" not in layer:
             raise BundleError("a layer is {type, params, options}", where)
         t = layer["type"]
-        if not isinstance(t, str) or t not in LAYER_PARAMS:
-            raise BundleError(f"{short(t)} is not a layer (allowed: {', '.join(LAYER_PARAMS)})", f"{where}.type")
+        if not isinstance(t, str) or t not in LAYERS:
+            raise BundleError(f"{short(t)} is not a layer (allowed: {', '.join(LAYERS)})", f"{where}.type")
         params = layer.get("params")
-        dim = len(LAYER_PARAMS[t])
+        dim = LAYERS[t].dim
         if not isinstance(params, list) or len(params) != dim:
             raise BundleError(f"{t} takes {dim} numbers", f"{where}.params")
         for j, v in enumerate(params):
@@ -274,7 +213,7 @@ def check_body(data) -> None:
             if (isinstance(v, float) and not math.isfinite(v)) or abs(v) > MAX_ABS_PARAM:
                 reason = f"must be a finite number of size at most {MAX_ABS_PARAM:g}, got {short(v)}"
                 raise BundleError(reason, f"{where}.params[{j}]")
-        _check_table(f"{where}.options", layer.get("options", {}), OPTIONS[t])
+        _check_table(f"{where}.options", layer.get("options", {}), LAYERS[t].bundle_options)
     _check_calibration(data.get("calibration", {}))
     if not isinstance(data.get("source", {}), dict):
         raise BundleError("must be a table", "$.source")

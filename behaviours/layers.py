@@ -16,9 +16,13 @@ fallen (``|theta| >= theta_thre``) is driven by the survival layers only
 (``Layer.survival``). Adding a layer (the thesis's next one is collision avoidance) means
 inserting it at its priority; no other layer changes.
 
-Parameters are per robot: a layer is built with ``params`` of shape (d,) or (n, d), in
-the order of its :class:`ParamSpec`. ``spec`` names them with units and the thesis's
-``eta0``/``sigma0`` where the thesis gives them.
+Each layer class implements one spec of :data:`behaviours.contract.LAYERS`, which
+declares its parameters (names, units, reference scales, the thesis's ``eta0`` and
+``sigma0``), its options with their defaults and whether it is a survival layer; the
+class is registered against it in one line, ``@LAYER_CLASSES.register(name)``, which
+gives it ``spec``. Parameters are per robot: a layer is built with ``params`` of shape
+(d,) or (n, d), in the spec's order (default: ``eta0``), and with the spec's options as
+keywords (the others take their defaults).
 
 Control laws, in the thesis's sign convention (``u_th``) and ``c = -u_th`` on our
 motors (as in chapter 3: a positive command drives the wheels forward and pitches the
@@ -28,14 +32,21 @@ body back):
   ``u_th = -(k_th theta + k_thd theta_dot + k_phid phi_dot)`` with ``phi_dot`` the mean
   of the two wheels, the same command to both wheels, while ``|theta| < theta_thre``
   (20 deg); outside, the CPG destabilizer (3.14) ``u_th = y_c`` driven by
-  ``theta_dot``;
+  ``theta_dot`` (:class:`behaviours.contract.CPG`, on arrays through
+  :class:`behaviours.standup.CPGOscillator`);
 * approach (§3.4.3.2, 14 parameters): per wheel ``w``
   ``u_w = -(k_th,w theta + k_thd,w theta_dot + k_phid,w phi_dot_w + ref_w + k_c,w c +
   k_d,w (D - d_target))`` on a target colour's ``c = c_x`` (or ``delta`` for foraging)
   and ``D``; the same CPG outside the threshold;
 * forage (§4.2): the approach law on the charger's green circle with ``c = delta`` and
   ``d_target = 0``; active from the moment the battery shows ``low_leds`` LEDs or fewer
-  until it is full again; on the plate it passes the layer below (balance: stand still).
+  until it is full again (:func:`behaviours.contract.hungry`); on the plate it passes the
+  layer below (balance: stand still);
+* mate (§4.3, Table 6): the approach law toward the red heart and the QR handshake
+  (:class:`Mate`).
+
+The phone runs the same laws one robot at a time (:mod:`hw.runtime`, its scalar twins
+registered against the same specs; tested equal on random observations).
 """
 
 from __future__ import annotations
@@ -48,10 +59,11 @@ import numpy as np
 from agents.motor import MAX_COMMAND
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.observation import INDEX, vision_index
-from behaviours.bundle_format import LAYER_PARAMS, MATE_DEFAULTS, OPTION_DEFAULTS, THETA_THRE_RAD
+from behaviours.contract import CPG, DT_S, THETA_THRE_RAD, Implementations, hungry
+from behaviours.standup import CPGOscillator
 
 __all__ = [
-    "ParamSpec",
+    "LAYER_CLASSES",
     "Command",
     "Layer",
     "Balance",
@@ -60,30 +72,14 @@ __all__ = [
     "Mate",
     "Masked",
     "Stack",
-    "THETA_THRE_RAD",
 ]
 
-#: The switching threshold of the thesis's robot tasks (§6).
-DT_S = 0.005
+#: layer name (:data:`behaviours.contract.LAYERS`) -> its numpy class; a bundle's layers
+#: are built from it (:func:`behaviours.bundle.stack_from_bundle`)
+LAYER_CLASSES = Implementations("numpy layer", "behaviours.layers")
 
 _TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
 _LEDS, _CHARGING = INDEX["battery_leds"], INDEX["charging"]
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    names: tuple
-    units: tuple
-    eta0: tuple
-    sigma0: tuple
-
-    def __post_init__(self) -> None:
-        if not (len(self.names) == len(self.units) == len(self.eta0) == len(self.sigma0)):
-            raise ValueError("ParamSpec: names, units, eta0 and sigma0 must have one entry per parameter")
-
-    @property
-    def dim(self) -> int:
-        return len(self.names)
 
 
 @dataclass
@@ -98,39 +94,18 @@ class Command:
         return cls(np.zeros((n, 2)), np.zeros(n, dtype=int), np.zeros(n, dtype=bool), [None] * n)
 
 
-class _CPG:
-    """The destabilizer (3.14) per robot, exact zero-order hold over ``dt``; ``u = y_c``."""
-
-    def __init__(self, omega, beta, dt_s: float) -> None:
-        w = np.asarray(omega, dtype=float) * dt_s
-        self.c, self.s = np.cos(w), np.sin(w)
-        beta = np.asarray(beta, dtype=float)
-        self.a = beta * dt_s * np.sinc(w / np.pi)
-        self.b = beta * dt_s * np.sin(w / 2) * np.sinc(w / (2 * np.pi))
-        self.xc = self.yc = None
-
-    def reset(self, n: int) -> None:
-        self.xc, self.yc = np.zeros(n), np.zeros(n)
-
-    _STATE = ("c", "s", "a", "b", "xc", "yc")
-
-    def __call__(self, rate: np.ndarray) -> np.ndarray:
-        xc, yc = self.xc, self.yc
-        self.xc = xc * self.c + yc * self.s + rate * self.a
-        self.yc = -xc * self.s + yc * self.c - rate * self.b
-        return self.yc
-
-
 class Layer:
-    """Base class: ``spec``, ``params`` (n or 1, d), ``survival`` (acts when fallen)."""
+    """Base class: ``spec`` (:class:`behaviours.contract.LayerSpec`, given by
+    ``@LAYER_CLASSES.register(name)``), ``params`` (n or 1, d), ``options`` (the spec's,
+    with defaults), ``survival`` (acts when fallen)."""
 
-    spec: ParamSpec
-    survival = False
-    name = "layer"
+    spec = None
     #: other names for parameter columns (a subclass reusing its parent's law)
     aliases: dict = {}
 
-    def __init__(self, params=None, angle_unit: str = "rad") -> None:
+    def __init__(self, params=None, **options) -> None:
+        self.options = self.spec.resolve(options)
+        angle_unit = self.options["angle_unit"]
         if angle_unit not in ("rad", "deg"):
             raise ValueError(f"angle_unit must be 'rad' or 'deg', got {angle_unit!r}")
         #: the gains multiply angles and rates in this unit (the thesis's phone app may
@@ -159,6 +134,14 @@ class Layer:
         for alias, name in self.aliases.items():
             self._columns[alias] = self._columns[name]
 
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def survival(self) -> bool:
+        return self.spec.survival
+
     def column(self, name: str) -> np.ndarray:
         return self._columns[name]
 
@@ -176,7 +159,7 @@ class Layer:
         """The layer's parameters and runtime state as JSON data (:mod:`agents.snapshot`)."""
         data = {"params": pack(self.params), **save_attrs(self, self._STATE)}
         if getattr(self, "cpg", None) is not None:
-            data["cpg"] = save_attrs(self.cpg, _CPG._STATE)
+            data["cpg"] = save_attrs(self.cpg, CPG.STATE)
         return data
 
     def restore(self, data: dict) -> None:
@@ -186,7 +169,7 @@ class Layer:
         self.params = params
         load_attrs(self, self._STATE, data)
         if "cpg" in data:
-            load_attrs(self.cpg, _CPG._STATE, data["cpg"])
+            load_attrs(self.cpg, CPG.STATE, data["cpg"])
 
 
 def _drive(u_th_left, u_th_right) -> np.ndarray:
@@ -197,24 +180,14 @@ def _drive(u_th_left, u_th_right) -> np.ndarray:
     return np.minimum(np.maximum(out, -MAX_COMMAND, out=out), MAX_COMMAND, out=out)
 
 
+@LAYER_CLASSES.register("balance")
 class Balance(Layer):
     """Stand up and balance: linear feedback inside ``theta_thre``, the CPG outside."""
 
-    name = "balance"
-    survival = True
-    spec = ParamSpec(
-        names=LAYER_PARAMS["balance"],
-        units=("cmd/rad", "cmd s/rad", "cmd s/rad", "rad/s", "cmd s/rad"),
-        eta0=(0.0, 0.0, 0.0, 0.0, 0.0),
-        sigma0=(100.0, 200.0, 20.0, 20.0, 20.0),  # thesis §6 (eta0 = 0)
-    )
-
-    def __init__(
-        self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, angle_unit: str = "rad"
-    ) -> None:
-        super().__init__(params, angle_unit)
+    def __init__(self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, **options) -> None:
+        super().__init__(params, **options)
         self.theta_thre_rad, self.dt_s = theta_thre_rad, dt_s
-        self.cpg = _CPG(self.column("omega"), self.column("beta"), dt_s)
+        self.cpg = CPGOscillator(self.column("omega"), self.column("beta"), dt_s)
 
     def reset(self, n: int) -> None:
         super().reset(n)
@@ -224,39 +197,24 @@ class Balance(Layer):
         a = self.angle_scale
         th, thd = obs[:, _TH], obs[:, _THD]
         phid = 0.5 * (obs[:, _PL] + obs[:, _PR])
-        y = self.cpg(a * thd)
+        y = self.cpg.step(a * thd)
         lin = -a * (self.column("k_th") * th + self.column("k_thd") * thd + self.column("k_phid") * phid)
         u = np.where(np.abs(th) < self.theta_thre_rad, lin, y)
         return Command(_drive(u, u), below.screen, np.ones(len(obs), dtype=bool))
 
 
+@LAYER_CLASSES.register("approach")
 class Approach(Layer):
-    """Approach a coloured target to a distance (the 14-parameter law of §6)."""
+    """Approach a coloured target to a distance (the 14-parameter law of §3.4.3.2)."""
 
-    name = "approach"
-    spec = ParamSpec(
-        names=LAYER_PARAMS["approach"],
-        units=("cmd/rad", "cmd s/rad", "cmd s/rad") * 2
-        + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm", "rad/s", "cmd s/rad"),
-        eta0=(250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),  # thesis §6
-        sigma0=(50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
-    )
     cue = "c_x"
 
-    def __init__(
-        self,
-        params=None,
-        colour: str = OPTION_DEFAULTS["approach"]["colour"],
-        d_target: float = OPTION_DEFAULTS["approach"]["d_target"],
-        theta_thre_rad: float = THETA_THRE_RAD,
-        dt_s: float = DT_S,
-        angle_unit: str = "rad",
-    ) -> None:
-        super().__init__(params, angle_unit)
-        self.colour, self.d_target = colour, float(d_target)
-        self._c, self._d = vision_index(colour, self.cue), vision_index(colour, "D")
-        self.theta_thre_rad = theta_thre_rad
-        self.cpg = _CPG(self.column("omega"), self.column("beta"), dt_s)
+    def __init__(self, params=None, theta_thre_rad: float = THETA_THRE_RAD, dt_s: float = DT_S, **options) -> None:
+        super().__init__(params, **options)
+        self.colour, self.d_target = self.options["colour"], float(self.options["d_target"])
+        self._c, self._d = vision_index(self.colour, self.cue), vision_index(self.colour, "D")
+        self.theta_thre_rad, self.dt_s = theta_thre_rad, dt_s
+        self.cpg = CPGOscillator(self.column("omega"), self.column("beta"), dt_s)
 
     def reset(self, n: int) -> None:
         super().reset(n)
@@ -267,7 +225,7 @@ class Approach(Layer):
         th, thd = a * obs[:, _TH], a * obs[:, _THD]
         pl, pr = a * obs[:, _PL], a * obs[:, _PR]
         c, d = obs[:, self._c], obs[:, self._d] - self.d_target
-        y = self.cpg(thd)
+        y = self.cpg.step(thd)
         col = self.column
         left = -(
             col("k_th_L") * th
@@ -292,26 +250,18 @@ class Approach(Layer):
         return Command(self.command(obs), below.screen, np.ones(len(obs), dtype=bool))
 
 
+@LAYER_CLASSES.register("forage")
 class Forage(Approach):
     """Find a charger: the approach law on the green circle's delta, to D = 0; active
     while hungry (from ``low_leds`` lit LEDs or fewer until full); on the plate it
     passes the command from below."""
 
-    name = "forage"
     cue = "delta"
     aliases = {"k_c_L": "k_delta_L", "k_c_R": "k_delta_R"}  # the approach law's names
-    spec = ParamSpec(
-        names=LAYER_PARAMS["forage"],
-        units=Approach.spec.units,
-        eta0=(290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38),  # thesis §6, stage one
-        sigma0=(50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10),
-    )
 
-    def __init__(self, params=None, low_leds: int = OPTION_DEFAULTS["forage"]["low_leds"], **kw) -> None:
-        kw.setdefault("colour", OPTION_DEFAULTS["forage"]["colour"])
-        kw.setdefault("d_target", OPTION_DEFAULTS["forage"]["d_target"])
+    def __init__(self, params=None, **kw) -> None:
         super().__init__(params, **kw)
-        self.low = float(low_leds) / 4.0
+        self.low_leds = self.options["low_leds"]
         self.hungry = None
 
     _STATE = ("hungry",)
@@ -321,13 +271,13 @@ class Forage(Approach):
         self.hungry = np.zeros(n, dtype=bool)
 
     def act(self, obs, below):
-        leds = obs[:, _LEDS]
-        self.hungry = (self.hungry | (leds <= self.low + 1e-9)) & (leds < 1.0 - 1e-9)
+        self.hungry = hungry(self.hungry, obs[:, _LEDS], self.low_leds)
         motors = self.command(obs)
         active = self.hungry & (obs[:, _CHARGING] < 0.5)
         return Command(motors, below.screen, active)
 
 
+@LAYER_CLASSES.register("mate")
 class Mate(Approach):
     """The mating handshake of thesis Table 6, for senders and receivers.
 
@@ -342,35 +292,15 @@ class Mate(Approach):
     ``retries`` times (then it gives up: ``failed``).
     """
 
-    name = "mate"
-    spec = ParamSpec(
-        names=LAYER_PARAMS["mate"],
-        units=Approach.spec.units,
-        eta0=Forage.spec.eta0,  # thesis §6: as foraging stage one
-        sigma0=Forage.spec.sigma0,
-    )
     RECEIVER, SENDER = 0, 1
 
-    def __init__(
-        self,
-        params=None,
-        roles=None,
-        payload=None,
-        d_thre: float = MATE_DEFAULTS["d_thre"],
-        qr_timeout_s: float = MATE_DEFAULTS["qr_timeout_s"],
-        backoff_s: float = MATE_DEFAULTS["backoff_s"],
-        retries: int = MATE_DEFAULTS["retries"],
-        blue_s: float = MATE_DEFAULTS["blue_s"],
-        **kw,
-    ) -> None:
-        kw.setdefault("colour", OPTION_DEFAULTS["mate"]["colour"])
-        kw.setdefault("d_target", OPTION_DEFAULTS["mate"]["d_target"])
+    def __init__(self, params=None, roles=None, payload=None, **kw) -> None:
         super().__init__(params, **kw)
         self.roles = None if roles is None else np.asarray(roles, dtype=int)
         self.payload = payload
-        self.d_thre, self.qr_timeout_s, self.backoff_s = float(d_thre), float(qr_timeout_s), float(backoff_s)
-        self.retries, self.blue_s = int(retries), float(blue_s)
-        self.dt_s = kw.get("dt_s", DT_S)
+        o = self.options
+        self.d_thre, self.qr_timeout_s, self.backoff_s = float(o["d_thre"]), float(o["qr_timeout_s"]), float(o["backoff_s"])
+        self.retries, self.blue_s = int(o["retries"]), float(o["blue_s"])
         self._blue = vision_index("blue", "visible")
         self._red_visible = vision_index("red", "visible")
 
@@ -417,7 +347,7 @@ class Mate(Approach):
             self.params = np.repeat(self.params, len(self.roles_n), axis=0)
         self.params[np.asarray(rows, dtype=int)] = values
         old_x, old_y = self.cpg.xc, self.cpg.yc
-        self.cpg = _CPG(self.column("omega"), self.column("beta"), self.dt_s)
+        self.cpg = CPGOscillator(self.column("omega"), self.column("beta"), self.dt_s)
         self.cpg.xc, self.cpg.yc = old_x, old_y
 
     def act(self, obs, below):
@@ -481,10 +411,13 @@ class Masked(Layer):
     """Another layer restricted to some robots (``mask``): elsewhere it is inactive."""
 
     def __init__(self, layer: Layer, mask) -> None:
-        self.layer, self.mask = layer, np.asarray(mask, dtype=bool)
-        self.name, self.survival, self.spec = f"{layer.name}[masked]", layer.survival, layer.spec
+        self.layer, self.mask, self.spec = layer, np.asarray(mask, dtype=bool), layer.spec
         if hasattr(layer, "receive"):
             self.receive = layer.receive
+
+    @property
+    def name(self) -> str:
+        return f"{self.layer.name}[masked]"
 
     def reset(self, n: int) -> None:
         if self.mask.shape != (n,):

@@ -27,7 +27,8 @@ printed linearization):
   for ``theta_dot`` held over one control period ``dt``:
   ``x_c <- x_c cos(w dt) + y_c sin(w dt) + a sin(w dt)/w``,
   ``y_c <- -x_c sin(w dt) + y_c cos(w dt) - a (1 - cos(w dt))/w`` with ``a = beta theta_dot``
-  (finite as ``omega -> 0``);
+  (finite as ``omega -> 0``). The law is written once, :class:`behaviours.contract.CPG`
+  (pure Python, the phone's too); :class:`CPGOscillator` is it on numpy arrays;
 * switching rule (:class:`SwitchingController`): ``u = u_S`` if ``|theta| < inner``,
   ``u_D`` if ``|theta| > outer``, else 0; chapter 2 uses inner 12 deg, outer 40 deg,
   chapter 3 one threshold ``theta_thre`` for both;
@@ -38,15 +39,18 @@ printed linearization):
 :meth:`agents.model.BalancerModel.closed_loop` compiles together with the model so an
 episode runs without Python in the loop. It computes what ``SwitchingController(
 LinearStabilizer(-k), CPGOscillator(omega, -beta, dt), T_max, thre, thre)`` computes
-(tested to 1e-12).
+(tested to 1e-12). Its step is :func:`behaviours.contract.cpg_step` on casadi expressions;
+its coefficients are the same ones written with casadi's ``if_else`` for ``omega -> 0``
+(tested equal to the pure-Python CPG to 1e-12).
 """
 
 from __future__ import annotations
 
 import math
 
-import casadi as ca
 import numpy as np
+
+from behaviours.contract import CPG, cpg_step
 
 __all__ = [
     "saturate",
@@ -149,11 +153,19 @@ class SineWave(_Wave):
         return self.sign * self.t_max_nm * np.sin(2 * np.pi * self.f_hz * t_s) * np.ones(len(x))
 
 
-class CPGOscillator:
-    """The CPG destabilizer of eq. (3.14), driven by ``theta_dot``; output ``u = y_c``.
+def _sinc(x):
+    """``sin(x) / x`` on arrays (1 at 0), as :func:`behaviours.contract.sinc` on floats."""
+    return np.sinc(x / np.pi)
+
+
+class CPGOscillator(CPG):
+    """The CPG destabilizer of eq. (3.14) on numpy arrays, driven by ``theta_dot``; output
+    ``u = y_c`` (:class:`behaviours.contract.CPG`, numpy's ``sin``, ``cos`` and ``sinc``).
 
     ``omega`` (rad/s) and ``beta`` may be per robot. ``dt_s`` is the control period
-    between calls; the state starts at ``(x_c, y_c) = (0, 0)`` on ``reset``.
+    between calls; the state starts at ``(x_c, y_c) = (0, 0)`` on ``reset``. ``step(rate)``
+    advances it with the tilt rates (the layers' use); a call ``(t_s, x)`` with the
+    states' ``theta_dot`` (the controllers' interface).
     """
 
     def __init__(self, omega, beta, dt_s: float) -> None:
@@ -162,11 +174,7 @@ class CPGOscillator:
         self.omega = np.asarray(omega, dtype=float)
         self.beta = np.asarray(beta, dtype=float)
         self.dt_s = float(dt_s)
-        wdt = self.omega * self.dt_s
-        # The step's coefficients, fixed for the oscillator's life:
-        self._c, self._s = np.cos(wdt), np.sin(wdt)
-        self._s_over_w = self.beta * self.dt_s * np.sinc(wdt / np.pi)  # beta sin(w dt) / w
-        self._c_over_w = self.beta * self.dt_s * np.sin(wdt / 2) * np.sinc(wdt / (2 * np.pi))  # beta (1 - cos) / w
+        super().__init__(self.omega, self.beta, self.dt_s, np.sin, np.cos, _sinc)
         self.xc = self.yc = np.zeros(0)
 
     @property
@@ -180,11 +188,7 @@ class CPGOscillator:
     def __call__(self, t_s: float, x: np.ndarray) -> np.ndarray:
         if self.xc.shape[0] != len(x):
             self.reset(len(x))
-        rate = x[:, 3]
-        xc, yc = self.xc, self.yc
-        self.xc = xc * self._c + yc * self._s + rate * self._s_over_w
-        self.yc = -xc * self._s + yc * self._c - rate * self._c_over_w
-        return self.yc
+        return self.step(x[:, 3])
 
 
 class SwitchingController:
@@ -230,6 +234,8 @@ def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
     this package's convention (``u = -u_th``), saturated to ``T_max``; the CPG is
     advanced every period with the exact zero-order hold of :class:`CPGOscillator`.
     """
+    import casadi as ca  # only here: the layers import this module for CPGOscillator
+
     k, thre = theta[0:4], theta[4] * (math.pi / 180.0)
     omega, beta = theta[5], theta[6]
     rate = obs[3]
@@ -238,8 +244,7 @@ def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
     small = ca.fabs(wdt) < 1e-8
     s_over_w = beta * ca.if_else(small, dt_s, sw / omega)  # beta sin(w dt) / w
     c_over_w = beta * ca.if_else(small, dt_s * wdt / 2, 2 * sh * sh / omega)  # beta (1 - cos(w dt)) / w
-    xc = c[0] * cw + c[1] * sw + rate * s_over_w
-    yc = -c[0] * sw + c[1] * cw - rate * c_over_w
+    xc, yc = cpg_step(c[0], c[1], rate, cw, sw, s_over_w, c_over_w)  # thesis eq. (3.14)
     u_stab = k[0] * obs[0] + k[1] * obs[1] + k[2] * obs[2] + k[3] * obs[3]  # -u_th of -k.obs
     tilt = ca.fabs(obs[2])
     u = ca.if_else(tilt < thre, u_stab, ca.if_else(tilt > thre, -yc, 0.0))

@@ -34,9 +34,13 @@ import numpy as np
 import arena
 from agents.command import MAX_COMMAND
 from arena import TASKS
-from behaviours.bundle import LAYER_TYPES, bundle_dict
+from behaviours.bundle import bundle_dict
+from behaviours.contract import spec
 
 LAYER_TASKS = ("standup", "forage", "approach", "mate")
+#: the layers of part 3's bundle, in the order the fingerprint was first taken in (the
+#: registry's order is by priority; a layer added to it does not change the fingerprint)
+BUNDLE_LAYERS = ("balance", "approach", "forage", "mate")
 
 
 def _feed(h, value) -> None:
@@ -70,7 +74,7 @@ def task_part(h) -> None:
 
 
 def bundle_part(h) -> None:
-    layers = [(name, list(cls.spec.eta0), {}) for name, cls in LAYER_TYPES.items()]
+    layers = [(name, list(spec(name).eta0), {}) for name in BUNDLE_LAYERS]
     data = bundle_dict(layers, source={"scenario": "fingerprint"})
     h.update(json.dumps(data, sort_keys=True).encode())
 

@@ -5,10 +5,13 @@ phone under Chaquopy or Termux. Each tick takes a sensor snapshot (the observati
 vector of :mod:`agents.observation` as a list of floats, its timestamp and, optionally,
 a decoded QR text) and returns the motor commands and the screen state.
 
-The layers compute what :mod:`behaviours.layers` computes, one robot at a time (the
-same laws, signs and CPG zero-order hold; tested to 1e-9 on the same observations).
-All four layer types run: balance, approach, forage and mate (the handshake's genome
-is decoded by :mod:`behaviours.genome`, pure Python too).
+The layers compute what :mod:`behaviours.layers` computes, one robot at a time: every
+layer of :data:`behaviours.contract.LAYERS` has a scalar twin here, registered against
+the same spec in one line (``@TWINS.register(name)``, which gives it the spec's parameter
+names, option defaults and survival flag), with the same laws and signs, and the CPG
+and the hunger rule of the contract itself (tests/hw/test_runtime.py checks every layer
+of the registry against its numpy class on random observations and parameters). The
+mate handshake's genome is decoded by :mod:`behaviours.genome`, pure Python too.
 
 Safety, applied after the stack on every tick:
 
@@ -38,41 +41,20 @@ import math
 import time
 
 from agents.command import MAX_COMMAND
-from behaviours.bundle_format import (
-    LAYER_PARAMS,
-    MATE_DEFAULTS,
-    OBS_INDEX,
-    OPTION_DEFAULTS,
-    THETA_THRE_RAD,
-    calibration,
-    check_bundle,
-)
+from agents.observation import INDEX
+from behaviours.bundle_format import calibration, check_bundle
+from behaviours.contract import CPG, DT_S, THETA_THRE_RAD, Implementations, hungry
 from behaviours.genome import Genome, GenomeError
 from behaviours.genome import decode as decode_genome
 from behaviours.genome import encode as encode_genome
 
-__all__ = ["Runtime", "Safety", "Tick", "percentiles"]
+__all__ = ["Runtime", "Safety", "Tick", "TWINS", "percentiles"]
 
-_TH, _THD, _PL, _PR = OBS_INDEX["theta"], OBS_INDEX["theta_dot"], OBS_INDEX["phi_dot_L"], OBS_INDEX["phi_dot_R"]
-_LEDS, _CHARGING = OBS_INDEX["battery_leds"], OBS_INDEX["charging"]
+#: layer name (:data:`behaviours.contract.LAYERS`) -> its scalar twin
+TWINS = Implementations("scalar twin", "hw.runtime")
 
-
-class _CPG:
-    def __init__(self, omega: float, beta: float, dt_s: float) -> None:
-        w = omega * dt_s
-        self.c, self.s = math.cos(w), math.sin(w)
-        sinc = 1.0 if w == 0 else math.sin(w) / w
-        half = w / 2
-        sinc_half = 1.0 if half == 0 else math.sin(half) / half
-        self.a = beta * dt_s * sinc
-        self.b = beta * dt_s * math.sin(half) * sinc_half
-        self.xc = self.yc = 0.0
-
-    def __call__(self, rate: float) -> float:
-        xc, yc = self.xc, self.yc
-        self.xc = xc * self.c + yc * self.s + rate * self.a
-        self.yc = -xc * self.s + yc * self.c - rate * self.b
-        return self.yc
+_TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
+_LEDS, _CHARGING = INDEX["battery_leds"], INDEX["charging"]
 
 
 def _clip(v: float, lim: float) -> float:
@@ -80,45 +62,54 @@ def _clip(v: float, lim: float) -> float:
 
 
 class _Layer:
-    survival = False
+    """A scalar twin: ``params`` in the spec's order, ``options`` from a checked bundle
+    (the others at the spec's defaults), the control period ``dt_s``."""
 
-    def __init__(self, kind: str, params: list, options: dict, dt_s: float) -> None:
-        self.p = dict(zip(LAYER_PARAMS[kind], params))
-        self.scale = 180.0 / math.pi if options.get("angle_unit", "rad") == "deg" else 1.0
-        self.cpg = _CPG(self.p["omega"], self.p["beta"], dt_s)
+    spec = None
+
+    def __init__(self, params: list, options: dict, dt_s: float) -> None:
+        self.options = self.spec.resolve(options)
+        self.survival = self.spec.survival
+        self.p = dict(zip(self.spec.names, params))
+        self.scale = 180.0 / math.pi if self.options["angle_unit"] == "deg" else 1.0
+        self.cpg = CPG(self.p["omega"], self.p["beta"], dt_s)
+
+    @classmethod
+    def build(cls, params: list, options: dict, dt_s: float, role: str, robot_id: str):
+        """The twin for a bundle's layer (``role`` and ``robot_id``: the mate layer's)."""
+        return cls(params, options, dt_s)
 
 
+@TWINS.register("balance")
 class _Balance(_Layer):
-    survival = True
-
     def act(self, obs, below, message):
         a, p = self.scale, self.p
         th, thd = obs[_TH], obs[_THD]
         phid = 0.5 * (obs[_PL] + obs[_PR])
-        y = self.cpg(a * thd)
+        y = self.cpg.step(a * thd)
         lin = -a * (p["k_th"] * th + p["k_thd"] * thd + p["k_phid"] * phid)
         u = lin if abs(th) < THETA_THRE_RAD else y
         c = _clip(-u, MAX_COMMAND)
         return (c, c), below[1], True, below[2]
 
 
+@TWINS.register("approach")
 class _Approach(_Layer):
     cue = "c_x"
     gain = "k_c"
 
-    def __init__(self, kind, params, options, dt_s) -> None:
-        super().__init__(kind, params, options, dt_s)
-        options = {**OPTION_DEFAULTS[kind], **options}
-        colour = options["colour"]
-        self.d_target = float(options["d_target"])
-        self.ic, self.idist = OBS_INDEX[f"{colour}_{self.cue}"], OBS_INDEX[f"{colour}_D"]
-        self.ivisible = OBS_INDEX[f"{colour}_visible"]
+    def __init__(self, params, options, dt_s) -> None:
+        super().__init__(params, options, dt_s)
+        colour = self.options["colour"]
+        self.d_target = float(self.options["d_target"])
+        self.ic, self.idist = INDEX[f"{colour}_{self.cue}"], INDEX[f"{colour}_D"]
+        self.ivisible = INDEX[f"{colour}_visible"]
 
     def command(self, obs):
         a, p, g = self.scale, self.p, self.gain
         th, thd, pl, pr = a * obs[_TH], a * obs[_THD], a * obs[_PL], a * obs[_PR]
         c, d = obs[self.ic], obs[self.idist] - self.d_target
-        y = self.cpg(thd)
+        y = self.cpg.step(thd)
         left = -(
             p["k_th_L"] * th + p["k_thd_L"] * thd + p["k_phid_L"] * pl + p["ref_L"] + p[g + "_L"] * c + p["k_d_L"] * d
         )
@@ -133,22 +124,23 @@ class _Approach(_Layer):
         return self.command(obs), below[1], True, below[2]
 
 
+@TWINS.register("forage")
 class _Forage(_Approach):
     cue = "delta"
     gain = "k_delta"
 
-    def __init__(self, kind, params, options, dt_s) -> None:
-        super().__init__(kind, params, options, dt_s)
-        self.low = float(options.get("low_leds", OPTION_DEFAULTS["forage"]["low_leds"])) / 4.0
+    def __init__(self, params, options, dt_s) -> None:
+        super().__init__(params, options, dt_s)
+        self.low_leds = self.options["low_leds"]
         self.hungry = False
 
     def act(self, obs, below, message):
-        leds = obs[_LEDS]
-        self.hungry = (self.hungry or leds <= self.low + 1e-9) and leds < 1.0 - 1e-9
+        self.hungry = hungry(self.hungry, obs[_LEDS], self.low_leds)
         motors = self.command(obs)
         return motors, below[1], self.hungry and obs[_CHARGING] < 0.5, below[2]
 
 
+@TWINS.register("mate")
 class _Mate(_Approach):
     """The handshake of thesis Table 6, as :class:`behaviours.layers.Mate` runs it for
     one robot: a receiver shows the heart until a valid genome arrives (``message``: the
@@ -156,22 +148,26 @@ class _Mate(_Approach):
     heart, shows its genome's QR code at ``D <= d_thre``, completes on seeing blue, backs
     off and retries on a timeout."""
 
-    BLUE_S, BACKOFF_S = MATE_DEFAULTS["blue_s"], MATE_DEFAULTS["backoff_s"]
-
-    def __init__(self, kind, params, options, dt_s, role="sender", payload=None) -> None:
-        super().__init__(kind, params, options, dt_s)
+    def __init__(self, params, options, dt_s, role="sender", payload=None) -> None:
+        super().__init__(params, options, dt_s)
         if role not in ("sender", "receiver"):
             raise ValueError(f"a mate role is 'sender' or 'receiver', got {role!r}")
         self.receiver = role == "receiver"
         self.payload = payload
         self.dt_s = dt_s
-        self.d_thre = float(options.get("d_thre", MATE_DEFAULTS["d_thre"]))
-        self.qr_timeout_s = float(options.get("qr_timeout_s", MATE_DEFAULTS["qr_timeout_s"]))
-        self.retries = int(options.get("retries", MATE_DEFAULTS["retries"]))
-        self.iblue = OBS_INDEX["blue_visible"]
+        o = self.options
+        self.d_thre, self.qr_timeout_s, self.retries = float(o["d_thre"]), float(o["qr_timeout_s"]), int(o["retries"])
+        self.blue_s, self.backoff_s = float(o["blue_s"]), float(o["backoff_s"])
+        self.iblue = INDEX["blue_visible"]
         self.state, self.timer, self.tries = 0, 0.0, 0
         self.completed = self.failed = False
         self.rejected, self.received = 0, None
+
+    @classmethod
+    def build(cls, params, options, dt_s, role, robot_id):
+        """A sender shows its own genome: this layer's parameters (:mod:`behaviours.genome`)."""
+        text = encode_genome(Genome(robot_id, cls.spec.name, tuple(float(v) for v in params)))
+        return cls(params, options, dt_s, role=role, payload=text)
 
     def act(self, obs, below, message):
         active = not (self.completed or self.failed)
@@ -185,7 +181,7 @@ class _Mate(_Approach):
                     self.rejected += 1
             if active and self.state == 1:
                 self.timer += self.dt_s
-                self.completed = self.timer >= self.BLUE_S
+                self.completed = self.timer >= self.blue_s
             return below[0], 2 if self.state == 1 else 1, active, below[2]
         motors = below[0]
         if active:
@@ -202,7 +198,7 @@ class _Mate(_Approach):
                     self.state, self.timer = 2, 0.0
             elif st == 2:
                 self.timer += self.dt_s
-                if self.timer >= self.BACKOFF_S:
+                if self.timer >= self.backoff_s:
                     self.state = 0
             if self.state == 0:
                 motors = approach
@@ -211,9 +207,6 @@ class _Mate(_Approach):
                 motors = (below[0][0] - ref, below[0][1] - ref)
         showing = active and self.state == 1
         return motors, 3 if showing else 1, active, self.payload if showing else None
-
-
-_KINDS = {"balance": _Balance, "approach": _Approach, "forage": _Forage, "mate": _Mate}
 
 
 class Safety:
@@ -265,7 +258,7 @@ class Runtime:
     def __init__(
         self,
         bundle: dict,
-        dt_s: float = 0.005,
+        dt_s: float = DT_S,
         safety: Safety | None = None,
         role: str = "sender",
         robot_id: str = "robot_0",
@@ -277,12 +270,8 @@ class Runtime:
         self.bundle = bundle
         self.layers = []
         for layer in bundle["layers"]:
-            kind, params, options = layer["type"], layer["params"], layer.get("options", {})
-            if kind == "mate":
-                text = encode_genome(Genome(robot_id, "mate", tuple(float(v) for v in params)))
-                self.layers.append(_Mate(kind, params, options, dt_s, role=role, payload=text))
-            else:
-                self.layers.append(_KINDS[kind](kind, params, options, dt_s))
+            twin = TWINS.of(layer["type"])
+            self.layers.append(twin.build(layer["params"], layer.get("options", {}), dt_s, role, robot_id))
         self.safety = safety or Safety.from_bundle(bundle)
         self.last = (0.0, 0.0)
         self.last_tick_s = None

@@ -16,7 +16,7 @@ def test_round_trip_builds_the_stack(tmp_path):
     assert back == data
     stack = stack_from_bundle(back)
     assert [type(layer) for layer in stack.layers] == [Balance, Forage]
-    assert stack.layers[1].low == 0.5 and stack.layers[0].params.tolist() == [BAL]
+    assert stack.layers[1].low_leds == 2 and stack.layers[0].params.tolist() == [BAL]
 
 
 @pytest.mark.parametrize(

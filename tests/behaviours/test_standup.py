@@ -111,10 +111,13 @@ def test_without_a_destabilizer_the_robot_stays_on_its_bumper():
 
 
 def test_symbolic_switching_policy_equals_the_controller_classes():
-    """cpg_switching_sx computes SwitchingController(LinearStabilizer(-k), CPG(omega, -beta))."""
+    """cpg_switching_sx computes SwitchingController(LinearStabilizer(-k), CPG(omega, -beta)),
+    and its CPG (casadi's coefficients for omega -> 0) is the pure-Python one of
+    behaviours.contract, the phone's."""
     import casadi as ca
 
     from behaviours import cpg_switching_sx
+    from behaviours.contract import CPG
 
     dt, t_max = 0.02, 1.0
     o, c, th = ca.SX.sym("o", 4), ca.SX.sym("c", 2), ca.SX.sym("th", 7)
@@ -130,6 +133,7 @@ def test_symbolic_switching_policy_equals_the_controller_classes():
         LinearStabilizer(-thetas[:, :4]), cpg, t_max, np.radians(thetas[:, 4]), np.radians(thetas[:, 4])
     )
     ctrl.reset(n)
+    ones = [CPG(float(th[5]), float(th[6]), dt) for th in thetas]
     state = np.zeros((n, 2))
     seen = []
     for step in range(30):
@@ -142,5 +146,8 @@ def test_symbolic_switching_policy_equals_the_controller_classes():
         assert np.allclose(u, u_ref, rtol=0, atol=1e-12)
         # the CPG's sign convention: our y_c is the negation of the thesis's
         assert np.allclose(state, -cpg.state, rtol=0, atol=1e-12)
+        for one, rate in zip(ones, obs[:, 3]):
+            one.step(float(rate))
+        assert np.allclose(state, [(one.xc, one.yc) for one in ones], rtol=0, atol=1e-12)
     seen = np.abs(np.concatenate(seen))
     assert np.any(seen == t_max) and np.any((seen > 0) & (seen < t_max))  # both regimes met

@@ -16,7 +16,7 @@ BUNDLE = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("forage", FORAGE, 
 
 
 def test_the_phone_side_imports_no_numpy_casadi_or_opencv():
-    modules = "hw.runtime, hw.phone, hw.ioio, hw.transport, hw.telemetry, hw.bridge"
+    modules = "behaviours.contract, hw.runtime, hw.phone, hw.ioio, hw.transport, hw.telemetry, hw.bridge"
     code = f"import sys, {modules}; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
@@ -162,16 +162,114 @@ def test_the_runtime_refuses_an_unhashed_or_changed_bundle():
         Runtime(flipped)
 
 
-def test_a_bundle_without_options_runs_the_same_layer_on_the_phone_and_in_the_simulator():
-    """The option defaults have one home (bundle_format.OPTION_DEFAULTS): the approach
-    layer's target colour once differed (green in the simulator, blue on the phone)."""
-    from behaviours.bundle_format import OPTION_DEFAULTS, OBS_INDEX
-    from behaviours.layers import Approach, Forage, Mate
-    from hw import runtime
+def _implementations(name: str):
+    """The numpy class and the scalar twin of the layer ``name``; the test fails naming a
+    layer of the registry that has either missing."""
+    from behaviours.layers import LAYER_CLASSES
+    from hw.runtime import TWINS
 
-    for kind, layer in (("approach", Approach()), ("forage", Forage()), ("mate", Mate())):
-        twin = runtime._KINDS[kind](kind, list(layer.spec.eta0), {}, 0.005) if kind != "mate" else \
-            runtime._KINDS[kind](kind, list(layer.spec.eta0), {}, 0.005, role="sender")  # fmt: skip
-        colour = OPTION_DEFAULTS[kind]["colour"]
-        assert layer.colour == colour and twin.ic == OBS_INDEX[f"{colour}_{twin.cue}"]
-        assert layer.d_target == twin.d_target == OPTION_DEFAULTS[kind]["d_target"]
+    try:
+        return LAYER_CLASSES.of(name), TWINS.of(name)
+    except LookupError as exc:
+        pytest.fail(str(exc))
+
+
+def test_a_layer_without_a_scalar_twin_fails_the_equivalence_test_naming_it(monkeypatch):
+    from hw.runtime import TWINS
+
+    monkeypatch.delitem(TWINS, "forage")
+    with pytest.raises(pytest.fail.Exception, match="the layer 'forage' of behaviours.contract.LAYERS has no scalar twin"):
+        _implementations("forage")
+
+
+def _random_obs(rng, seen_p) -> np.ndarray:
+    """An observation with the tilt on both sides of the 20 deg threshold, every battery
+    reading, charging or not, and each colour seen (at any D, with the probability in
+    ``seen_p``) or not (the substitutes)."""
+    from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+
+    o = np.zeros(len(OBSERVATION_NAMES))
+    o[INDEX["theta"]] = rng.uniform(-0.6, 0.6)
+    o[INDEX["theta_dot"]] = rng.normal(0.0, 3.0)
+    o[INDEX["phi_dot_L"]], o[INDEX["phi_dot_R"]] = rng.normal(0.0, 10.0, 2)
+    o[INDEX["battery_leds"]] = rng.integers(0, 5) / 4
+    o[INDEX["charging"]] = rng.random() < 0.2
+    for c, p in zip(TARGET_COLOURS, seen_p):
+        seen = rng.random() < p
+        o[INDEX[f"{c}_visible"]] = seen
+        o[INDEX[f"{c}_c_x"]], o[INDEX[f"{c}_c_y"]], o[INDEX[f"{c}_delta"]] = (
+            rng.uniform(-0.3, 0.3, 3) if seen else (INVISIBLE_CX * rng.choice([-1, 1]), 0.0, INVISIBLE_CX)
+        )
+        o[INDEX[f"{c}_D"]] = rng.uniform(0.0, 10.0) if seen else INVISIBLE_D
+    return o
+
+
+def _random_options(spec, rng) -> dict:
+    """Every option a bundle may set, drawn within its bounds: a positive float range
+    log-uniformly and an integer half of the time from its 4 lowest values, so that short
+    timeouts and few retries come up."""
+    out = {}
+    for name, check in spec.bundle_options.items():
+        if check[0] is str:
+            out[name] = str(rng.choice(check[1]))
+        elif check[0] is int:
+            hi = check[2] if rng.random() < 0.5 else min(check[2], check[1] + 3)
+            out[name] = int(rng.integers(check[1], hi + 1))
+        elif check[1] > 0:
+            out[name] = float(np.exp(rng.uniform(np.log(check[1]), np.log(check[2]))))
+        else:
+            out[name] = float(rng.uniform(check[1], check[2]))
+    return out
+
+
+@pytest.mark.parametrize("name", list(__import__("behaviours.contract").contract.LAYERS))
+def test_every_layer_of_the_registry_commands_what_its_scalar_twin_commands(name):
+    """For every layer of behaviours.contract.LAYERS: the numpy layer and the phone's
+    scalar twin, built from the same parameters (the spec's eta0 plus its reference
+    scales times normal noise) and options (the defaults, then drawn within the bundle's
+    bounds), given the same random observations and commands from below, are active at
+    the same periods and then return the same motors, screen and payload (an inactive
+    layer's command is not used). 40 episodes of up to 600 periods (one ends after 100
+    inactive ones: a finished handshake) and more until 3000 active periods were compared.
+    The motors agree to 1e-9: they are bit-identical where numpy's sin and cos are the
+    C library's (here); a numpy with SIMD approximations of a few ulp carries those
+    through the CPG."""
+    from behaviours.contract import spec
+    from behaviours.layers import Command
+
+    numpy_class, twin_class = _implementations(name)
+    s = spec(name)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    compared = unsaturated = fallen = episodes = 0
+    screens = set()
+    while compared < 3000 or episodes < 40:
+        params = list(np.asarray(s.eta0) + np.asarray(s.scales) * rng.normal(size=s.dim))
+        options = {} if episodes == 0 else _random_options(s, rng)
+        layer, twin = numpy_class(params, **options), twin_class(params, options, 0.005)
+        assert layer.options == twin.options == s.resolve(options)
+        layer.reset(1)
+        seen_p = rng.choice([0.0, 0.02, 0.3, 0.9], 3)
+        idle = 0
+        for k in range(600):
+            o = _random_obs(rng, seen_p)
+            below = (tuple(rng.uniform(-1000.0, 1000.0, 2)), int(rng.integers(4)), None)
+            if hasattr(layer, "receive"):
+                layer.receive([None])
+            out = layer.act(o[None, :], Command(np.array([below[0]]), np.array([below[1]]), np.zeros(1, bool), [None]))
+            motors, screen, active, payload = twin.act(o.tolist(), below, None)
+            assert active == bool(out.active[0]), (name, episodes, k)
+            idle = 0 if active else idle + 1
+            if idle >= 100:
+                break
+            if not active:  # the stack passes the command from below: what the layer says is unused
+                continue
+            assert motors == pytest.approx(tuple(out.motors[0]), rel=0, abs=1e-9), (name, episodes, k)
+            assert screen == int(out.screen[0]) and payload == (out.payloads or [None])[0], (name, episodes, k)
+            compared += 1
+            unsaturated += max(abs(m) for m in motors) < 999.0
+            fallen += abs(o[0]) >= math.radians(20.0)
+            screens.add(screen)
+        episodes += 1
+        assert episodes < 500, f"{name}: active in only {compared} periods of {episodes} episodes"
+    assert unsaturated > 300 and fallen > 300  # the laws were compared, not only the clip
+    assert len(screens) >= 2  # the screens from below passed, or the layer's own (mate: heart, QR)

@@ -1,0 +1,354 @@
+r"""The layer contract: every behaviour layer declared once, in pure Python.
+
+Nothing here (nor anything it imports) loads numpy, so the phone imports it too. The
+numpy layers (:mod:`behaviours.layers`), the bundle format (:mod:`behaviours.bundle_format`,
+:mod:`behaviours.bundle`) and the phone's scalar twins (:mod:`hw.runtime`) read it.
+
+A layer's spec (:class:`LayerSpec`, frozen) holds
+
+* ``name``: the bundle's ``type``, and the key of :data:`LAYERS`;
+* ``params``: its parameters in order (:class:`Param`), each with its name, unit (for
+  ``angle_unit = "rad"``; with ``"deg"`` the gains are per degree), the thesis's initial
+  mean ``eta0`` and spread ``sigma0`` (thesis §3.4.3 and §4, as the layers had them),
+  and its reference **scale**;
+* ``options``: its options (:class:`Option`) with kinds, defaults and, for those a bundle
+  may set, the bounds :func:`behaviours.bundle_format.check_bundle` checks; an option
+  without bounds is a fixed value of the layer (the forage layer's green target);
+* ``survival``: whether it drives a fallen robot (``|theta| >= THETA_THRE_RAD``);
+* ``section``: the thesis section it comes from.
+
+:data:`LAYERS` maps names to specs in the order of priority, bottom (survival) to top:
+balance < approach < mate < forage (hunger subsumes mating: the population's stack).
+It is the only list of layer names in the package; :func:`spec` looks one up.
+
+Reference scale. A parameter's scale is the size of the values the thesis's initial
+search distribution ``N(eta0, sigma0**2)`` covers: ``max(|eta0|, sigma0)``, the initial
+mean's magnitude or, where that is smaller (every balance gain: eta0 = 0), the initial
+spread. A relative measure of a parameter (a population's spread of a gene, a relative
+tolerance, a perturbation of 5 %) is taken against it; it is never 0 (``sigma0 > 0``).
+
+Registration. An implementation registers against a spec with one line, the class
+decorator of a :class:`Implementations` table: ``@LAYER_CLASSES.register("balance")``
+(numpy, :mod:`behaviours.layers`), ``@TWINS.register("balance")`` (scalar, :mod:`hw.runtime`).
+The decorator gives the class its ``spec``; :meth:`Implementations.of` names a layer of
+:data:`LAYERS` that has no implementation.
+
+Shared laws, written once for floats (the phone) and numpy arrays (a batch):
+
+* the CPG destabilizer of thesis eq. (3.14), ``x_c' = omega y_c + beta theta_dot``,
+  ``y_c' = -omega x_c``, ``u = y_c``, stepped with the exact zero-order hold of
+  ``theta_dot`` over one control period ``dt`` (:class:`CPG`, :func:`cpg_step`)::
+
+      x_c <- x_c cos(w dt) + y_c sin(w dt) + theta_dot beta dt sinc(w dt)
+      y_c <- -x_c sin(w dt) + y_c cos(w dt) - theta_dot beta dt sin(w dt / 2) sinc(w dt / 2)
+
+  (``beta sin(w dt) / w`` and ``beta (1 - cos(w dt)) / w``, finite as ``omega -> 0``);
+  ``sin``, ``cos`` and ``sinc`` are arguments (``math``'s by default, numpy's for a batch);
+* the forage layer's hunger on the battery's LED readout (thesis §4.2.1: 4 level LEDs; the
+  observation carries lit / 4): hungry from ``low_leds`` lit LEDs or fewer until all are
+  lit (:func:`hungry`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import MappingProxyType
+
+from agents.observation import TARGET_COLOURS
+
+__all__ = [
+    "Param",
+    "Option",
+    "LayerSpec",
+    "LAYERS",
+    "spec",
+    "Implementations",
+    "THETA_THRE_RAD",
+    "DT_S",
+    "LEVEL_LEDS",
+    "CPG",
+    "cpg_step",
+    "sinc",
+    "hungry",
+]
+
+#: the switching threshold of the thesis's robot tasks (§3.4.3): linear feedback inside,
+#: the CPG outside, and only survival layers drive a robot beyond it (rad)
+THETA_THRE_RAD = math.radians(20.0)
+#: the control period of the thesis's robot tasks (§3.4.3), s
+DT_S = 0.005
+#: the battery's level LEDs (thesis §4.2.1); the observation's ``battery_leds`` is lit / 4
+LEVEL_LEDS = 4
+
+
+@dataclass(frozen=True)
+class Param:
+    """One layer parameter: its name, unit, the thesis's initial mean and spread."""
+
+    name: str
+    unit: str
+    eta0: float
+    sigma0: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.eta0) and math.isfinite(self.sigma0) and self.sigma0 > 0):
+            raise ValueError(f"{self.name}: eta0 must be finite and sigma0 finite and > 0")
+
+    @property
+    def scale(self) -> float:
+        """The reference scale ``max(|eta0|, sigma0)`` (module docstring)."""
+        return max(abs(self.eta0), self.sigma0)
+
+
+@dataclass(frozen=True)
+class Option:
+    """A layer option: ``kind`` (int, float or str), ``default`` and ``bounds``: ``(lo,
+    hi)`` for a number or the allowed values for a str, which a bundle may then set;
+    ``()`` for a fixed value of the layer (code may pass another, a bundle may not)."""
+
+    name: str
+    kind: type
+    default: object
+    bounds: tuple = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in (int, float, str) or type(self.default) is not self.kind:
+            raise ValueError(f"option {self.name}: the default {self.default!r} is not of its kind {self.kind}")
+
+    @property
+    def in_bundle(self) -> bool:
+        return bool(self.bounds)
+
+    @property
+    def check(self) -> tuple:
+        """What the bundle check takes: ``(str, allowed)`` or ``(kind, lo, hi)``."""
+        return (str, self.bounds) if self.kind is str else (self.kind, *self.bounds)
+
+
+@dataclass(frozen=True)
+class LayerSpec:
+    """A layer's declaration (module docstring)."""
+
+    name: str
+    section: str
+    params: tuple
+    options: tuple
+    survival: bool = False
+
+    def __post_init__(self) -> None:
+        for what, items in (("parameter", self.params), ("option", self.options)):
+            names = [p.name for p in items]
+            if len(set(names)) != len(names):
+                raise ValueError(f"layer {self.name}: a {what} is declared twice in {names}")
+
+    @property
+    def dim(self) -> int:
+        return len(self.params)
+
+    @property
+    def names(self) -> tuple:
+        return tuple(p.name for p in self.params)
+
+    @property
+    def units(self) -> tuple:
+        return tuple(p.unit for p in self.params)
+
+    @property
+    def eta0(self) -> tuple:
+        return tuple(p.eta0 for p in self.params)
+
+    @property
+    def sigma0(self) -> tuple:
+        return tuple(p.sigma0 for p in self.params)
+
+    @property
+    def scales(self) -> tuple:
+        return tuple(p.scale for p in self.params)
+
+    @property
+    def defaults(self) -> dict:
+        """Every option's default, name -> value."""
+        return {o.name: o.default for o in self.options}
+
+    @property
+    def bundle_options(self) -> dict:
+        """The options a bundle may set, name -> :attr:`Option.check`, in declared order."""
+        return {o.name: o.check for o in self.options if o.in_bundle}
+
+    def resolve(self, options: dict) -> dict:
+        """``options`` with every other option at its default; a TypeError names an
+        option the layer does not have."""
+        defaults = self.defaults
+        for key in options:
+            if key not in defaults:
+                raise TypeError(f"the {self.name} layer has no option {key!r} (options: {', '.join(defaults)})")
+        return {**defaults, **options}
+
+
+def _params(names, units, eta0, sigma0) -> tuple:
+    if not len(names) == len(units) == len(eta0) == len(sigma0):
+        raise ValueError("names, units, eta0 and sigma0 must have one entry per parameter")
+    return tuple(Param(*row) for row in zip(names, units, eta0, sigma0))
+
+
+_ANGLE_UNIT = Option("angle_unit", str, "rad", ("rad", "deg"))
+_GAINS = ("cmd/rad", "cmd s/rad", "cmd s/rad")  # k_th (per rad), k_thd and k_phid (per rad/s)
+#: the CPG's omega and beta: x_c' = omega y_c + beta theta_dot in commands per second
+_CPG_UNITS = ("rad/s", "cmd/rad")
+
+
+def _wheel_law(cue: str) -> tuple:
+    """The 14 names of the per-wheel approach law with cue ``cue`` (c for c_x, delta)."""
+    per_wheel = ("k_th", "k_thd", "k_phid")
+    return (
+        tuple(f"{k}_{w}" for w in "LR" for k in per_wheel)
+        + ("ref_L", "ref_R", f"k_{cue}_L", "k_d_L", f"k_{cue}_R", "k_d_R")
+        + ("omega", "beta")
+    )
+
+
+_WHEEL_UNITS = _GAINS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + _CPG_UNITS
+#: foraging's first stage (thesis §4.2), which mating starts from as well (§4.3)
+_FORAGE_ETA0 = (290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38)
+_FORAGE_SIGMA0 = (50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10)
+
+_BALANCE = LayerSpec(
+    name="balance",
+    section="§3.4.3.1",
+    params=_params(
+        ("k_th", "k_thd", "k_phid", "omega", "beta"),
+        _GAINS + _CPG_UNITS,
+        (0.0, 0.0, 0.0, 0.0, 0.0),
+        (100.0, 200.0, 20.0, 20.0, 20.0),
+    ),
+    options=(_ANGLE_UNIT,),
+    survival=True,
+)
+_APPROACH = LayerSpec(
+    name="approach",
+    section="§3.4.3.2",
+    params=_params(
+        _wheel_law("c"),
+        _WHEEL_UNITS,
+        (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),
+        (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
+    ),
+    options=(
+        _ANGLE_UNIT,
+        Option("colour", str, "green", TARGET_COLOURS),  # the target's colour
+        Option("d_target", float, 5.0, (0.0, 15.0)),  # the distance D to approach to, dm
+    ),
+)
+_MATE = LayerSpec(
+    name="mate",
+    section="§4.3 (Table 6)",
+    params=_params(_wheel_law("c"), _WHEEL_UNITS, _FORAGE_ETA0, _FORAGE_SIGMA0),
+    options=(
+        _ANGLE_UNIT,
+        Option("colour", str, "red"),  # the receiver's heart
+        Option("d_target", float, 3.0),  # dm
+        Option("d_thre", float, 3.0, (0.1, 15.0)),  # D at which the sender shows its code, dm
+        Option("qr_timeout_s", float, 8.0, (0.1, 600.0)),  # how long it waits for blue
+        Option("backoff_s", float, 1.0),  # how long it backs off after a timeout
+        Option("retries", int, 3, (0, 100)),  # its retries before it gives up
+        Option("blue_s", float, 2.0),  # how long the receiver shows blue
+    ),
+)
+_FORAGE = LayerSpec(
+    name="forage",
+    section="§4.2",
+    params=_params(_wheel_law("delta"), _WHEEL_UNITS, _FORAGE_ETA0, _FORAGE_SIGMA0),
+    options=(
+        _ANGLE_UNIT,
+        Option("colour", str, "green"),  # the charger's circle
+        Option("d_target", float, 0.0),  # on the plate, dm
+        Option("low_leds", int, 1, (0, LEVEL_LEDS)),  # hungry from this many lit LEDs or fewer
+    ),
+)
+
+#: name -> spec, in the order of priority, bottom (survival) to top
+LAYERS = MappingProxyType({s.name: s for s in (_BALANCE, _APPROACH, _MATE, _FORAGE)})
+
+
+def spec(name: str) -> LayerSpec:
+    """The spec of the layer ``name``; a KeyError naming the layers there are."""
+    try:
+        return LAYERS[name]
+    except (KeyError, TypeError):
+        raise KeyError(f"{name!r} is not a layer (layers: {', '.join(LAYERS)})") from None
+
+
+class Implementations(dict):
+    """Layer name -> the class that implements it (``what``: 'numpy layer', 'scalar
+    twin'), filled by the one-line decorator :meth:`register`."""
+
+    def __init__(self, what: str, where: str) -> None:
+        super().__init__()
+        self.what, self.where = what, where
+
+    def register(self, name: str):
+        """A class decorator: the class implements the layer ``name`` of :data:`LAYERS`
+        and gets its ``spec``."""
+        layer_spec = spec(name)
+
+        def add(cls):
+            if name in self:
+                raise ValueError(f"{self.what} of {name!r} registered twice: {self[name].__name__}, {cls.__name__}")
+            cls.spec = layer_spec
+            self[name] = cls
+            return cls
+
+        return add
+
+    def of(self, name: str):
+        """The class of layer ``name``; a LookupError naming a layer of :data:`LAYERS`
+        that has none here."""
+        spec(name)
+        if name not in self:
+            raise LookupError(f"the layer {name!r} of behaviours.contract.LAYERS has no {self.what} in {self.where}")
+        return self[name]
+
+
+def sinc(x: float) -> float:
+    """``sin(x) / x``, 1 at 0, evaluated as ``numpy.sinc(x / pi)`` evaluates it, so that a
+    float and an array element give the same bits."""
+    y = math.pi * (x / math.pi)
+    return 1.0 if y == 0 else math.sin(y) / y
+
+
+def cpg_step(xc, yc, rate, c, s, a, b):
+    """One control period of the CPG: the new ``(x_c, y_c)`` from ``theta_dot`` = ``rate``
+    held over it, with the coefficients ``(c, s, a, b)`` of :class:`CPG`. Plain
+    arithmetic: floats, numpy arrays or casadi expressions."""
+    return xc * c + yc * s + rate * a, -xc * s + yc * c - rate * b  # thesis eq. (3.14)
+
+
+class CPG:
+    """The CPG destabilizer of thesis eq. (3.14) (module docstring), output ``u = y_c``.
+
+    ``omega`` (rad/s) and ``beta`` are floats, or arrays of one value per robot with
+    numpy's ``sin``, ``cos`` and ``sinc(x) = numpy.sinc(x / pi)`` passed; ``dt_s`` is the
+    control period. The state starts at ``(x_c, y_c) = (0, 0)``; :attr:`STATE` names the
+    attributes that hold the oscillator (its coefficients and its state)."""
+
+    STATE = ("c", "s", "a", "b", "xc", "yc")
+
+    def __init__(self, omega, beta, dt_s: float, sin=math.sin, cos=math.cos, sinc=sinc) -> None:
+        w = omega * dt_s
+        self.c, self.s = cos(w), sin(w)
+        self.a = beta * dt_s * sinc(w)  # beta sin(w dt) / omega
+        self.b = beta * dt_s * sin(w / 2) * sinc(w / 2)  # beta (1 - cos(w dt)) / omega
+        self.xc = self.yc = 0.0
+
+    def step(self, rate):
+        """Advance one period with ``theta_dot = rate``; returns ``y_c``."""
+        self.xc, self.yc = cpg_step(self.xc, self.yc, rate, self.c, self.s, self.a, self.b)
+        return self.yc
+
+
+def hungry(was_hungry, leds, low_leds):
+    """The forage layer's hunger after a reading ``leds`` (the observation's lit LEDs / 4):
+    from ``low_leds`` lit LEDs or fewer until all :data:`LEVEL_LEDS` are lit. Bools and
+    floats (the phone) or numpy bool and float arrays (a batch)."""
+    return (was_hungry | (leds <= low_leds / LEVEL_LEDS + 1e-9)) & (leds < 1.0 - 1e-9)

@@ -1,0 +1,145 @@
+"""The layer contract (behaviours.contract): one pure-Python declaration per layer that
+the numpy layers, the bundle format and the phone runtime read; the CPG of eq. (3.14)
+and the hunger rule written once for floats and arrays."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from behaviours.contract import CPG, LAYERS, Implementations, hungry, spec
+from behaviours.standup import CPGOscillator
+
+
+@pytest.mark.parametrize("modules", ["behaviours.contract", "behaviours.contract, hw.runtime"])
+def test_the_contract_and_the_runtime_import_without_numpy(modules):
+    code = f"import sys, {modules}; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_the_registry_is_ordered_by_priority_and_every_layer_is_implemented():
+    from behaviours.layers import LAYER_CLASSES
+    from hw.runtime import TWINS
+
+    assert list(LAYERS) == ["balance", "approach", "mate", "forage"]  # hunger subsumes mating
+    assert [name for name, s in LAYERS.items() if s.survival] == ["balance"]
+    assert set(LAYER_CLASSES) == set(TWINS) == set(LAYERS)
+    for name, s in LAYERS.items():
+        assert LAYER_CLASSES[name].spec is s and TWINS[name].spec is s and s.name == name
+    with pytest.raises(TypeError):
+        LAYERS["fly"] = LAYERS["balance"]  # read-only
+
+
+def test_the_specs_keep_the_thesis_values():
+    """eta0 and sigma0 of thesis §3.4.3 and §4 (mating starts from foraging's first stage),
+    the parameter names the bundles and genomes carry, and the reference scales
+    max(|eta0|, sigma0)."""
+    bal, app, mate, forage = (LAYERS[n] for n in ("balance", "approach", "mate", "forage"))
+    assert bal.names == ("k_th", "k_thd", "k_phid", "omega", "beta") and bal.eta0 == (0.0,) * 5
+    assert bal.sigma0 == bal.scales == (100.0, 200.0, 20.0, 20.0, 20.0)
+    assert app.eta0 == (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17)
+    assert app.sigma0 == (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10)
+    assert app.scales == (250, 1000, 10, 250, 1000, 10, 500, 500, 2000, 100, 2000, 100, 10, 17)
+    assert forage.eta0 == mate.eta0 == (290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38)
+    assert forage.sigma0 == mate.sigma0 == (50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10)
+    assert forage.scales == (290, 955, 10, 226, 1096, 10, 204, 189, 2000, 100, 2000, 100, 16, 38)
+    assert app.names == mate.names == (
+        "k_th_L", "k_thd_L", "k_phid_L", "k_th_R", "k_thd_R", "k_phid_R", "ref_L", "ref_R",
+        "k_c_L", "k_d_L", "k_c_R", "k_d_R", "omega", "beta",
+    )  # fmt: skip
+    assert forage.names == app.names[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta")
+    assert [s.dim for s in LAYERS.values()] == [5, 14, 14, 14]
+    assert all(len(s.units) == s.dim and s.units[-2:] == ("rad/s", "cmd/rad") for s in LAYERS.values())
+    assert {s.name: s.section for s in LAYERS.values()} == {
+        "balance": "§3.4.3.1", "approach": "§3.4.3.2", "mate": "§4.3 (Table 6)", "forage": "§4.2",
+    }  # fmt: skip
+
+
+def test_the_options_a_bundle_may_set_and_the_defaults():
+    unit = (str, ("rad", "deg"))
+    assert {n: s.bundle_options for n, s in LAYERS.items()} == {
+        "balance": {"angle_unit": unit},
+        "approach": {"angle_unit": unit, "colour": (str, ("green", "red", "blue")), "d_target": (float, 0.0, 15.0)},
+        "mate": {
+            "angle_unit": unit, "d_thre": (float, 0.1, 15.0), "qr_timeout_s": (float, 0.1, 600.0),
+            "retries": (int, 0, 100),
+        },
+        "forage": {"angle_unit": unit, "low_leds": (int, 0, 4)},
+    }  # fmt: skip
+    assert spec("forage").defaults == {"angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1}
+    assert spec("mate").defaults == {
+        "angle_unit": "rad", "colour": "red", "d_target": 3.0, "d_thre": 3.0, "qr_timeout_s": 8.0,
+        "backoff_s": 1.0, "retries": 3, "blue_s": 2.0,
+    }  # fmt: skip
+    assert spec("approach").resolve({"colour": "blue"}) == {"angle_unit": "rad", "colour": "blue", "d_target": 5.0}
+    with pytest.raises(TypeError, match="the forage layer has no option 'speed' .options: angle_unit, colour"):
+        spec("forage").resolve({"speed": 1})
+
+
+def test_lookups_and_registrations_name_what_is_wrong():
+    with pytest.raises(KeyError, match="'fly' is not a layer .layers: balance, approach, mate, forage"):
+        spec("fly")
+    table = Implementations("test twin", "here")
+    table.register("balance")(type("A", (), {}))
+    with pytest.raises(ValueError, match="test twin of 'balance' registered twice: A, B"):
+        table.register("balance")(type("B", (), {}))
+    with pytest.raises(KeyError, match="'fly' is not a layer"):
+        table.register("fly")
+    assert table.of("balance").spec is LAYERS["balance"]
+    with pytest.raises(LookupError, match="the layer 'mate' of behaviours.contract.LAYERS has no test twin in here"):
+        table.of("mate")
+
+
+def test_the_cpg_on_floats_and_on_arrays_is_one_law():
+    """The pure-Python CPG (the phone's) and CPGOscillator (numpy, the layers') on random
+    omega, beta, dt and tilt rates. They are bit-identical where numpy's sin and cos are
+    the C library's (as here: both call libm, and contract.sinc evaluates sin(x)/x as
+    numpy.sinc(x / pi) does); a numpy with SIMD approximations of sin and cos (a few ulp)
+    agrees to 1e-12 relative."""
+    rng = np.random.default_rng(5)
+    n = 200
+    omega, beta = rng.uniform(-40.0, 40.0, n), rng.uniform(-1e4, 1e4, n)
+    omega[0] = 0.0  # the limit omega -> 0: x_c integrates beta theta_dot
+    dt = 0.005
+    batch = CPGOscillator(omega, beta, dt)
+    batch.reset(n)
+    ones = [CPG(float(w), float(b), dt) for w, b in zip(omega, beta)]
+    w = omega * dt
+    libm = all(np.sin(v) == math.sin(v) and np.cos(v) == math.cos(v) for v in np.concatenate([w, w / 2]))
+    for _ in range(300):
+        rate = rng.normal(0.0, 3.0, n)
+        y = batch.step(rate)
+        y1 = np.array([c.step(float(r)) for c, r in zip(ones, rate)])
+        x1 = np.array([c.xc for c in ones])
+        if libm:
+            assert np.array_equal(y, y1) and np.array_equal(batch.xc, x1)
+        else:
+            assert np.allclose(y, y1, rtol=1e-12, atol=1e-12 * np.abs(y1).max())
+    assert ones[0].a == beta[0] * dt and ones[0].b == 0.0
+    assert np.abs(y1).max() > 1.0  # it oscillated
+
+
+def test_the_hunger_rule_on_floats_and_on_arrays():
+    """Hungry from low_leds lit LEDs or fewer until all four are lit, the same on the
+    phone's floats and the layers' arrays."""
+    readings = [1.0, 0.75, 0.5, 0.25, 0.5, 0.75, 1.0, 0.5, 0.0, 1.0]
+    expected = {
+        1: [False, False, False, True, True, True, False, False, True, False],
+        2: [False, False, True, True, True, True, False, True, True, False],
+        0: [False] * 8 + [True, False],
+    }
+    for low, want in expected.items():
+        was, got = False, []
+        for leds in readings:
+            was = hungry(was, leds, low)
+            got.append(was)
+        assert got == want, low
+    batch = np.zeros(3, dtype=bool)
+    rows = []
+    for leds in readings:
+        batch = hungry(batch, np.full(3, leds, dtype=np.float32), np.array([1, 2, 0]))
+        rows.append(batch.copy())
+    assert np.array(rows).T.tolist() == [expected[1], expected[2], expected[0]]
