@@ -104,6 +104,8 @@ class Layer:
     aliases: dict = {}
 
     def __init__(self, params=None, **options) -> None:
+        if self.spec is None:
+            raise TypeError(f"{type(self).__name__} is not registered against a layer spec (@LAYER_CLASSES.register)")
         self.options = self.spec.resolve(options)
         angle_unit = self.options["angle_unit"]
         if angle_unit not in ("rad", "deg"):
