@@ -26,8 +26,12 @@ overflow it is done first (:func:`power_of_two_scale`: returns, and CEM's and EP
 thetas, beyond 2**480 in magnitude); a power of two scales exactly, and inputs below
 2**480 are not touched, so their results are bit-identical to the plain formulas.
 
-Hyperparameters (``self.hyper``, a plain dict of numbers and strings fixed at
-construction) are kept apart from the state (``self.state``, a dict of numpy arrays and
+Hyperparameters are declared once per strategy, as a frozen pydantic model
+(``Strategy.Options``, :mod:`learning.options`: types, defaults, bounds and a line of
+meaning each); the constructor takes them as keyword options checked against it (an
+unknown one is a TypeError listing the options), and keeps them as ``self.hyper``, a
+plain dict of numbers and strings fixed at construction (per-coordinate options as
+lists of ``d`` numbers, None defaults that stand for N/2 resolved), apart from the state (``self.state``, a dict of numpy arrays and
 numbers that ``tell`` changes). ``save(path)`` writes both, the random generator's
 state included, as JSON; ``Strategy.load(path)`` rebuilds the strategy so that it
 continues exactly as the uninterrupted one would (floats round-trip exactly through
@@ -55,20 +59,20 @@ from typing import Any
 
 import numpy as np
 
+from pydantic import ValidationError
+
 from learning.generators import generator_from_dict, generator_to_dict
+from learning.options import LIMIT, MAX_COUNT, Options, problems
 from untrusted import UntrustedError, check_tree, loads
 
-__all__ = ["Strategy", "as_vector", "make_rng", "power_of_two_scale", "DegenerateUpdate", "STRATEGIES", "LIMIT"]
+__all__ = ["Strategy", "as_vector", "make_rng", "power_of_two_scale", "DegenerateUpdate", "STRATEGIES", "register"]
 
-#: name -> class, filled by each strategy module (for loading and for scenario files).
+#: name -> class, filled by each strategy module's ``@register`` (for loading and for
+#: scenario files, whose ``strategy`` names are these keys)
 STRATEGIES: dict[str, type["Strategy"]] = {}
 
-#: the largest magnitude of a mean, sigma or covariance entry (ask's samples stay finite)
-LIMIT = 1e300
 #: the largest batch, popsize * d numbers (512 MiB of float64)
 MAX_ELEMENTS = 2**26
-#: the largest count (iterations, k, reuse)
-MAX_COUNT = 2**53
 #: the largest saved file (128 MiB: FEM's covariance for d = 1000 is about 20 MiB)
 MAX_FILE_BYTES = 1 << 27
 _RNG_INT = 2**128  # PCG64's state and increment are 128-bit integers
@@ -197,23 +201,10 @@ class Check:
             self.fail(path, f"must lie in [{lo:g}, {hi:g}], got {x!r}")
         return x
 
-    def flag(self, v, path: str) -> bool:
-        if not isinstance(v, (bool, np.bool_)):
-            self.fail(path, f"must be true or false, got {_short(v)}")
-        return bool(v)
-
     def choice(self, v, path: str, options) -> str:
         if not isinstance(v, str) or v not in options:
             self.fail(path, f"must be one of {', '.join(options)}, got {_short(v)}")
         return v
-
-    def vector(self, v, path: str, n: int, lo: float = -LIMIT, hi: float = LIMIT, above: float | None = None) -> list[float]:
-        """A list of ``n`` numbers (a per-coordinate hyperparameter)."""
-        if not isinstance(v, (list, tuple)):
-            self.fail(path, f"must be a list of {n} numbers, got {_kind(v)}")
-        if len(v) != n:
-            self.fail(path, f"must have {n} entries, got {len(v)}")
-        return [self.real(x, f"{path}[{i}]", lo, hi, above) for i, x in enumerate(v)]
 
     def _row(self, v, path: str, n: int | None) -> None:
         if not isinstance(v, list):
@@ -334,13 +325,16 @@ def _check_history(c: Check, v) -> list[dict]:
 
 
 class Strategy:
-    """Base class: subclasses implement ``_ask`` and ``_tell``, set ``name``, and declare
-    their own hyperparameters and state fields (``_hyper_keys``, ``_state_keys``) with
-    their checks (``_check_own_hyper``, ``_check_own_state``)."""
+    """Base class: subclasses implement ``_ask`` and ``_tell``, set ``name``, declare
+    their hyperparameters as ``Options`` (a subclass of :class:`learning.options.Options`)
+    and their state fields (``_state_keys``, checked by ``_check_own_state``)."""
 
     name = "strategy"
-    #: the subclass's hyperparameters beyond popsize and max_iterations, in saved order
-    _hyper_keys: tuple[str, ...] = ()
+    #: the hyperparameters: the keyword options of the constructor
+    Options: type[Options] = Options
+    #: the constructor's second argument, the initial spread: ``sigma`` (standard
+    #: deviations), or an option of the strategy's own (FD's ``perturbation``)
+    spread = "sigma"
     #: the subclass's state fields beyond mean, sigma, iteration and best_return
     _state_keys: tuple[str, ...] = ()
     #: False where sigma only reports the spread (FEM: sqrt(diag Sigma), may reach 0)
@@ -348,19 +342,25 @@ class Strategy:
     #: False where the state cannot be written as JSON (CMA-ES)
     savable = True
 
-    def __init__(self, mean, sigma, popsize: int, seed=None, max_iterations: int | None = None, **hyper) -> None:
+    def __init__(self, mean, sigma, *, seed=None, **options) -> None:
         mean = as_vector("mean", mean)
         sigma = as_vector("sigma", sigma, mean.size, positive=True)
-        if isinstance(popsize, bool) or int(popsize) != popsize or popsize < 2:
-            raise ValueError(f"popsize must be an integer >= 2, got {popsize!r}")
+        unknown = [k for k in options if k not in self.Options.model_fields]
+        if unknown:
+            raise TypeError(f"{type(self).__name__} got an unknown option {unknown[0]!r} (options: {', '.join(self.Options.model_fields)})")
+        c = Check(f"{type(self).__name__} arguments")
+        self.hyper: dict[str, Any] = self._check_hyper(c, options, mean.size, complete=False)
         self.rng = make_rng(seed)
-        self.hyper: dict[str, Any] = {"popsize": int(popsize), "max_iterations": max_iterations, **hyper}
         self.state: dict[str, Any] = {"mean": mean.copy(), "sigma": sigma.copy(), "iteration": 0, "best_return": -math.inf}
         self.history: list[dict] = []
         self._init_state()
-        c = Check(f"{type(self).__name__} arguments")
-        self.hyper = self._check_hyper(c, self.hyper, self.dim)
         self._check_state(c, self.state, self.hyper, self.dim)
+
+    @classmethod
+    def spread_of_std(cls, sigma: np.ndarray) -> np.ndarray:
+        """The constructor's second argument that gives a search distribution of
+        standard deviations ``sigma`` (for FD: the half-width sqrt(3) sigma)."""
+        return sigma
 
     # -- to override -------------------------------------------------------------
     def _init_state(self) -> None:
@@ -380,12 +380,6 @@ class Strategy:
         """ValueError when the batch is not the kind of batch ``ask`` gives, where the
         update needs that (row count, mirrored pairs)."""
         return None
-
-    @classmethod
-    def _check_own_hyper(cls, c: Check, h: dict, d: int, popsize: int) -> dict:
-        """The subclass's hyperparameters (``_hyper_keys`` but sigma_floor and
-        sigma_tol, which are checked here), checked and decoded."""
-        return {}
 
     @classmethod
     def _check_own_state(cls, c: Check, s: dict, h: dict, d: int, out: dict) -> dict:
@@ -494,20 +488,26 @@ class Strategy:
 
     # -- validation ----------------------------------------------------------------
     @classmethod
-    def _check_hyper(cls, c: Check, h, d: int) -> dict:
-        c.keys(h, "$.hyper", ("popsize", "max_iterations") + cls._hyper_keys)
-        rows = MAX_ELEMENTS // max(d, 1) - 1
-        popsize = c.integer(h["popsize"], "$.hyper.popsize", 2, max(rows, 2))
-        out = {"popsize": popsize, "max_iterations": None}
-        if h["max_iterations"] is not None:
-            out["max_iterations"] = c.integer(h["max_iterations"], "$.hyper.max_iterations", 0, MAX_COUNT)
-        own = cls._check_own_hyper(c, h, d, popsize)
-        if "sigma_floor" in cls._hyper_keys:
-            own["sigma_floor"] = c.real(h["sigma_floor"], "$.hyper.sigma_floor", hi=math.sqrt(LIMIT), above=0.0)  # squared by FEM
-        if "sigma_tol" in cls._hyper_keys:
-            tol = h["sigma_tol"]
-            own["sigma_tol"] = None if tol is None else c.real(tol, "$.hyper.sigma_tol", 0.0)
-        out.update((k, own[k]) for k in cls._hyper_keys)
+    def _check_hyper(cls, c: Check, h, d: int, complete: bool = True) -> dict:
+        """The hyperparameters ``h`` checked against ``Options`` (every field when
+        ``complete``, as in a saved file; else the defaults fill in), as ``self.hyper``
+        keeps them."""
+        names = tuple(cls.Options.model_fields)
+        c.keys(h, "$.hyper", names if complete else (), names)
+        try:
+            options = cls.Options.model_validate(h)
+        except ValidationError as err:
+            path, reason = problems(err)[0]
+            c.fail(f"$.hyper.{path}" if path else "$.hyper", reason)
+        out = options.resolved()
+        rows = max(MAX_ELEMENTS // max(d, 1) - 1, 2)
+        if out["popsize"] > rows:
+            c.fail("$.hyper.popsize", f"must lie in [2, {rows}] for d = {d}, got {out['popsize']}")
+        for name in cls.Options.per_coordinate():
+            v = out[name]
+            if isinstance(v, tuple) and len(v) != d:
+                c.fail(f"$.hyper.{name}", f"must have {d} entries (or be one number), got {len(v)}")
+            out[name] = [v] * d if isinstance(v, float) else list(v)
         return out
 
     @classmethod

@@ -18,32 +18,38 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import LIMIT, Strategy, power_of_two_scale, register
+from typing import ClassVar
 
-__all__ = ["CEM"]
+from pydantic import Field, model_validator
+
+from learning.base import Strategy, power_of_two_scale, register
+from learning.options import LIMIT, GaussianOptions, Int, Real
+
+__all__ = ["CEM", "CEMOptions"]
+
+
+class CEMOptions(GaussianOptions):
+    """CEM's hyperparameters (de Boer et al. 2005; Szita & Lorincz 2006)."""
+
+    half_popsize: ClassVar[tuple[str, ...]] = ("k",)
+
+    k: Int | None = Field(None, ge=1)
+    """the elite, in samples (None: N/2)."""
+    smoothing: Real = Field(1.0, gt=0.0, le=1.0)
+    """a, the step from the old distribution to the elite's (1: plain CEM)."""
+    noise: Real = Field(0.0, ge=0.0, le=LIMIT)
+    """added to sigma at every update, in the parameters' units, against premature collapse (Szita & Lorincz 2006)."""
+
+    @model_validator(mode="after")
+    def _elite(self):
+        self._at_most_popsize("k")
+        return self
 
 
 @register
 class CEM(Strategy):
     name = "cem"
-
-    def __init__(self, mean, sigma, popsize: int = 20, k: int | None = None, smoothing: float = 1.0, noise: float = 0.0, sigma_floor: float = 1e-10, seed=None, max_iterations=None, sigma_tol=None) -> None:
-        k = popsize // 2 if k is None else int(k)
-        if not 1 <= k <= popsize:
-            raise ValueError(f"k must lie in [1, popsize], got {k}")
-        if not 0 < smoothing <= 1:
-            raise ValueError(f"smoothing must lie in (0, 1], got {smoothing!r}")
-        super().__init__(mean, sigma, popsize, seed, max_iterations, k=k, smoothing=float(smoothing), noise=float(noise), sigma_floor=float(sigma_floor), sigma_tol=sigma_tol)
-
-    _hyper_keys = ("k", "smoothing", "noise", "sigma_floor", "sigma_tol")
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {
-            "k": c.integer(h["k"], "$.hyper.k", 1, popsize),
-            "smoothing": c.real(h["smoothing"], "$.hyper.smoothing", hi=1.0, above=0.0),
-            "noise": c.real(h["noise"], "$.hyper.noise", 0.0, LIMIT),
-        }
+    Options = CEMOptions
 
     def _ask(self) -> np.ndarray:
         return self._gaussian_batch()

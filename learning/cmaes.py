@@ -22,6 +22,7 @@ import copy
 import numpy as np
 
 from learning.base import DegenerateUpdate, Strategy, register
+from learning.options import SigmaTolOptions
 
 __all__ = ["CMAES"]
 
@@ -29,13 +30,15 @@ __all__ = ["CMAES"]
 @register
 class CMAES(Strategy):
     name = "cmaes"
+    #: popsize, max_iterations and sigma_tol; pycma's own options keep pycma's defaults
+    Options = SigmaTolOptions
 
-    def __init__(self, mean, sigma, popsize: int = 20, seed=None, max_iterations=None, sigma_tol=None) -> None:
+    def __init__(self, mean, sigma, *, seed=None, **options) -> None:
         try:
             import cma
         except ImportError:
             raise ImportError("CMAES needs pycma: pip install cma") from None
-        super().__init__(mean, sigma, popsize, seed, max_iterations, sigma_tol=sigma_tol)
+        super().__init__(mean, sigma, seed=seed, **options)
         s0 = float(self.state["sigma"].max())
         opts = {
             "popsize": self.popsize,
@@ -47,7 +50,6 @@ class CMAES(Strategy):
         }
         self._es = cma.CMAEvolutionStrategy(self.state["mean"].tolist(), s0, opts)
 
-    _hyper_keys = ("sigma_tol",)
     savable = False
 
     def _ask(self) -> np.ndarray:

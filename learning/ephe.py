@@ -38,10 +38,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import LIMIT, MAX_COUNT, Strategy, power_of_two_scale, register
+from typing import ClassVar, Literal
+
+from pydantic import Field, model_validator
+
+from learning.base import Strategy, power_of_two_scale, register
+from learning.options import LIMIT, GaussianOptions, Int, Real
 from learning.weightings import WEIGHTINGS, weights
 
-__all__ = ["EPHE", "weighted_gaussian", "log_density", "importance_ratio"]
+__all__ = ["EPHE", "EPHEOptions", "weighted_gaussian", "log_density", "importance_ratio"]
 
 
 def weighted_gaussian(thetas: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,71 +75,42 @@ def importance_ratio(thetas, mean_now, sigma_now, mean_then, sigma_then) -> np.n
     return np.exp(log_density(thetas, mean_now, sigma_now) - log_density(thetas, mean_then, sigma_then))
 
 
+class EPHEOptions(GaussianOptions):
+    """EPHE's hyperparameters (thesis §3.3-3.4, Algorithms 8-9)."""
+
+    half_popsize: ClassVar[tuple[str, ...]] = ("k",)
+
+    weighting: Literal[tuple(WEIGHTINGS)] = "ab-mean"
+    """the EM weighting of the returns, one function per variant (learning.weightings; thesis §3.3-3.4)."""
+    k: Int | None = Field(None, ge=1)
+    """K, the elite of k-elite, cmaes-rank and reps, in samples (None: N/2; the thesis's K = 10 for N = 20)."""
+    m: Real = Field(1.0, ge=0.0, le=LIMIT)
+    """m of the ab-std baseline mean R + m std R (thesis §3.4.1: m = 1 or 2)."""
+    epsilon: Real = Field(0.1, gt=0.0, le=LIMIT)
+    """the KL bound of the reps weighting, in nats (thesis §3.3: epsilon = 0.1)."""
+    reuse: Int = Field(0, ge=0, le=100)
+    """L, past batches whose samples join the update with importance weights (0: off; the thesis's future work §3.4.4)."""
+
+    @model_validator(mode="after")
+    def _elite(self):
+        self._at_most_popsize("k")
+        return self
+
+
 @register
 class EPHE(Strategy):
     """EPHE over a diagonal Gaussian with a choice of weighting.
 
     Arguments: ``mean`` (eta_0), ``sigma`` (sigma_0, scalar or per coordinate),
-    ``weighting`` (``none``, ``k-elite``, ``ab-mean``, ``ab-std``, ``fixed``,
-    ``cmaes-rank``, ``reps``), ``popsize`` N, ``k`` (elite count for k-elite,
-    cmaes-rank and reps; default N/2), ``m`` (for ab-std), ``epsilon`` (for reps, 0.1),
-    ``reuse`` L (batches of past samples to reuse, 0 = off), ``sigma_floor``,
-    ``seed``, ``max_iterations``, ``sigma_tol``.
+    ``seed``, and the options of :class:`EPHEOptions` as keywords (``weighting``,
+    ``popsize`` N, ``k``, ``m``, ``epsilon``, ``reuse``, ``sigma_floor``,
+    ``max_iterations``, ``sigma_tol``).
     """
 
     name = "ephe"
+    Options = EPHEOptions
 
-    def __init__(
-        self,
-        mean,
-        sigma,
-        weighting: str = "ab-mean",
-        popsize: int = 20,
-        k: int | None = None,
-        m: float = 1.0,
-        epsilon: float = 0.1,
-        reuse: int = 0,
-        sigma_floor: float = 1e-10,
-        seed=None,
-        max_iterations: int | None = None,
-        sigma_tol: float | None = None,
-    ) -> None:
-        if weighting not in WEIGHTINGS:
-            raise ValueError(f"unknown weighting {weighting!r} (allowed: {', '.join(WEIGHTINGS)})")
-        k = popsize // 2 if k is None else int(k)
-        if not 1 <= k <= popsize:
-            raise ValueError(f"k must lie in [1, popsize={popsize}], got {k}")
-        if int(reuse) != reuse or reuse < 0:
-            raise ValueError(f"reuse must be a non-negative integer, got {reuse!r}")
-        if not epsilon > 0:
-            raise ValueError(f"epsilon must be > 0, got {epsilon!r}")
-        super().__init__(
-            mean,
-            sigma,
-            popsize,
-            seed,
-            max_iterations,
-            weighting=weighting,
-            k=k,
-            m=float(m),
-            epsilon=float(epsilon),
-            reuse=int(reuse),
-            sigma_floor=float(sigma_floor),
-            sigma_tol=sigma_tol,
-        )
-
-    _hyper_keys = ("weighting", "k", "m", "epsilon", "reuse", "sigma_floor", "sigma_tol")
     _state_keys = ("fixed_baseline", "memory")
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {
-            "weighting": c.choice(h["weighting"], "$.hyper.weighting", tuple(WEIGHTINGS)),
-            "k": c.integer(h["k"], "$.hyper.k", 1, popsize),
-            "m": c.real(h["m"], "$.hyper.m"),
-            "epsilon": c.real(h["epsilon"], "$.hyper.epsilon", above=0.0),
-            "reuse": c.integer(h["reuse"], "$.hyper.reuse", 0, MAX_COUNT),
-        }
 
     @classmethod
     def _check_own_state(cls, c, s, h, d, out) -> dict:

@@ -17,40 +17,41 @@ the plain result).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from learning.base import DegenerateUpdate, Strategy, as_vector, power_of_two_scale, register
+from learning.options import Options, PerCoordinatePositive, PerCoordinateReal
 
-__all__ = ["FiniteDifference"]
+__all__ = ["FiniteDifference", "FDOptions"]
+
+
+class FDOptions(Options):
+    """Finite differences' hyperparameters (thesis §3.2.2.1, Algorithm 1)."""
+
+    perturbation: PerCoordinatePositive
+    """s, the half-width of the uniform perturbations delta theta ~ U(-s, s), per coordinate (thesis: 3.46 on the pendulum, 3.9 on the cart-pole); the constructor's second argument."""
+    alpha: PerCoordinateReal = 0.1
+    """alpha, the step along the least-squares gradient, per coordinate (thesis: 0.1 on the pendulum, 0.01 on the cart-pole)."""
 
 
 @register
 class FiniteDifference(Strategy):
+    """Arguments: ``mean`` (theta_0), ``perturbation`` (s, a scalar or per coordinate),
+    ``seed``, and the other options of :class:`FDOptions` as keywords."""
+
     name = "fd"
+    Options = FDOptions
+    spread = "perturbation"
 
-    def __init__(
-        self,
-        mean,
-        perturbation,
-        popsize: int = 20,
-        alpha=0.1,
-        seed=None,
-        max_iterations: int | None = None,
-    ) -> None:
-        d = as_vector("mean", mean).size
-        s = as_vector("perturbation", perturbation, d, positive=True)
-        super().__init__(
-            mean, s / np.sqrt(3.0), popsize, seed, max_iterations, perturbation=s.tolist(), alpha=as_vector("alpha", alpha, d).tolist()
-        )
-
-    _hyper_keys = ("perturbation", "alpha")
+    def __init__(self, mean, perturbation, *, seed=None, **options) -> None:
+        s = as_vector("perturbation", perturbation, as_vector("mean", mean).size, positive=True)
+        super().__init__(mean, s / np.sqrt(3.0), seed=seed, perturbation=s.tolist(), **options)
 
     @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {
-            "perturbation": c.vector(h["perturbation"], "$.hyper.perturbation", d, above=0.0),
-            "alpha": c.vector(h["alpha"], "$.hyper.alpha", d),
-        }
+    def spread_of_std(cls, sigma):
+        return math.sqrt(3.0) * sigma  # U(-s, s) has standard deviation s / sqrt(3)
 
     @classmethod
     def _check_own_state(cls, c, s, h, d, out) -> dict:

@@ -24,9 +24,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import LIMIT, Strategy, register
+from typing import ClassVar
 
-__all__ = ["FEM", "rank_utility"]
+from pydantic import Field, model_validator
+
+from learning.base import Strategy, register
+from learning.options import LIMIT, GaussianOptions, Int, Real
+
+__all__ = ["FEM", "FEMOptions", "rank_utility"]
 
 
 def rank_utility(r_new: float, window: np.ndarray, m: int) -> float:
@@ -35,38 +40,29 @@ def rank_utility(r_new: float, window: np.ndarray, m: int) -> float:
     return (m + 1 - rank) / m if rank <= m else 0.0
 
 
+class FEMOptions(GaussianOptions):
+    """FEM's hyperparameters (thesis §3.2.3.3, Algorithm 7)."""
+
+    half_popsize: ClassVar[tuple[str, ...]] = ("m",)
+
+    beta: Real = Field(0.05, gt=0.0, le=1.0)
+    """beta, the forgetting factor of the online update (Algorithm 7, lines 8-9)."""
+    m: Int | None = Field(None, ge=1)
+    """m, the samples of positive utility among the last N (None: N/2; the paper leaves it open)."""
+
+    @model_validator(mode="after")
+    def _ranked(self):
+        self._at_most_popsize("m")
+        return self
+
+
 @register
 class FEM(Strategy):
     name = "fem"
+    Options = FEMOptions
 
-    def __init__(
-        self,
-        mean,
-        sigma,
-        popsize: int = 20,
-        beta: float = 0.05,
-        m: int | None = None,
-        sigma_floor: float = 1e-10,
-        seed=None,
-        max_iterations: int | None = None,
-        sigma_tol: float | None = None,
-    ) -> None:
-        if not 0 < beta <= 1:
-            raise ValueError(f"beta must lie in (0, 1], got {beta!r}")
-        m = popsize // 2 if m is None else int(m)
-        if not 1 <= m <= popsize:
-            raise ValueError(f"m must lie in [1, popsize], got {m}")
-        super().__init__(
-            mean, sigma, popsize, seed, max_iterations, beta=float(beta), m=m, sigma_floor=float(sigma_floor), sigma_tol=sigma_tol
-        )
-
-    _hyper_keys = ("beta", "m", "sigma_floor", "sigma_tol")
     _state_keys = ("cov", "window")
     _sigma_positive = False
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {"beta": c.real(h["beta"], "$.hyper.beta", hi=1.0, above=0.0), "m": c.integer(h["m"], "$.hyper.m", 1, popsize)}
 
     @classmethod
     def _check_own_state(cls, c, s, h, d, out) -> dict:

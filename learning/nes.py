@@ -21,52 +21,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import LIMIT, DegenerateUpdate, Strategy, as_vector, power_of_two_scale, register
+from pydantic import Field
+
+from learning.base import DegenerateUpdate, Strategy, power_of_two_scale, register
+from learning.options import LIMIT, GaussianOptions, PerCoordinateReal, Real
 from learning.pgpe import ascend, gaussian_scores
 
-__all__ = ["NES"]
+__all__ = ["NES", "NESOptions"]
+
+
+class NESOptions(GaussianOptions):
+    """NES's hyperparameters (thesis §3.2.2.4, Algorithm 4)."""
+
+    alpha_eta: PerCoordinateReal = 1e-3
+    """alpha_eta, the learning rate of the mean along the natural gradient, per coordinate."""
+    alpha_sigma: PerCoordinateReal = 1e-4
+    """alpha_sigma, the learning rate of sigma along the natural gradient, per coordinate."""
+    ridge: Real = Field(1e-3, ge=0.0, le=LIMIT)
+    """the ridge added to the empirical Fisher matrix, as a fraction of mean(diag F) (ours: F is singular for N < 2d)."""
 
 
 @register
 class NES(Strategy):
     name = "nes"
-
-    def __init__(
-        self,
-        mean,
-        sigma,
-        popsize: int = 20,
-        alpha_eta=1e-3,
-        alpha_sigma=1e-4,
-        ridge: float = 1e-3,
-        sigma_floor: float = 1e-10,
-        seed=None,
-        max_iterations: int | None = None,
-        sigma_tol: float | None = None,
-    ) -> None:
-        d = as_vector("mean", mean).size
-        super().__init__(
-            mean,
-            sigma,
-            popsize,
-            seed,
-            max_iterations,
-            alpha_eta=as_vector("alpha_eta", alpha_eta, d).tolist(),
-            alpha_sigma=as_vector("alpha_sigma", alpha_sigma, d).tolist(),
-            ridge=float(ridge),
-            sigma_floor=float(sigma_floor),
-            sigma_tol=sigma_tol,
-        )
-
-    _hyper_keys = ("alpha_eta", "alpha_sigma", "ridge", "sigma_floor", "sigma_tol")
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {
-            "alpha_eta": c.vector(h["alpha_eta"], "$.hyper.alpha_eta", d),
-            "alpha_sigma": c.vector(h["alpha_sigma"], "$.hyper.alpha_sigma", d),
-            "ridge": c.real(h["ridge"], "$.hyper.ridge", 0.0, LIMIT),
-        }
+    Options = NESOptions
 
     def _ask(self) -> np.ndarray:
         return self._gaussian_batch()

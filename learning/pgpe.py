@@ -30,9 +30,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import Strategy, as_vector, power_of_two_scale, register
+from pydantic import model_validator
 
-__all__ = ["PGPE", "gaussian_scores", "ascend"]
+from learning.base import Strategy, power_of_two_scale, register
+from learning.options import Flag, GaussianOptions, OptionError, PerCoordinateReal
+
+__all__ = ["PGPE", "PGPEOptions", "gaussian_scores", "ascend"]
 
 
 def gaussian_scores(thetas: np.ndarray, mean: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -48,51 +51,27 @@ def ascend(strategy: Strategy, step_eta: np.ndarray, step_sigma: np.ndarray, sca
     st["sigma"] = np.maximum(st["sigma"] + np.asarray(h["alpha_sigma"]) * step_sigma / scale, h["sigma_floor"])
 
 
+class PGPEOptions(GaussianOptions):
+    """PGPE's hyperparameters (thesis §3.2.2.3, Algorithm 3)."""
+
+    alpha_eta: PerCoordinateReal = 1e-3
+    """alpha_eta, the learning rate of the mean, per coordinate (thesis: 1e-3 on the pendulum and cart-pole)."""
+    alpha_sigma: PerCoordinateReal = 1e-4
+    """alpha_sigma, the learning rate of sigma, per coordinate (thesis: 1e-4; 1e-5 on the cart-pole in §3.4)."""
+    symmetric: Flag = False
+    """draw mirrored pairs eta +- eps (Sehnke 2010, §3.4; needs an even popsize)."""
+
+    @model_validator(mode="after")
+    def _pairs(self):
+        if self.symmetric and self.popsize % 2:
+            raise OptionError("popsize", f"must be even for symmetric sampling, got {self.popsize}")
+        return self
+
+
 @register
 class PGPE(Strategy):
     name = "pgpe"
-
-    def __init__(
-        self,
-        mean,
-        sigma,
-        popsize: int = 20,
-        alpha_eta=1e-3,
-        alpha_sigma=1e-4,
-        symmetric: bool = False,
-        sigma_floor: float = 1e-10,
-        seed=None,
-        max_iterations: int | None = None,
-        sigma_tol: float | None = None,
-    ) -> None:
-        if symmetric and popsize % 2:
-            raise ValueError(f"symmetric sampling needs an even popsize, got {popsize}")
-        d = as_vector("mean", mean).size
-        super().__init__(
-            mean,
-            sigma,
-            popsize,
-            seed,
-            max_iterations,
-            alpha_eta=as_vector("alpha_eta", alpha_eta, d).tolist(),
-            alpha_sigma=as_vector("alpha_sigma", alpha_sigma, d).tolist(),
-            symmetric=bool(symmetric),
-            sigma_floor=float(sigma_floor),
-            sigma_tol=sigma_tol,
-        )
-
-    _hyper_keys = ("alpha_eta", "alpha_sigma", "symmetric", "sigma_floor", "sigma_tol")
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        symmetric = c.flag(h["symmetric"], "$.hyper.symmetric")
-        if symmetric and popsize % 2:
-            c.fail("$.hyper.popsize", f"must be even for symmetric sampling, got {popsize}")
-        return {
-            "alpha_eta": c.vector(h["alpha_eta"], "$.hyper.alpha_eta", d),
-            "alpha_sigma": c.vector(h["alpha_sigma"], "$.hyper.alpha_sigma", d),
-            "symmetric": symmetric,
-        }
+    Options = PGPEOptions
 
     def _check_rows(self, thetas) -> None:
         if not self.hyper["symmetric"]:

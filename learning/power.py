@@ -20,27 +20,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.base import MAX_COUNT, Strategy, power_of_two_scale, register
+from typing import ClassVar
 
-__all__ = ["PoWER"]
+from pydantic import Field
+
+from learning.base import Strategy, power_of_two_scale, register
+from learning.options import MAX_COUNT, GaussianOptions, Int
+
+__all__ = ["PoWER", "PoWEROptions"]
+
+
+class PoWEROptions(GaussianOptions):
+    """PoWER's hyperparameters (thesis §3.2.3.2, Algorithm 6)."""
+
+    half_popsize: ClassVar[tuple[str, ...]] = ("k",)
+
+    k: Int | None = Field(None, ge=1, le=MAX_COUNT)
+    """the best rollouts kept over all iterations, in rollouts (None: N/2; Algorithm 6, line 7)."""
 
 
 @register
 class PoWER(Strategy):
     name = "power"
+    Options = PoWEROptions
 
-    def __init__(self, mean, sigma, popsize: int = 20, k: int | None = None, sigma_floor: float = 1e-10, seed=None, max_iterations=None, sigma_tol=None) -> None:
-        k = popsize // 2 if k is None else int(k)
-        if k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
-        super().__init__(mean, sigma, popsize, seed, max_iterations, k=k, sigma_floor=float(sigma_floor), sigma_tol=sigma_tol)
-
-    _hyper_keys = ("k", "sigma_floor", "sigma_tol")
     _state_keys = ("memory_thetas", "memory_returns")
-
-    @classmethod
-    def _check_own_hyper(cls, c, h, d, popsize) -> dict:
-        return {"k": c.integer(h["k"], "$.hyper.k", 1, MAX_COUNT)}
 
     @classmethod
     def _check_own_state(cls, c, s, h, d, out) -> dict:

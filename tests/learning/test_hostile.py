@@ -615,7 +615,7 @@ def test_bad_hyperparameters_are_refused_at_construction():
     for make, match in (
         (lambda: CEM(np.zeros(2), 1.0, noise=-1.0), r"\$\.hyper\.noise"),
         (lambda: EPHE(np.zeros(2), 1.0, sigma_floor=0.0), r"\$\.hyper\.sigma_floor: must be > 0"),
-        (lambda: PGPE(np.zeros(2), 1.0, alpha_eta=np.inf), "alpha_eta must be finite"),
+        (lambda: PGPE(np.zeros(2), 1.0, alpha_eta=np.inf), r"PGPE arguments: \$\.hyper\.alpha_eta: must be finite, got inf"),
         (lambda: NES(np.zeros(2), 1e301), r"\$\.state\.sigma\[0\]: must lie in"),
         (lambda: FEM(np.zeros(2), 1e200), r"FEM arguments: \$\.state\.sigma\[0\]: must be finite, got inf"),  # sigma^2 overflows
         (lambda: PoWER(np.zeros(2), 1.0, max_iterations=-1), r"\$\.hyper\.max_iterations"),

@@ -232,7 +232,7 @@ def test_stop_reasons_and_bad_arguments():
     assert any(r.startswith("max_iterations") for r in es.stop())
     with pytest.raises(ValueError, match="sigma must be > 0"):
         EPHE(np.zeros(2), 0.0)
-    with pytest.raises(ValueError, match="allowed: none, k-elite"):
+    with pytest.raises(ValueError, match=r"\$\.hyper\.weighting: must be one of 'none', 'k-elite', .* got 'best'"):
         EPHE(np.zeros(2), 1.0, weighting="best")
     with pytest.raises(ValueError, match="returns must have shape"):
         es.tell(es.ask(), np.ones(3))
