@@ -34,7 +34,7 @@ class CEMOptions(GaussianOptions):
     half_popsize: ClassVar[tuple[str, ...]] = ("k",)
 
     k: Int | None = Field(None, ge=1)
-    """the elite, in samples (None: N/2)."""
+    """the elite, in samples, at most N (None: N/2)."""
     smoothing: Real = Field(1.0, gt=0.0, le=1.0)
     """a, the step from the old distribution to the elite's (1: plain CEM)."""
     noise: Real = Field(0.0, ge=0.0, le=LIMIT)

@@ -83,7 +83,7 @@ class EPHEOptions(GaussianOptions):
     weighting: Literal[tuple(WEIGHTINGS)] = "ab-mean"
     """the EM weighting of the returns, one function per variant (learning.weightings; thesis §3.3-3.4)."""
     k: Int | None = Field(None, ge=1)
-    """K, the elite of k-elite, cmaes-rank and reps, in samples (None: N/2; the thesis's K = 10 for N = 20)."""
+    """K, the elite of k-elite, cmaes-rank and reps, in samples, at most N (None: N/2; the thesis's K = 10 for N = 20)."""
     m: Real = Field(1.0, ge=0.0, le=LIMIT)
     """m of the ab-std baseline mean R + m std R (thesis §3.4.1: m = 1 or 2)."""
     epsilon: Real = Field(0.1, gt=0.0, le=LIMIT)

@@ -48,7 +48,7 @@ class FEMOptions(GaussianOptions):
     beta: Real = Field(0.05, gt=0.0, le=1.0)
     """beta, the forgetting factor of the online update (Algorithm 7, lines 8-9)."""
     m: Int | None = Field(None, ge=1)
-    """m, the samples of positive utility among the last N (None: N/2; the paper leaves it open)."""
+    """m, the samples of positive utility among the last N, at most N (None: N/2; the paper leaves it open)."""
 
     @model_validator(mode="after")
     def _ranked(self):

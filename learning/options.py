@@ -103,8 +103,9 @@ class PerCoordinate:
 
     @staticmethod
     def of(above: float | None = None):
-        """The annotation of such an option."""
-        return Annotated[Union[float, tuple[float, ...]], PlainValidator(PerCoordinate(above))]
+        """The annotation of such an option: its value is a float or a tuple of floats
+        (typed Any for pydantic, which then dumps either as it is)."""
+        return Annotated[Any, PlainValidator(PerCoordinate(above))]
 
 
 #: a per-coordinate number (learning rates)
@@ -175,6 +176,8 @@ _REASONS = {
 
 
 def _num(x) -> str:
+    if isinstance(x, int) and x == MAX_COUNT:
+        return "2^53"
     return f"{x:g}" if isinstance(x, float) else str(x)
 
 
@@ -228,10 +231,16 @@ def _bounds(f) -> str:
     return ", ".join(parts)
 
 
-def options_table(options: type[Options]) -> str:
-    """A markdown table of the options of a model: name, type, default, bounds, meaning."""
+def options_table(options: type[Options], own: bool = False) -> str:
+    """A markdown table of a model's options (``own``: only those beyond the common
+    ones of :class:`GaussianOptions`): name, type, default, bounds and meaning."""
+    names = [n for n in options.model_fields if not (own and n in GaussianOptions.model_fields)]
     lines = ["| option | type | default | bounds | meaning |", "|---|---|---|---|---|"]
-    for name, f in options.model_fields.items():
-        default = "None" if f.default is None else (f"`{f.default}`" if isinstance(f.default, str) else _num(f.default))
+    for name in names:
+        f = options.model_fields[name]
+        if f.is_required():
+            default = "required"
+        else:
+            default = "None" if f.default is None else (f"`{f.default}`" if isinstance(f.default, str) else _num(f.default))
         lines.append(f"| `{name}` | {_type(f)} | {default} | {_bounds(f)} | {f.description or ''} |")
     return "\n".join(lines)

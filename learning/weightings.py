@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from learning.base import power_of_two_scale
 
@@ -79,6 +78,8 @@ def w_cmaes_rank(R: np.ndarray, k: int, **_) -> np.ndarray:
 
 def reps_temperature(R: np.ndarray, epsilon: float = 0.1) -> float:
     """The temperature eta > 0 minimizing g(eta) = eta eps + eta log mean exp(R / eta)."""
+    from scipy.optimize import minimize_scalar  # here: scipy.optimize takes 0.3 s to import
+
     R = np.asarray(R, dtype=float)
     s = power_of_two_scale(R)  # 1.0 unless |R| > 2**480: then the span cannot overflow
     R = R * s

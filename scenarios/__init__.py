@@ -6,6 +6,7 @@ files; :func:`run` runs a validated scenario and writes its outputs.
 """
 
 from scenarios.runner import DEFAULT_SCENARIO, bundled, resolve, run
-from scenarios.schema import ScenarioError, load_scenario, parse_scenario
+from scenarios.errors import ScenarioError
+from scenarios.schema import load_scenario, parse_scenario
 
 __all__ = ["DEFAULT_SCENARIO", "bundled", "resolve", "run", "ScenarioError", "load_scenario", "parse_scenario"]

@@ -35,15 +35,11 @@ import numpy as np
 
 from agents import PARAM_NAMES, derive_balancer, lqr
 from agents.simulate import rollout, settling_time
-from behaviours.standup import (
-    EnergyPumping,
-    LinearStabilizer,
-    SineWave,
-    SquareWave,
-    SwitchingController,
-)
 from learning.executors import pool_options
-from scenarios.schema import WAVES, Ch2Scenario, ScenarioError
+from scenarios import controllers
+from scenarios.controllers import WAVES
+from scenarios.errors import ScenarioError
+from scenarios.schema import Ch2Scenario
 
 __all__ = ["Trial", "expand", "run_trials", "run", "CSV_COLUMNS"]
 
@@ -77,18 +73,6 @@ def gain(sc: Ch2Scenario) -> np.ndarray:
     return K[0]
 
 
-def _controller(name: str, K: np.ndarray, t_max: np.ndarray, f: np.ndarray, pr) -> SwitchingController:
-    stab = LinearStabilizer(K)
-    if name == "lqr":
-        return SwitchingController(stab, None, t_max, math.inf, math.inf)
-    if name == "energy_pumping":
-        destab = EnergyPumping(t_max)
-    else:
-        wave = SquareWave if name.startswith("square") else SineWave
-        destab = wave(t_max, f, sign=-1.0 if name.endswith("+") else 1.0)  # thesis sign -> ours
-    return SwitchingController(stab, destab, t_max, math.radians(pr.inner_deg), math.radians(pr.outer_deg))
-
-
 def run_trials(sc_dict: dict, K: list[float], trials: list[Trial], keep_trajectory: bool = False) -> dict:
     """Run one chunk of trials that share a controller; returns metric arrays.
 
@@ -103,7 +87,7 @@ def run_trials(sc_dict: dict, K: list[float], trials: list[Trial], keep_trajecto
     f = np.array([t.f_hz for t in trials])
     model = derive_balancer(sc.params())
     P = model.param_rows([sc.params(t.k_n_per_m) for t in trials])
-    ctrl = _controller(trials[0].controller, np.asarray(K), t_max, f, pr)
+    ctrl = controllers.build(trials[0].controller, np.asarray(K), t_max, f, pr)
     x0 = np.zeros((len(trials), 4))
     x0[:, 2] = math.radians(pr.theta_start_deg)
     n_steps = int(round(pr.duration_s / pr.dt_s))

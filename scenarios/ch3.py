@@ -8,7 +8,10 @@ searches in lockstep (:func:`learning.runs.independent_runs`) on a process pool.
 Initialization: ``init = "mean"`` starts every run at the task's ``initial_mean``;
 ``"uniform"`` draws each run's start from ``U(initial_low, initial_high)`` (the thesis's
 balancer protocol). ``sigma0`` defaults to the task's ``initial_sigma``; FD's
-``perturbation`` (half-width of its uniform steps) defaults to ``sqrt(3) sigma0``.
+``perturbation`` (half-width of its uniform steps) defaults to ``sqrt(3)`` times it.
+A method table's other keys are its strategy's options (:mod:`learning.options`; the
+schema's method tables are made from them); ``popsize`` and ``max_iterations`` are the
+experiment's ``popsize`` and ``iterations``, the same for every method.
 
 Outputs: ``curves.csv`` (``task, method, run, iteration, episodes, return_mean,
 return_std, eval_return, success, discarded``; iteration 0 is the initial
@@ -23,61 +26,36 @@ run 0 across iterations (``returns_<method>.png``, the thesis's Fig. 41).
 
 from __future__ import annotations
 
-from scenarios.schema import ScenarioError
-
 import csv
-import inspect
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from learning import STRATEGIES
 from learning.executors import make_executor
 from learning.runs import independent_runs
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
+from scenarios.errors import ScenarioError
 
-__all__ = ["check_method", "run", "CSV_COLUMNS"]
+__all__ = ["run", "CSV_COLUMNS"]
 
 CSV_COLUMNS = ("task", "method", "run", "iteration", "episodes", "return_mean", "return_std", "eval_return", "success", "discarded")
-_OPTIONS = ("weighting", "k", "m", "epsilon", "reuse", "alpha_eta", "alpha_sigma", "alpha", "perturbation", "symmetric", "beta", "smoothing")
 
 
-def _accepted(strategy: str) -> set[str]:
-    params = set(inspect.signature(STRATEGIES[strategy].__init__).parameters)
-    return params & set(_OPTIONS)
-
-
-def check_method(m, where: str) -> None:
-    """Refuse options the strategy does not take, naming them and the ones it does."""
-    accepted = _accepted(m.strategy)
-    given = {k for k in _OPTIONS if getattr(m, k) is not None}
-    wrong = sorted(given - accepted)
-    if wrong:
-        raise ValueError(
-            f"{where} ({m.label}): {', '.join(wrong)} not an option of {m.strategy} "
-            f"(options: {', '.join(sorted(accepted)) or 'none'}, sigma0)"
-        )
-    if m.strategy == "fd" and m.sigma0 is not None:
-        raise ValueError(f"{where} ({m.label}): fd takes perturbation, not sigma0")
-
-
-def _factory(method, task, popsize: int, init: str):
-    cls = STRATEGIES[method.strategy]
-    opts = {k: getattr(method, k) for k in _accepted(method.strategy) if getattr(method, k) is not None}
-    sigma0 = np.asarray(method.sigma0 if method.sigma0 is not None else task.initial_sigma, dtype=float)
+def _factory(method, task, popsize: int, iterations: int, init: str):
+    """Run ``run``'s strategy: the method table's options, the experiment's popsize
+    and iterations (``max_iterations``), the spread from the table or the task."""
+    cls = method.strategy_class
+    spread = method.spread(task)
+    options = {**method.options(), "popsize": popsize, "max_iterations": iterations}
 
     def make(run: int, init_rng: np.random.Generator, rng: np.random.Generator):
         if init == "uniform":
             mean0 = init_rng.uniform(task.initial_low, task.initial_high)
         else:
             mean0 = task.initial_mean.copy()
-        if method.strategy == "fd":
-            kw = {k: v for k, v in opts.items() if k != "perturbation"}
-            pert = opts.get("perturbation", math.sqrt(3.0) * sigma0)
-            return cls(mean0, pert, popsize=popsize, seed=rng, **kw)
-        return cls(mean0, sigma0, popsize=popsize, seed=rng, **opts)
+        return cls(mean0, spread, seed=rng, **options)
 
     return make
 
@@ -155,7 +133,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
             if saved is not None and i < saved["method"]:
                 continue
             records = independent_runs(
-                _factory(m, task, ex.popsize, ex.init),
+                _factory(m, task, ex.popsize, ex.iterations, ex.init),
                 task,
                 ex.runs,
                 ex.iterations,

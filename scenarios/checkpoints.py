@@ -11,7 +11,7 @@ import math
 import os
 from pathlib import Path
 
-from scenarios.schema import ScenarioError
+from scenarios.errors import ScenarioError
 from untrusted import UntrustedError, loads
 
 __all__ = ["write_checkpoint", "read_checkpoint"]

@@ -20,7 +20,8 @@ import sys
 
 from hw import cli as hw_cli
 from scenarios.runner import DEFAULT_SCENARIO, _override, bundled, resolve, run
-from scenarios.schema import ScenarioError, load_scenario
+from scenarios.errors import ScenarioError
+from scenarios.schema import load_scenario
 
 
 def _list() -> int:

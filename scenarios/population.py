@@ -42,7 +42,7 @@ from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Forage, Mate, Stack
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
-from scenarios.schema import ScenarioError
+from scenarios.errors import ScenarioError
 
 #: the population's state at its last completed simulated minute, in the run's partial folder
 CHECKPOINT = "population_checkpoint.json"

@@ -36,7 +36,8 @@ import shutil
 from importlib import metadata, resources
 from pathlib import Path
 
-from scenarios.schema import ScenarioError, load_scenario
+from scenarios.errors import ScenarioError
+from scenarios.schema import load_scenario
 
 __all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "bundled", "resolve", "run", "partial_folder", "versions"]
 

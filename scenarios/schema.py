@@ -42,10 +42,22 @@ Kinds
 
 Wave signs ``-``/``+`` are the thesis's (its torque axis is opposite to this package's,
 see :mod:`behaviours.standup`).
+
+``ch3`` -- learning experiments (:mod:`scenarios.ch3`): an ``[experiment]`` table (task,
+runs, iterations, popsize, ...) and ``[[method]]`` tables. A method's keys are
+``label``, ``strategy``, its spread (``sigma0``; FD: ``perturbation``) and its
+strategy's options: each strategy's method table is made from its options model
+(:mod:`learning.options`), so every hyperparameter can be set, with the model's
+default when left out, and an unknown key is an error listing the allowed ones.
+
+The choice lists are the registries': ``strategy`` from :data:`learning.STRATEGIES`,
+``weighting``/``weightings`` from :data:`learning.WEIGHTINGS`, ``controllers`` from
+:data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.tasks.TASKS``.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 import tomllib
@@ -53,20 +65,38 @@ from dataclasses import fields as dc_fields
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
+import numpy as np
+
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    ValidationError,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from agents.params import BalancerParams
+from learning import STRATEGIES, WEIGHTINGS
+from learning.options import OptionError, PerCoordinatePositive, problems
+from scenarios.controllers import CONTROLLERS, WAVES
+from scenarios.errors import ScenarioError
 from untrusted import UntrustedError, check_tree, short
 
-__all__ = ["ScenarioError", "Ch2Scenario", "load_scenario", "parse_scenario", "CONTROLLERS"]
+__all__ = ["Ch2Scenario", "Ch3Scenario", "METHODS", "load_scenario", "parse_scenario", "one_of"]
 
-CONTROLLERS = ("lqr", "energy_pumping", "square-", "square+", "sine-", "sine+")
-WAVES = ("square-", "square+", "sine-", "sine+")
 _MAX_GRID = 100_000
 
 
-class ScenarioError(ValueError):
-    """A scenario file is malformed; the message names the file, the key and the fix."""
+def one_of(names) -> str:
+    """``'a', 'b' or 'c'``: a choice list as pydantic words it for a Literal."""
+    quoted = [repr(n) for n in names]
+    return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " or " + quoted[-1]
 
 
 def _grid(value: Any) -> tuple[float, ...]:
@@ -150,9 +180,7 @@ class Ch2Protocol(BaseModel):
 
 class Ch2Sweep(BaseModel):
     model_config = _STRICT
-    controllers: tuple[Literal["lqr", "energy_pumping", "square-", "square+", "sine-", "sine+"], ...] = Field(
-        min_length=1
-    )
+    controllers: tuple[Literal[tuple(CONTROLLERS)], ...] = Field(min_length=1)
     t_max_nm: Grid
     k_n_per_m: Grid = (1000.0,)
     f_hz: Grid = (7.0,)
@@ -230,20 +258,6 @@ class Ch2Scenario(BaseModel):
         return BalancerParams(**base)
 
 
-def _numbers(value: Any):
-    """A number or a non-empty list of at most 10 000 numbers (bools are not numbers)."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(value, list) and 0 < len(value) <= 10_000:
-        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            return [float(v) for v in value]
-    raise ValueError(f"must be a number or a non-empty list of numbers, got {short(value)}")
-
-
-
-
-Number = Annotated[Union[float, list[float]], BeforeValidator(_numbers)]
-
 #: the most episodes one learning iteration may run (all runs, samples and starts)
 MAX_EPISODES_PER_ITERATION = 100_000
 
@@ -267,7 +281,7 @@ def _check_task_options(value: Any):
 
 class Ch3Experiment(BaseModel):
     model_config = _STRICT
-    task: Literal["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate"]
+    task: Annotated[str, Strict()]  # a name of arena.tasks.TASKS (checked below, where arena is imported)
     runs: Int = Field(20, ge=1, le=1000)
     iterations: Int = Field(20, ge=1, le=10_000)
     popsize: Int = Field(20, ge=2, le=10_000)
@@ -278,6 +292,15 @@ class Ch3Experiment(BaseModel):
     task_options: Annotated[dict[str, Union[int, str]], BeforeValidator(_check_task_options)] = Field(
         default_factory=dict, max_length=20
     )
+
+    @field_validator("task")
+    @classmethod
+    def _task(cls, v):
+        from arena.tasks import TASKS
+
+        if v not in TASKS:
+            raise ValueError(f"must be one of: {one_of(TASKS)}")
+        return v
 
     @model_validator(mode="after")
     def _task_options(self):
@@ -297,69 +320,101 @@ class Ch3Experiment(BaseModel):
         return self
 
 
+#: the strategy options that are the experiment's, the same for every method
+EXPERIMENT_OPTIONS = {"popsize": "experiment.popsize", "max_iterations": "experiment.iterations"}
+
+
 class Ch3Method(BaseModel):
-    """One learner: ``strategy`` names the class; the other keys are its options."""
+    """One learner: ``strategy`` names the class (:data:`learning.STRATEGIES`), the
+    spread key (``sigma0``, the initial standard deviations; FD's ``perturbation``)
+    defaults to the task's, and every other key is one of the strategy's options (its
+    ``Options`` model, :mod:`learning.options`), with the model's default when left out.
+    One subclass per strategy is made from its model (:data:`METHODS`)."""
 
     model_config = _STRICT
     label: str = Field(min_length=1, max_length=100)
-    strategy: Literal["ephe", "pgpe", "nes", "fem", "fd", "power", "cem", "cmaes"]
-    weighting: Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"] | None = None
-    k: Int | None = Field(None, ge=1)
-    m: Float | None = Field(None, ge=0)
-    epsilon: Float | None = Field(None, gt=0)
-    reuse: Int | None = Field(None, ge=0, le=100)
-    sigma0: Number | None = None
-    alpha_eta: Number | None = None
-    alpha_sigma: Number | None = None
-    alpha: Number | None = None
-    perturbation: Number | None = None
-    symmetric: Annotated[bool, Strict()] | None = None
-    beta: Float | None = Field(None, gt=0, le=1)
-    smoothing: Float | None = Field(None, gt=0, le=1)
 
-    @model_validator(mode="after")
-    def _finite(self):
-        for key in ("sigma0", "alpha_eta", "alpha_sigma", "alpha", "perturbation"):
-            v = getattr(self, key)
-            vals = v if isinstance(v, list) else [v] if v is not None else []
-            if not all(math.isfinite(x) for x in vals):
-                raise ValueError(f"{key} must be finite")
-            if key in ("sigma0", "perturbation") and any(x <= 0 for x in vals):
-                raise ValueError(f"{key} must be > 0")
-        return self
+    #: the strategy class, and the key of its spread
+    strategy_class: ClassVar[type]
+    spread_key: ClassVar[str]
+
+    def options(self) -> dict:
+        """The strategy's options this table sets (every one but the spread)."""
+        own = type(self).model_fields
+        return {k: getattr(self, k) for k in self.strategy_class.Options.model_fields if k in own and k != self.spread_key}
+
+    def spread(self, task) -> np.ndarray:
+        """The constructor's second argument: the table's, or the task's initial_sigma
+        as the strategy's spread (FD: the perturbation of that standard deviation)."""
+        given = getattr(self, self.spread_key)
+        if given is not None:
+            return np.asarray(given, dtype=float)
+        return self.strategy_class.spread_of_std(np.asarray(task.initial_sigma, dtype=float))
+
+
+def _method_model(name: str, cls) -> type[Ch3Method]:
+    spread = "sigma0" if cls.spread == "sigma" else cls.spread
+    fields: dict[str, Any] = {
+        "strategy": (Literal[name], ...),
+        spread: (PerCoordinatePositive | None, None),
+    }
+    for key, info in cls.Options.model_fields.items():
+        if key not in EXPERIMENT_OPTIONS and key != cls.spread:
+            fields[key] = (info.annotation, copy.copy(info))
+    model = create_model(f"Ch3Method_{name}", __base__=Ch3Method, __doc__=f"A {name} method table.", **fields)
+    model.strategy_class, model.spread_key = cls, spread
+    return model
+
+
+#: strategy name -> the model of its method table
+METHODS: dict[str, type[Ch3Method]] = {name: _method_model(name, cls) for name, cls in STRATEGIES.items()}
+
+
+def _strategy_of(v):
+    return v.get("strategy") if isinstance(v, dict) else getattr(v, "strategy", None)
+
+
+Method = Annotated[Union[tuple(Annotated[m, Tag(n)] for n, m in METHODS.items())], Discriminator(_strategy_of)]
 
 
 class Ch3Scenario(BaseModel):
     model_config = _STRICT
     scenario: Meta
     experiment: Ch3Experiment
-    method: tuple[Ch3Method, ...] = Field(min_length=1, max_length=50)
+    method: tuple[Method, ...] = Field(min_length=1, max_length=50)
     thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
 
     @model_validator(mode="after")
-    def _labels(self):
+    def _methods(self):
         labels = [m.label for m in self.method]
         if len(set(labels)) != len(labels):
             raise ValueError("method labels must be unique")
         from arena.tasks import TASKS
-        from scenarios.ch3 import check_method  # the strategy's own signature decides
 
         ex = self.experiment
         try:
-            dim = TASKS[ex.task](**ex.task_options).dim
+            task = TASKS[ex.task](**ex.task_options)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"experiment.task_options: {exc}") from None
         for i, m in enumerate(self.method):
-            check_method(m, f"method.{i}")
-            if m.k is not None and m.k > ex.popsize:
-                raise ValueError(f"method.{i}.k: {m.k} is more than experiment.popsize ({ex.popsize})")
-            for key in ("sigma0", "alpha_eta", "alpha_sigma", "alpha", "perturbation"):
-                v = getattr(m, key)
-                if isinstance(v, list) and len(v) != dim:
+            for key in (m.spread_key, *m.strategy_class.Options.per_coordinate()):
+                v = getattr(m, key, None)
+                if isinstance(v, tuple) and len(v) != task.dim:
                     raise ValueError(
-                        f"method.{i}.{key}: has {len(v)} values; the task {ex.task!r} has {dim} parameters "
+                        f"method.{i}.{key}: has {len(v)} values; the task {ex.task!r} has {task.dim} parameters "
                         "(give one number or one per parameter)"
                     )
+            # the options together, as the strategy will get them (k <= popsize, ...)
+            options = {**m.options(), "popsize": ex.popsize, "max_iterations": ex.iterations}
+            if m.spread_key in m.strategy_class.Options.model_fields:
+                options[m.spread_key] = m.spread(task)
+            try:
+                m.strategy_class.Options.model_validate(options)
+            except ValidationError as err:
+                path, reason = problems(err)[0]
+                if path in EXPERIMENT_OPTIONS:
+                    raise ValueError(f"{EXPERIMENT_OPTIONS[path]}: {reason} (for method.{i}, {m.strategy})") from None
+                raise ValueError(f"method.{i}.{path}: {reason}") from None
         return self
 
 
@@ -370,9 +425,7 @@ class WeightsSpec(BaseModel):
     return_mean: Float = Field(10.0, ge=-1e12, le=1e12)
     return_std: Float = Field(2.0, gt=0, le=1e12)
     seed: Int = Field(0, ge=0)
-    weightings: tuple[Literal["none", "k-elite", "ab-mean", "ab-std", "fixed", "cmaes-rank", "reps"], ...] = Field(
-        ("ab-mean", "k-elite", "none"), min_length=1
-    )
+    weightings: tuple[Literal[tuple(WEIGHTINGS)], ...] = Field(("ab-mean", "k-elite", "none"), min_length=1)
 
     @model_validator(mode="after")
     def _k(self):
@@ -436,19 +489,48 @@ _KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "p
 _KEYED = re.compile(r"^[A-Za-z_][\w]*(\.[\w]+)*: ")
 
 
+def _located(e: dict) -> tuple[tuple[str, ...], dict, str | None]:
+    """An error's key path, without pydantic's validator names and without the tag of a
+    method table (``method.0.ephe.k`` -> ``method.0.k``), and the strategy of that table."""
+    loc = [str(p) for p in e["loc"] if not str(p).startswith("function-")]
+    strategy = None
+    if len(loc) >= 3 and loc[0] == "method" and loc[2] in METHODS:
+        strategy = loc.pop(2)
+    return tuple(loc), e, strategy
+
+
+def _not_an_option(key: str, strategy: str) -> str:
+    if key in EXPERIMENT_OPTIONS:
+        return f"not an option of a method: {EXPERIMENT_OPTIONS[key]} sets it for every method"
+    return f"not an option of {strategy} (allowed: {', '.join(METHODS[strategy].model_fields)})"
+
+
 def _format_error(source: str, err: ValidationError) -> str:
     """One line per independent error: ``FILE: KEY: what is wrong``. An error at a key
     above another error's key is a knock-on of it (pydantic reports a tuple that lost its
     invalid item as too short) and is left out."""
-    errors = [(tuple(str(p) for p in e["loc"] if not str(p).startswith("function-")), e) for e in err.errors()]
+    errors = [_located(e) for e in err.errors()]
     lines = []
-    for loc, e in errors:
-        if any(len(other) > len(loc) and other[: len(loc)] == loc for other, _ in errors):
+    for loc, e, strategy in errors:
+        if any(len(other) > len(loc) and other[: len(loc)] == loc for other, _, _ in errors):
             continue
         key = ".".join(loc)
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
+            if strategy is not None:
+                msg = _not_an_option(loc[-1], strategy)
+        if e["type"] in ("union_tag_invalid", "union_tag_not_found"):  # a method's strategy
+            if isinstance(e["input"], dict):
+                key += ".strategy"
+                given = "missing" if "strategy" not in e["input"] else f"got {short(e['input']['strategy'])}"
+                msg = f"must be one of: {one_of(METHODS)} ({given})"
+            else:
+                msg = f"must be a table with label and strategy, got {short(e['input'])}"
+        exc = (e.get("ctx") or {}).get("error")
+        if isinstance(exc, OptionError):
+            key += exc.field if exc.field.startswith("[") else f".{exc.field}"
+            msg = exc.reason
         if e["type"] == "literal_error":
             msg = msg.replace("Input should be", "must be one of:")
         if not key and _KEYED.match(msg):  # a whole-scenario check that names its key

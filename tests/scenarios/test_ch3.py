@@ -65,7 +65,16 @@ def test_options_a_strategy_does_not_take_are_refused(tmp_path):
     with pytest.raises(ScenarioError) as err:
         load_scenario(path)
     text = str(err.value)
-    assert "method.0 (EPHE-AB-mean): beta not an option of ephe" in text and "options: epsilon, k, m, reuse, weighting" in text
+    assert text == (
+        f"{path}: method.0.beta: not an option of ephe "
+        "(allowed: label, strategy, sigma0, sigma_tol, sigma_floor, weighting, k, m, epsilon, reuse)"
+    )
+    path.write_text(TINY.replace('alpha = 0.01', 'alpha = 0.01\nsigma0 = 2.0'))
+    with pytest.raises(ScenarioError, match="method.1.sigma0: not an option of fd .allowed: label, strategy, perturbation, alpha."):
+        load_scenario(path)
+    path.write_text(TINY.replace('alpha = 0.01', 'alpha = 0.01\npopsize = 4'))
+    with pytest.raises(ScenarioError, match="method.1.popsize: not an option of a method: experiment.popsize sets it for every method"):
+        load_scenario(path)
     path.write_text(TINY.replace('strategy = "fd"', 'strategy = "simplex"'))
     with pytest.raises(ScenarioError, match="method.1.strategy"):
         load_scenario(path)

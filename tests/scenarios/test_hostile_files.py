@@ -66,10 +66,10 @@ CASES = [
     (CH3, ('name = "probe"', 'name = "/tmp/x"'), "scenario.name", "should match pattern"),
     (CH3, ('weighting = "k-elite"', 'weighting = "k-elite"\nsigma0 = [1.0, 2.0, 3.0]'), "method.0.sigma0",
      "has 3 values; the task 'cartpole' has 4 parameters"),
-    (CH3, ('weighting = "k-elite"', 'weighting = "k-elite"\nk = 7'), "method.0.k", "7 is more than experiment.popsize (6)"),
+    (CH3, ('weighting = "k-elite"', 'weighting = "k-elite"\nk = 7'), "method.0.k", "must lie in [1, popsize = 6], got 7"),
     (CH3, ('weighting = "k-elite"', 'weighting = "k-elite"\nsigma0 = [1.0, true, 3.0, 4.0]'), "method.0.sigma0",
      "must be a number or a non-empty list of numbers"),
-    (CH3, ('weighting = "k-elite"', 'weighting = "k-elite"\nsymmetric = 1'), "method.0.symmetric", "valid boolean"),
+    (CH3, ('strategy = "ephe"\nweighting = "k-elite"', 'strategy = "pgpe"\nsymmetric = 1'), "method.0.symmetric", "valid boolean"),
     (CH3, ("runs = 2", "runs = 99999999999999999"), "experiment.runs", "less than or equal to 1000"),
 ]
 
@@ -90,7 +90,7 @@ def test_hostile_values_get_one_line_naming_file_and_field(tmp_path, base, edit,
 
 def test_a_bad_method_table_gives_no_knock_on_lines(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text(CH3.replace('weighting = "k-elite"', 'weighting = "k-elite"\nalpha = "fast"'))
+    path.write_text(CH3.replace('strategy = "ephe"\nweighting = "k-elite"', 'strategy = "fd"\nalpha = "fast"'))
     with pytest.raises(ScenarioError) as err:
         load_scenario(path)
     assert "\n" not in str(err.value) and "Tuple should have at least 1 item" not in str(err.value)

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from scenarios import ScenarioError, bundled, load_scenario
@@ -89,7 +90,7 @@ def test_cli_list_names_the_bundled_scenarios(capsys):
 
 
 def test_task_options_are_checked_against_the_task(tmp_path):
-    from scenarios.schema import ScenarioError, load_scenario
+    from scenarios import ScenarioError, load_scenario
 
     f = tmp_path / "bad.toml"
     f.write_text(
@@ -115,3 +116,197 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
     assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
     assert (out / "best_episode.gif").stat().st_size > 1000  # the best run's episode, from above
     assert main(["run", "thesis/ch2_example", "--quick", "--quiet", "--out", str(tmp_path / "c")]) == 2
+
+
+# -- choice lists and strategy options come from the registries -------------------------
+CH3 = """
+[scenario]
+kind = "ch3"
+name = "probe"
+
+[experiment]
+task = "{task}"
+runs = 1
+iterations = 3
+popsize = 8
+
+[[method]]
+label = "m"
+strategy = "{strategy}"
+{options}
+"""
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return repr(value)
+
+
+def _ch3(tmp_path, strategy="ephe", task="cartpole", file="probe.toml", **options):
+    lines = "\n".join(f"{k} = {_toml(v)}" for k, v in options.items())
+    path = tmp_path / file
+    path.write_text(CH3.format(task=task, strategy=strategy, options=lines))
+    return path
+
+
+def test_choice_lists_are_exactly_the_registries(tmp_path):
+    from typing import get_args
+
+    from arena.tasks import TASKS
+    from learning import STRATEGIES, WEIGHTINGS
+    from scenarios.controllers import CONTROLLERS
+    from scenarios.schema import Ch2Sweep, WeightsSpec, one_of
+
+    assert get_args(get_args(Ch2Sweep.model_fields["controllers"].annotation)[0]) == tuple(CONTROLLERS)
+    assert get_args(get_args(WeightsSpec.model_fields["weightings"].annotation)[0]) == tuple(WEIGHTINGS)
+    # what a file may name: every registry name loads, anything else is refused with the names listed
+    for name in CONTROLLERS:
+        load_scenario(_write(tmp_path, GOOD.replace('"sine-"', f'"{name}"')))
+    for name in WEIGHTINGS:
+        load_scenario(_write(tmp_path, f'[scenario]\nkind = "weights"\nname = "w"\n[weights]\nweightings = ["{name}"]\n'))
+    for name in TASKS:
+        load_scenario(_ch3(tmp_path, task=name))
+    for name in STRATEGIES:
+        load_scenario(_ch3(tmp_path, strategy=name))
+    for path, key, names in (
+        (_write(tmp_path, GOOD.replace('"sine-"', '"cosine"'), "c.toml"), "sweep.controllers.0", CONTROLLERS),
+        (_write(tmp_path, '[scenario]\nkind = "weights"\nname = "w"\n[weights]\nweightings = ["best"]\n', "w.toml"), "weights.weightings.0", WEIGHTINGS),
+        (_ch3(tmp_path, task="juggling", file="t.toml"), "experiment.task", TASKS),
+        (_ch3(tmp_path, strategy="simplex", file="m.toml"), "method.0.strategy", STRATEGIES),
+    ):
+        with pytest.raises(ScenarioError) as err:
+            load_scenario(path)
+        assert str(err.value).startswith(f"{path}: {key}: must be one of: {one_of(names)}"), str(err.value)
+
+
+def _non_default(name: str, field, dim: int):
+    """A value of the option other than its default, within its bounds (the scenario's
+    popsize is 8 and its task has ``dim`` parameters)."""
+    from typing import Annotated, Literal, get_args, get_origin
+
+    from learning.options import PerCoordinate
+
+    if any(isinstance(getattr(m, "func", None), PerCoordinate) for m in field.metadata):
+        return [0.25 * (i + 1) for i in range(dim)]  # one per coordinate
+    ann = field.annotation
+    kinds = [a for a in (get_args(ann) if get_origin(ann) not in (None, Literal) else (ann,)) if a is not type(None)]
+    kind = kinds[0]
+    while get_origin(kind) is Annotated:
+        kind = get_args(kind)[0]
+    if get_origin(kind) is Literal:
+        return next(c for c in get_args(kind) if c != field.default)
+    kind = get_origin(kind) or kind
+    if kind is bool:
+        return not field.default
+    if kind is int:
+        return 3 if field.default is None else field.default + 1
+    if kind is float:
+        return 1e-3 if field.default is None else (field.default / 2 if field.default else 0.25)
+    raise AssertionError(f"no non-default value for {name} ({ann})")
+
+
+def test_every_option_of_every_strategy_is_set_from_a_scenario_file(tmp_path):
+    """For each strategy of the registry, a method table that sets every option (and
+    the spread) to a value other than its default; the strategy the run builds holds
+    them all. popsize and max_iterations are the experiment's popsize and iterations."""
+    from arena.tasks import TASKS
+    from learning import STRATEGIES
+    from scenarios.ch3 import _factory
+
+    task = TASKS["cartpole"]()
+    for name, cls in STRATEGIES.items():
+        fields = cls.Options.model_fields
+        given = {k: _non_default(k, f, task.dim) for k, f in fields.items() if k not in ("popsize", "max_iterations")}
+        spread = "sigma0" if cls.spread == "sigma" else cls.spread
+        given[spread] = [0.5 + 0.1 * i for i in range(task.dim)]
+        sc = load_scenario(_ch3(tmp_path, strategy=name, **given))
+        ex, m = sc.experiment, sc.method[0]
+        es = _factory(m, task, ex.popsize, ex.iterations, ex.init)(0, np.random.default_rng(0), np.random.default_rng(1))
+        assert type(es) is cls
+        expect = {**given, "popsize": 8, "max_iterations": 3}
+        assert set(expect) - {"sigma0"} == set(es.hyper), name  # every hyperparameter was set
+        for key, value in expect.items():
+            if key == "sigma0":
+                assert np.array_equal(es.sigma, value), name
+            else:
+                assert es.hyper[key] == value and es.hyper[key] != (fields[key].default if fields[key].default is not None else None), (name, key)
+
+
+def test_unknown_and_out_of_bounds_options_name_the_field(tmp_path):
+    from learning import STRATEGIES
+    from scenarios.schema import METHODS
+
+    for name, cls in STRATEGIES.items():
+        path = _ch3(tmp_path, strategy=name, colour=3)
+        with pytest.raises(ScenarioError) as err:
+            load_scenario(path)
+        allowed = ", ".join(METHODS[name].model_fields)
+        assert str(err.value) == f"{path}: method.0.colour: not an option of {name} (allowed: {allowed})"
+        for key, field in cls.Options.model_fields.items():
+            low = [getattr(m, a) for m in field.metadata for a in ("ge", "gt") if getattr(m, a, None) is not None]
+            if key in ("popsize", "max_iterations") or not low:
+                continue
+            bad = low[0] - 1 if isinstance(low[0], int) else -1.0
+            path = _ch3(tmp_path, strategy=name, **{key: bad})
+            with pytest.raises(ScenarioError) as err:
+                load_scenario(path)
+            assert str(err.value).startswith(f"{path}: method.0.{key}: Input should be greater than"), str(err.value)
+
+
+def test_options_that_depend_on_the_experiment_are_checked_against_it(tmp_path):
+    for strategy, options, words in (
+        ("ephe", {"k": 9}, "method.0.k: must lie in [1, popsize = 8], got 9"),
+        ("cem", {"k": 9}, "method.0.k: must lie in [1, popsize = 8], got 9"),
+        ("fem", {"m": 9}, "method.0.m: must lie in [1, popsize = 8], got 9"),
+        ("fd", {"alpha": [0.1, 0.2]}, "method.0.alpha: has 2 values; the task 'cartpole' has 4 parameters"),
+        ("nes", {"sigma0": [1.0, -1.0, 1.0, 1.0]}, "method.0.sigma0[1]: must be > 0, got -1.0"),
+    ):
+        path = _ch3(tmp_path, strategy=strategy, **options)
+        with pytest.raises(ScenarioError) as err:
+            load_scenario(path)
+        assert str(err.value).startswith(f"{path}: {words}"), str(err.value)
+    path = _ch3(tmp_path, strategy="pgpe", symmetric=True)
+    load_scenario(path)  # popsize 8 is even
+    path.write_text(path.read_text().replace("popsize = 8", "popsize = 7"))
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(err.value) == f"{path}: experiment.popsize: must be even for symmetric sampling, got 7 (for method.0, pgpe)"
+    assert load_scenario(_ch3(tmp_path, strategy="power", k=50)).method[0].k == 50  # PoWER's memory may exceed N
+
+
+def test_no_import_cycles_in_scenarios():
+    """Every import between scenarios' modules, at the top or inside a function."""
+    import ast
+    from pathlib import Path
+
+    import scenarios
+
+    root = Path(scenarios.__file__).parent
+    modules = {p.stem: p for p in root.glob("*.py")}
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "scenarios":
+                parts = node.module.split(".")
+                if len(parts) > 1:
+                    deps.add(parts[1])
+                else:  # from scenarios import plots (a module) or run (the package)
+                    deps.update(a.name if a.name in modules else "__init__" for a in node.names)
+            elif isinstance(node, ast.Import):
+                deps.update(a.name.split(".")[1] for a in node.names if a.name.startswith("scenarios."))
+        graph[name] = deps - {name}
+    assert graph["schema"] >= {"errors", "controllers"} and "ch3" not in graph["schema"]
+
+    def visit(name, path):
+        assert name not in path, f"import cycle: {' -> '.join(path + [name])}"
+        for dep in graph[name]:
+            visit(dep, path + [name])
+
+    for name in graph:
+        visit(name, [])
