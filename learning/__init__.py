@@ -13,6 +13,11 @@ Available: :class:`EPHE` (weightings ``none``, ``k-elite``, ``ab-mean``, ``ab-st
 ``fixed``, ``cmaes-rank``, ``reps``; sample reuse), :class:`PGPE`, :class:`NES`,
 :class:`FEM`, :class:`FiniteDifference`, :class:`PoWER`, :class:`CEM` and
 :class:`CMAES` (pycma, optional). ``Strategy.load(path)`` restores any saved strategy.
+
+The registries: :data:`STRATEGIES` (name -> class, as scenario files name them) and
+:data:`WEIGHTINGS` (name -> EPHE weighting). Each strategy's hyperparameters are its
+``Options`` model (:mod:`learning.options`): the constructor's keyword options, with
+their types, defaults and bounds declared there once.
 """
 
 from learning.base import STRATEGIES, Strategy
