@@ -28,6 +28,8 @@ from typing import Annotated, Any, ClassVar, Union
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainValidator, Strict, ValidationError
 
+from untrusted import short
+
 __all__ = [
     "Options",
     "SigmaTolOptions",
@@ -73,11 +75,6 @@ class OptionError(ValueError):
         super().__init__(f"{field}: {reason}")
 
 
-def _short(v) -> str:
-    text = repr(v) if not isinstance(v, (dict, list, tuple)) else type(v).__name__
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 @dataclass(frozen=True)
 class PerCoordinate:
     """The validator of an option given as one number for every coordinate or one
@@ -90,7 +87,7 @@ class PerCoordinate:
         one = not isinstance(value, (list, tuple))
         items = [_plain(x) for x in ([value] if one else value)]
         if not items or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in items):
-            raise ValueError(f"must be a number or a non-empty list of numbers, got {_short(value)}")
+            raise ValueError(f"must be a number or a non-empty list of numbers, got {short(value)}")
         for i, x in enumerate(items):
             where = "" if one else f"[{i}]"
             if not math.isfinite(x):
@@ -197,7 +194,7 @@ def problems(err: ValidationError) -> list[tuple[str, str]]:
             continue
         reason = _REASONS[e["type"]](e.get("ctx") or {}) if e["type"] in _REASONS else e["msg"]
         if e["type"] not in ("missing", "extra_forbidden"):
-            reason += f", got {_short(e['input'])}"
+            reason += f", got {short(e['input'])}"
         out.append((path, reason))
     return out
 
