@@ -221,7 +221,7 @@ class BalancerArena(ParallelEnv):
     def _parse_all(self, actions: dict) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`_parse` for every robot acting in index order: the motor commands go
         into the world's command buffer; anything unusual takes :meth:`_parse`."""
-        buf = self.world.command_buffer
+        buf = self.world.backend.command_buffer
         try:
             vals = actions.values()
             buf[...] = [a["motors"] for a in vals]
@@ -229,7 +229,7 @@ class BalancerArena(ParallelEnv):
             screen = np.array(screens)
         except (TypeError, KeyError, ValueError, IndexError):
             return self._parse(actions)
-        if self.world.commands_finite() and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
+        if self.world.backend.commands_finite() and screen.dtype.kind in "iu" and set(screens) <= _SCREEN_VALUES:
             return buf, screen  # the motor model saturates commands beyond ±MAX_COMMAND
         return self._parse(actions)
 

@@ -644,7 +644,7 @@ def analytic_features(world, cam: CameraParams, scales: dict[str, float], robots
     scale_list = [scales[c] for c in TARGET_COLOURS]
     if not force_numpy and robots is world.indices and _geometry.backend_name() == "compiled":
         kernel = _kernels(world, cam, tuple(scale_list))[0]
-        return kernel(world.x, world.screens, world.alive, _room(world), robots, world.address)
+        return kernel(world.x, world.screens, world.alive, _room(world), robots, world.backend.address)
     out = np.zeros((world.n, len(TARGET_COLOURS), 6))
     if robots.size == 0:
         return out
@@ -852,7 +852,7 @@ def _qr_pairs(world, cam: CameraParams, receivers=None, force_numpy: bool = Fals
     modules = _modules(world)
     if not force_numpy and _geometry.backend_name() == "compiled":
         got = _kernels(world, cam)[1](
-            world.x, rooms, world.screens, receivers, senders, modules, world.address, scratch=best_only
+            world.x, rooms, world.screens, receivers, senders, modules, world.backend.address, scratch=best_only
         )
         return (receivers, senders, got) if best_only else (receivers, senders, *got)
     r = world.config.robot.wheel_radius_m

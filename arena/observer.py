@@ -86,7 +86,7 @@ class Observer:
         elif self.vision == "camera":
             self.features = cam_mod.rendered_features(w, self.camera, self.scales)
         vis = self.features
-        lib = getattr(w, "_lib", None)
+        lib = w.backend.lib  # the world's compiled readouts, or None: its numpy lines
         if lib is not None:
             block = np.empty((w.n, len(TARGET_COLOURS), 5))
             addr = self._address
@@ -141,10 +141,10 @@ class Observer:
     def observe(self) -> np.ndarray:
         """A fresh (n, 21) float32 array (rows handed out earlier are never overwritten)."""
         w = self.world
-        lib = getattr(w, "_lib", None)
+        lib = w.backend.lib  # the world's compiled readouts, or None: its numpy lines
         if lib is not None:
             obs, ptr = self._next_obs()
-            p_x, p_rates, p_energy, p_charging, _ = w.state_addresses()
+            p_x, p_rates, p_energy, p_charging, _ = w.backend.state_addresses()
             block = self._block
             p_block = self._block_ptr if self._block_ptr_of is block else self._address("block", block, float)
             lib.pb_observe(

@@ -42,11 +42,14 @@ Batteries
     an empty battery ends the robot's life: its body stays where it died as a static
     obstacle and it never moves again. The motors, the model and the batteries of all
     robots advance in one compiled call per period.
-Compiled bookkeeping
-    With a C compiler, a period is two calls of ``arena/kernels/world_step.c`` around pymunk's step
-    (the kernel's inputs, the kernel and pymunk's body records; then the contact rule,
-    encoders, batteries, charging and the stand-up predicate). The numpy lines of
-    :meth:`World.advance` are the same computation and the fallback (tested bit for bit).
+State and backend
+    The world's state is its public numpy arrays, and the numpy lines of
+    :meth:`World.advance` are its laws. Buffers, data addresses, output chunks, pymunk's
+    batched body records and the compiled bookkeeping (with a C compiler, a period is
+    two calls of ``arena/kernels/world_step.c`` around pymunk's step, tested bit for bit
+    against the numpy lines) are the world's :attr:`World.backend`
+    (:mod:`arena.world_backend`), chosen once when the world is built by
+    :mod:`agents.backend`.
 pymunk's lifetime
     Chipmunk does not survive every order in which a space, its bodies and its shapes
     are freed, and pymunk leaves that order to the garbage collector (pymunk's shapes and
@@ -67,19 +70,17 @@ import functools
 import math
 import weakref
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pymunk
-import pymunk.batch as pmb
 
 from agents import BalancerParams, derive_balancer
 from agents.params import ARENA_ROBOT, check_numbers
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
-from arena._geometry import Addresses
+from arena.world_backend import WorldBackend
 
 __all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES", "standing"]
 
@@ -95,7 +96,6 @@ def standing(x: np.ndarray) -> np.ndarray:
     return (np.abs(x[:, 2]) < _UP_RAD) & (np.abs(x[:, 3]) < _UP_RATE_RAD_S)
 
 
-_FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION | pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
 _ROBOT = 1  # pymunk collision type of robots (walls and obstacles use 0)
 
 
@@ -201,101 +201,10 @@ def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, ha
 
 
 
-
-def _step_lib():
-    """The compiled bookkeeping of :meth:`World.step` and the observation readout of
-    :class:`arena.observer.Observer` (``arena/kernels/world_step.c``; None without a
-    compiler, or with ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
-    from agents import _compiled
-
-    return _compiled.kernel_library(Path(__file__).parent / "kernels", "world_step", "world step")
-
-
-class _BodyIO:
-    """pymunk's batched body records in and out of one space: ``put()`` writes the records
-    of ``source`` (a float64 array, pymunk's native body order) to the bodies, ``take()``
-    copies the bodies' records into ``target``. Through ``pymunk.batch``, or, when
-    pymunk's cffi internals are as pymunk 7 lays them out, through the same C iterator
-    functions called directly (the batch functions' Python wrapping costs 2 µs a call;
-    tested to give the same records)."""
-
-    def __init__(self, space, source: np.ndarray, target: np.ndarray, direct: bool = True) -> None:
-        self.space, self.source, self.target = space, source, target
-        self._in = pmb.Buffer()
-        self._in.set_float_buf(source.reshape(-1))
-        self._out = pmb.Buffer()
-        self._target_bytes = memoryview(target).cast("B")
-        self.direct = False
-        if direct:
-            try:
-                from pymunk._chipmunk_cffi import ffi, lib
-
-                put, take = ffi.new("pmBatchedData *"), ffi.new("pmBatchedData *")
-                for data, buf in ((put, self._in), (take, self._out)):
-                    data.fields = _FIELDS.value
-                    data.floatArray, data.intArray = buf._float_arr, buf._int_arr
-                self._fns = (
-                    lib.cpSpaceEachBody,
-                    space._space,
-                    ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched"),
-                    ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched"),
-                    put,
-                    take,
-                    ffi,
-                )
-                self.direct = True
-            except (ImportError, AttributeError, TypeError, KeyError):  # another pymunk layout
-                self.direct = False
-
-    def put(self) -> None:
-        if self.direct:
-            each, sp, f_set, _, put, _, _ = self._fns
-            arr = self._in._float_arr
-            num, arr.num = arr.num, 0
-            each(sp, f_set, put)
-            arr.num = num
-        else:
-            pmb.set_space_bodies(self.space, _FIELDS, self._in)
-
-    def take(self) -> None:
-        if self.direct:
-            each, sp, _, f_get, _, take, ffi = self._fns
-            arr = self._out._float_arr
-            arr.num = 0
-            each(sp, f_get, take)
-            ffi.memmove(self.target, arr.arr, 8 * min(arr.num, self.target.size))
-        else:
-            self._out.clear()
-            pmb.get_space_bodies(self.space, _FIELDS, self._out)
-            got = self._out.float_buf()
-            self._target_bytes[: len(got)] = got
-
-
 def _empty_space(space: pymunk.Space) -> None:
     """Remove every constraint, shape and body from ``space``, in that order, so that the
     space, its bodies and its shapes can be freed in any order afterwards."""
     space.remove(*list(space.constraints), *list(space.shapes), *list(space.bodies))
-
-
-class _StateAddresses(Addresses):
-    """:class:`Addresses` that knows the state arrays the world's last compiled step
-    wrote (:meth:`World.state_addresses`)."""
-
-    _ROLES = {"x": 0, "wheel_rates": 1, "energy": 2, "charging": 3, "alive": 4}
-
-    def __init__(self, world) -> None:
-        super().__init__()
-        self._world = world
-
-    def __call__(self, role: str, arr, dtype, writable: bool = False) -> int:
-        hit = self._memo.get(role)
-        if hit is not None and hit[0] is arr:
-            return hit[2]
-        st = self._world._state
-        k = self._ROLES.get(role)
-        if st is not None and k is not None and st[k] is arr:
-            return st[5][k]
-        return super().__call__(role, arr, dtype, writable)
 
 
 class World:
@@ -310,7 +219,6 @@ class World:
         self.config = cfg = config
         self.model = derive_balancer(cfg.robot, yaw=True)
         self.motor = DCMotor(cfg.motor)
-        self._p = np.asarray(cfg.robot.vector(), dtype=float)
         n = cfg.n_robots
         self.n = n
         #: the robots' indices 0 .. n-1 (read-only)
@@ -341,38 +249,21 @@ class World:
         self.chargers = np.concatenate(chargers).reshape(-1, 2)
         self.batteries = Batteries(cfg.battery, n, cfg.battery_level)
         self.screens = np.zeros(n, dtype=int)
-        #: where the environment parses the motor commands of a step (n, 2)
-        self.command_buffer = np.zeros((n, 2))
-        self._command_ptr = self.command_buffer.ctypes.data
         self.payloads = [f'{{"id": "robot_{i}"}}' for i in range(n)]
         self.charging = np.zeros(n, dtype=bool)
         self.diverged = np.zeros(n, dtype=bool)
         self.contact = np.zeros(n, dtype=bool)
         self.motor_w = np.zeros(n)
         self.wheel_rates = np.zeros((n, 2))
-        self._period = _period_function(
-            cfg.motor, cfg.battery, cfg.dt_s, cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
-        )
-        self._no_theta = np.zeros((n, 1))
-        self._inputs = np.zeros((n, 1, 3))
-        self._x_in = np.zeros((n, 8))
-        self._e_in = np.zeros((n, 1))
-        self._p_row = np.ascontiguousarray(self._p.reshape(1, -1))
-        self._run_kernel = self.model.loop_backend(self._period).bind_loop(
-            self._x_in, self._e_in, self._no_theta, self._inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
-        )
         self._half = cfg.robot.wheel_separation_m / (2 * cfg.robot.wheel_radius_m)
-        self._lib = _step_lib()
-        #: data addresses of the state arrays for the compiled calls
-        self.address = _StateAddresses(self)
-        c_loop = getattr(self._run_kernel, "c_loop", None)
-        if c_loop is None:  # a numpy model kernel: the world's bookkeeping goes numpy too
-            self._lib = None
-        else:
-            self._loop = c_loop
-            self._memory_ptr = int(c_loop[3][8])
-        self._chunk, self._chunk_next, self._const_for, self._state = None, self._CHUNK, (None, None), None
         self._upright_rad = math.radians(cfg.upright_deg)
+        #: the step's plumbing (:mod:`arena.world_backend`): compiled where
+        #: :mod:`agents.backend` allows it now, else the numpy lines of :meth:`advance`
+        self.backend = WorldBackend(
+            self,
+            _period_function(cfg.motor, cfg.battery, cfg.dt_s, self._half),
+            (cfg.robot.wheel_radius_m, self._half, cfg.plate_radius_m, self._upright_rad, _UP_RAD, _UP_RATE_RAD_S),
+        )
         self._n_alive = int(self.batteries.alive.sum())
         self.sync()
 
@@ -450,7 +341,7 @@ class World:
         self.batteries.energy_j, self.batteries.alive = energy, alive
         self.payloads = list(self.payloads)
         self._n_alive = int(alive.sum())
-        self._state, self._const_for = None, (None, None)
+        self.backend.forget()
         self.sync()
 
     def close(self) -> None:
@@ -502,35 +393,7 @@ class World:
         self._space_release = weakref.finalize(self, _empty_space, space)
         for i in np.flatnonzero(~alive):
             self._add_tomb(i)
-        self._reindex()
-
-    def _reindex(self) -> None:
-        """Map pymunk's native body order to robot indices (it changes on removal)."""
-        buf = pmb.Buffer()
-        pmb.get_space_bodies(self.space, pmb.BodyFields.BODY_ID | _FIELDS, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
-        records = np.frombuffer(buf.float_buf(), dtype=float).reshape(len(ids), 6)
-        where = {b.id: i for i, b in enumerate(self.bodies)}
-        robots = np.array([int(k) in where for k in ids], dtype=bool)
-        # pymunk iterates the dynamic bodies first, then the static body; a batched set
-        # writes every body in that order, so the static body's own record is kept
-        if not np.all(robots[: robots.sum()]):
-            raise RuntimeError("pymunk's body order changed: robots are expected before static bodies")
-        self._order = np.array([where[int(k)] for k in ids[robots]], dtype=int)
-        # the batched record buffer: robots first, then the static body's own record
-        self._pm_array = np.empty((len(ids), 6))
-        self._pm_array[robots.sum() :] = records[~robots]
-        # pymunk's records of a step are copied here
-        self._pm_got = np.empty(self._pm_array.size)
-        self._pm_got_ptr = self._pm_got.ctypes.data
-        self._bodies = _BodyIO(self.space, self._pm_array, self._pm_got)
-        self._pose_cols = np.array([4, 6, 7])
-        self._identity = len(self._order) == self.n and np.array_equal(self._order, np.arange(self.n))
-        self._inv_dt = 1.0 / self.config.dt_s
-        self._order = np.ascontiguousarray(self._order, dtype=np.int64)
-        self._order_ptr = self._order.ctypes.data
-        self._const_for = (None, None)  # the packed constants need the new order and buffers
-        self._pm_ptr = self._pm_array.ctypes.data
+        self.backend.bind_bodies(space, self.bodies)
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -584,17 +447,20 @@ class World:
         everyone = self._n_alive == self.n
         if screens is not None:
             self.screens = screens if everyone else np.where(alive, screens, self.screens)
-        if self._n_alive and self._lib is not None:
-            return self._advance_compiled(commands)
+        if self._n_alive and self.backend.lib is not None:
+            # the compiled step (WorldBackend.advance): the numpy lines below and those of
+            # _contacts computed in two C calls around pymunk's (tested bit for bit), into
+            # fresh arrays, so that arrays handed out earlier are never overwritten
+            x, motor_w, rates, energy, (alive, died, charging, stands), deaths = self.backend.advance(commands)
+            self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
+            self.batteries.energy_j, self.batteries.alive = energy, alive
+            return self._end_step(died, deaths)
         if self._n_alive:
             # every robot goes through the kernel (arrays of fixed shape); the dead keep their state
-            inputs = self._inputs
-            inputs[:, 0, :2] = commands
-            inputs[:, 0, 2] = self.charging
-            self._x_in[:] = self.x
-            self._e_in[:, 0] = self.batteries.energy_j
-            ret, states, _, memory, rejected = self._run_kernel()
-            x_old = self._x_in
+            ret, states, memory, rejected = self.backend.run_model(
+                commands, self.charging, self.x, self.batteries.energy_j
+            )
+            x_old = self.x
             x_new = states[:, 0].copy()
             self.motor_w = ret.copy()
             if not everyone:
@@ -616,107 +482,6 @@ class World:
         self.stands = standing(self.x)
         return self._end_step(died, int(np.count_nonzero(died)))
 
-    def _advance_compiled(self, commands) -> np.ndarray:
-        """:meth:`advance` for living robots in two compiled calls around pymunk's step:
-        the kernel's inputs, the kernel and the bookkeeping before pymunk in the first,
-        the contacts, encoders, batteries, charging and the stand-up predicate in the
-        second. The numpy lines of :meth:`advance` and :meth:`_contacts` are the same
-        computation (tested bit for bit). The arrays of a step are views of fresh
-        chunks, so arrays handed out earlier are never overwritten."""
-        lib, n, bat, addr = self._lib, self.n, self.batteries, self.address
-        if commands is self.command_buffer:
-            p_cmd = self._command_ptr
-        else:
-            if not (isinstance(commands, np.ndarray) and commands.shape == (n, 2)):
-                commands = np.broadcast_to(np.asarray(commands, dtype=float), (n, 2))
-            p_cmd = addr("commands", commands, float)
-        if self._const_for[0] is not self.diverged or self._const_for[1] is not self.contact:
-            self._pack_constants()
-        I, D = self._const_ptrs
-        p_x, _, p_energy, p_charging, p_alive = self.state_addresses()
-        x, motor_w, energy, rates, flags, (px, pm, pe, pr, pflags) = self._outputs()
-        alive, died, charging, stands = flags
-        if lib.pb_world_before(I, D, p_cmd, p_charging, p_x, p_energy, p_alive, px, pm, pflags):
-            raise RuntimeError("compiled closed loop failed")
-        bodies = self._bodies
-        bodies.put()
-        self.space.step(self.config.dt_s)
-        bodies.take()
-        deaths = lib.pb_world_after(
-            I, D, px, pr, p_energy, pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n, len(self.chargers),
-            addr("chargers", self.chargers, float),
-        )  # fmt: skip
-        self.x, self.motor_w, self.wheel_rates, self.charging, self.stands = x, motor_w, rates, charging, stands
-        bat.energy_j, bat.alive = energy, alive
-        self._state = (x, rates, energy, charging, alive, (px, pr, pe, pflags + 2 * n, pflags))
-        return self._end_step(died, deaths)
-
-    def commands_finite(self) -> bool:
-        """Whether every value in :attr:`command_buffer` is finite."""
-        if self._lib is not None:
-            return bool(self._lib.pb_all_finite(2 * self.n, self._command_ptr))
-        return bool(np.isfinite(self.command_buffer).all())
-
-    def state_addresses(self) -> tuple[int, int, int, int, int]:
-        """Data addresses of ``x``, ``wheel_rates``, the batteries' energy, ``charging``
-        and ``alive``: those the last compiled step wrote while the arrays are still the
-        same objects, else looked up (and copied to C-contiguous arrays if needed)."""
-        st, bat = self._state, self.batteries
-        if (
-            st is not None
-            and st[0] is self.x
-            and st[1] is self.wheel_rates
-            and st[2] is bat.energy_j
-            and st[3] is self.charging
-            and st[4] is bat.alive
-        ):
-            return st[5]
-        a = self.address
-        return (
-            a("x", self.x, float),
-            a("wheel_rates", self.wheel_rates, float),
-            a("energy", bat.energy_j, float),
-            a("charging", self.charging, np.bool_),
-            a("alive", bat.alive, np.bool_),
-        )
-
-    def _pack_constants(self) -> None:
-        """The constant arguments of the compiled step (``I_*``, ``D_*`` in the C source)."""
-        cfg = self.config
-        loop, li, h, lp = self._loop
-        ints = np.array(
-            [self.n, len(self._order), self._order_ptr, loop, li.ctypes.data, lp.ctypes.data,
-             self.diverged.ctypes.data, self.contact.ctypes.data, self._pm_ptr, self._pm_got_ptr, self._memory_ptr],
-            dtype=np.int64,
-        )  # fmt: skip
-        reals = np.array(
-            [h, self._inv_dt, cfg.robot.wheel_radius_m, self._half, cfg.plate_radius_m, self._upright_rad, _UP_RAD,
-             _UP_RATE_RAD_S],
-        )  # fmt: skip
-        self._const = (ints, reals)
-        self._const_ptrs = (ints.ctypes.data, reals.ctypes.data)
-        self._const_for = (self.diverged, self.contact)
-
-    #: steps whose output arrays are carved from one allocation per field
-    _CHUNK = 16
-
-    def _outputs(self):
-        """Fresh arrays for one step (x (n, 8), motor power, energy, encoder rates (n, 2),
-        flags (4, n): alive, died, charging, stands) and their addresses: rows of chunks
-        allocated every ``_CHUNK`` steps."""
-        k = self._chunk_next
-        if k >= self._CHUNK:
-            S, n = self._CHUNK, self.n
-            arrays = (np.empty((S, n, 8)), np.empty((S, n)), np.empty((S, n)), np.empty((S, n, 2)))
-            flags = np.empty((S, 4, n), dtype=bool)
-            self._chunk = (*arrays, flags)
-            bases = [(a.ctypes.data, a[0].nbytes) for a in self._chunk]
-            self._chunk_ptrs = [tuple(b + j * s for b, s in bases) for j in range(S)]
-            k = 0
-        self._chunk_next = k + 1
-        c = self._chunk
-        return c[0][k], c[1][k], c[2][k], c[3][k], c[4][k], self._chunk_ptrs[k]
-
     def _end_step(self, died, deaths: int) -> np.ndarray:
         if deaths:
             for i in np.flatnonzero(died):
@@ -729,29 +494,22 @@ class World:
     def _contacts(self, x_old, x_new) -> np.ndarray:
         """pymunk moves every living robot's body by the model's proposal and resolves
         contacts; see the module docstring."""
-        rows, cols, nb = self._order, self._pose_cols, len(self._order)
-        if self._identity:
-            old, new = x_old[:, cols], x_new[:, cols]  # heading, p_x, p_y
-        else:
-            old, new = x_old[rows[:, None], cols], x_new[rows[:, None], cols]
-        buf = self._pm_array
-        buf[:nb, :3] = old
-        buf[:nb, 3:5] = new[:, 1:3] - old[:, 1:3]
-        buf[:nb, 5] = new[:, 0] - old[:, 0]
-        buf[:nb, 3:] *= self._inv_dt
-        self._bodies.put()
+        be = self.backend
+        old, new = be.poses(x_old), be.poses(x_new)  # heading, p_x, p_y of each body record
+        rec = be.records  # heading, p_x, p_y, v_x, v_y, w
+        rec[:, :3] = old
+        rec[:, 3:5] = new[:, 1:3] - old[:, 1:3]
+        rec[:, 5] = new[:, 0] - old[:, 0]
+        rec[:, 3:] *= 1.0 / self.config.dt_s
+        be.put_records()
         self.space.step(self.config.dt_s)
-        self._bodies.take()
-        got = self._pm_got.reshape(-1, 6)[:nb]
+        got = be.take_records()
         moved = (np.abs(got[:, :3] - new) > 1e-9).any(axis=1)
         x = x_new
-        if self._identity:
-            x[:, 4], x[:, 6:8] = got[:, 0], got[:, 1:3]
-        else:
-            x[rows[:, None], cols] = got[:, :3]
+        be.set_poses(x, got[:, :3])
         self.contact[:] = False
         if moved.any():
-            hit = rows[moved]
+            hit = be.rows[moved]
             v = got[moved, 3:5]
             x[hit, 1] = (v[:, 0] * np.cos(x[hit, 4]) + v[:, 1] * np.sin(x[hit, 4])) / self.config.robot.wheel_radius_m
             x[hit, 5] = got[moved, 5]
@@ -766,7 +524,7 @@ class World:
         self.space.remove(body)
         self._add_tomb(i)
         self.x[i, [1, 3, 5]] = 0.0
-        self._reindex()
+        self.backend.bind_bodies(self.space, self.bodies)
 
     def _add_tomb(self, i: int) -> None:
         tomb = pymunk.Circle(self._static, self.config.footprint_radius_m, offset=tuple(self.x[i, 6:8]))

@@ -10,7 +10,8 @@ from pettingzoo.test import parallel_api_test
 
 import arena
 from arena.balancer_arena import OBSERVATION_NAMES
-from arena.world import _step_lib
+from agents import backend
+from arena.world_backend import _step_lib
 
 
 @pytest.mark.parametrize("vision", ["analytic", "camera"])
@@ -147,9 +148,10 @@ def test_compiled_and_numpy_step_readouts_are_identical():
     """The compiled world bookkeeping, vision block and observation readout give the same
     observations, rewards, terminations and infos, bit for bit, as their numpy lines."""
     envs = [arena.parallel_env(n_robots=8, n_chargers=1, vision="analytic", size_m=(2.0, 2.0)) for _ in range(2)]
-    for env in envs:
-        env.reset(seed=11)
-    envs[1].world._lib = None
+    envs[0].reset(seed=11)
+    with backend.use("numpy"):
+        envs[1].reset(seed=11)  # its world and the observer's readouts step with numpy
+    assert envs[0].world.backend.lib is not None and envs[1].world.backend.lib is None
     rng = np.random.default_rng(11)
     seen = 0
     for _ in range(600):

@@ -3,7 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from arena.world import ARENA_ROBOT, ArenaConfig, World, _step_lib
+from agents import backend
+from arena.world import ARENA_ROBOT, ArenaConfig, World
+from arena.world_backend import BodyIO, _step_lib
 
 
 def _world(n=1, **kw):
@@ -163,12 +165,14 @@ def test_step_rejects_screen_states_out_of_range():
 
 @pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")
 def test_compiled_and_numpy_world_steps_are_identical():
-    """The compiled bookkeeping around pymunk (World._advance_compiled) and the numpy lines
-    it replaces give the same states, wheel rates, batteries, deaths, contacts and
-    charging, bit for bit."""
+    """The compiled bookkeeping around pymunk (WorldBackend.advance) and the numpy lines
+    of World.advance it replaces give the same states, wheel rates, batteries, deaths,
+    contacts and charging, bit for bit."""
     cfg = ArenaConfig(n_robots=12, n_chargers=2, size_m=(2.0, 2.0), start="upright", obstacles=((0.8, 0.8, 1.1, 1.1),))
-    a, b = World(cfg, np.random.default_rng(3)), World(cfg, np.random.default_rng(3))
-    b._lib = None
+    a = World(cfg, np.random.default_rng(3))
+    with backend.use("numpy"):
+        b = World(cfg, np.random.default_rng(3))
+    assert a.backend.lib is not None and b.backend.lib is None  # chosen once, when built
     for w in (a, b):
         w.x[:2, 6:8] = w.chargers[:2]
         w.sync()
@@ -187,15 +191,14 @@ def test_compiled_and_numpy_world_steps_are_identical():
 
 
 def test_direct_and_public_pymunk_body_records_agree():
-    """World._BodyIO's direct calls of pymunk's batch iterators write and read the same
-    records as pymunk.batch's public functions."""
-    from arena.world import _BodyIO
-
+    """BodyIO's direct calls of pymunk's batch iterators write and read the same records
+    as pymunk.batch's public functions."""
     cfg = ArenaConfig(n_robots=6, n_chargers=0, size_m=(1.0, 1.0), start="upright")
     worlds = [World(cfg, np.random.default_rng(2)) for _ in range(2)]
     ios = []
     for w, direct in zip(worlds, (True, False)):
-        io = _BodyIO(w.space, w._pm_array, np.zeros(w._pm_array.size), direct=direct)
+        buf = w.backend.body_records
+        io = BodyIO(w.space, buf, np.zeros(buf.size), direct=direct)
         ios.append(io)
     # with the pymunk this project installs, the direct path is the one taken
     assert ios[0].direct, "pymunk's cffi layout changed: the slower public batch path is in use"
@@ -203,7 +206,7 @@ def test_direct_and_public_pymunk_body_records_agree():
     for _ in range(200):
         records = np.column_stack([rng.uniform(-3, 3, 6), rng.uniform(0.1, 0.9, (6, 2)), rng.normal(size=(6, 3))])
         for w, io in zip(worlds, ios):
-            w._pm_array[:6] = records
+            w.backend.body_records[:6] = records
             io.put()
             w.space.step(0.005)
             io.take()
@@ -236,16 +239,16 @@ def test_a_dropped_space_is_emptied_before_it_is_freed():
 
 
 _STRESS = r"""
-import gc, sys
+import contextlib, gc, sys
 import numpy as np
+from agents import backend
 from arena.world import ArenaConfig, World
 rng = np.random.default_rng(int(sys.argv[1]))
 cfg = ArenaConfig(n_robots=4, n_rooms=2, n_chargers=1, size_m=(1.2, 1.2), obstacles=((0.05, 0.05, 0.15, 0.15),))
 kept, deaths, rebuilds = [], 0, 0
 for i in range(int(sys.argv[2])):
-    w = World(cfg, np.random.default_rng(i))
-    if i % 2:
-        w._lib = None  # the numpy bookkeeping
+    with backend.use("numpy") if i % 2 else contextlib.nullcontext():  # odd worlds: the numpy bookkeeping
+        w = World(cfg, np.random.default_rng(i))
     w.batteries.energy_j = rng.uniform(0.001, 0.2, 4)  # most die within 30 steps
     for _ in range(int(rng.integers(1, 30))):
         w.x[:, 6:8] += rng.normal(0.0, 0.05, (4, 2)) * (rng.random() < 0.2)  # pushed into walls and each other
