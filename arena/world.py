@@ -200,7 +200,6 @@ def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, ha
     return ca.Function("pb_ctrl_arena_period", [x, inp, energy, unused], [ca.vertcat(tau_l, tau_r), e_next, watts])
 
 
-
 def _empty_space(space: pymunk.Space) -> None:
     """Remove every constraint, shape and body from ``space``, in that order, so that the
     space, its bodies and its shapes can be freed in any order afterwards."""

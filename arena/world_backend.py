@@ -246,7 +246,7 @@ class WorldBackend:
         the contacts, encoders, batteries, charging and the stand-up predicate in the
         second; the numpy lines of :meth:`World.advance` are the same computation (tested
         bit for bit). Returns fresh arrays ``(x, motor_w, wheel_rates, energy_j, flags,
-        deaths)``, ``flags`` (4, n) being alive, died, charging and stands."""
+        deaths)``, ``flags`` being the rows alive, died, charging and stands."""
         w = self.world
         lib, n, addr = self.lib, w.n, self.address
         if commands is self.command_buffer:
@@ -270,8 +270,10 @@ class WorldBackend:
             I, D, px, pr, p_energy, pflags, pe, pflags + n, pflags + 2 * n, pflags + 3 * n, len(w.chargers),
             addr("chargers", w.chargers, float),
         )  # fmt: skip
-        self._state = (x, rates, energy, flags[2], flags[0], (px, pr, pe, pflags + 2 * n, pflags))
-        return x, motor_w, rates, energy, flags, deaths
+        alive, died, charging, stands = flags
+        # the very objects handed out, so that state_addresses knows them while the world keeps them
+        self._state = (x, rates, energy, charging, alive, (px, pr, pe, pflags + 2 * n, pflags))
+        return x, motor_w, rates, energy, (alive, died, charging, stands), deaths
 
     def commands_finite(self) -> bool:
         """Whether every value in :attr:`command_buffer` is finite."""

@@ -284,3 +284,23 @@ def test_worlds_and_spaces_rebuilt_thousands_of_times_never_crash(backend):
     assert done.returncode == 0, f"signal {-done.returncode}" if done.returncode < 0 else done.stderr[-2000:]
     deaths, rebuilds = map(int, done.stdout.split())
     assert deaths > 600 and rebuilds > 2000, (deaths, rebuilds)
+
+
+@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: no compiled step to remember addresses")
+def test_the_backend_gives_the_addresses_of_the_arrays_the_world_holds():
+    """The compiled readouts read the world's state through WorldBackend.state_addresses:
+    after a compiled step, after the world's arrays were replaced, and after a restore,
+    they are the addresses of the arrays the world holds now."""
+    w = World(ArenaConfig(n_robots=3, n_chargers=1), np.random.default_rng(0))
+
+    def held():
+        return tuple(a.ctypes.data for a in (w.x, w.wheel_rates, w.batteries.energy_j, w.charging, w.alive))
+
+    for _ in range(20):
+        w.step(np.full((3, 2), 300.0))
+        assert w.backend.state_addresses() == held()
+    w.x = w.x.copy()
+    w.batteries.energy_j = np.full(3, 50.0)
+    assert w.backend.state_addresses() == held()
+    w.restore(w.snapshot())
+    assert w.backend.state_addresses() == held()
