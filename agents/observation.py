@@ -1,6 +1,6 @@
 """The phone's observation vector: what a robot knows each control period.
 
-One layout for the simulator (:class:`arena.observer.Observer`), the behaviour layers
+One layout for the simulator (:class:`arena.sensors.observer.Observer`), the behaviour layers
 (:mod:`behaviours.layers`) and, later, the phone runtime. Units: rad, rad/s; vision
 features as :mod:`agents.perception` defines them, with the thesis's substitutes for an
 invisible target (§6): ``c_x = delta = +-0.4`` (sign of the last visible value),

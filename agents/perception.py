@@ -1,6 +1,6 @@
 r"""Perception on the phone: colour blobs and QR codes from camera frames (OpenCV).
 
-The same functions run on the simulator's rendered frames (:mod:`arena.camera`) and on
+The same functions run on the simulator's rendered frames (:mod:`arena.sensors.blobs`) and on
 real phone frames (RGB ``uint8`` arrays of shape ``(H, W, 3)``).
 
 Colour blobs (thesis §3.4.3.2, §4.2)
@@ -17,7 +17,7 @@ its moments (``cv2.moments``) and returns, with ``W x H`` the frame size:
 * ``area``: ``m00`` in pixels;
 * ``D = a / sqrt(area)``: the distance cue in dm; ``a`` (``distance_scale``) is a
   calibration per target and camera, set so that ``D`` is the distance in dm for the
-  target's reference geometry (:func:`arena.camera.distance_scale` computes it for the
+  target's reference geometry (:func:`arena.sensors.blobs.distance_scale` computes it for the
   simulator's targets);
 * ``delta = 0.3 (y_L - y_R) / H``: the steering cue of the foraging task, the difference
   in image height between the blob's leftmost and rightmost extreme points (the topmost

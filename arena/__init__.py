@@ -1,7 +1,7 @@
 """Worlds: the chapter-3 benchmark tasks (batched, :mod:`arena.tasks`) and their
 gymnasium environments (:mod:`arena.envs`, registered here as ``phonebots/...`` ids);
 the pymunk arena of many balancers with chargers, batteries and cameras
-(:mod:`arena.world`, :mod:`arena.camera`) as a PettingZoo parallel environment
+(:mod:`arena.world`, :mod:`arena.sensors`) as a PettingZoo parallel environment
 (:func:`parallel_env`, :class:`BalancerArena`) and a gymnasium one-robot wrapper
 (``phonebots/Arena-v0``).
 

@@ -10,11 +10,12 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from agents.motor import MAX_COMMAND
-from arena import camera as cam_mod
 from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
-from arena.camera import CameraParams
-from arena.observer import Observer, qr_reader
-from arena.render import top_down
+from arena.sensors.blobs import distance_scale
+from arena.sensors.camera import CameraParams
+from arena.sensors.observer import Observer, qr_reader
+from arena.sensors.render import camera_frames
+from arena.topdown import top_down
 from arena.world import SCREEN_STATES, ArenaConfig, World
 
 _SCREEN_VALUES = frozenset(range(len(SCREEN_STATES)))
@@ -71,7 +72,7 @@ class BalancerArena(ParallelEnv):
     default 0.005 s), ``substeps`` (RK4 per period), ``start`` ("lying" or "upright"),
     ``battery_level`` and the rest of :class:`arena.world.ArenaConfig` through
     ``config``; ``vision`` ("camera", "analytic" or "none"), ``camera``
-    (:class:`arena.camera.CameraParams`), ``read_qr`` (read QR screens each frame:
+    (:class:`arena.sensors.camera.CameraParams`), ``read_qr`` (read QR screens each frame:
     "decode" renders the receiver's crop and decodes it with ``cv2.QRCodeDetector``,
     "geometry" applies that decoder's fitted envelope to the code's projection, True, the
     default, picks "decode" with cameras and "geometry" otherwise, False turns reading
@@ -123,7 +124,7 @@ class BalancerArena(ParallelEnv):
         self._living: set[str] = set()
         self.world: World | None = None
         self._scales = {
-            c: cam_mod.distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m)
+            c: distance_scale(self.camera, c, self.config.robot, self.config.charger_radius_m)
             for c in TARGET_COLOURS
         }
         self._seed_rng = np.random.default_rng()
@@ -286,7 +287,7 @@ class BalancerArena(ParallelEnv):
     # -- rendering ------------------------------------------------------------------
     def camera_frames(self) -> dict[str, np.ndarray]:
         """Each living robot's camera frame (RGB, ``camera.height_px x width_px``)."""
-        frames = cam_mod.camera_frames(self.world, self.camera)
+        frames = camera_frames(self.observer.camera)
         return {self.possible_agents[i]: img for i, img in frames.items()}
 
     def render(self, scale_px_per_m: float = 150.0):

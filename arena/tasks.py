@@ -57,7 +57,7 @@ import numpy as np
 
 from agents import BalancerParams, derive_balancer, lqr
 from agents.observation import INDEX
-from arena.observer import Observer
+from arena.sensors.observer import Observer
 from arena.world import ArenaConfig, World, standing
 from behaviours.genome import Genome, encode
 from behaviours.layers import Approach as ApproachLayer
@@ -375,17 +375,18 @@ class ArenaLayerTask(Task):
     def record(self, theta, path, seed: int = 0, fps: float = 5.0, scale_px_per_m: float = 150.0):
         """Write a GIF of one episode of ``theta``: the room from above with the
         learner's camera frame as an inset."""
-        from arena import camera as cam_mod
-        from arena.render import top_down, with_inset, write_gif
+        from arena.sensors.camera import Camera, CameraParams
+        from arena.sensors.render import render
+        from arena.topdown import top_down, with_inset, write_gif
 
         frames = []
         every = max(1, int(round(1.0 / (fps * self.dt_s))))
-        cam = cam_mod.CameraParams()
+        cam = CameraParams()
 
         def grab(t, world):
             if t % every == 0:
                 frames.append(
-                    with_inset(top_down(world, scale_px_per_m, rooms=[0]), cam_mod.render(world, 0, cam), scale=1)
+                    with_inset(top_down(world, scale_px_per_m, rooms=[0]), render(Camera(world, cam), 0), scale=1)
                 )
 
         self.run(np.atleast_2d(np.asarray(theta, dtype=float)), [np.random.default_rng(seed)], on_step=grab)

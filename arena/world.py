@@ -58,7 +58,7 @@ pymunk's lifetime
 Screens
     Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
     QR code of the robot's payload text (3); other robots' cameras see it
-    (:mod:`arena.camera`).
+    (:mod:`arena.sensors`).
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ from agents.params import ARENA_ROBOT, check_numbers
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.battery import Batteries, BatteryParams
 from agents.motor import DCMotor, MotorParams
-from arena._geometry import Addresses
+from arena.sensors._geometry import Addresses
 
 __all__ = ["ArenaConfig", "World", "ARENA_ROBOT", "SCREEN_STATES", "standing"]
 
@@ -204,7 +204,7 @@ def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, ha
 
 def _step_lib():
     """The compiled bookkeeping of :meth:`World.step` and the observation readout of
-    :class:`arena.observer.Observer` (``arena/kernels/world_step.c``; None without a
+    :class:`arena.sensors.observer.Observer` (``arena/kernels/world_step.c``; None without a
     compiler, or with ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
     from agents import _compiled
 

@@ -23,7 +23,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 import numpy as np  # noqa: E402
 
-from arena.observer import Observer  # noqa: E402
+from arena.sensors.observer import Observer  # noqa: E402
 from arena.tasks import FROZEN_BALANCE, HAND_GENES  # noqa: E402
 from arena.world import ArenaConfig, World  # noqa: E402
 from behaviours.bundle import bundle_dict, stack_from_bundle  # noqa: E402

@@ -35,7 +35,7 @@ import numpy as np
 
 from agents.battery import BatteryParams
 from agents.snapshot import pack, unpack
-from arena.observer import Observer
+from arena.sensors.observer import Observer
 from arena.tasks import FROZEN_BALANCE
 from arena.tasks import HAND_GENES as _HAND
 from arena.world import ArenaConfig, World

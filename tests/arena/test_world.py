@@ -120,7 +120,9 @@ def test_config_errors_name_the_field():
 def test_rooms_are_independent_episodes_in_one_batch():
     """A robot in room 1 moves exactly as the same robot alone (to rounding of the
     position offset), and a camera never sees another room."""
-    from arena import camera as C
+    from agents.observation import TARGET_COLOURS
+    from arena.sensors.blobs import analytic_features, rendered_features
+    from arena.sensors.camera import Camera
 
     two = World(
         ArenaConfig(n_robots=2, n_rooms=2, n_chargers=1, start="upright", size_m=(3.0, 3.0)), np.random.default_rng(0)
@@ -145,12 +147,12 @@ def test_rooms_are_independent_episodes_in_one_batch():
     two.x[1, 6:8] = offset + (2.5, 2.5)
     two.chargers = np.array([[0.6, 2.4], offset + (0.6, 1.5)])
     two.sync()
-    cam = C.CameraParams()
-    scales = {c: 100.0 for c in C.TARGET_COLOURS}
-    assert C.analytic_features(two, cam, scales)[0, 0, 0] == 0
-    assert C.rendered_features(two, cam, scales)[0, 0, 0] == 0
+    camera = Camera(two)
+    scales = {c: 100.0 for c in TARGET_COLOURS}
+    assert analytic_features(camera, scales)[0, 0, 0] == 0
+    assert rendered_features(camera, scales)[0, 0, 0] == 0
     two.x[0, 4] = np.pi  # turned west it sees its own charger
-    assert C.analytic_features(two, cam, scales)[0, 0, 0] == 1
+    assert analytic_features(camera, scales)[0, 0, 0] == 1
 
 
 def test_step_rejects_screen_states_out_of_range():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from agents.observation import INDEX, OBSERVATION_NAMES
-from arena.observer import Observer
+from arena.sensors.observer import Observer
 from arena.tasks import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
 from behaviours.layers import Balance, Command, Forage, Stack

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from agents.observation import OBSERVATION_NAMES
-from arena.observer import Observer
+from arena.sensors.observer import Observer
 from arena.tasks import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode

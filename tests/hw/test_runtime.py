@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from arena.observer import Observer
+from arena.sensors.observer import Observer
 from arena.tasks import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.bundle import bundle_dict, stack_from_bundle

@@ -14,11 +14,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from arena import camera as cam_mod
+from agents.perception import COLOURS
+from arena.sensors.scene import FLOOR_RGB, OBSTACLE_RGB, PLATE_RGB, WALL_RGB
 
 __all__ = ["top_down", "with_inset", "write_gif"]
 
-_SCREEN_RGB = {0: (20, 20, 20), 1: cam_mod.COLOURS["red"].rgb, 2: cam_mod.COLOURS["blue"].rgb, 3: (250, 250, 250)}
+_SCREEN_RGB = {0: (20, 20, 20), 1: COLOURS["red"].rgb, 2: COLOURS["blue"].rgb, 3: (250, 250, 250)}
 
 
 def top_down(world, scale_px_per_m: float = 150.0, rooms=None) -> np.ndarray:
@@ -39,13 +40,13 @@ def top_down(world, scale_px_per_m: float = 150.0, rooms=None) -> np.ndarray:
             q = np.asarray(p, dtype=float) - origin
             return (int(round((ox + q[0]) * s)), int(round((H - q[1]) * s)))
 
-        cv2.rectangle(img, px(origin + (0, H)), px(origin + (W, 0)), cam_mod.FLOOR_RGB, -1)
-        cv2.rectangle(img, px(origin + (0, H)), px(origin + (W, 0)), cam_mod.WALL_RGB, line)
+        cv2.rectangle(img, px(origin + (0, H)), px(origin + (W, 0)), FLOOR_RGB, -1)
+        cv2.rectangle(img, px(origin + (0, H)), px(origin + (W, 0)), WALL_RGB, line)
         for x0, y0, x1, y1 in cfg.obstacles:
-            cv2.rectangle(img, px(origin + (x0, y1)), px(origin + (x1, y0)), cam_mod.OBSTACLE_RGB, -1)
+            cv2.rectangle(img, px(origin + (x0, y1)), px(origin + (x1, y0)), OBSTACLE_RGB, -1)
         for c in world.chargers[world.charger_room == k]:
-            cv2.circle(img, px(c), int(round(cfg.charger_radius_m * s)), cam_mod.COLOURS["green"].rgb, -1, cv2.LINE_AA)
-            cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), cam_mod.PLATE_RGB, -1, cv2.LINE_AA)
+            cv2.circle(img, px(c), int(round(cfg.charger_radius_m * s)), COLOURS["green"].rgb, -1, cv2.LINE_AA)
+            cv2.circle(img, px(c), max(1, int(round(cfg.plate_radius_m * s))), PLATE_RGB, -1, cv2.LINE_AA)
         r = cfg.footprint_radius_m
         for i in np.flatnonzero(world.room == k):
             p = world.x[i, 6:8]

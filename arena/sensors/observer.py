@@ -13,9 +13,9 @@ import numpy as np
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 
 from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
-from arena import camera as cam_mod
-from arena._geometry import Addresses
-from arena.camera import CameraParams
+from arena.sensors import blobs, qr
+from arena.sensors._geometry import Addresses
+from arena.sensors.camera import Camera, CameraParams
 
 __all__ = ["Observer", "qr_reader"]
 
@@ -37,20 +37,22 @@ class Observer:
     "none"; ``read_qr``: read QR screens in view each frame (``qr`` holds, per robot,
     ``(sender index, text)`` or None for the latest frame): "decode" (the rendered crop
     through ``cv2.QRCodeDetector``), "geometry" (the decoder's fitted envelope,
-    :func:`arena.camera.read_all_qr`), True (the one that matches ``vision``: "decode"
-    with cameras, else "geometry") or False."""
+    :func:`arena.sensors.qr.read_all_qr`), True (the one that matches ``vision``: "decode"
+    with cameras, else "geometry") or False. ``camera``: the cameras' parameters, of which
+    the observer builds its :class:`arena.sensors.camera.Camera` for ``world``
+    (``self.camera``, which keeps the views' caches)."""
 
     def __init__(self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr=True, scales=None):
         if vision not in ("camera", "analytic", "none"):
             raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
         self.qr_reader = qr_reader(read_qr, vision)
         self.world = world
-        self.camera = camera or CameraParams()
+        self.camera = Camera(world, camera)
         self.vision = vision
         self.read_qr = self.qr_reader is not None
         cfg = world.config
         self.scales = scales or {
-            c: cam_mod.distance_scale(self.camera, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS
+            c: blobs.distance_scale(self.camera.params, c, cfg.robot, cfg.charger_radius_m) for c in TARGET_COLOURS
         }
         n = world.n
         self.features = np.zeros((n, len(TARGET_COLOURS), 6))
@@ -60,7 +62,7 @@ class Observer:
         self._chunk, self._chunk_ptr, self._chunk_next = None, 0, self._CHUNK
         self._block_ptr, self._block_ptr_of = 0, None
         if self.qr_reader == "geometry":
-            cam_mod._modules(world)  # the payloads' code sizes (one encoding per size class)
+            qr.code_modules(self.camera)  # the payloads' code sizes (one encoding per size class)
         self._next_frame_s = 0.0
         self.refresh()
 
@@ -79,12 +81,12 @@ class Observer:
     def refresh(self) -> None:
         """Take a camera frame now (vision features, QR codes)."""
         w = self.world
-        period = self.camera.frame_period_s
+        period = self.camera.params.frame_period_s
         self._next_frame_s = (math.floor(w.time_s / period + 1e-9) + 1) * period
         if self.vision == "analytic":
-            self.features = cam_mod.analytic_features(w, self.camera, self.scales)
+            self.features = blobs.analytic_features(self.camera, self.scales)
         elif self.vision == "camera":
-            self.features = cam_mod.rendered_features(w, self.camera, self.scales)
+            self.features = blobs.rendered_features(self.camera, self.scales)
         vis = self.features
         lib = getattr(w, "_lib", None)
         if lib is not None:
@@ -118,7 +120,7 @@ class Observer:
     def _read_qr(self, w) -> None:
         self.qr = [None] * w.n
         if self.read_qr:
-            for i, got in cam_mod.read_all_qr(w, self.camera, reader=self.qr_reader).items():
+            for i, got in qr.read_all_qr(self.camera, reader=self.qr_reader).items():
                 self.qr[i] = got
 
     #: observations carved from one allocation (one address look-up per chunk)

@@ -1,6 +1,6 @@
 /* The camera geometry kernels: polygon clipping and projection, fillPoly points, the
-   analytic vision features and the QR pair geometry (arena/_geometry.py and
-   arena/camera.py hold the numpy specification they are tested against). The
+   analytic vision features and the QR pair geometry (arena/sensors/_geometry.py,
+   camera.py, blobs.py and qr.py hold the numpy specification they are tested against). The
    functions' ctypes signatures are read from this header
    (agents._compiled.kernel_library). */
 #ifndef PB_GEOMETRY_H

@@ -19,9 +19,9 @@ steps above, and the largest blob per colour with its features (``D = a / sqrt(a
 :class:`QrKernel` gives, per (receiver, sender) pair, whether a QR screen is a
 candidate, its distance, whether the whole code lies in the full-resolution view, its
 pitch in px per module and its angle, and per receiver the nearest geometric read.
-All run in C (``arena/kernels/geometry.c``, its signatures read from ``geometry.h``, compiled once with warnings on by the system compiler and cached like the model,
-:func:`agents._compiled.compile_source`) or, without a compiler, in numpy; both give
-the same numbers (tested to 1e-9).
+All run in C (``arena/sensors/kernels/geometry.c``, its signatures read from ``geometry.h``, compiled once with warnings on by the system compiler and cached like the model,
+:func:`agents._compiled.compile_source`) or, under ``agents.backend.use("numpy")`` or
+without a compiler, in numpy; both give the same numbers (tested to 1e-9).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ __all__ = ["polygons", "points", "AnalyticKernel", "QrKernel", "Addresses", "ana
 _LIB = None  # None: not tried yet; False: unavailable
 
 
-#: the kernels of arena/kernels/geometry.c, in the order _lib() returns them
+#: the kernels of arena/sensors/kernels/geometry.c, in the order _lib() returns them
 _KERNELS = ("pb_polygons", "pb_points", "pb_analytic", "pb_qr")
 
 
@@ -57,7 +57,7 @@ def backend_name() -> str:
     return "compiled" if _lib() is not None else "numpy"
 
 
-def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=None, force_numpy: bool = False):
+def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=None):
     """Clip and project polygons (see the module docstring).
 
     ``verts`` (n, k, 3), of which polygon ``j`` uses its first ``nverts[j]`` (default
@@ -73,7 +73,7 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=N
     nverts = np.full(n, k, dtype=np.int64) if nverts is None else np.ascontiguousarray(nverts, dtype=np.int64)
     if n and not (nverts.min() >= 0 and nverts.max() <= k):
         raise ValueError(f"nverts must lie in [0, {k}]")
-    fn = None if force_numpy or _lib() is None else _lib()[0]
+    fn = None if _lib() is None else _lib()[0]
     if fn is None or n == 0:
         return _polygons_numpy(verts, nverts, np.asarray(cam_of), C, R, planes, F, W, H, cap)
     cams = np.ascontiguousarray(
@@ -106,7 +106,7 @@ def polygons(verts, cam_of, C, R, planes, F: float, W: float, H: float, nverts=N
     return uv, count, stats
 
 
-def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: bool = False):
+def points(uv: np.ndarray, count: np.ndarray, W: float, H: float):
     """OpenCV ``fillPoly`` points of projected polygons (``uv``, ``count`` from
     :func:`polygons`): ``pts`` (n, cap, 2) int32, ``round(16 (uv - 1/2))`` for a shift of
     4 bits with pixel centres at integers (u clipped to [-8W, 9W], v to [-8H, 9H]), the
@@ -114,7 +114,7 @@ def points(uv: np.ndarray, count: np.ndarray, W: float, H: float, force_numpy: b
     pixels), and ``show`` (n,): at least 3 vertices and a bounding box reaching into
     [-1, W] x [-1, H]."""
     n, cap = uv.shape[:2]
-    if force_numpy or _lib() is None or n == 0:
+    if _lib() is None or n == 0:
         return _points_numpy(uv, count, W, H)
     uv = np.ascontiguousarray(uv, dtype=float)
     count = np.ascontiguousarray(count, dtype=np.int64)

@@ -2,13 +2,14 @@
 
 Two upright robots face each other; the sender shows a QR code of a genome-sized payload
 (the 14 approach parameters, an id and a checksum, as the mating layer sends); the
-receiver renders its full-resolution view of the screen (:func:`arena.camera.qr_view`)
+receiver renders its full-resolution view of the screen (:func:`arena.sensors.qr.qr_view`)
 and decodes it with ``cv2.QRCodeDetector``. The sender is placed at a distance (camera
 to screen, along the receiver's axis) and turned by an angle about the vertical, and a
 row of the table prints ``Y`` where decoding succeeded. The thesis reports QR codes
 readable at 1-3 dm (§4.3).
 
-Run: ``python -m arena.qr_range`` (``--distances``, ``--angles`` to change the grid).
+Run: ``python benchmarks/qr_range.py`` (``--distances``, ``--angles`` to change the grid;
+``--agreement N`` for the two readers' agreement).
 """
 
 from __future__ import annotations
@@ -16,11 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import sys
 
-import numpy as np
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
-from arena import camera as C
-from arena.world import ArenaConfig, World
+import numpy as np  # noqa: E402
+
+from arena.sensors.camera import Camera, CameraParams, camera_poses  # noqa: E402
+from arena.sensors.qr import qr_geometry, read_qr  # noqa: E402
+from arena.world import ArenaConfig, World  # noqa: E402
 
 #: A mating payload of the thesis's size: 14 parameters, an id and a CRC.
 GENOME_PAYLOAD = json.dumps(
@@ -36,25 +43,26 @@ GENOME_PAYLOAD = json.dumps(
 def decodes(
     distance_m: float,
     angle_deg: float,
-    cam: C.CameraParams | None = None,
+    cam: CameraParams | None = None,
     payload: str = GENOME_PAYLOAD,
     reader: str = "decode",
 ) -> bool:
     """Whether robot 0 reads robot 1's QR screen at this distance and angle."""
-    cam = cam or C.CameraParams(qr_max_range_m=10.0)
+    cam = cam or CameraParams(qr_max_range_m=10.0)
     w = World(ArenaConfig(n_robots=2, n_chargers=0, start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0))
+    camera = Camera(w, cam)
     w.x[:] = 0.0
     w.x[0, 6:8] = (1.0, 2.0)
     w.payloads[1] = payload
     w.screens[1] = 3
-    c0, _ = C.camera_poses(w.x[:1], w.config.robot.wheel_radius_m, cam)
+    c0, _ = camera_poses(w.x[:1], camera.body, cam)
     a = math.radians(angle_deg)
     # place the sender so that its screen centre is distance_m ahead of the camera
-    axle_to_screen = C.PHONE_THICK_M / 2 + 5e-4
+    axle_to_screen = camera.body.screen_offset_m
     w.x[1, 4] = math.pi + a
     w.x[1, 6:8] = (c0[0, 0] + distance_m + axle_to_screen * math.cos(a), 2.0 + axle_to_screen * math.sin(a))
     w.sync()
-    return C.read_qr(w, 0, cam, reader) is not None
+    return read_qr(camera, 0, reader) is not None
 
 
 def table(distances, angles, cam=None, reader: str = "decode") -> dict[float, list[bool]]:
@@ -65,15 +73,16 @@ def table(distances, angles, cam=None, reader: str = "decode") -> dict[float, li
 SAMPLE_PAYLOADS = (GENOME_PAYLOAD, '{"id": "robot_1"}', "x" * 60, "hello")
 
 
-def random_views(n: int, seed: int = 0, cam: C.CameraParams | None = None):
+def random_views(n: int, seed: int = 0, cam: CameraParams | None = None):
     """``n`` random two-robot worlds in which robot 1's QR screen lies wholly inside robot
     0's full-resolution view: tilts of both robots -0.4..0.6 rad, distances 0.12-0.55 m,
     lateral offsets up to 0.15 m, the sender turned up to 80°, a payload of
-    :data:`SAMPLE_PAYLOADS`. Yields the worlds (reused between yields)."""
-    cam = cam or C.CameraParams(qr_max_range_m=10.0, qr_max_angle_deg=90.0)
+    :data:`SAMPLE_PAYLOADS`. Yields the world's :class:`Camera` (world and camera reused
+    between yields)."""
+    cam = cam or CameraParams(qr_max_range_m=10.0, qr_max_angle_deg=90.0)
     w = World(ArenaConfig(n_robots=2, n_chargers=0, start="upright", size_m=(4.0, 4.0)), np.random.default_rng(0))
+    camera = Camera(w, cam)
     rng = np.random.default_rng(seed)
-    r = w.config.robot.wheel_radius_m
     made = 0
     while made < n:
         w.payloads[1] = SAMPLE_PAYLOADS[rng.integers(len(SAMPLE_PAYLOADS))]
@@ -81,25 +90,25 @@ def random_views(n: int, seed: int = 0, cam: C.CameraParams | None = None):
         w.x[:] = 0.0
         w.x[0, 6:8] = (1.0, 2.0)
         w.x[0, 2], w.x[1, 2] = rng.uniform(-0.4, 0.6, 2)
-        c0, _ = C.camera_poses(w.x[:1], r, cam)
+        c0, _ = camera_poses(w.x[:1], camera.body, cam)
         d, off, yaw = rng.uniform(0.12, 0.55), rng.uniform(-0.15, 0.15), rng.uniform(-80, 80)
         w.x[1, 4] = math.pi + math.radians(yaw)
         w.x[1, 6:8] = (c0[0, 0] + d, 2.0 + off)
         w.x[0, 4] = rng.uniform(-0.2, 0.2)
         w.sync()
-        if C.qr_geometry(w, cam, [(0, 1)])[0][0]:
+        if qr_geometry(camera, [(0, 1)])[0][0]:
             made += 1
-            yield w
+            yield camera
 
 
 def agreement(n: int, seed: int = 0) -> tuple[float, int, int]:
     """How often ``reader="geometry"`` agrees with decoding the rendered crop over
     :func:`random_views`: (fraction, views, decoded by OpenCV)."""
-    cam = C.CameraParams(qr_max_range_m=10.0, qr_max_angle_deg=90.0)
+    cam = CameraParams(qr_max_range_m=10.0, qr_max_angle_deg=90.0)
     same = decoded = 0
-    for w in random_views(n, seed, cam):
-        real = C.read_qr(w, 0, cam, "decode") is not None
-        same += real == (C.read_qr(w, 0, cam, "geometry") is not None)
+    for camera in random_views(n, seed, cam):
+        real = read_qr(camera, 0, "decode") is not None
+        same += real == (read_qr(camera, 0, "geometry") is not None)
         decoded += real
     return same / n, n, decoded
 
