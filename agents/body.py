@@ -30,7 +30,7 @@ from a robot's parameters). The yaw inertia of :mod:`agents.params` uses its own
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -56,7 +56,7 @@ class BodyGeometry:
     wheel_outset_m: float = 0.008
 
     def __post_init__(self) -> None:
-        check_numbers(self, tuple(self.__dataclass_fields__))
+        check_numbers(self, [f.name for f in fields(self)])
 
     @classmethod
     def of(cls, robot: BalancerParams) -> BodyGeometry:
