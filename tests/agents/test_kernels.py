@@ -5,14 +5,15 @@ import pytest
 
 from agents import _compiled
 
-KERNELS = Path(__file__).resolve().parents[2] / "arena" / "kernels"
+_ROOT = Path(__file__).resolve().parents[2]
+KERNELS = {"world_step": _ROOT / "arena" / "kernels", "geometry": _ROOT / "arena" / "sensors" / "kernels"}
 
 
 @pytest.mark.skipif(_compiled._compiler() is None, reason="no C compiler: the kernels are not built")
 @pytest.mark.parametrize("name", ["world_step", "geometry"])
 def test_every_kernel_builds_with_warnings_on_and_none_appear(name):
-    header = (KERNELS / f"{name}.h").read_text()
-    source = (KERNELS / f"{name}.c").read_text()
+    header = (KERNELS[name] / f"{name}.h").read_text()
+    source = (KERNELS[name] / f"{name}.c").read_text()
     assert f'#include "{name}.h"' in source  # the prototypes are the definitions' own
     _compiled.compile_source(source.replace(f'#include "{name}.h"', header), f"pb_{name}", warn=True)
     assert _compiled.KERNEL_WARNINGS[f"pb_{name}"] == ""
@@ -36,8 +37,8 @@ def test_signatures_come_from_the_header():
 
 
 def test_the_shipped_headers_declare_every_kernel_the_code_calls():
-    world = _compiled.header_signatures((KERNELS / "world_step.h").read_text())
-    geometry = _compiled.header_signatures((KERNELS / "geometry.h").read_text())
+    world = _compiled.header_signatures((KERNELS["world_step"] / "world_step.h").read_text())
+    geometry = _compiled.header_signatures((KERNELS["geometry"] / "geometry.h").read_text())
     assert set(world) == {"pb_world_before", "pb_world_after", "pb_observe", "pb_all_finite", "pb_block"}
     assert set(geometry) == {"pb_polygons", "pb_points", "pb_analytic", "pb_qr"}
     assert len(geometry["pb_analytic"][1]) == 28
