@@ -1,7 +1,7 @@
 """Worlds: the chapter-3 single-body benchmarks, each a batched task and a gymnasium
 environment (:mod:`arena.classic`, registered here as ``phonebots/...`` ids); the pymunk
 arena of many balancers with chargers, batteries and cameras (:mod:`arena.world`,
-:mod:`arena.camera`) as a PettingZoo parallel environment (:func:`parallel_env`,
+:mod:`arena.sensors`) as a PettingZoo parallel environment (:func:`parallel_env`,
 :class:`BalancerArena`) and a gymnasium one-robot wrapper (``phonebots/Arena-v0``); the
 layer-learning tasks in that arena (:mod:`arena.layer_tasks`). All tasks share the
 interface of :class:`arena.task.Task`; :data:`TASKS` names them.

@@ -61,7 +61,7 @@ pymunk's lifetime
 Screens
     Each robot's phone screen shows nothing (0), a red heart (1), a blue figure (2) or a
     QR code of the robot's payload text (3); other robots' cameras see it
-    (:mod:`arena.camera`).
+    (:mod:`arena.sensors`).
 """
 
 from __future__ import annotations

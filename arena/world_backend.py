@@ -11,7 +11,7 @@ built and chosen then, once, by the switch :mod:`agents.backend`:
     The compiled bookkeeping (``arena/kernels/world_step.c``, :func:`_step_lib`), or
     None: the world steps with its numpy lines (under ``numpy``, without a compiler, or
     when the model kernel itself runs in numpy). The observer's readouts take the same
-    path as the world they read (:class:`arena.observer.Observer`).
+    path as the world they read (:class:`arena.sensors.observer.Observer`).
 The model kernel
     ``BalancerModel.closed_loop`` of the world's period function, bound once to its
     input buffers (:meth:`run_model`).
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pymunk.batch as pmb
 
-from arena._geometry import Addresses
+from arena.sensors._geometry import Addresses
 
 __all__ = ["WorldBackend", "BodyIO"]
 
@@ -44,7 +44,7 @@ _FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION | pmb.BodyFields.VELOCI
 
 def _step_lib():
     """The compiled bookkeeping of :meth:`World.step` and the observation readout of
-    :class:`arena.observer.Observer` (``arena/kernels/world_step.c``; None without a
+    :class:`arena.sensors.observer.Observer` (``arena/kernels/world_step.c``; None without a
     compiler, or with ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
     from agents import _compiled
 
