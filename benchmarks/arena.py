@@ -84,11 +84,12 @@ def our_runner(n: int, vision: str) -> _Runner:
     return _Runner(env, make)
 
 
-def mpe2_runner(n: int) -> _Runner | None:
+def mpe2_runner(n: int) -> _Runner:
     try:
         from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
+    except ImportError as exc:  # a missing peer is a failure, never a skipped line
+        raise SystemExit(f"benchmarks/arena.py: the peer mpe2.simple_spread_v3 is missing ({exc}); "
+                         "pip install -e '.[bench]' (mpe2==1.1.1)") from None
     env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
     env.reset(seed=0)
     return _Runner(env, lambda env, k: {a: env.action_space(a).sample() for a in env.possible_agents})
@@ -98,9 +99,8 @@ def ours(n: int, vision: str, seconds: float) -> float:
     return our_runner(n, vision).rate(seconds)
 
 
-def mpe2_spread(n: int, seconds: float) -> float | None:
-    runner = mpe2_runner(n)
-    return None if runner is None else runner.rate(seconds)
+def mpe2_spread(n: int, seconds: float) -> float:
+    return mpe2_runner(n).rate(seconds)
 
 
 def paired(rounds: int, seconds: float) -> dict[str, list[float]]:
@@ -108,8 +108,6 @@ def paired(rounds: int, seconds: float) -> dict[str, list[float]]:
     cameras, MPE2, ... Each of our windows is divided by the mean of the MPE2 windows
     just before and after it, so a drift of the machine's speed over the run cancels."""
     peer = mpe2_runner(10)
-    if peer is None:
-        return {}
     mine = {v: our_runner(10, v) for v in ("analytic", "camera")}
     out: dict[str, list[float]] = {v: [] for v in mine}
     before = peer.rate(seconds)
@@ -132,10 +130,7 @@ def main() -> None:
     # the peer is measured before, between and after our runs, and our N = 10 rates are
     # compared with the mean: a shared machine's speed drifts over a minute's run
     peers = [mpe2_spread(10, args.seconds)]
-    if peers[0] is None:
-        print("MPE2 not installed (pip install -e '.[bench]')")
-    else:
-        print(f"MPE2 simple_spread N=10: {peers[0]:,.0f} agent-steps/s")
+    print(f"MPE2 simple_spread N=10: {peers[0]:,.0f} agent-steps/s")
     results = {}
     for vision in ("analytic", "camera"):
         for n in args.sizes:
@@ -145,16 +140,15 @@ def main() -> None:
         if 10 in args.sizes and 200 in args.sizes:
             growth = results[(vision, 10)] / results[(vision, 200)]
             print(f"  {vision}: cost per agent-step at 200 robots / at 10 robots = {growth:.2f} (target <= 1.5)")
-        if peers[0] is not None:
-            peers.append(mpe2_spread(10, args.seconds))
-            print(f"MPE2 simple_spread N=10: {peers[-1]:,.0f} agent-steps/s")
-    if peers[0] is not None and ("analytic", 10) in results:
+        peers.append(mpe2_spread(10, args.seconds))
+        print(f"MPE2 simple_spread N=10: {peers[-1]:,.0f} agent-steps/s")
+    if ("analytic", 10) in results:
         peer = sum(peers) / len(peers)
         print(
             f"one window each (MPE2 mean {peer:,.0f}, range {min(peers):,.0f}-{max(peers):,.0f}): "
             f"analytic {results[('analytic', 10)] / peer:.1f} x, camera {results[('camera', 10)] / peer:.1f} x"
         )
-    if args.rounds and peers[0] is not None:
+    if args.rounds:
         ratios = paired(args.rounds, args.pair_seconds)
         for vision, target in (("analytic", 30), ("camera", 5)):
             r = sorted(ratios[vision])
