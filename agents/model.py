@@ -67,9 +67,9 @@ Numerics
 :func:`derive_balancer` returns a :class:`BalancerModel` whose functions take batches
 (``x`` of shape ``(n, nx)``, ``u`` of shape ``(n,)`` or ``(n, 2)``, parameters shared or
 one row per robot) and integrate with fixed-step RK4 and substeps. A compiled C path
-(casadi's code generator, built with the system C compiler, see :mod:`agents._compiled`)
-is used when a compiler exists, a numpy replay of casadi's instruction list otherwise;
-both evaluate the
+(casadi's code generator, run ahead by ``python -m agents.kernels.generate`` and built
+with the package, see :mod:`agents._compiled`) is used where the package was built with
+a C compiler, a numpy replay of casadi's instruction list otherwise; both evaluate the
 same expression graph. ``docs/model.md`` compares the result with the printed
 equations (2.1)-(2.2).
 """
@@ -83,7 +83,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from agents import _compiled
+from agents import _compiled, backend
 from agents.params import PARAM_NAMES, BalancerParams
 
 __all__ = ["BalancerModel", "ClosedLoop", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
@@ -223,7 +223,7 @@ class BalancerModel:
     model's ``params``, shared by the batch). Results are numpy arrays.
     """
 
-    def __init__(self, params: BalancerParams, yaw: bool = False, backend: str | None = None) -> None:
+    def __init__(self, params: BalancerParams, yaw: bool = False) -> None:
         self.params = params
         self.yaw = bool(yaw)
         self.functions = _symbolic(self.yaw)
@@ -231,16 +231,17 @@ class BalancerModel:
         self.nu = 2 if self.yaw else 1
         self.state_names = YAW_STATE if self.yaw else PLANAR_STATE
         self._p = np.asarray(params.vector(), dtype=float)
-        self._backend = _compiled.backend(self.functions, backend)
+        self._backend = _compiled.backend(self.functions)
         self._loops: dict[int, tuple] = {}
 
     def __reduce__(self):
-        # Rebuilt in the receiving process (the compiled library is loaded, not copied).
-        return (BalancerModel, (self.params, self.yaw, self._backend.name))
+        # Rebuilt in the receiving process with the same backend (the library is loaded
+        # there, not copied).
+        return (_rebuild, (self.params, self.yaw, self._backend.name))
 
     @property
     def backend_name(self) -> str:
-        """``"compiled"`` (C via the system compiler) or ``"numpy"`` (no compiler)."""
+        """``"compiled"`` (the C built with the package) or ``"numpy"`` (not built)."""
         return self._backend.name
 
     def param_rows(self, params: list[BalancerParams] | BalancerParams) -> np.ndarray:
@@ -308,7 +309,8 @@ class BalancerModel:
         period, ``inputs`` (n, T, nu), the final ``memory`` (n, nc) and ``rejected`` (n,),
         how many periods a row kept its state because the step was not finite (a state
         that turns non-finite is not taken: the robot keeps its last finite state).
-        The controller and the model are compiled together once per controller.
+        The model's step runs as generated C, the controller in the compiled
+        interpreter of its instruction list (:mod:`agents._compiled`), both in one call.
         """
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")
@@ -353,7 +355,8 @@ class BalancerModel:
 
 
 def custom_step_backend(step: ca.Function):
-    """A batched backend (compiled C, or numpy replay) for a step function with the
+    """A batched backend (compiled: the interpreter of its instruction list in
+    ``agents/kernels/integrate.c``; or numpy replay) for a step function with the
     model's signature ``(x, u, p, h) -> x_next`` (one RK4 step of the yaw or planar
     state), with the same bumper-crossing split as the model's own step: for callers
     that put more physics inside the derivative (the HIL robot's motors,
@@ -368,14 +371,17 @@ def custom_step_backend(step: ca.Function):
 _CUSTOM: dict = {}
 
 
-def derive_balancer(
-    params: BalancerParams | None = None, yaw: bool = False, backend: str | None = None
-) -> BalancerModel:
+def _rebuild(params: BalancerParams, yaw: bool, backend_name: str) -> BalancerModel:
+    with backend.use(backend_name):
+        return BalancerModel(params, yaw)
+
+
+def derive_balancer(params: BalancerParams | None = None, yaw: bool = False) -> BalancerModel:
     """Derive the balancer's equations of motion with casadi and bind ``params``.
 
     ``yaw=False`` gives the planar model of the thesis (state ``[phi, phi_dot, theta,
     theta_dot]``, input ``u = T_L + T_R``); ``yaw=True`` the two-wheel model with
-    heading and position used by the arena (inputs ``[T_L, T_R]``). ``backend`` is
-    ``"auto"``, ``"compiled"`` or ``"numpy"`` (default: ``$PHONEBOTS_BACKEND`` or auto).
+    heading and position used by the arena (inputs ``[T_L, T_R]``). The backend is
+    :mod:`agents.backend`'s choice when the model is built.
     """
-    return BalancerModel(params if params is not None else BalancerParams(), yaw=yaw, backend=backend)
+    return BalancerModel(params if params is not None else BalancerParams(), yaw=yaw)
