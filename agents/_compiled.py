@@ -412,12 +412,13 @@ def _generated_address(fn: ca.Function, digest: str) -> int:
 
 class _Function:
     """A casadi function as ``integrate.c`` calls it: its descriptor F (integrate.h's
-    ``PB_F_*``) and the arrays F points to."""
+    ``PB_F_*``) and the arrays F points to. ``interpret``: its instruction list even where
+    generated C of it exists (to compare the two)."""
 
-    def __init__(self, fn: ca.Function) -> None:
+    def __init__(self, fn: ca.Function, interpret: bool = False) -> None:
         rows, constants, digest = program(fn)
         F = np.zeros(len(_F), dtype=np.int64)
-        F[_F["FN"]] = _generated_address(fn, digest)
+        F[_F["FN"]] = 0 if interpret else _generated_address(fn, digest)
         if not F[_F["FN"]]:
             self.keep = (rows, constants)
             F[_F["PROGRAM"]], F[_F["CONSTANTS"]] = rows.ctypes.data, constants.ctypes.data
@@ -436,10 +437,10 @@ class CompiledBackend:
 
     name = "compiled"
 
-    def __init__(self, functions: dict[str, ca.Function], lib) -> None:
+    def __init__(self, functions: dict[str, ca.Function], lib, interpret: bool = False) -> None:
         self.functions = functions
         self._lib = lib
-        self._fn = {key: _Function(fn) for key, fn in functions.items()}
+        self._fn = {key: _Function(fn, interpret) for key, fn in functions.items()}
         self._n_out = {key: fn.nnz_out(0) for key, fn in functions.items()}
         if "loop" in functions:
             fn = functions["loop"]

@@ -44,8 +44,8 @@ _FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION | pmb.BodyFields.VELOCI
 
 def _step_lib():
     """The compiled bookkeeping of :meth:`World.step` and the observation readout of
-    :class:`arena.sensors.observer.Observer` (``arena/kernels/world_step.c``; None without a
-    compiler, or with ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
+    :class:`arena.sensors.observer.Observer` (``arena/kernels/world_step.c``; None where it
+    was not built, or with ``PHONEBOTS_BACKEND=numpy``: then numpy does the same)."""
     from agents import _compiled
 
     return _compiled.kernel_library(Path(__file__).parent / "kernels", "world_step", "world step")

@@ -102,8 +102,9 @@ def _physics(motor: MotorParams, half: float):
     """The backend of one RK4 step of the body with its motors inside the derivative:
     the torque follows the wheel's relative speed within the step (the motor's
     electrical time constant is neglected, the wheel's mechanical one, about 6 ms, is
-    not). Compiled like the model (:mod:`agents._compiled`, with its bumper-crossing
-    split), numpy replay without a compiler."""
+    not). Its motor numbers are in the expression, so no C of it is generated ahead: the
+    compiled backend interprets its instruction list (:mod:`agents._compiled`, with the
+    model's bumper-crossing split), numpy replays it where the kernels were not built."""
     import casadi as ca
 
     from agents.model import custom_step_backend

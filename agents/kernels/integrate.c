@@ -14,6 +14,15 @@ typedef int (*pb_casadi_fn)(const double** arg, double** res, long long* iw, dou
 /* casadi_sign of the generated code */
 static double pb_sign(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
 
+/* fmax and fmin as the generated code calls them (casadi_fmax, casadi_fmin): through a
+   function of external linkage, so that the arguments keep their order. The compiler
+   takes fmax and fmin for commutative and may swap the arguments of a direct call, but
+   on zeros of opposite signs they return their second argument. */
+double integrate_fmax(double x, double y);
+double integrate_fmin(double x, double y);
+double integrate_fmax(double x, double y) { return fmax(x, y); }
+double integrate_fmin(double x, double y) { return fmin(x, y); }
+
 /* Run F's instruction list on the work vector w: instruction P = {op, o, a, b} writes
    w[o] from w[a] and w[b] (an input: w[o] = arg[a][b]; an output: res[o][a] = w[b]). */
 #define O w[P[1]]
@@ -33,8 +42,8 @@ static int pb_interpret(const long long* F, const double** arg, double** res, do
       case PB_OP_SUB: O = A - B; break;
       case PB_OP_MUL: O = A * B; break;
       case PB_OP_DIV: O = A / B; break;
-      case PB_OP_FMAX: O = fmax(A, B); break;
-      case PB_OP_FMIN: O = fmin(A, B); break;
+      case PB_OP_FMAX: O = integrate_fmax(A, B); break;
+      case PB_OP_FMIN: O = integrate_fmin(A, B); break;
       case PB_OP_POW: O = pow(A, B); break;
       case PB_OP_ATAN2: O = atan2(A, B); break;
       case PB_OP_LT: O = A < B; break;

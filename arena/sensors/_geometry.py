@@ -19,9 +19,10 @@ steps above, and the largest blob per colour with its features (``D = a / sqrt(a
 :class:`QrKernel` gives, per (receiver, sender) pair, whether a QR screen is a
 candidate, its distance, whether the whole code lies in the full-resolution view, its
 pitch in px per module and its angle, and per receiver the nearest geometric read.
-All run in C (``arena/sensors/kernels/geometry.c``, its signatures read from ``geometry.h``, compiled once with warnings on by the system compiler and cached like the model,
-:func:`agents._compiled.compile_source`) or, under ``agents.backend.use("numpy")`` or
-without a compiler, in numpy; both give the same numbers (tested to 1e-9).
+All run in C (``arena/sensors/kernels/geometry.c``, its signatures read from ``geometry.h``,
+built with the package, :func:`agents._compiled.kernel_library`) or, under
+``agents.backend.use("numpy")`` or where it was not built, in numpy; both give the same
+numbers (tested to 1e-9).
 """
 
 from __future__ import annotations

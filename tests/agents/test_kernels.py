@@ -1,22 +1,71 @@
+"""The C kernels: built warning-free, loaded from the package's folder only, the
+generated model sources reproducible, and the interpreter of run-time casadi functions
+equal bit for bit to casadi's generated C."""
+
 import ctypes
+import os
+import subprocess
+import sys
 from pathlib import Path
 
+import casadi as ca
+import numpy as np
 import pytest
 
-from agents import _compiled
+from agents import _compiled, backend, derive_balancer
+from agents.kernels import compiler, generate
 
-_ROOT = Path(__file__).resolve().parents[2]
-KERNELS = {"world_step": _ROOT / "arena" / "kernels", "geometry": _ROOT / "arena" / "sensors" / "kernels"}
+ROOT = Path(__file__).resolve().parents[2]
+KERNELS = {"world_step": ROOT / "arena" / "kernels", "geometry": ROOT / "arena" / "sensors" / "kernels"}
+SOURCES = sorted(path for folder in compiler.KERNEL_FOLDERS for path in (ROOT / folder).glob("*.c"))
+CC = compiler.find_compiler()
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on this machine: the kernels cannot be built here")
 
 
-@pytest.mark.skipif(_compiled._compiler() is None, reason="no C compiler: the kernels are not built")
-@pytest.mark.parametrize("name", ["world_step", "geometry"])
-def test_every_kernel_builds_with_warnings_on_and_none_appear(name):
-    header = (KERNELS[name] / f"{name}.h").read_text()
-    source = (KERNELS[name] / f"{name}.c").read_text()
-    assert f'#include "{name}.h"' in source  # the prototypes are the definitions' own
-    _compiled.compile_source(source.replace(f'#include "{name}.h"', header), f"pb_{name}", warn=True)
-    assert _compiled.KERNEL_WARNINGS[f"pb_{name}"] == ""
+def test_every_kernel_source_is_found():
+    names = {path.name for path in SOURCES}
+    assert {"integrate.c", "model_planar.c", "model_yaw.c", "world_step.c", "geometry.c"} <= names
+
+
+@needs_cc
+@pytest.mark.parametrize("source", SOURCES, ids=lambda p: p.name)
+def test_every_kernel_builds_with_warnings_on_and_none_appear(source, tmp_path):
+    assert f'#include "{source.stem}.h"' in source.read_text()  # the prototypes are the definitions' own
+    # the package build's command with -Werror: a warning fails the compile
+    said = compiler.build(CC, source, tmp_path / f"{source.stem}.so", strict=True)
+    assert said == ""
+    assert "-Werror" in compiler.command(CC, source, tmp_path / "x.so", strict=True)
+    flags = compiler.command(CC, source, tmp_path / "x.so")
+    assert {"-O3", "-fno-fast-math", "-ffp-contract=off", "-Wall", "-Wextra"} <= set(flags)
+    assert not any(f.startswith(("-march", "-mtune", "-ffast-math", "-Ofast")) for f in flags)
+
+
+@needs_cc
+def test_a_warning_fails_the_strict_build(tmp_path):
+    bad = tmp_path / "bad.c"
+    bad.write_text("int pb_bad(int unused) { return 0; }\n")
+    with pytest.raises(compiler.CompileError, match="unused"):
+        compiler.build(CC, bad, tmp_path / "bad.so", strict=True)
+    assert "unused" in compiler.build(CC, bad, tmp_path / "bad.so")  # said, not fatal, in the package build
+
+
+def test_regenerating_the_model_sources_gives_the_committed_bytes(tmp_path):
+    written = generate.write(tmp_path)
+    assert sorted(p.name for p in written) == ["model_planar.c", "model_planar.h", "model_yaw.c", "model_yaw.h"]
+    for path in written:
+        committed = ROOT / "agents" / "kernels" / path.name
+        assert committed.read_bytes() == path.read_bytes(), (
+            f"{committed} differs from what casadi {ca.__version__} generates from agents/model.py now: "
+            "regenerate with python -m agents.kernels.generate and commit"
+        )
+
+
+def test_the_generated_c_holds_no_parameter_set():
+    """Changing a parameter changes no byte of the C: the parameters are an input."""
+    text = (ROOT / "agents" / "kernels" / "model_planar.c").read_text()
+    assert "arg[2]" in text  # p, the third input of f and step
+    header = (ROOT / "agents" / "kernels" / "model_yaw.h").read_text()
+    assert "p[15]" in header
 
 
 def test_signatures_come_from_the_header():
@@ -36,9 +85,144 @@ def test_signatures_come_from_the_header():
         _compiled.header_signatures("double* pb_e(long n);")
 
 
+def test_enums_come_from_the_header():
+    assert _compiled.header_enum("/* x */ enum { PB_Q_A, PB_Q_B,\n PB_Q_C };", "PB_Q_") == ["A", "B", "C"]
+    with pytest.raises(ValueError, match="plain names"):
+        _compiled.header_enum("enum { PB_Q_A = 3, PB_Q_B };", "PB_Q_")
+    with pytest.raises(ValueError, match="no enum of PB_Z_"):
+        _compiled.header_enum("enum { PB_Q_A };", "PB_Z_")
+
+
 def test_the_shipped_headers_declare_every_kernel_the_code_calls():
     world = _compiled.header_signatures((KERNELS["world_step"] / "world_step.h").read_text())
     geometry = _compiled.header_signatures((KERNELS["geometry"] / "geometry.h").read_text())
     assert set(world) == {"pb_world_before", "pb_world_after", "pb_observe", "pb_all_finite", "pb_block"}
     assert set(geometry) == {"pb_polygons", "pb_points", "pb_analytic", "pb_qr"}
     assert len(geometry["pb_analytic"][1]) == 28
+    integrate = _compiled.header_signatures((_compiled.KERNELS / "integrate.h").read_text())
+    assert set(integrate) == {"pb_batch", "pb_step", "pb_loop"}
+    assert len(integrate["pb_loop"][1]) == 15  # world_step.c's pb_loop_t
+    yaw = _compiled.header_signatures((_compiled.KERNELS / "model_yaw.h").read_text())
+    assert set(yaw) == {"pb_f_yaw", "pb_energy_yaw", "pb_step_yaw"}
+
+
+def test_libraries_load_from_the_package_folder_only(tmp_path, monkeypatch):
+    path = _compiled.library_path(Path("agents") / "kernels", "integrate")
+    assert path.is_absolute() and path == _compiled.KERNELS / "integrate.so"
+    # a folder without a built library: the numpy path, said once (an error under compiled)
+    (tmp_path / "lonely.h").write_text("int pb_lonely(long n);\n")
+    monkeypatch.setenv("PHONEBOTS_BACKEND", "auto")
+    monkeypatch.setattr(backend, "_SAID", set())
+    with pytest.warns(UserWarning, match=r"compiled lonely kernel unavailable .*lonely\.so was not built"):
+        assert _compiled.kernel_library(tmp_path, "lonely", "lonely kernel") is None
+    with backend.use("compiled"), pytest.raises(RuntimeError, match="lonely.so was not built"):
+        _compiled.kernel_library(tmp_path, "lonely", "lonely kernel")
+    with backend.use("numpy"):
+        assert _compiled.kernel_library(KERNELS["world_step"], "world_step", "world step") is None
+
+
+@needs_cc
+def test_no_compiler_is_needed_at_run_time():
+    """With no compiler reachable (an empty PATH, CC naming nothing), a fresh process
+    still runs the compiled model, closed loop and world kernels."""
+    code = (
+        "import warnings; warnings.simplefilter('error')\n"
+        "import numpy as np, casadi as ca\n"
+        "from agents import derive_balancer\n"
+        "from agents.kernels.compiler import find_compiler\n"
+        "from arena.world import _step_lib\n"
+        "assert find_compiler() is None\n"
+        "m = derive_balancer()\n"
+        "x, n, c, th = ca.SX.sym('x', 4), ca.SX.sym('n', 1), ca.SX.sym('c', 1), ca.SX.sym('th', 1)\n"
+        "ctrl = ca.Function('pb_ctrl_t', [x, n, c, th], [-th * x[2], c, x[2] ** 2])\n"
+        "out = m.closed_loop(ctrl, np.zeros((2, 4)), np.zeros((2, 1)), np.ones((2, 1)), np.zeros((2, 5, 1)), 0.01)\n"
+        "print(m.backend_name, _step_lib() is not None, out.returns.shape)\n"
+    )
+    env = {**os.environ, "PATH": "/nonexistent", "CC": "/nonexistent/cc", "PHONEBOTS_BACKEND": "compiled"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["compiled", "True", "(2,)"]
+
+
+# -- the interpreter -------------------------------------------------------------------
+
+
+def _interpreted(fn: ca.Function, inputs: list[np.ndarray]) -> np.ndarray:
+    """fn's first output over rows of inputs, by integrate.c's interpreter."""
+    with backend.use("compiled"):
+        be = _compiled.backend({"f": fn})
+    assert not be._fn["f"].generated
+    n = len(inputs[0])
+    return be._run("f", n, 1, [np.ascontiguousarray(a) for a in inputs])
+
+
+def _all_ops():
+    """One casadi function with every operation of the interpreter's instruction set."""
+    a, b = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
+    outs = [
+        a + b, a - b, a * b, a / b, ca.fmax(a, b), ca.fmin(a, b), ca.fabs(a) ** b[0], ca.atan2(a, b),
+        a < b, a <= b, a == b, a != b, ca.if_else(a > 0, b, 0), -a, a * a, a + a, ca.sin(a), ca.cos(b),
+        ca.tan(a), ca.exp(a), ca.log(ca.fabs(b)), ca.sqrt(ca.fabs(a)), ca.fabs(b), ca.sign(a), 1 / b,
+        ca.logic_not(a < 0.1), 2.5 * a,
+    ]  # fmt: skip
+    fn = ca.Function("pb_all_ops", [a, b], [ca.vertcat(*outs)])
+    used = {_compiled._OP_NAMES[fn.instruction_id(k)] for k in range(fn.n_instructions())}
+    return fn, used
+
+
+def test_the_instruction_set_is_the_numpy_replays():
+    numpy_ops = set(_compiled._BINARY) | set(_compiled._UNARY) | {"OP_CONST", "OP_INPUT", "OP_OUTPUT"}
+    interpreter_ops = {"OP_" + name for name in _compiled.header_enum(_compiled._INTEGRATE_H, "PB_OP_")}
+    assert interpreter_ops == numpy_ops
+    _, used = _all_ops()
+    assert used == interpreter_ops - {"OP_ASSIGN"}  # casadi writes no assignment in a function it builds
+    x = ca.SX.sym("x")
+    with pytest.raises(RuntimeError, match="casadi operation OP_FLOOR is not supported"):
+        _compiled.program(ca.Function("pb_floor", [x], [ca.floor(x)]))
+
+
+@needs_cc
+def test_the_interpreter_equals_casadis_generated_c_bit_for_bit(tmp_path):
+    """Every operation, on values that reach its special cases (signs, zeros, ties)."""
+    fn, _ = _all_ops()
+    cg = ca.CodeGenerator("ops.c", {"with_header": False})
+    cg.add(fn)
+    cg.generate(str(tmp_path) + "/")
+    compiler.build(CC, tmp_path / "ops.c", tmp_path / "ops.so")  # a test's own build, not a run-time path
+    lib = ctypes.CDLL(str(tmp_path / "ops.so"))
+    rng = np.random.default_rng(4)
+    rows = np.concatenate([rng.normal(size=(200, 6)) * 3, rng.choice([-1.0, -0.0, 0.0, 0.5, 1.0], (50, 6))])
+    a, b = np.ascontiguousarray(rows[:, :3]), np.ascontiguousarray(rows[:, 3:])
+    ours = _interpreted(fn, [a, b])
+    theirs = np.empty_like(ours)
+    call = lib.pb_all_ops
+    for i in range(len(rows)):
+        arg = (ctypes.c_void_p * 2)(a[i].ctypes.data, b[i].ctypes.data)
+        res = (ctypes.c_void_p * 1)(theirs[i].ctypes.data)
+        w = np.zeros(fn.sz_w() + 1)
+        assert call(arg, res, None, w.ctypes.data, 0) == 0
+    same_bits = ours.view(np.int64) == theirs.view(np.int64)  # signed zeros included
+    assert (same_bits | (np.isnan(ours) & np.isnan(theirs))).all()
+    with np.errstate(all="ignore"):
+        replay = _compiled.NumpyBackend({"f": fn}).call("f", a, None, b)
+    assert np.allclose(ours, replay, rtol=1e-14, atol=0, equal_nan=True)
+
+
+@pytest.mark.parametrize("yaw", [False, True])
+def test_the_generated_model_and_its_interpretation_agree_bit_for_bit(yaw):
+    model = derive_balancer(yaw=yaw)
+    if model.backend_name != "compiled":
+        pytest.skip("no C compiler on this machine: the kernels were not built")
+    rng = np.random.default_rng(7)
+    n = 300
+    x = rng.normal(size=(n, model.nx)) * 1.5
+    u = rng.normal(size=(n, model.nu)) * 0.1
+    p = np.ascontiguousarray(np.tile(model.param_rows(model.params), (n, 1)))
+    generated = model._backend
+    assert all(f.generated for f in generated._fn.values())
+    interpreted = _compiled.CompiledBackend(model.functions, generated._lib, interpret=True)
+    assert not any(f.generated for f in interpreted._fn.values())
+    assert np.array_equal(generated.call("f", x, u, p), interpreted.call("f", x, u, p))
+    assert np.array_equal(generated.call("energy", x, None, p), interpreted.call("energy", x, None, p))
+    # 20 substeps of 5 ms: most rows cross the bumper surface, so the split runs too
+    assert np.array_equal(generated.step(x, u, p, 0.005, 20), interpreted.step(x, u, p, 0.005, 20))

@@ -3,8 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from agents import BalancerParams, derive_balancer
+from agents import BalancerParams, backend, derive_balancer
 from agents import _compiled
+from agents.kernels.compiler import find_compiler
 from agents.printed import printed_linear
 
 CONSERVATIVE = BalancerParams(axle_friction_nms=0.0, damper_ns_per_rad=0.0)
@@ -20,11 +21,14 @@ def _start(nx):
     return x
 
 
-@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize("choice", ["compiled", "numpy"])
 @pytest.mark.parametrize("yaw", [False, True])
-def test_energy_is_conserved_without_friction_damping_or_input(yaw, backend):
-    m = derive_balancer(CONSERVATIVE, yaw=yaw, backend=backend)
-    assert m.backend_name == backend
+def test_energy_is_conserved_without_friction_damping_or_input(yaw, choice):
+    if choice == "compiled" and find_compiler() is None:
+        pytest.skip("no C compiler on this machine: the kernels could not be built")
+    with backend.use(choice):
+        m = derive_balancer(CONSERVATIVE, yaw=yaw)
+    assert m.backend_name == choice
     x = _start(m.nx)
     e0 = m.energy(x)
     u = np.zeros((3, m.nu))
@@ -75,7 +79,7 @@ def test_linearization_equals_central_differences(yaw):
     assert np.abs(B - B_fd).max() <= 1e-6 * np.abs(B).max()
 
 
-def test_batch_shapes_and_per_row_parameters():
+def test_batch_shapes_and_per_row_parameters(monkeypatch):
     m = derive_balancer()
     x = np.tile([0.0, 0.0, math.radians(65), 0.0], (3, 1))
     P = m.param_rows([BalancerParams(spring_n_per_m=k) for k in (500.0, 1000.0, 4000.0)])
@@ -87,8 +91,9 @@ def test_batch_shapes_and_per_row_parameters():
         m.f(np.zeros((2, 3)), np.zeros(2))
     with pytest.raises(ValueError, match="substeps must be a positive integer"):
         m.step(x, np.zeros(3), 0.01, 0)
-    with pytest.raises(ValueError, match="backend must be one of auto, compiled, numpy, got .fortran."):
-        derive_balancer(backend="fortran")
+    monkeypatch.setenv("PHONEBOTS_BACKEND", "fortran")  # the switch is read when a model is built
+    with pytest.raises(ValueError, match="PHONEBOTS_BACKEND must be one of auto, compiled, numpy, got .fortran."):
+        derive_balancer()
 
 
 def test_a_row_does_not_depend_on_its_batch():
@@ -109,7 +114,9 @@ def test_compiled_and_numpy_backends_agree():
     u = rng.normal(size=(40, 1)) * 0.1
     p = m.param_rows(m.params)
     if m.backend_name != "compiled":
-        pytest.fail("a C compiler is on this machine kind, so the compiled backend must build")
+        if find_compiler() is None:
+            pytest.skip("no C compiler on this machine: the kernels could not be built")
+        pytest.fail("a C compiler is on this machine, so the package build must have built the kernels")
     assert np.allclose(m.f(x, u[:, 0]), vm.call("f", x, u, p), rtol=1e-13, atol=1e-12)
     assert np.allclose(m.step(x, u[:, 0], 0.05, 50), vm.step(x, u, p, 0.001, 50), rtol=1e-11, atol=1e-11)
 
@@ -171,6 +178,9 @@ def test_a_model_can_be_sent_to_a_worker_process():
     x = np.zeros((2, 8))
     x[:, 2] = 1.2
     assert np.array_equal(m2.f(x, np.zeros((2, 2))), m.f(x, np.zeros((2, 2))))
+    with backend.use("numpy"):
+        m3 = derive_balancer()
+    assert pickle.loads(pickle.dumps(m3)).backend_name == "numpy"  # it keeps the backend it was built with
 
 
 def _loop_inputs(n=5, T=120, seed=2):
@@ -202,7 +212,8 @@ def test_closed_loop_equals_the_step_by_step_loop_on_both_backends():
         assert np.allclose(states[:, t], x, rtol=0, atol=1e-9) and np.allclose(inputs[:, t, 0], u, rtol=0, atol=1e-9)
     assert np.allclose(ret, total, rtol=1e-12)
     assert len(set(np.round(ret, 6))) == len(ret)  # the rows really differ
-    numpy_model = derive_balancer(BalancerParams(), backend="numpy")
+    with backend.use("numpy"):
+        numpy_model = derive_balancer(BalancerParams())
     ret_np, states_np, _, memory_np, _ = numpy_model.closed_loop(ctrl, x0, c0, th, noise, 0.02, 3)
     assert np.array_equal(ret_np, ret) and np.array_equal(states_np, states) and np.array_equal(memory_np, memory)
 
