@@ -305,6 +305,38 @@ def program(fn: ca.Function) -> tuple[np.ndarray, np.ndarray, str]:
     return rows, constants, digest
 
 
+def _interpreted(fn: ca.Function, rows: np.ndarray, constants: np.ndarray) -> dict[str, object]:
+    """``fn``'s instruction list (from :func:`program`) as ``integrate.c`` runs it
+    (integrate.h): constants and inputs in slots of their own after casadi's work
+    vector, read by the instructions that used casadi's slots for them, and every
+    other instruction a uint64 of its code, two flags (bit 8, 9: operand a, b is the
+    previous instruction's result, which the interpreter keeps in a register) and
+    three 16-bit operands."""
+    n_const = int(np.count_nonzero(rows[:, 0] == _OP_CODE[ca.OP_CONST]))
+    n_input = int(np.count_nonzero(rows[:, 0] == _OP_CODE[ca.OP_INPUT]))
+    first_const, first_input = fn.sz_w(), fn.sz_w() + n_const
+    size = first_input + n_input
+    if size > 0xFFFF or any(fn.nnz_out(k) > 0xFFFF for k in range(fn.n_out())) or fn.n_in() > 0xFFFF:
+        raise RuntimeError(f"compiled backend: {fn.name()} is too large for the interpreter ({size} work slots)")
+    source = np.arange(size)  # where the value now in casadi's slot s is
+    code, consts, gather, last = [], [], [], -1
+    for (op, o, a, b), value in zip(rows.tolist(), constants.tolist()):
+        if op == _OP_CODE[ca.OP_CONST]:
+            source[o] = first_const + len(consts)
+            consts.append(value)
+        elif op == _OP_CODE[ca.OP_INPUT]:
+            source[o] = first_input + len(gather)
+            gather.append(int(source[o]) | a << 16 | b << 32)
+        elif op == _OP_CODE[ca.OP_OUTPUT]:
+            code.append(op | int(source[b] == last) << 9 | o << 16 | a << 32 | int(source[b]) << 48)
+        else:  # bits 8 and 9: an operand is the previous instruction's result
+            flags = int(source[a] == last) << 8 | int(source[b] == last) << 9
+            code.append(op | flags | o << 16 | int(source[a]) << 32 | int(source[b]) << 48)
+            source[o] = last = o
+    return {"code": np.array(code, dtype=np.uint64), "constants": np.array(consts, dtype=float),
+            "gather": np.array(gather, dtype=np.uint64), "first_const": first_const, "size": size}  # fmt: skip
+
+
 _C_TYPES = {"void": None, "int": ctypes.c_int, "long": ctypes.c_long, "long long": ctypes.c_longlong,
             "double": ctypes.c_double}  # fmt: skip
 _PROTOTYPE = re.compile(r"^(\w[\w ]*?)\s+(pb_\w+)\s*\(([^)]*)\)\s*;", re.M)
@@ -419,11 +451,13 @@ class _Function:
         rows, constants, digest = program(fn)
         F = np.zeros(len(_F), dtype=np.int64)
         F[_F["FN"]] = 0 if interpret else _generated_address(fn, digest)
-        if not F[_F["FN"]]:
-            self.keep = (rows, constants)
-            F[_F["PROGRAM"]], F[_F["CONSTANTS"]] = rows.ctypes.data, constants.ctypes.data
-            F[_F["N_INSTRUCTIONS"]] = len(rows)
         F[_F["SZ_ARG"]], F[_F["SZ_RES"]], F[_F["SZ_IW"]], F[_F["SZ_W"]] = fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w()
+        if not F[_F["FN"]]:
+            run = self.program = _interpreted(fn, rows, constants)
+            F[_F["PROGRAM"]], F[_F["N_INSTRUCTIONS"]] = run["code"].ctypes.data, len(run["code"])
+            F[_F["CONSTANTS"]], F[_F["N_CONSTANTS"]] = run["constants"].ctypes.data, len(run["constants"])
+            F[_F["GATHER"]], F[_F["N_GATHER"]] = run["gather"].ctypes.data, len(run["gather"])
+            F[_F["CONSTANT_SLOT"]], F[_F["SZ_W"]] = run["first_const"], run["size"]
         F[_F["NNZ_OUT"]] = fn.nnz_out(0)
         F[_F["GUARD_STATE"]], F[_F["GUARD_PARAM"]] = GUARD_STATE_INDEX, GUARD_PARAM_INDEX
         self.F = F

@@ -10,8 +10,10 @@ command held over each control period of 5 ms:
   reference, by the numpy fallback used where no C compiler exists);
 * ``solve_ivp``: scipy's RK45 episode by episode, one ``solve_ivp`` call per control
   period, on the same model's ``f`` (a subset of episodes, scaled per env-step);
-* ``C reference``: the whole closed loop in C -- casadi's generated RK4 step and the
-  controller written in C, compiled with the system compiler, one call for everything.
+* ``C reference``: the whole closed loop in C -- casadi's generated RK4 step
+  (``agents/kernels/model_planar.c``, stepped by ``integrate.c``'s ``pb_step``) and the
+  controller written in C, compiled here into one library with the package build's
+  command, one call for everything.
 
 Prints env-steps/s (robots x control steps per second) of each and the ratios; the
 target is phonebots >= 0.5 x the C reference. Run: ``python benchmarks/rollout_balancer.py``
@@ -24,7 +26,7 @@ import argparse
 import ctypes
 import math
 import os
-import subprocess
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -34,6 +36,7 @@ from scipy.integrate import solve_ivp
 
 from agents import BalancerParams, derive_balancer, lqr
 from agents import _compiled
+from agents.kernels import compiler
 from agents.simulate import rollout
 from behaviours import LinearStabilizer, SineWave, SwitchingController
 
@@ -42,16 +45,22 @@ INNER, OUTER = math.radians(12.0), math.radians(40.0)
 
 _REFERENCE_LOOP = """
 #include <math.h>
+#include "model_planar.c"
+#include "integrate.c"
 /* The closed loop in C: switching LQR / sine controller, then the model's batched step. */
-int ref_rollout(casadi_int n, casadi_int steps, casadi_int substeps, double dt, double* x,
+int ref_rollout(long long n, long long steps, long long substeps, double dt, double* x,
                 const double* p, const double* K, double t_max, double f_hz, double inner,
-                double outer, double sign) {
-  casadi_int i, k;
+                double outer, double sign, long long guard_state, long long guard_param) {
+  long long i, k;
+  long long F[PB_F_SIZE] = {0};
   double u[n];
-  const casadi_real* ins[4];
-  casadi_int strides[4] = {4, 1, 0, 0};
+  const double* ins[4];
+  long long strides[4] = {4, 1, 0, 0};
   double h = dt / substeps;
   double xn[4 * n];
+  F[PB_F_FN] = (long long)(size_t)&pb_step_planar;
+  F[PB_F_SZ_ARG] = 4; F[PB_F_SZ_RES] = 1; F[PB_F_NNZ_OUT] = 4;
+  F[PB_F_GUARD_STATE] = guard_state; F[PB_F_GUARD_PARAM] = guard_param;
   for (k = 0; k < steps; ++k) {
     double t = k * dt;
     double ud = sign * t_max * sin(2 * M_PI * f_hz * t);
@@ -63,7 +72,7 @@ int ref_rollout(casadi_int n, casadi_int steps, casadi_int substeps, double dt, 
       u[i] = v > t_max ? t_max : (v < -t_max ? -t_max : v);
     }
     ins[0] = x; ins[1] = u; ins[2] = p; ins[3] = &h;
-    if (pb_batch_pb_step_planar(n, substeps, ins, strides, xn)) return 1;
+    if (pb_step(F, n, substeps, ins, strides, xn)) return 1;
     for (i = 0; i < 4 * n; ++i) x[i] = xn[i];
   }
   return 0;
@@ -72,12 +81,12 @@ int ref_rollout(casadi_int n, casadi_int steps, casadi_int substeps, double dt, 
 
 
 def build_reference(model) -> ctypes.CDLL:
-    code = _compiled._source(model.functions) + _REFERENCE_LOOP
     tmp = Path(tempfile.mkdtemp(prefix="pb_ref_"))
+    for name in ("model_planar.c", "model_planar.h", "integrate.c", "integrate.h"):
+        shutil.copy(_compiled.KERNELS / name, tmp / name)
     src, lib = tmp / "ref.c", tmp / "ref.so"
-    src.write_text(code)
-    cc = _compiled._compiler()
-    subprocess.run([cc, *_compiled._FLAGS, "-o", str(lib), str(src), "-lm"], check=True)
+    src.write_text(_REFERENCE_LOOP)
+    compiler.build(compiler.find_compiler(), src, lib)
     dll = ctypes.CDLL(str(lib))
     dll.ref_rollout.restype = ctypes.c_int
     dll.ref_rollout.argtypes = [
@@ -93,6 +102,8 @@ def build_reference(model) -> ctypes.CDLL:
         ctypes.c_double,
         ctypes.c_double,
         ctypes.c_double,
+        ctypes.c_longlong,
+        ctypes.c_longlong,
     ]
     return dll
 
@@ -112,7 +123,8 @@ def run_reference(dll, model, K, x0, steps, substeps):
     p = np.ascontiguousarray(model.param_rows(model.params))
     Kc = np.ascontiguousarray(K, dtype=float)
     t = time.perf_counter()
-    rc = dll.ref_rollout(len(x), steps, substeps, DT, x.ctypes.data, p.ctypes.data, Kc.ctypes.data, T_MAX, F_HZ, INNER, OUTER, 1.0)
+    rc = dll.ref_rollout(len(x), steps, substeps, DT, x.ctypes.data, p.ctypes.data, Kc.ctypes.data, T_MAX, F_HZ, INNER, OUTER, 1.0,
+                         _compiled.GUARD_STATE_INDEX, _compiled.GUARD_PARAM_INDEX)
     elapsed = time.perf_counter() - t
     if rc:
         raise RuntimeError("reference rollout failed")

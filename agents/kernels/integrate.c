@@ -23,56 +23,73 @@ double integrate_fmin(double x, double y);
 double integrate_fmax(double x, double y) { return fmax(x, y); }
 double integrate_fmin(double x, double y) { return fmin(x, y); }
 
-/* Run F's instruction list on the work vector w: instruction P = {op, o, a, b} writes
-   w[o] from w[a] and w[b] (an input: w[o] = arg[a][b]; an output: res[o][a] = w[b]). */
-#define O w[P[1]]
-#define A w[P[2]]
-#define B w[P[3]]
+/* Run F's instruction list on the work vector w (integrate.h), threaded: each
+   instruction jumps to the next one's code (GNU C's labels as values, in gcc and
+   clang). code[] is in the order of the PB_OP_* codes; constants and inputs are read
+   before the instructions, so PB_OP_CONST and PB_OP_INPUT never come. */
 static int pb_interpret(const long long* F, const double** arg, double** res, double* w) {
-  const long long* P = ADDR(const long long*, F[PB_F_PROGRAM]);
+  static const void* const code[] = {
+    &&op_bad, &&op_bad, &&op_output, &&op_add, &&op_sub, &&op_mul, &&op_div, &&op_fmax, &&op_fmin, &&op_pow,
+    &&op_atan2, &&op_lt, &&op_le, &&op_eq, &&op_ne, &&op_if_else_zero, &&op_neg, &&op_sq, &&op_twice, &&op_sin,
+    &&op_cos, &&op_tan, &&op_exp, &&op_log, &&op_sqrt, &&op_fabs, &&op_sign, &&op_inv, &&op_assign, &&op_not};
+  const unsigned long long* P = ADDR(const unsigned long long*, F[PB_F_PROGRAM]);
+  const unsigned long long* const end = P + F[PB_F_N_INSTRUCTIONS];
   const double* K = ADDR(const double*, F[PB_F_CONSTANTS]);
-  const long long m = F[PB_F_N_INSTRUCTIONS];
-  long long k;
-  for (k = 0; k < m; ++k, P += 4) {
-    switch (P[0]) {
-      case PB_OP_CONST: O = K[k]; break;
-      case PB_OP_INPUT: O = arg[P[2]] ? arg[P[2]][P[3]] : 0; break;
-      case PB_OP_OUTPUT: if (res[P[1]]) res[P[1]][P[2]] = B; break;
-      case PB_OP_ADD: O = A + B; break;
-      case PB_OP_SUB: O = A - B; break;
-      case PB_OP_MUL: O = A * B; break;
-      case PB_OP_DIV: O = A / B; break;
-      case PB_OP_FMAX: O = integrate_fmax(A, B); break;
-      case PB_OP_FMIN: O = integrate_fmin(A, B); break;
-      case PB_OP_POW: O = pow(A, B); break;
-      case PB_OP_ATAN2: O = atan2(A, B); break;
-      case PB_OP_LT: O = A < B; break;
-      case PB_OP_LE: O = A <= B; break;
-      case PB_OP_EQ: O = A == B; break;
-      case PB_OP_NE: O = A != B; break;
-      case PB_OP_IF_ELSE_ZERO: O = A ? B : 0; break;
-      case PB_OP_NEG: O = -A; break;
-      case PB_OP_SQ: O = A * A; break;
-      case PB_OP_TWICE: O = 2. * A; break;
-      case PB_OP_SIN: O = sin(A); break;
-      case PB_OP_COS: O = cos(A); break;
-      case PB_OP_TAN: O = tan(A); break;
-      case PB_OP_EXP: O = exp(A); break;
-      case PB_OP_LOG: O = log(A); break;
-      case PB_OP_SQRT: O = sqrt(A); break;
-      case PB_OP_FABS: O = fabs(A); break;
-      case PB_OP_SIGN: O = pb_sign(A); break;
-      case PB_OP_INV: O = 1. / A; break;
-      case PB_OP_ASSIGN: O = A; break;
-      case PB_OP_NOT: O = !A; break;
-      default: return 1;
-    }
+  const unsigned long long* G = ADDR(const unsigned long long*, F[PB_F_GATHER]);
+  double* wk = w + F[PB_F_CONSTANT_SLOT];
+  double acc = 0;  /* the last instruction's result, also in w: the next one reads it from here */
+  unsigned long long I;
+  long long j;
+  for (j = 0; j < F[PB_F_N_CONSTANTS]; ++j) wk[j] = K[j];
+  for (j = 0; j < F[PB_F_N_GATHER]; ++j) {
+    const double* in = arg[(G[j] >> 16) & 0xFFFF];
+    w[G[j] & 0xFFFF] = in ? in[G[j] >> 32] : 0;
   }
-  return 0;
-}
-#undef O
+#define A ((I & 0x100) ? acc : w[(I >> 32) & 0xFFFF])
+#define B ((I & 0x200) ? acc : w[I >> 48])
+#define SET(v) w[(I >> 16) & 0xFFFF] = acc = (v)
+#define NEXT                                                        \
+  do {                                                              \
+    if (P == end) return 0;                                         \
+    I = *P++;                                                       \
+    if ((I & 0xFF) >= sizeof code / sizeof code[0]) return 1;       \
+    goto *code[I & 0xFF];                                           \
+  } while (0)
+  NEXT;
+  op_output: if (res[(I >> 16) & 0xFFFF]) res[(I >> 16) & 0xFFFF][(I >> 32) & 0xFFFF] = B; NEXT;
+  op_add: SET(A + B); NEXT;
+  op_sub: SET(A - B); NEXT;
+  op_mul: SET(A * B); NEXT;
+  op_div: SET(A / B); NEXT;
+  op_fmax: SET(integrate_fmax(A, B)); NEXT;
+  op_fmin: SET(integrate_fmin(A, B)); NEXT;
+  op_pow: SET(pow(A, B)); NEXT;
+  op_atan2: SET(atan2(A, B)); NEXT;
+  op_lt: SET(A < B); NEXT;
+  op_le: SET(A <= B); NEXT;
+  op_eq: SET(A == B); NEXT;
+  op_ne: SET(A != B); NEXT;
+  op_if_else_zero: SET(A ? B : 0); NEXT;
+  op_neg: SET(-A); NEXT;
+  op_sq: SET(A * A); NEXT;
+  op_twice: SET(2. * A); NEXT;
+  op_sin: SET(sin(A)); NEXT;
+  op_cos: SET(cos(A)); NEXT;
+  op_tan: SET(tan(A)); NEXT;
+  op_exp: SET(exp(A)); NEXT;
+  op_log: SET(log(A)); NEXT;
+  op_sqrt: SET(sqrt(A)); NEXT;
+  op_fabs: SET(fabs(A)); NEXT;
+  op_sign: SET(pb_sign(A)); NEXT;
+  op_inv: SET(1. / A); NEXT;
+  op_assign: SET(A); NEXT;
+  op_not: SET(!A); NEXT;
+  op_bad: return 1;
+#undef NEXT
+#undef SET
 #undef A
 #undef B
+}
 
 static int pb_call(const long long* F, const double** arg, double** res, long long* iw, double* w) {
   if (F[PB_F_FN]) return ADDR(pb_casadi_fn, F[PB_F_FN])(arg, res, iw, w, 0);

@@ -6,16 +6,21 @@
 #define PB_INTEGRATE_H
 
 /* A function in casadi's calling convention int f(arg, res, iw, w, mem), described by an
-   int64 array F: F[PB_F_FN] is the address of a generated function (model_*.c), or 0,
-   then F[PB_F_PROGRAM] is the address of its instruction list, run by an interpreter:
-   4 int64 per instruction, a PB_OP_* code and its operands as casadi's
-   instruction_output and instruction_input give them, and F[PB_F_CONSTANTS] the
-   address of one double per instruction (the value of a PB_OP_CONST). The sizes of
-   casadi's work arrays, the length of the first output, and for an RK4 step
+   int64 array F. F[PB_F_FN] is the address of a generated function (model_*.c), or 0:
+   then integrate.c interprets the function's instruction list, F[PB_F_PROGRAM] the
+   address of F[PB_F_N_INSTRUCTIONS] instructions of one uint64 each, the PB_OP_* code
+   in bits 0-7 and three 16-bit operands o, a, b from bit 16 on: w[o] = w[a] op w[b]
+   (an output: res[o][a] = w[b]); bit 8 (9) set: a (b) is the previous instruction's o. Casadi's constants and inputs are no instructions:
+   F[PB_F_N_CONSTANTS] doubles at F[PB_F_CONSTANTS] are copied into w from
+   w[F[PB_F_CONSTANT_SLOT]] on, and each of the F[PB_F_N_GATHER] uint64 at
+   F[PB_F_GATHER] (slot in bits 0-15, input in 16-31, its nonzero from bit 32) reads one
+   input value into its slot, before the instructions run. Then the sizes of the work
+   arrays (PB_F_SZ_W: every slot), the length of the first output, and for an RK4 step
    (x, u, p, h) -> x_next the switching surface |x[GUARD_STATE]| = p[GUARD_PARAM]. */
 enum {
-  PB_F_FN, PB_F_PROGRAM, PB_F_CONSTANTS, PB_F_N_INSTRUCTIONS, PB_F_SZ_ARG, PB_F_SZ_RES, PB_F_SZ_IW, PB_F_SZ_W,
-  PB_F_NNZ_OUT, PB_F_GUARD_STATE, PB_F_GUARD_PARAM, PB_F_SIZE
+  PB_F_FN, PB_F_PROGRAM, PB_F_N_INSTRUCTIONS, PB_F_CONSTANTS, PB_F_N_CONSTANTS, PB_F_CONSTANT_SLOT, PB_F_GATHER,
+  PB_F_N_GATHER, PB_F_SZ_ARG, PB_F_SZ_RES, PB_F_SZ_IW, PB_F_SZ_W, PB_F_NNZ_OUT, PB_F_GUARD_STATE, PB_F_GUARD_PARAM,
+  PB_F_SIZE
 };
 
 /* The interpreter's instructions: casadi's operations of the same names, each evaluated
