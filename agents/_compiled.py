@@ -384,9 +384,7 @@ def _load(folder: Path, name: str):
     if path not in _LOADED:
         try:
             if not path.is_file():
-                raise FileNotFoundError(
-                    f"{path} was not built: install phonebots where a C compiler works (pip install .)"
-                )
+                raise FileNotFoundError(f"not built: no C compiler when phonebots was installed ({path} is missing)")
             lib = ctypes.CDLL(str(path))
             for fname, (restype, argtypes) in header_signatures((path.parent / f"{name}.h").read_text()).items():
                 fn = getattr(lib, fname)
@@ -407,9 +405,14 @@ def kernel_library(folder: Path, name: str, what: str):
         return None
     lib = _load(folder, name)
     if isinstance(lib, Exception):
-        backend_switch.unavailable(what, str(lib))
+        _unavailable(what, lib)
         return None
     return lib
+
+
+def _unavailable(what: str, exc: Exception) -> None:
+    # kernels that were not built are said once for all of them
+    backend_switch.unavailable("kernels" if isinstance(exc, FileNotFoundError) else what, str(exc))
 
 
 _GENERATED: dict[str, tuple[str, str]] = {}  # function name: (kernel, sha256 of its instructions)
@@ -595,7 +598,7 @@ def backend(functions: dict[str, ca.Function], choice: str | None = None):
         if isinstance(lib, Exception):
             if choice == "compiled":
                 raise RuntimeError(f"phonebots: compiled model unavailable ({lib})")
-            backend_switch.unavailable("model", str(lib))
+            _unavailable("model", lib)
             made = NumpyBackend(functions)
         else:
             made = CompiledBackend(functions, lib)

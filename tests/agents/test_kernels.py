@@ -6,6 +6,7 @@ import ctypes
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -113,9 +114,13 @@ def test_libraries_load_from_the_package_folder_only(tmp_path, monkeypatch):
     (tmp_path / "lonely.h").write_text("int pb_lonely(long n);\n")
     monkeypatch.setenv("PHONEBOTS_BACKEND", "auto")
     monkeypatch.setattr(backend, "_SAID", set())
-    with pytest.warns(UserWarning, match=r"compiled lonely kernel unavailable .*lonely\.so was not built"):
+    with pytest.warns(UserWarning, match=r"compiled kernels unavailable \(not built: no C compiler when phonebots "
+                      r"was installed \(.*lonely\.so is missing\)\); using numpy"):
         assert _compiled.kernel_library(tmp_path, "lonely", "lonely kernel") is None
-    with backend.use("compiled"), pytest.raises(RuntimeError, match="lonely.so was not built"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once for every kernel that was not built
+        assert _compiled.kernel_library(tmp_path / "elsewhere", "lonely", "another kernel") is None
+    with backend.use("compiled"), pytest.raises(RuntimeError, match="lonely.so is missing"):
         _compiled.kernel_library(tmp_path, "lonely", "lonely kernel")
     with backend.use("numpy"):
         assert _compiled.kernel_library(KERNELS["world_step"], "world_step", "world step") is None
