@@ -7,9 +7,16 @@ machine, a missing kernel library fails the session here, with the way to build 
 instead of letting those tests skip.
 """
 
+import sys
 from pathlib import Path
 
 import pytest
+
+# pytest put this folder on sys.path to import this file; its subfolders are named like
+# the packages (tests/agents, tests/arena, ...) and would shadow, as namespace packages,
+# the packages of an editable install: take it off again.
+_HERE = str(Path(__file__).resolve().parent)
+sys.path[:] = [p for p in sys.path if str(Path(p or ".").resolve()) != _HERE]
 
 
 def kernel_sources() -> list[Path]:
