@@ -71,9 +71,12 @@ class build_kernels(build_ext):
             built = Path(self.build_lib) / self.get_ext_filename(ext.name)
             if built.is_file():
                 target = HERE / Path(ext.sources[0]).with_suffix(compiler.LIBRARY_SUFFIX)
-                tmp = target.with_name(f".{target.name}.tmp")
-                shutil.copyfile(built, tmp)
-                os.replace(tmp, target)
+                sidecar = compiler.DIGEST_SUFFIX  # the library's source digest beside it
+                pairs = [(built, target), (built.with_name(built.name + sidecar), target.with_name(target.name + sidecar))]
+                for src, dst in pairs:
+                    tmp = dst.with_name(f".{dst.name}.tmp")
+                    shutil.copyfile(src, tmp)
+                    os.replace(tmp, dst)
 
     def build_extension(self, ext: Extension) -> None:
         try:

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from agents import backend as backend_switch
-from agents.kernels.compiler import LIBRARY_SUFFIX
+from agents.kernels.compiler import DIGEST_SUFFIX, LIBRARY_SUFFIX, source_digest
 from agents.params import PARAM_NAMES
 
 __all__ = ["backend", "CompiledBackend", "NumpyBackend", "kernel_library", "library_path", "header_signatures",
@@ -377,20 +377,29 @@ def library_path(folder: Path, name: str) -> Path:
 _LOADED: dict[Path, object] = {}
 
 
+class _Stale(RuntimeError):
+    """A kernel library older than its sources."""
+
+
 def _load(folder: Path, name: str):
     """The built library of ``folder/name.c`` with its functions declared from
-    ``name.h`` (loaded once per process), or the exception that says why not."""
+    ``name.h`` (loaded once per process), or the exception that says why not: not
+    built, or built from other sources (the digest the build wrote beside it,
+    :func:`agents.kernels.compiler.source_digest`), or not loadable."""
     path = library_path(folder, name)
     if path not in _LOADED:
         try:
             if not path.is_file():
                 raise FileNotFoundError(f"not built: no C compiler when phonebots was installed ({path} is missing)")
+            built_from = path.with_name(path.name + DIGEST_SUFFIX)
+            if not built_from.is_file() or built_from.read_text().strip() != source_digest(path.with_suffix(".c")):
+                raise _Stale(f"{path} was built from other sources than {name}.c and {name}.h: rebuild (pip install -e .)")
             lib = ctypes.CDLL(str(path))
             for fname, (restype, argtypes) in header_signatures((path.parent / f"{name}.h").read_text()).items():
                 fn = getattr(lib, fname)
                 fn.restype, fn.argtypes = restype, argtypes
             _LOADED[path] = lib
-        except (OSError, AttributeError, ValueError) as exc:
+        except (OSError, AttributeError, ValueError, _Stale) as exc:
             _LOADED[path] = exc
     return _LOADED[path]
 

@@ -1,10 +1,11 @@
-"""The test session's one precondition: where a C compiler exists, the kernels are built.
+"""The test session's one precondition: where a C compiler exists, the kernels are built
+(from the sources there are now).
 
 The tests that compare a compiled kernel with its numpy specification skip only when the
 kernel is missing; a kernel is missing legitimately only where no C compiler exists (the
 package build then leaves it out and phonebots runs numpy). So, with a compiler on the
-machine, a missing kernel library fails the session here, with the way to build it,
-instead of letting those tests skip.
+machine, a kernel library that is missing (or older than its sources, or not loadable)
+fails the session here, with the way to build it, instead of letting those tests skip.
 """
 
 import sys
@@ -32,14 +33,14 @@ def kernel_sources() -> list[Path]:
 
 
 def pytest_sessionstart(session) -> None:
-    from agents._compiled import library_path
+    from agents import _compiled
     from agents.kernels.compiler import find_compiler
 
-    missing = [src for src in kernel_sources() if not library_path(src.parent, src.stem).is_file()]
-    if missing and find_compiler() is not None:
-        names = ", ".join(str(library_path(src.parent, src.stem)) for src in missing)
+    failed = [(src, _compiled._load(src.parent, src.stem)) for src in kernel_sources()]
+    failed = [f"{src.name}: {lib}" for src, lib in failed if isinstance(lib, Exception)]
+    if failed and find_compiler() is not None:
         pytest.exit(
-            f"a C compiler exists but these kernels are not built: {names}. Build them with "
+            f"a C compiler exists but these kernels are not usable: {'; '.join(failed)}. Build them with "
             "'pip install -e .' (or 'pip install .'); the package build says why one failed.",
             returncode=1,
         )

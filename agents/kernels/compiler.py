@@ -16,6 +16,7 @@ C library's ``sin``, ``cos``, ``exp``.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shlex
 import shutil
@@ -23,8 +24,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-__all__ = ["NUMERIC_FLAGS", "WARNING_FLAGS", "LIBRARY_SUFFIX", "KERNEL_FOLDERS", "CompileError", "find_compiler",
-           "command", "build"]  # fmt: skip
+__all__ = ["NUMERIC_FLAGS", "WARNING_FLAGS", "LIBRARY_SUFFIX", "DIGEST_SUFFIX", "KERNEL_FOLDERS", "CompileError",
+           "find_compiler", "command", "source_digest", "build"]  # fmt: skip
 
 NUMERIC_FLAGS = ("-O3", "-fno-fast-math", "-ffp-contract=off")
 WARNING_FLAGS = ("-Wall", "-Wextra")
@@ -32,6 +33,8 @@ _LIBRARY_FLAGS = ("-fPIC", "-shared")
 
 #: how a kernel library's file name ends (``name.c`` builds ``name`` + this)
 LIBRARY_SUFFIX = ".so"
+#: beside a library, the :func:`source_digest` of what it was built from (``name.so`` + this)
+DIGEST_SUFFIX = ".sha256"
 
 #: the folders (from the project root) whose ``*.c`` files are kernels
 KERNEL_FOLDERS = ("agents/kernels", "arena/kernels", "arena/sensors/kernels")
@@ -59,10 +62,29 @@ def command(cc: list[str], source: Path, output: Path, strict: bool = False) -> 
     return [*cc, *NUMERIC_FLAGS, *_LIBRARY_FLAGS, *WARNING_FLAGS, *werror, "-o", str(output), str(source), "-lm"]
 
 
+def source_digest(source: Path) -> str:
+    """The sha256 of what a kernel library is built from: ``name.c``, ``name.h`` and the
+    flags. The loader compares it with the one the build wrote beside the library, so a
+    library older than its sources is not used."""
+    source = Path(source)
+    h = hashlib.sha256()
+    for path in (source, source.with_suffix(".h")):
+        h.update(path.read_bytes() if path.is_file() else b"")
+    h.update(" ".join(NUMERIC_FLAGS + _LIBRARY_FLAGS).encode())
+    return h.hexdigest()
+
+
+def _replace(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
 def build(cc: list[str], source: Path, output: Path, strict: bool = False) -> str:
     """Compile ``source`` into ``output`` (written whole, then renamed into place, so a
-    process that has the old library loaded keeps it intact); returns what the compiler
-    said (its warnings, empty when none). Raises :class:`CompileError`."""
+    process that has the old library loaded keeps it intact) and write its
+    :func:`source_digest` beside it; returns what the compiler said (its warnings,
+    empty when none). Raises :class:`CompileError`."""
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{output.stem}-", suffix=LIBRARY_SUFFIX, dir=output.parent)
@@ -76,6 +98,7 @@ def build(cc: list[str], source: Path, output: Path, strict: bool = False) -> st
             lines = [line for line in proc.stderr.splitlines() if "error" in line] or proc.stderr.splitlines() or ["?"]
             raise CompileError(lines[0].strip()[:300])
         os.replace(tmp, output)
+        _replace(output.with_name(output.name + DIGEST_SUFFIX), source_digest(Path(source)).encode())
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

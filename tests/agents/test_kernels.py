@@ -127,26 +127,52 @@ def test_libraries_load_from_the_package_folder_only(tmp_path, monkeypatch):
 
 
 @needs_cc
+def test_a_library_older_than_its_sources_is_not_loaded(tmp_path):
+    import shutil
+
+    def kernel(folder: Path, body: str) -> None:
+        folder.mkdir()
+        (folder / "tiny.h").write_text("int pb_tiny(long n);\n")
+        (folder / "tiny.c").write_text(f'#include "tiny.h"\nint pb_tiny(long n) {{ {body} }}\n')
+
+    kernel(tmp_path / "a", "return (int)n + 1;")
+    compiler.build(CC, tmp_path / "a" / "tiny.c", tmp_path / "a" / "tiny.so")
+    assert _compiled._load(tmp_path / "a", "tiny").pb_tiny(41) == 42
+    kernel(tmp_path / "b", "return (int)n + 2;")  # the sources changed, the library did not
+    for name in ("tiny.so", "tiny.so.sha256"):
+        shutil.copy(tmp_path / "a" / name, tmp_path / "b" / name)
+    stale = _compiled._load(tmp_path / "b", "tiny")
+    assert isinstance(stale, Exception) and "built from other sources than tiny.c and tiny.h" in str(stale)
+    kernel(tmp_path / "c", "return (int)n + 1;")
+    shutil.copy(tmp_path / "a" / "tiny.so", tmp_path / "c" / "tiny.so")  # no digest beside it
+    assert isinstance(_compiled._load(tmp_path / "c", "tiny"), Exception)
+
+
+@needs_cc
 def test_no_compiler_is_needed_at_run_time():
     """With no compiler reachable (an empty PATH, CC naming nothing), a fresh process
-    still runs the compiled model, closed loop and world kernels."""
+    still runs the compiled model and closed loop, and loads every kernel."""
     code = (
         "import warnings; warnings.simplefilter('error')\n"
+        "from pathlib import Path\n"
         "import numpy as np, casadi as ca\n"
-        "from agents import derive_balancer\n"
-        "from agents.kernels.compiler import find_compiler\n"
-        "from arena.world import _step_lib\n"
+        "import agents\n"
+        "from agents import _compiled, derive_balancer\n"
+        "from agents.kernels.compiler import KERNEL_FOLDERS, find_compiler\n"
         "assert find_compiler() is None\n"
         "m = derive_balancer()\n"
         "x, n, c, th = ca.SX.sym('x', 4), ca.SX.sym('n', 1), ca.SX.sym('c', 1), ca.SX.sym('th', 1)\n"
         "ctrl = ca.Function('pb_ctrl_t', [x, n, c, th], [-th * x[2], c, x[2] ** 2])\n"
         "out = m.closed_loop(ctrl, np.zeros((2, 4)), np.zeros((2, 1)), np.ones((2, 1)), np.zeros((2, 5, 1)), 0.01)\n"
-        "print(m.backend_name, _step_lib() is not None, out.returns.shape)\n"
+        "root = Path(agents.__file__).parent.parent\n"
+        "loaded = [_compiled.kernel_library(src.parent, src.stem, src.stem) is not None\n"
+        "          for folder in KERNEL_FOLDERS for src in (root / folder).glob('*.c')]\n"
+        "print(m.backend_name, len(loaded), all(loaded), out.returns.shape)\n"
     )
     env = {**os.environ, "PATH": "/nonexistent", "CC": "/nonexistent/cc", "PHONEBOTS_BACKEND": "compiled"}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["compiled", "True", "(2,)"]
+    assert proc.stdout.split() == ["compiled", str(len(SOURCES)), "True", "(2,)"]
 
 
 # -- the interpreter -------------------------------------------------------------------
