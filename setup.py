@@ -79,10 +79,13 @@ class build_kernels(build_ext):
                     os.replace(tmp, dst)
 
     def build_extension(self, ext: Extension) -> None:
+        output = Path(self.get_ext_fullpath(ext.name))
         try:
-            compiler.build(self._cc, Path(ext.sources[0]), Path(self.get_ext_fullpath(ext.name)))
+            compiler.build(self._cc, Path(ext.sources[0]), output)
         except compiler.CompileError as exc:
             self._failed.append(f"{ext.sources[0]}: {exc}")
+            for stale in (output, output.with_name(output.name + compiler.DIGEST_SUFFIX)):  # of an earlier build
+                stale.unlink(missing_ok=True)
 
 
 KERNELS = sorted(
