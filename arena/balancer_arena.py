@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from agents.motor import MAX_COMMAND
-from agents.observation import OBSERVATION_NAMES, TARGET_COLOURS
+from agents.observation import CORE_NAMES, TARGET_COLOURS
 from arena.sensors.blobs import distance_scale
 from arena.sensors.camera import CameraParams
 from arena.sensors.observer import Observer, qr_reader
@@ -20,7 +20,7 @@ from arena.world import SCREEN_STATES, ArenaConfig, World
 
 _SCREEN_VALUES = frozenset(range(len(SCREEN_STATES)))
 
-__all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv", "OBSERVATION_NAMES"]
+__all__ = ["BalancerArena", "parallel_env", "SingleRobotEnv"]
 
 
 class BalancerArena(ParallelEnv):
@@ -38,7 +38,7 @@ class BalancerArena(ParallelEnv):
     figure (2) or a QR code (3) of the robot's payload text (``set_payload``).
 
     ## Observation Space
-    ``Box(float32, (21,))``, in :data:`OBSERVATION_NAMES` order:
+    ``Box(float32, (21,))``, in :data:`agents.observation.CORE_NAMES` order:
     ``theta`` (rad, body tilt, + forward), ``theta_dot`` (rad/s), ``phi_dot_L``,
     ``phi_dot_R`` (rad/s, the encoders: wheel speed relative to the body),
     ``battery_leds`` (lit LEDs / 4, the only level the phone can read), ``charging``
@@ -128,7 +128,7 @@ class BalancerArena(ParallelEnv):
             for c in TARGET_COLOURS
         }
         self._seed_rng = np.random.default_rng()
-        high = np.full(len(OBSERVATION_NAMES), np.inf, dtype=np.float32)
+        high = np.full(len(CORE_NAMES), np.inf, dtype=np.float32)
         self._obs_space = spaces.Box(-high, high, dtype=np.float32)
         self._act_space = spaces.Dict(
             {

@@ -15,10 +15,15 @@ A layer's spec (:class:`LayerSpec`, frozen) holds
   may set, the bounds :func:`behaviours.bundle_format.check_bundle` checks; an option
   without bounds is a fixed value of the layer (the forage layer's green target);
 * ``survival``: whether it drives a fallen robot (``|theta| >= THETA_THRE_RAD``);
-* ``section``: the thesis section it comes from.
+* ``section``: the thesis section it comes from;
+* ``sensors``: the optional sensors whose observation fields it reads (names of
+  :data:`agents.observation.SENSOR_FIELDS`; the avoid layer's ``("range",)``): a
+  stack with it refuses an observation without them, naming the layer and the sensor.
 
 :data:`LAYERS` maps names to specs in the order of priority, bottom (survival) to top:
-balance < approach < mate < forage (hunger subsumes mating: the population's stack).
+balance < approach < mate < forage < avoid (hunger subsumes mating: the population's
+stack; collision avoidance, the thesis's next layer (ch. 4.4, ch. 7), subsumes the goal
+layers, but only while something is within its activation distance).
 It is the only list of layer names in the package; :func:`spec` looks one up.
 
 Reference scale. A parameter's scale is the size of the values the thesis's initial
@@ -55,7 +60,7 @@ import math
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from agents.observation import TARGET_COLOURS
+from agents.observation import RANGE_MAX_M, RANGE_MIN_M, SENSOR_FIELDS, TARGET_COLOURS
 
 __all__ = [
     "Param",
@@ -135,8 +140,12 @@ class LayerSpec:
     params: tuple
     options: tuple
     survival: bool = False
+    sensors: tuple = ()
 
     def __post_init__(self) -> None:
+        for sensor in self.sensors:
+            if sensor not in SENSOR_FIELDS:
+                raise ValueError(f"layer {self.name}: no sensor {sensor!r} (sensors: {', '.join(SENSOR_FIELDS)})")
         for what, items in (("parameter", self.params), ("option", self.options)):
             names = [p.name for p in items]
             if len(set(names)) != len(names):
@@ -165,6 +174,15 @@ class LayerSpec:
     @property
     def scales(self) -> tuple:
         return tuple(p.scale for p in self.params)
+
+    @property
+    def fields(self) -> tuple:
+        """The observation fields of its :attr:`sensors`, in their order."""
+        return tuple(f for sensor in self.sensors for f in SENSOR_FIELDS[sensor])
+
+    def missing(self, names) -> tuple:
+        """The sensors it reads whose fields ``names`` (an observation's) lack."""
+        return tuple(s for s in self.sensors if not set(SENSOR_FIELDS[s]) <= set(names))
 
     @property
     def defaults(self) -> dict:
@@ -267,8 +285,49 @@ _FORAGE = LayerSpec(
     ),
 )
 
+# Collision avoidance (the thesis names it, ch. 4.4 and ch. 7, and gives no law): the
+# rules that set eta0 and sigma0 from our robot, written before any run (docs/behaviours.md):
+#: the balance gains: the hand-tuned balance layer the layer tasks freeze below
+#: (arena.layer_tasks.base.FROZEN_BALANCE; a test keeps them equal); sigma0 10 % of each
+_AVOID_BALANCE = (7694.0, 924.0, 208.0)
+#: the forward offset: the hand-written goal layers' (HAND_GENES: ref = -300 cmd), so
+#: the robot keeps the goal layers' approach speed, about |ref| / k_phid * r_wheel =
+#: 300 / 208 * 0.03 m = 0.043 m/s; sigma0 a third of it
+_AVOID_REF = -300.0
+#: the activation distance: below the mating distance's reading (a sender stops at D =
+#: 3 dm from the receiver's screen, its ray then reads about 0.33 m of the receiver), so
+#: it does not stop mating, and above r_min with room to brake: 0.30 m
+_AVOID_D_ACT_M = 0.30
+#: the brake cancels the forward offset when the front reads r_min:
+#: k_brake (d_act - r_min) = |ref|  ->  300 / 0.2 = 1500 cmd/m; sigma0 a third
+_AVOID_K_BRAKE = float(round(-_AVOID_REF / (_AVOID_D_ACT_M - RANGE_MIN_M)))
+#: the turn: at 0.043 m/s the robot covers d_act in T = 6.9 s; turning pi/2 (along the
+#: obstacle's face) in T takes psi_dot = 0.23 rad/s, a wheel-speed difference
+#: psi_dot b / r = 0.76 rad/s, a command difference of 0.76 * 1000 / 12.6 = 60 cmd
+#: (the motor's no-load speed is 12.6 rad/s at 1000), +-30 cmd per wheel; at a range
+#: difference of half d_act (0.15 m): k_turn = 30 / 0.15 = 200 cmd/m; sigma0 half of it.
+#: The front's deficit turns as a side's of the same size would: k_spin = k_turn.
+_AVOID_K_TURN = 200.0
+
+_AVOID = LayerSpec(
+    name="avoid",
+    section="ch. 4.4, ch. 7 (named, no law: ours)",
+    params=_params(
+        ("k_th", "k_thd", "k_phid", "ref", "k_brake", "k_turn", "k_spin"),
+        _GAINS + ("cmd", "cmd/m", "cmd/m", "cmd/m"),
+        _AVOID_BALANCE + (_AVOID_REF, _AVOID_K_BRAKE, _AVOID_K_TURN, _AVOID_K_TURN),
+        tuple(round(0.1 * g, 1) for g in _AVOID_BALANCE) + (100.0, 500.0, 100.0, 100.0),
+    ),
+    options=(
+        _ANGLE_UNIT,
+        # active while the nearest reading is below this, m (within the sensor's span)
+        Option("d_act_m", float, _AVOID_D_ACT_M, (RANGE_MIN_M, RANGE_MAX_M)),
+    ),
+    sensors=("range",),
+)
+
 #: name -> spec, in the order of priority, bottom (survival) to top
-LAYERS = MappingProxyType({s.name: s for s in (_BALANCE, _APPROACH, _MATE, _FORAGE)})
+LAYERS = MappingProxyType({s.name: s for s in (_BALANCE, _APPROACH, _MATE, _FORAGE, _AVOID)})
 
 
 def spec(name: str) -> LayerSpec:

@@ -43,7 +43,22 @@ body back):
   until it is full again (:func:`behaviours.contract.hungry`); on the plate it passes the
   layer below (balance: stand still);
 * mate (§4.3, Table 6): the approach law toward the red heart and the QR handshake
-  (:class:`Mate`).
+  (:class:`Mate`);
+* avoid (collision avoidance, named by the thesis's ch. 4.4 and 7, our law; 7
+  parameters ``{k_th, k_thd, k_phid, ref, k_brake, k_turn, k_spin}``), on the range
+  sensor's readings ``l, f, r`` (m: left, front, right rays) and the activation
+  distance ``d_act`` (m, option ``d_act_m``); active while ``min(l, f, r) < d_act``::
+
+      u_L,R = -(k_th theta + k_thd theta_dot + k_phid phi_dot + ref
+                + k_brake (d_act - f)+  +- s),      s = k_turn (r - l) + k_spin (d_act - f)+
+
+  with ``phi_dot`` the mean wheel speed and ``(x)+ = max(x, 0)``: the balance feedback
+  with the goal layers' forward offset ``ref`` (cmd; negative drives forward), a brake
+  that cancels it as the front closes (cmd/m), and a turn ``s`` (cmd per wheel, + to
+  the right: the left wheel forward) away from the nearer side and, for a wall ahead,
+  to the right (cmd/m) (:class:`Avoid`). It reads the range sensor's fields, which an
+  observation has only where that sensor is on: on one without them it raises a
+  ValueError naming the layer and the sensor.
 
 The phone runs the same laws one robot at a time (:mod:`hw.runtime`, its scalar twins
 registered against the same specs; tested equal on random observations).
@@ -58,7 +73,7 @@ import numpy as np
 
 from agents.motor import MAX_COMMAND
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
-from agents.observation import INDEX, vision_index
+from agents.observation import INDEX, SENSOR_FIELDS, vision_index
 from behaviours.contract import CPG, DT_S, THETA_THRE_RAD, Implementations, hungry
 from behaviours.standup import CPGOscillator
 
@@ -70,6 +85,7 @@ __all__ = [
     "Approach",
     "Forage",
     "Mate",
+    "Avoid",
     "Masked",
     "Stack",
 ]
@@ -409,6 +425,47 @@ class Mate(Approach):
         return Command(motors, screen, active, payloads)
 
 
+def require_sensors(layer: "Layer", names) -> None:
+    """A ValueError naming ``layer`` and the sensors it reads that an observation with
+    fields ``names`` lacks (:attr:`behaviours.contract.LayerSpec.sensors`)."""
+    missing = layer.spec.missing(names)
+    if missing:
+        fields = ", ".join(f for s in missing for f in SENSOR_FIELDS[s])
+        raise ValueError(
+            f"the {layer.spec.name} layer reads the {' and '.join(missing)} sensor's fields ({fields}), which this "
+            f"observation does not have: turn the sensor on (arena.sensors.observer.Observer(..., ranging=RangeParams()))"
+        )
+
+
+@LAYER_CLASSES.register("avoid")
+class Avoid(Layer):
+    """Collision avoidance on the range sensor (module docstring): active while the
+    nearest of the left, front and right readings is below ``d_act_m``."""
+
+    def __init__(self, params=None, **options) -> None:
+        super().__init__(params, **options)
+        self.d_act_m = float(self.options["d_act_m"])
+        self._l, self._f, self._r = (INDEX[n] for n in self.spec.fields)
+
+    def act(self, obs, below):
+        if obs.shape[1] <= max(self._l, self._f, self._r):
+            require_sensors(self, tuple(n for n, k in INDEX.items() if k < obs.shape[1]))
+        a, col, d_act = self.angle_scale, self.column, self.d_act_m
+        left, front, right = obs[:, self._l], obs[:, self._f], obs[:, self._r]
+        phid = 0.5 * (obs[:, _PL] + obs[:, _PR])
+        ahead = np.maximum(d_act - front, 0.0)
+        common = (
+            col("k_th") * (a * obs[:, _TH])
+            + col("k_thd") * (a * obs[:, _THD])
+            + col("k_phid") * (a * phid)
+            + col("ref")
+            + col("k_brake") * ahead
+        )
+        s = col("k_turn") * (right - left) + col("k_spin") * ahead
+        active = np.minimum(np.minimum(left, front), right) < d_act
+        return Command(_drive(-(common + s), -(common - s)), below.screen, active)
+
+
 class Masked(Layer):
     """Another layer restricted to some robots (``mask``): elsewhere it is inactive."""
 
@@ -439,6 +496,12 @@ class Stack:
             raise ValueError("a stack needs at least one layer")
         self.layers = list(layers)
         self.theta_thre_rad = theta_thre_rad
+
+    def check(self, names) -> None:
+        """Refuse an observation with fields ``names`` (an observer's ``names``) that
+        lacks a sensor one of the layers reads (:func:`require_sensors`)."""
+        for layer in self.layers:
+            require_sensors(layer, names)
 
     def reset(self, n: int) -> None:
         for layer in self.layers:

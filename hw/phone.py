@@ -38,13 +38,22 @@ import math
 import threading
 import time
 
-from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+from agents.observation import (
+    INDEX,
+    INVISIBLE_CX,
+    INVISIBLE_D,
+    OBSERVATION_NAMES,
+    RANGE_MAX_M,
+    RANGE_MIN_M,
+    RANGE_NAMES,
+    TARGET_COLOURS,
+)
 from behaviours.bundle_format import calibration
 from hw import ioio
 from hw.runtime import Runtime, percentiles
 from hw.transport import LinkLost
 
-__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation"]
+__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation", "range_from_volts"]
 
 
 class ImuSample:
@@ -106,9 +115,27 @@ class PhoneConfig:
         )
 
 
+#: the infrared ranger's calibration curve (a Sharp GP2Y0A21-class part, its data
+#: sheet's "output voltage vs inverse distance" line): V = a / (L + l0) + v0, L in cm
+SHARP_A_V_CM, SHARP_L0_CM, SHARP_V0_V = 22.74, 0.42, 0.117
+
+
+def range_from_volts(volts: float) -> float:
+    """A ranger reading in metres from its output voltage (the IOIO analog pin's
+    ``getVoltage()``), by the calibration curve above, clipped to [r_min, r_max] of
+    :mod:`agents.observation` (below ``v0`` nothing is in range: r_max)."""
+    if volts <= SHARP_V0_V:
+        return RANGE_MAX_M
+    metres = (SHARP_A_V_CM / (volts - SHARP_V0_V) - SHARP_L0_CM) / 100.0
+    return min(max(metres, RANGE_MIN_M), RANGE_MAX_M)
+
+
 def invisible_observation() -> list:
-    """An observation with every target unseen (the thesis's substitutes, §6)."""
+    """An observation with every target unseen (the thesis's substitutes, §6) and
+    nothing in the range sensor's span (r_max)."""
     o = [0.0] * len(OBSERVATION_NAMES)
+    for name in RANGE_NAMES:
+        o[INDEX[name]] = RANGE_MAX_M
     for c in TARGET_COLOURS:
         o[INDEX[f"{c}_c_x"]] = INVISIBLE_CX
         o[INDEX[f"{c}_delta"]] = INVISIBLE_CX

@@ -72,7 +72,8 @@ class _Layer:
         self.survival = self.spec.survival
         self.p = dict(zip(self.spec.names, params))
         self.scale = 180.0 / math.pi if self.options["angle_unit"] == "deg" else 1.0
-        self.cpg = CPG(self.p["omega"], self.p["beta"], dt_s)
+        # a layer without the CPG's genes (avoid) never drives a fallen robot
+        self.cpg = CPG(self.p["omega"], self.p["beta"], dt_s) if "omega" in self.p else None
 
     @classmethod
     def build(cls, params: list, options: dict, dt_s: float, role: str, robot_id: str):
@@ -207,6 +208,29 @@ class _Mate(_Approach):
                 motors = (below[0][0] - ref, below[0][1] - ref)
         showing = active and self.state == 1
         return motors, 3 if showing else 1, active, self.payload if showing else None
+
+
+@TWINS.register("avoid")
+class _Avoid(_Layer):
+    """Collision avoidance on the range readings (:class:`behaviours.layers.Avoid`): the
+    phone's observation carries them as ``range_left_m``, ``range_front_m`` and
+    ``range_right_m`` (:func:`hw.phone.range_from_volts` of the ranger's analog pin)."""
+
+    def __init__(self, params, options, dt_s) -> None:
+        super().__init__(params, options, dt_s)
+        self.d_act_m = float(self.options["d_act_m"])
+        self.il, self.if_, self.ir = (INDEX[n] for n in self.spec.fields)
+
+    def act(self, obs, below, message):
+        a, p, d_act = self.scale, self.p, self.d_act_m
+        left, front, right = obs[self.il], obs[self.if_], obs[self.ir]
+        phid = 0.5 * (obs[_PL] + obs[_PR])
+        ahead = max(d_act - front, 0.0)
+        common = p["k_th"] * (a * obs[_TH]) + p["k_thd"] * (a * obs[_THD]) + p["k_phid"] * (a * phid) + p["ref"]
+        common += p["k_brake"] * ahead
+        s = p["k_turn"] * (right - left) + p["k_spin"] * ahead
+        motors = (_clip(common + s, MAX_COMMAND), _clip(common - s, MAX_COMMAND))
+        return motors, below[1], min(left, front, right) < d_act, below[2]
 
 
 class Safety:

@@ -12,10 +12,11 @@ import numpy as np
 
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 
-from agents.observation import INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+from agents.observation import CORE_NAMES, INVISIBLE_CX, INVISIBLE_D, RANGE_NAMES, TARGET_COLOURS
 from arena.sensors import blobs, qr
 from arena.sensors._geometry import Addresses
 from arena.sensors.camera import Camera, CameraParams
+from arena.sensors.range import RangeParams, RangeSensor
 
 __all__ = ["Observer", "qr_reader"]
 
@@ -40,9 +41,20 @@ class Observer:
     :func:`arena.sensors.qr.read_all_qr`), True (the one that matches ``vision``: "decode"
     with cameras, else "geometry") or False. ``camera``: the cameras' parameters, of which
     the observer builds its :class:`arena.sensors.camera.Camera` for ``world``
-    (``self.camera``, which keeps the views' caches)."""
+    (``self.camera``, which keeps the views' caches). ``ranging``: the infrared range
+    sensor's figures (:class:`arena.sensors.range.RangeParams`), or None (off, the
+    default): when on, ``self.range`` is its :class:`~arena.sensors.range.RangeSensor`
+    and the observation's fields :data:`names` end with its readings."""
 
-    def __init__(self, world, camera: CameraParams | None = None, vision: str = "analytic", read_qr=True, scales=None):
+    def __init__(
+        self,
+        world,
+        camera: CameraParams | None = None,
+        vision: str = "analytic",
+        read_qr=True,
+        scales=None,
+        ranging: RangeParams | None = None,
+    ):
         if vision not in ("camera", "analytic", "none"):
             raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
         self.qr_reader = qr_reader(read_qr, vision)
@@ -64,19 +76,31 @@ class Observer:
         if self.qr_reader == "geometry":
             qr.code_modules(self.camera)  # the payloads' code sizes (one encoding per size class)
         self._next_frame_s = 0.0
+        self.range = None if ranging is None else RangeSensor(world, ranging)
+        #: the observation's fields, in column order
+        self.names = CORE_NAMES + (() if self.range is None else RANGE_NAMES)
+        #: the optional sensors that are on (:data:`agents.observation.SENSOR_FIELDS`)
+        self.sensors = () if self.range is None else ("range",)
         self.refresh()
 
     _STATE = ("features", "_last_sign", "_next_frame_s", "_block")
 
     def snapshot(self) -> dict:
         """The observer's state as JSON data (the last frame's features, blocks and QR
-        reads, and when the next frame is due)."""
-        return {**save_attrs(self, self._STATE), "qr": pack([None if q is None else list(q) for q in self.qr])}
+        reads, and when the next frame is due; the range sensor's, where it is on)."""
+        data = {**save_attrs(self, self._STATE), "qr": pack([None if q is None else list(q) for q in self.qr])}
+        if self.range is not None:
+            data["range"] = self.range.snapshot()
+        return data
 
     def restore(self, data: dict) -> None:
+        if ("range" in data) != (self.range is not None):
+            raise ValueError("the snapshot is of an observer " + ("without" if self.range else "with") + " a range sensor")
         load_attrs(self, self._STATE, data)
         self.qr = [None if q is None else tuple(q) for q in unpack(data["qr"])]
         self._block_ptr_of = None
+        if self.range is not None:
+            self.range.restore(data["range"])
 
     def refresh(self) -> None:
         """Take a camera frame now (vision features, QR codes)."""
@@ -129,19 +153,31 @@ class Observer:
     def _next_obs(self) -> tuple[np.ndarray, int]:
         k = self._chunk_next
         if k >= self._CHUNK:
-            self._chunk = np.empty((self._CHUNK, self.world.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+            self._chunk = np.empty((self._CHUNK, self.world.n, len(CORE_NAMES)), dtype=np.float32)
             self._chunk_ptr = self._chunk.ctypes.data
             k = 0
         self._chunk_next = k + 1
         return self._chunk[k], self._chunk_ptr + k * self._chunk.strides[0]
 
     def after_step(self) -> None:
-        """Call after each world step: takes a frame when one is due."""
+        """Call after each world step: takes a frame, and a range reading, when one is due."""
         if self.world.time_s + 1e-12 >= self._next_frame_s:
             self.refresh()
+        if self.range is not None:
+            self.range.after_step()
 
     def observe(self) -> np.ndarray:
-        """A fresh (n, 21) float32 array (rows handed out earlier are never overwritten)."""
+        """A fresh (n, len(names)) float32 array (rows handed out earlier are never
+        overwritten): the core fields, then the range readings where that sensor is on."""
+        core = self._observe_core()
+        if self.range is None:
+            return core
+        obs = np.empty((self.world.n, len(self.names)), dtype=np.float32)
+        obs[:, : len(CORE_NAMES)] = core
+        obs[:, len(CORE_NAMES) :] = self.range.reading
+        return obs
+
+    def _observe_core(self) -> np.ndarray:
         w = self.world
         lib = w.backend.lib  # the world's compiled readouts, or None: its numpy lines
         if lib is not None:
@@ -153,7 +189,7 @@ class Observer:
                 w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, p_charging, block.shape[1], p_block, ptr
             )
             return obs
-        obs = np.empty((w.n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        obs = np.empty((w.n, len(CORE_NAMES)), dtype=np.float32)
         obs[:, 0:2] = w.x[:, 2:4]
         obs[:, 2:4] = w.wheel_rates
         obs[:, 4] = w.batteries.leds()

@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
 import arena
-from arena.balancer_arena import OBSERVATION_NAMES
+from agents.observation import CORE_NAMES
 from agents import backend
 from arena.world_backend import _step_lib
 
@@ -30,7 +30,7 @@ def test_the_readme_example_runs_to_truncation():
     frame = env.render()
     assert steps == 2000 and all(trunc.values()) and frame.shape == (450, 450, 3)
     assert env.observation_space("robot_0") is env.observation_space("robot_0")
-    assert set(obs["robot_0"].shape) == {len(OBSERVATION_NAMES)}
+    assert set(obs["robot_0"].shape) == {len(CORE_NAMES)}
     frames = env.camera_frames()
     assert set(frames) == set(env.possible_agents) and frames["robot_0"].shape == (120, 160, 3)
 
@@ -121,7 +121,7 @@ def test_invisible_targets_read_the_thesis_substitutes_and_a_qr_reaches_infos():
     w.x[0, 6:8] = (1.0, 1.5)
     w.sync()
     obs, *_, infos = env.step({a: {"motors": np.zeros(2), "screen": 0} for a in env.agents})
-    o = dict(zip(OBSERVATION_NAMES, obs["robot_0"]))
+    o = dict(zip(CORE_NAMES, obs["robot_0"]))
     assert o["green_visible"] == 0 and o["green_D"] == 15.0 and abs(o["green_c_x"]) == pytest.approx(0.4)
     env.set_payload("robot_1", json.dumps({"id": "robot_1", "genome": [1.0, 2.0]}))
     w.x[1, 6:8] = (1.0 + 0.45, 1.5)  # screen about 0.3 m ahead of robot_0's camera
@@ -140,7 +140,7 @@ def test_single_robot_gymnasium_env_passes_the_checker():
     env = gym.make("phonebots/Arena-v0", max_cycles=50)
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
-    assert obs.shape == (len(OBSERVATION_NAMES),)
+    assert obs.shape == (len(CORE_NAMES),)
 
 
 @pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")

@@ -24,7 +24,8 @@ def test_the_registry_is_ordered_by_priority_and_every_layer_is_implemented():
     from behaviours.layers import LAYER_CLASSES
     from hw.runtime import TWINS
 
-    assert list(LAYERS) == ["balance", "approach", "mate", "forage"]  # hunger subsumes mating
+    # hunger subsumes mating; avoiding a collision subsumes the goals (only while something is near)
+    assert list(LAYERS) == ["balance", "approach", "mate", "forage", "avoid"]
     assert [name for name, s in LAYERS.items() if s.survival] == ["balance"]
     assert set(LAYER_CLASSES) == set(TWINS) == set(LAYERS)
     for name, s in LAYERS.items():
@@ -51,10 +52,12 @@ def test_the_specs_keep_the_thesis_values():
         "k_c_L", "k_d_L", "k_c_R", "k_d_R", "omega", "beta",
     )  # fmt: skip
     assert forage.names == app.names[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta")
-    assert [s.dim for s in LAYERS.values()] == [5, 14, 14, 14]
-    assert all(len(s.units) == s.dim and s.units[-2:] == ("rad/s", "cmd/rad") for s in LAYERS.values())
+    assert [s.dim for s in LAYERS.values()] == [5, 14, 14, 14, 7]
+    thesis = [s for s in LAYERS.values() if s.name != "avoid"]  # avoid has no CPG: never drives a fallen robot
+    assert all(len(s.units) == s.dim and s.units[-2:] == ("rad/s", "cmd/rad") for s in thesis)
     assert {s.name: s.section for s in LAYERS.values()} == {
         "balance": "§3.4.3.1", "approach": "§3.4.3.2", "mate": "§4.3 (Table 6)", "forage": "§4.2",
+        "avoid": "ch. 4.4, ch. 7 (named, no law: ours)",
     }  # fmt: skip
 
 
@@ -68,6 +71,7 @@ def test_the_options_a_bundle_may_set_and_the_defaults():
             "retries": (int, 0, 100),
         },
         "forage": {"angle_unit": unit, "low_leds": (int, 0, 4)},
+        "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8)},
     }  # fmt: skip
     assert spec("forage").defaults == {"angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1}
     assert spec("mate").defaults == {
