@@ -72,6 +72,7 @@ class ArenaLayerTask(Task):
 
     robots_per_room = 1  # the learner is each room's first robot; the others are partners
     read_qr = False
+    ranging = None  # the range sensor's RangeParams where the task's layers read it
 
     def world(self, rngs) -> World:
         k = self.robots_per_room
@@ -115,7 +116,7 @@ class ArenaLayerTask(Task):
         w = self.world(rngs)
         self.place(w, rngs)
         w.sync()
-        obs_ = Observer(w, vision=self.vision, read_qr=self.read_qr)
+        obs_ = Observer(w, vision=self.vision, read_qr=self.read_qr, ranging=self.ranging)
         stack = self.stack(thetas)
         stack.reset(n * k)
         self.learners = np.arange(n) * k
