@@ -27,7 +27,8 @@ beam's cone (a few degrees) are neglected, and so is the Sharp's fold-back below
 
 The true distance ``d`` (m, the nearest hit, ``inf`` for none) becomes a reading
 
-    z = clip(min(d, r_max) + sigma(d) n,  r_min, r_max),   sigma(d) = s0 + s1 min(d, r_max)
+    z = clip(d + sigma(d) n,  r_min, r_max)  for d < r_max,   sigma(d) = s0 + s1 d,
+    z = r_max                                for d >= r_max (nothing in range)
 
 with ``n ~ N(0, 1)`` drawn from the sensor's own generator (``numpy.random.
 default_rng(seed)``, so a run is reproducible and its noise does not touch the
@@ -128,11 +129,11 @@ def true_ranges(world) -> np.ndarray:
     per_room = world.n // cfg.n_rooms
     if per_room > 1:
         R, K = cfg.n_rooms, o.shape[1]
-        centres = world.local_positions().reshape(R, 1, 1, per_room, 2)
+        c = world.local_positions().reshape(R, 1, 1, per_room, 2)
         oo, uu = o.reshape(R, per_room, K, 1, 2), u.reshape(R, per_room, K, 1, 2)
-        oc = centres - oo
-        b = (oc * uu).sum(-1)
-        c2 = (oc * oc).sum(-1) - cfg.footprint_radius_m**2
+        dx, dy = c[..., 0] - oo[..., 0], c[..., 1] - oo[..., 1]  # (R, P, K, P), by component
+        b = dx * uu[..., 0] + dy * uu[..., 1]
+        c2 = dx * dx + dy * dy - cfg.footprint_radius_m**2
         disc = b * b - c2
         with np.errstate(invalid="ignore"):
             root = b - np.sqrt(disc)
@@ -152,11 +153,12 @@ def clearance(world) -> np.ndarray:
     if cfg.obstacles:
         boxes = np.asarray(cfg.obstacles, dtype=float)
         gap = np.maximum(np.maximum(boxes[None, :, :2] - p[:, None], p[:, None] - boxes[None, :, 2:]), 0.0)
-        d = np.minimum(d, np.sqrt((gap**2).sum(-1)).min(axis=1))
+        d = np.minimum(d, np.sqrt(gap[..., 0] ** 2 + gap[..., 1] ** 2).min(axis=1))
     per_room = world.n // cfg.n_rooms
     if per_room > 1:
         q = p.reshape(cfg.n_rooms, per_room, 2)
-        cc = np.sqrt(((q[:, :, None] - q[:, None, :]) ** 2).sum(-1)) - cfg.footprint_radius_m
+        dx, dy = q[:, :, None, 0] - q[:, None, :, 0], q[:, :, None, 1] - q[:, None, :, 1]
+        cc = np.sqrt(dx * dx + dy * dy) - cfg.footprint_radius_m
         cc[:, np.arange(per_room), np.arange(per_room)] = np.inf
         d = np.minimum(d, cc.min(axis=-1).ravel())
     return d
@@ -185,9 +187,9 @@ class RangeSensor:
         """Take a reading now."""
         p, w = self.params, self.world
         self._next_s = (math.floor(w.time_s / p.period_s + 1e-9) + 1) * p.period_s
-        d = np.minimum(true_ranges(w), p.r_max_m)
+        d = true_ranges(w)
         noisy = d + (p.sigma0_m + p.sigma1 * d) * self.rng.standard_normal(d.shape)
-        self.reading = np.clip(noisy, p.r_min_m, p.r_max_m)
+        self.reading = np.where(d < p.r_max_m, np.clip(noisy, p.r_min_m, p.r_max_m), p.r_max_m)
 
     def after_step(self) -> None:
         if self.world.time_s + 1e-12 >= self._next_s:
