@@ -9,7 +9,9 @@ numpy, casadi or OpenCV here). Each control tick, at ``now_s``:
 2. take the latest IMU sample (``imu.latest(now_s)`` → :class:`ImuSample` or ``None``:
    the phone's tilt in rad and gyro rate in rad/s with the sensor's timestamp) and the
    other senses (``senses(now_s)`` → observation entries by name: vision features from
-   the camera pipeline, ``charging`` from Android's battery manager) and a QR text
+   the camera pipeline, ``charging`` from Android's battery manager, the infrared
+   ranger's ``range_*_m`` through :func:`range_from_volts`; without them the ranges
+   read r_max, nothing in range) and a QR text
    decoded since the last tick (``qr(now_s)`` → str or None). On a phone with OpenCV the
    camera thread fills both from each 30 ms frame with :func:`agents.perception.
    blob_features_all` and :func:`agents.perception.decode_qr`; the control path
