@@ -28,6 +28,6 @@ def test_multi_start_evaluation_averages_the_starts():
 
 
 def test_one_registry_names_every_task_of_both_folders_once():
-    assert list(arena.TASKS) == ["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate"]
+    assert list(arena.TASKS) == ["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate", "avoid"]
     assert len(arena.TASKS) == len(classic.TASKS) + len(layer_tasks.TASKS)  # no name defined twice
     assert all(issubclass(cls, Task) and cls.name == name for name, cls in arena.TASKS.items())
