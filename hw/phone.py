@@ -9,7 +9,9 @@ numpy, casadi or OpenCV here). Each control tick, at ``now_s``:
 2. take the latest IMU sample (``imu.latest(now_s)`` → :class:`ImuSample` or ``None``:
    the phone's tilt in rad and gyro rate in rad/s with the sensor's timestamp) and the
    other senses (``senses(now_s)`` → observation entries by name: vision features from
-   the camera pipeline, ``charging`` from Android's battery manager) and a QR text
+   the camera pipeline, ``charging`` from Android's battery manager, the infrared
+   ranger's ``range_*_m`` through :func:`range_from_volts`; without them the ranges
+   read r_max, nothing in range) and a QR text
    decoded since the last tick (``qr(now_s)`` → str or None). On a phone with OpenCV the
    camera thread fills both from each 30 ms frame with :func:`agents.perception.
    blob_features_all` and :func:`agents.perception.decode_qr`; the control path
@@ -38,13 +40,22 @@ import math
 import threading
 import time
 
-from agents.observation import INDEX, INVISIBLE_CX, INVISIBLE_D, OBSERVATION_NAMES, TARGET_COLOURS
+from agents.observation import (
+    INDEX,
+    INVISIBLE_CX,
+    INVISIBLE_D,
+    OBSERVATION_NAMES,
+    RANGE_MAX_M,
+    RANGE_MIN_M,
+    RANGE_NAMES,
+    TARGET_COLOURS,
+)
 from behaviours.bundle_format import calibration
 from hw import ioio
 from hw.runtime import Runtime, percentiles
 from hw.transport import LinkLost
 
-__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation"]
+__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation", "range_from_volts"]
 
 
 class ImuSample:
@@ -106,9 +117,27 @@ class PhoneConfig:
         )
 
 
+#: the infrared ranger's calibration curve (a Sharp GP2Y0A21-class part, its data
+#: sheet's "output voltage vs inverse distance" line): V = a / (L + l0) + v0, L in cm
+SHARP_A_V_CM, SHARP_L0_CM, SHARP_V0_V = 22.74, 0.42, 0.117
+
+
+def range_from_volts(volts: float) -> float:
+    """A ranger reading in metres from its output voltage (the IOIO analog pin's
+    ``getVoltage()``), by the calibration curve above, clipped to [r_min, r_max] of
+    :mod:`agents.observation` (below ``v0`` nothing is in range: r_max)."""
+    if volts <= SHARP_V0_V:
+        return RANGE_MAX_M
+    metres = (SHARP_A_V_CM / (volts - SHARP_V0_V) - SHARP_L0_CM) / 100.0
+    return min(max(metres, RANGE_MIN_M), RANGE_MAX_M)
+
+
 def invisible_observation() -> list:
-    """An observation with every target unseen (the thesis's substitutes, §6)."""
+    """An observation with every target unseen (the thesis's substitutes, §6) and
+    nothing in the range sensor's span (r_max)."""
     o = [0.0] * len(OBSERVATION_NAMES)
+    for name in RANGE_NAMES:
+        o[INDEX[name]] = RANGE_MAX_M
     for c in TARGET_COLOURS:
         o[INDEX[f"{c}_c_x"]] = INVISIBLE_CX
         o[INDEX[f"{c}_delta"]] = INVISIBLE_CX
