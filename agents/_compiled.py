@@ -41,10 +41,11 @@ from agents.params import PARAM_NAMES
 __all__ = ["backend", "CompiledBackend", "NumpyBackend", "kernel_library", "library_path", "header_signatures",
            "header_enum", "program"]  # fmt: skip
 
-#: where the model's kernels are: integrate.c and the generated model_*.c
+#: where the model's kernels are: integrate.c and the generated model_*.c, controllers.c
 KERNELS = Path(__file__).resolve().parent / "kernels"
-#: the generated model sources, one per variant (python -m agents.kernels.generate)
-MODEL_KERNELS = ("model_planar", "model_yaw")
+#: the generated kernels (python -m agents.kernels.generate): the model's, one per
+#: variant, and the controllers whose numbers are inputs
+GENERATED_KERNELS = ("model_planar", "model_yaw", "controllers")
 
 
 def header_enum(header: str, prefix: str) -> list[str]:
@@ -432,7 +433,7 @@ def _generated_address(fn: ca.Function, digest: str) -> int:
     """The address of ``fn`` as casadi's code generator wrote it ahead (the model's
     functions in ``agents/kernels/model_*.c``), or 0: then it is interpreted."""
     if not _GENERATED:
-        for kernel in MODEL_KERNELS:
+        for kernel in GENERATED_KERNELS:
             header = (KERNELS / f"{kernel}.h").read_text()
             for fname, recorded in re.findall(r"\b(pb_\w+):\(.*?instructions sha256 ([0-9a-f]{64})", header):
                 _GENERATED[fname] = (kernel, recorded)

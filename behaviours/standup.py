@@ -224,7 +224,7 @@ class SwitchingController:
         return np.clip(u, -self.t_max_nm, self.t_max_nm)
 
 
-def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
+def cpg_switching_sx(obs, c, theta, dt_s, t_max_nm):
     """Chapter 3's switching policy for one control period, as casadi expressions.
 
     ``obs``: the observed state ``[phi, phi_dot, theta, theta_dot]`` (4); ``c``: the CPG
@@ -233,6 +233,7 @@ def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
     threshold, ``u_th = y_c`` of (3.14) outside). Returns ``(u, c_next)`` with ``u`` in
     this package's convention (``u = -u_th``), saturated to ``T_max``; the CPG is
     advanced every period with the exact zero-order hold of :class:`CPGOscillator`.
+    ``dt_s`` and ``t_max_nm`` are numbers or casadi symbols (the function's inputs).
     """
     import casadi as ca  # only here: the layers import this module for CPGOscillator
 
@@ -243,7 +244,9 @@ def cpg_switching_sx(obs, c, theta, dt_s: float, t_max_nm: float):
     cw, sw, sh = ca.cos(wdt), ca.sin(wdt), ca.sin(wdt / 2)
     small = ca.fabs(wdt) < 1e-8
     s_over_w = beta * ca.if_else(small, dt_s, sw / omega)  # beta sin(w dt) / w
-    c_over_w = beta * ca.if_else(small, dt_s * wdt / 2, 2 * sh * sh / omega)  # beta (1 - cos(w dt)) / w
+    # (dt_s dt_s) omega: the product casadi folds a number dt_s * (omega dt_s) into, so that
+    # a dt_s given as a symbol (an input) computes the same bits
+    c_over_w = beta * ca.if_else(small, dt_s * dt_s * omega / 2, 2 * sh * sh / omega)  # beta (1 - cos(w dt)) / w
     xc, yc = cpg_step(c[0], c[1], rate, cw, sw, s_over_w, c_over_w)  # thesis eq. (3.14)
     u_stab = k[0] * obs[0] + k[1] * obs[1] + k[2] * obs[2] + k[3] * obs[3]  # -u_th of -k.obs
     tilt = ca.fabs(obs[2])

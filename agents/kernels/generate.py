@@ -1,19 +1,29 @@
-"""Write the model's C sources: ``python -m agents.kernels.generate [--out DIR]``.
+"""Write the generated C sources: ``python -m agents.kernels.generate [--out DIR]``.
 
-For each model variant (``planar``, ``yaw``) casadi's code generator writes the
-functions that :mod:`agents.model` derives -- ``f`` (the state derivative), ``energy``
-and ``step`` (one RK4 step) -- into ``model_<variant>.c``; ``model_<variant>.h``
+Casadi's code generator writes, for each generated kernel of
+:data:`agents._compiled.GENERATED_KERNELS`, its functions into ``<stem>.c``; ``<stem>.h``
 declares them, each with the sha256 of its instruction list
-(:func:`agents._compiled.program`), which the backend compares with the functions it
-derives at run time (one that differs is interpreted instead, and said so). The
-parameters are an input of every function, so the C holds no parameter set.
-``agents/kernels/integrate.c`` (hand-written) runs them over batches, RK4 substeps and
-closed loops; the package build (``setup.py``) compiles both.
+(:func:`agents._compiled.program`), which the backend compares with the function it
+derives at run time (one that differs is interpreted instead, and said so), and records
+the casadi version that wrote them (``PB_<STEM>_CASADI_VERSION``):
 
-The output depends only on the model's derivation and on casadi's version. The files
+* ``model_planar``, ``model_yaw``: the model's ``f`` (the state derivative), ``energy``
+  and ``step`` (one RK4 step) that :mod:`agents.model` derives, for each variant; the
+  parameters are an input of every function, so the C holds no parameter set;
+* ``controllers``: the closed loops' controllers whose numbers are inputs too, the
+  balancer stand-up task's (:func:`arena.classic.balancer._balancer_controller`: gains,
+  torque limit, noise scale, control period and reward weights in its ``theta`` rows).
+  The generator reads it from arena (a development tool that sees the whole package;
+  nothing imports this module at run time).
+
+``agents/kernels/integrate.c`` (hand-written) runs them over batches, RK4 substeps and
+closed loops; the package build (``setup.py``) compiles all of them.
+
+The output depends only on the functions' derivation and on casadi's version. The files
 are committed; ``tests/agents/test_kernels.py`` regenerates them into a temporary folder
-and checks that the bytes are the same. Regenerate after changing the model (or
-casadi), then rebuild (``pip install -e .``).
+and checks that the bytes are the same when the installed casadi is the recorded one,
+and otherwise that the committed C computes what the installed casadi derives. Regenerate
+after changing a function (or casadi), then rebuild (``pip install -e .``).
 
 Two edits to casadi's output keep the build free of ``-Wall -Wextra`` warnings: the
 generated functions keep casadi's calling convention, whose work arrays and memory
@@ -32,12 +42,44 @@ import casadi as ca
 from agents import _compiled
 from agents.model import _symbolic
 
-__all__ = ["VARIANTS", "sources", "write"]
+__all__ = ["KERNELS", "functions", "recorded_casadi_version", "sources", "write"]
 
 HERE = Path(__file__).resolve().parent
 
-#: the model variants: file stem -> ``yaw`` flag of :func:`agents.model._symbolic`
-VARIANTS = {"model_planar": False, "model_yaw": True}
+
+
+def _controllers() -> dict[str, ca.Function]:
+    from arena.classic.balancer import _balancer_controller  # see the module docstring
+
+    return {"balancer_standup": _balancer_controller()}
+
+
+#: generated kernel stem -> (what its header says it holds, its functions)
+KERNELS = {
+    "model_planar": ("The planar model's functions (agents/model.py, parameters an input)", lambda: _symbolic(False)),
+    "model_yaw": ("The yaw model's functions (agents/model.py, parameters an input)", lambda: _symbolic(True)),
+    "controllers": (
+        "The closed loops' controllers (arena/classic/balancer.py, numbers an input)",
+        _controllers,
+    ),
+}
+if tuple(KERNELS) != _compiled.GENERATED_KERNELS:
+    raise RuntimeError("agents._compiled.GENERATED_KERNELS and the generator's KERNELS must list the same kernels")
+_VERSION = re.compile(r'^#define PB_\w+_CASADI_VERSION "([^"]+)"$', re.M)
+
+
+def functions(stem: str) -> dict[str, ca.Function]:
+    """The casadi functions that the installed casadi derives for the kernel ``stem``."""
+    return KERNELS[stem][1]()
+
+
+def recorded_casadi_version(header: str) -> str:
+    """The casadi version that wrote a generated kernel, from its header's text."""
+    found = _VERSION.findall(header)
+    if len(found) != 1:
+        raise ValueError("not a generated kernel header: no PB_<STEM>_CASADI_VERSION line")
+    return found[0]
+
 
 _UNUSED = re.compile(
     r"^(static int casadi_f\d+\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
@@ -65,15 +107,17 @@ def _c_source(stem: str, functions: dict[str, ca.Function]) -> str:
     )  # fmt: skip
 
 
-def _header(stem: str, yaw: bool, functions: dict[str, ca.Function]) -> str:
+def _header(stem: str, functions: dict[str, ca.Function]) -> str:
     guard = f"PB_{stem.upper()}_H"
     lines = [
-        f"/* The {'yaw' if yaw else 'planar'} model's functions (agents/model.py, parameters an input), written into",
+        f"/* {KERNELS[stem][0]}, written into",
         f"   {stem}.c by casadi {ca.__version__}'s code generator (python -m agents.kernels.generate; do not",
         "   edit). Each takes casadi's calling convention; agents._compiled runs them through",
         "   integrate.c when its own derivation has the instruction list whose sha256 is given. */",
         f"#ifndef {guard}",
         f"#define {guard}",
+        "",
+        f'#define PB_{stem.upper()}_CASADI_VERSION "{ca.__version__}"',
         "",
     ]
     for fn in functions.values():
@@ -88,10 +132,10 @@ def _header(stem: str, yaw: bool, functions: dict[str, ca.Function]) -> str:
 def sources() -> dict[str, str]:
     """File name -> text of every generated file."""
     out = {}
-    for stem, yaw in VARIANTS.items():
-        functions = _symbolic(yaw)
-        out[f"{stem}.c"] = _c_source(stem, functions)
-        out[f"{stem}.h"] = _header(stem, yaw, functions)
+    for stem in KERNELS:
+        fns = functions(stem)
+        out[f"{stem}.c"] = _c_source(stem, fns)
+        out[f"{stem}.h"] = _header(stem, fns)
     return out
 
 

@@ -5,6 +5,8 @@
 #ifndef PB_MODEL_PLANAR_H
 #define PB_MODEL_PLANAR_H
 
+#define PB_MODEL_PLANAR_CASADI_VERSION "3.8.2"
+
 /* pb_f_planar:(x[4],u,p[15])->(xdot[4]), instructions sha256 498ac40979760a8d466edd580e80c1e1f7f67a820fb0f0789954743df357e591 */
 int pb_f_planar(const double** arg, double** res, long long* iw, double* w, int mem);
 

@@ -5,6 +5,8 @@
 #ifndef PB_MODEL_YAW_H
 #define PB_MODEL_YAW_H
 
+#define PB_MODEL_YAW_CASADI_VERSION "3.8.2"
+
 /* pb_f_yaw:(x[8],u[2],p[15])->(xdot[8]), instructions sha256 74c3f17f4de8fb6717b594200b89ed583031bb8792fa956ed17d56e3c37b11a6 */
 int pb_f_yaw(const double** arg, double** res, long long* iw, double* w, int mem);
 

@@ -30,7 +30,7 @@ from agents import BalancerParams, derive_balancer, lqr
 from arena.task import Task
 from behaviours.standup import cpg_switching_sx
 
-__all__ = ["BalancerStandUp", "BalancerStandUpEnv"]
+__all__ = ["BalancerStandUp", "BalancerStandUpEnv", "SETTINGS"]
 
 
 class BalancerStandUp(Task):
@@ -73,15 +73,23 @@ class BalancerStandUp(Task):
 
     def controller(self) -> ca.Function:
         """The policy, observation noise and reward of one control period as a casadi
-        function ``(x, noise, c, theta) -> (u, c_next, r)`` for ``model.closed_loop``."""
-        return _balancer_controller(self.dt_s, self.t_max_nm, self.obs_noise, tuple(self.Q), self.R)
+        function ``(x, noise, c, theta) -> (u, c_next, r)`` for ``model.closed_loop``;
+        each row of its ``theta`` is a policy's parameters followed by
+        :meth:`settings`. Its C is generated ahead (``agents/kernels/controllers.c``)."""
+        return _balancer_controller()
+
+    def settings(self) -> np.ndarray:
+        """The controller's numbers that are not learned, in the order of
+        :data:`SETTINGS`, as its ``theta`` rows hold them after the policy's parameters."""
+        return np.array([self.dt_s, self.t_max_nm, self.obs_noise, *self.Q, self.R], dtype=float)
 
     def run(self, thetas, rngs) -> dict:
         n = len(thetas)
         noise = np.stack([r.normal(size=(self.horizon, 4)) for r in rngs], axis=0)
         x0 = np.zeros((n, 4))
         x0[:, 2] = math.radians(self.start_deg)
-        out = self.model.closed_loop(self.controller(), x0, np.zeros((n, 2)), thetas, noise, self.dt_s, self.substeps)
+        rows = np.hstack([np.asarray(thetas, dtype=float).reshape(n, self.dim), np.tile(self.settings(), (n, 1))])
+        out = self.model.closed_loop(self.controller(), x0, np.zeros((n, 2)), rows, noise, self.dt_s, self.substeps)
         return {"returns": out.returns, "theta": out.states[:, :, 2].T}
 
     def successes(self, thetas) -> np.ndarray:
@@ -91,11 +99,24 @@ class BalancerStandUp(Task):
         return np.all(np.abs(np.degrees(last)) < 5.0, axis=0)
 
 
-@functools.lru_cache(maxsize=None)
-def _balancer_controller(dt_s: float, t_max_nm: float, obs_noise: float, q: tuple, r: float) -> ca.Function:
+#: the controller's settings (:meth:`BalancerStandUp.settings`), after the policy's 7
+#: parameters in each row of its theta: control period (s), torque limit (N m), observation
+#: noise std, the reward's Q diagonal over [phi, phi_dot, th, th_dot] and its R
+SETTINGS = ("dt_s", "t_max_nm", "obs_noise", "q_phi", "q_phi_dot", "q_th", "q_th_dot", "r")
+
+
+@functools.cache
+def _balancer_controller() -> ca.Function:
+    """The stand-up controller with every number an input, so that one function serves
+    any settings and casadi's code generator writes it ahead (``python -m
+    agents.kernels.generate``). It computes, bit for bit, what the same expressions with
+    the settings as numbers compute: casadi's simplifications with such numbers (1 * a,
+    folding c1 * (c2 * a) into (c1 c2) * a, -(a) - b into -(a + b)) change no bit, the
+    last given the form ``cpg_switching_sx`` writes (tests/arena/classic/test_balancer.py)."""
     x, noise = ca.SX.sym("x", 4), ca.SX.sym("noise", 4)
-    c, theta = ca.SX.sym("c", 2), ca.SX.sym("theta", 7)
-    u, c_next = cpg_switching_sx(x + obs_noise * noise, c, theta, dt_s, t_max_nm)
+    c, theta = ca.SX.sym("c", 2), ca.SX.sym("theta", 7 + len(SETTINGS))
+    dt_s, t_max_nm, obs_noise, q, r = theta[7], theta[8], theta[9], theta[10:14], theta[14]
+    u, c_next = cpg_switching_sx(x + obs_noise * noise, c, theta[:7], dt_s, t_max_nm)
     reward = ca.exp(-(q[0] * x[0] ** 2 + q[1] * x[1] ** 2 + q[2] * x[2] ** 2 + q[3] * x[3] ** 2) - r * u**2)
     return ca.Function("pb_ctrl_balancer_standup", [x, noise, c, theta], [u, c_next, reward])
 
