@@ -4,6 +4,7 @@ equal bit for bit to casadi's generated C."""
 
 import ctypes
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -25,7 +26,7 @@ needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on this machine:
 
 def test_every_kernel_source_is_found():
     names = {path.name for path in SOURCES}
-    assert {"integrate.c", "model_planar.c", "model_yaw.c", "world_step.c", "geometry.c"} <= names
+    assert {"integrate.c", "model_planar.c", "model_yaw.c", "controllers.c", "world_step.c", "geometry.c"} <= names
 
 
 @needs_cc
@@ -50,15 +51,127 @@ def test_a_warning_fails_the_strict_build(tmp_path):
     assert "unused" in compiler.build(CC, bad, tmp_path / "bad.so")  # said, not fatal, in the package build
 
 
-def test_regenerating_the_model_sources_gives_the_committed_bytes(tmp_path):
+def _sample_inputs(fn: ca.Function, rng, n: int) -> list[np.ndarray]:
+    """Rows of inputs of a generated function on which it is meant to be called."""
+    from arena.classic.balancer import BalancerStandUp
+
+    if fn.name().startswith(("pb_f_", "pb_energy_", "pb_step_")):
+        model = derive_balancer(yaw=fn.name().endswith("_yaw"))
+        p = model.param_rows(model.params) * rng.uniform(0.9, 1.1, (n, fn.nnz_in("p")))
+        scales = {"x": 1.5, "u": 0.1, "dt": 0.0}
+        out = [rng.normal(size=(n, fn.nnz_in(k))) * scales[k] for k in fn.name_in() if k != "p"]
+        out.insert(fn.name_in().index("p"), p)
+        if "dt" in fn.name_in():
+            out[fn.name_in().index("dt")] = rng.uniform(1e-3, 2e-2, (n, 1))
+        return out
+    if fn.name() == "pb_ctrl_balancer_standup":
+        task = BalancerStandUp()
+        th = task.initial_mean + task.initial_sigma * rng.normal(size=(n, 7))
+        th[: n // 4, 5] = rng.uniform(-4.9e-7, 4.9e-7, n // 4)  # the CPG's small-angle branch
+        theta = np.hstack([th, np.tile(task.settings(), (n, 1)) * rng.uniform(0.5, 2.0, (n, 8))])
+        x = rng.normal(size=(n, 4)) * [5.0, 20.0, 1.0, 10.0]
+        return [x, rng.normal(size=(n, 4)), rng.normal(size=(n, 2)) * 0.5, theta]
+    raise AssertionError(f"{fn.name()}: say in _sample_inputs on which inputs it is called")
+
+
+def _call_rows(address: int, fn: ca.Function, inputs: list[np.ndarray]) -> list[np.ndarray]:
+    """Every output of the C function at ``address`` (casadi's calling convention) for
+    each row of ``inputs``."""
+    call = ctypes.CFUNCTYPE(ctypes.c_int, *[ctypes.c_void_p] * 4, ctypes.c_int)(address)
+    n = len(inputs[0])
+    inputs = [np.ascontiguousarray(a, dtype=float) for a in inputs]
+    outs = [np.zeros((n, fn.nnz_out(k))) for k in range(fn.n_out())]
+    iw, w = np.zeros(fn.sz_iw() + 1, dtype=np.int64), np.zeros(fn.sz_w() + 1)
+    for i in range(n):
+        arg = (ctypes.c_void_p * (fn.sz_arg() + 1))(*[a[i].ctypes.data for a in inputs])
+        res = (ctypes.c_void_p * (fn.sz_res() + 1))(*[o[i].ctypes.data for o in outs])
+        assert call(arg, res, iw.ctypes.data, w.ctypes.data, 0) == 0
+    return outs
+
+
+#: how far the committed C may be from what a newer casadi derives when that casadi
+#: writes another instruction list for a function (same sha256: bit for bit)
+REGENERATED_RTOL, REGENERATED_ATOL = 1e-10, 1e-13
+
+
+def _assert_committed_kernel_computes_what_casadi_derives(stem: str, fresh_folder: Path) -> None:
+    """The committed library of ``stem`` against casadi's C of the installed casadi's own
+    derivation (written into ``fresh_folder`` by the generator, compiled here), function
+    by function on random inputs: bit for bit where the instruction lists are the same,
+    else within REGENERATED_RTOL (relative) + REGENERATED_ATOL."""
+    committed = _compiled._load(_compiled.KERNELS, stem)
+    assert not isinstance(committed, Exception), committed
+    compiler.build(CC, fresh_folder / f"{stem}.c", fresh_folder / f"{stem}.so")  # a test's own build
+    fresh = ctypes.CDLL(str(fresh_folder / f"{stem}.so"))
+    header = (_compiled.KERNELS / f"{stem}.h").read_text()
+    recorded = dict(re.findall(r"\b(pb_\w+):\(.*?instructions sha256 ([0-9a-f]{64})", header))
+    functions = generate.functions(stem)
+    assert sorted(fn.name() for fn in functions.values()) == sorted(recorded)
+    rng = np.random.default_rng(21)
+    for fn in functions.values():
+        inputs = _sample_inputs(fn, rng, 400)
+        ours = _call_rows(ctypes.cast(getattr(committed, fn.name()), ctypes.c_void_p).value, fn, inputs)
+        theirs = _call_rows(ctypes.cast(getattr(fresh, fn.name()), ctypes.c_void_p).value, fn, inputs)
+        for a, b in zip(ours, theirs):
+            assert np.isfinite(b).all()
+            if recorded[fn.name()] == _compiled.program(fn)[2]:
+                assert a.tobytes() == b.tobytes(), f"{fn.name()}: the same instruction list, other bits"
+            else:
+                assert np.allclose(a, b, rtol=REGENERATED_RTOL, atol=REGENERATED_ATOL), (
+                    f"{fn.name()}: casadi {ca.__version__} derives another function than the committed C computes"
+                )
+
+
+def test_regenerating_the_kernels_gives_the_committed_bytes_or_the_same_numbers(tmp_path):
+    """With the casadi that wrote a kernel (its header records the version): the same
+    bytes. With another casadi, whose code generator may write other bytes: the committed
+    C computes what that casadi derives."""
     written = generate.write(tmp_path)
-    assert sorted(p.name for p in written) == ["model_planar.c", "model_planar.h", "model_yaw.c", "model_yaw.h"]
-    for path in written:
-        committed = ROOT / "agents" / "kernels" / path.name
-        assert committed.read_bytes() == path.read_bytes(), (
-            f"{committed} differs from what casadi {ca.__version__} generates from agents/model.py now: "
-            "regenerate with python -m agents.kernels.generate and commit"
-        )
+    stems = _compiled.GENERATED_KERNELS
+    assert sorted(p.name for p in written) == sorted(f"{s}.{e}" for s in stems for e in "ch")
+    for stem in stems:
+        recorded = generate.recorded_casadi_version((_compiled.KERNELS / f"{stem}.h").read_text())
+        if recorded == ca.__version__:
+            for name in (f"{stem}.c", f"{stem}.h"):
+                committed = ROOT / "agents" / "kernels" / name
+                assert committed.read_bytes() == (tmp_path / name).read_bytes(), (
+                    f"{committed} differs from what casadi {ca.__version__} generates now: "
+                    "regenerate with python -m agents.kernels.generate and commit"
+                )
+        elif CC is None:
+            pytest.skip(f"casadi {ca.__version__} (the kernels are of {recorded}) and no C compiler to compare them")
+        else:
+            _assert_committed_kernel_computes_what_casadi_derives(stem, tmp_path)
+
+
+def test_the_recorded_casadi_version_is_read_from_the_header():
+    header = (_compiled.KERNELS / "controllers.h").read_text()
+    assert generate.recorded_casadi_version(header) == re.search(r"by casadi (\S+)'s code generator", header).group(1)
+    with pytest.raises(ValueError, match="no PB_<STEM>_CASADI_VERSION line"):
+        generate.recorded_casadi_version("/* a header */\n#define PB_X_H\n")
+
+
+@needs_cc
+@pytest.mark.parametrize("stem", _compiled.GENERATED_KERNELS)
+def test_the_committed_kernels_compute_what_the_installed_casadi_derives(stem, tmp_path):
+    """The check the regeneration test makes under another casadi, made under this one too
+    (bit for bit here when the instruction lists are the recorded ones), so that it runs."""
+    generate.write(tmp_path)
+    _assert_committed_kernel_computes_what_casadi_derives(stem, tmp_path)
+
+
+@needs_cc
+def test_the_comparison_of_committed_and_derived_kernels_can_fail(tmp_path, monkeypatch):
+    """A derivation that computes otherwise (casadi's C with one sine made a cosine, and
+    recorded as another instruction list) fails the comparison, tolerance or not."""
+    generate.write(tmp_path)
+    source = tmp_path / "model_planar.c"
+    text = source.read_text()
+    assert "sin(" in text
+    source.write_text(text.replace("sin(", "cos(", 1))
+    monkeypatch.setattr(_compiled, "program", lambda fn: (None, None, "another instruction list"))
+    with pytest.raises(AssertionError, match="derives another function than the committed C computes"):
+        _assert_committed_kernel_computes_what_casadi_derives("model_planar", tmp_path)
 
 
 def test_the_generated_c_holds_no_parameter_set():
@@ -105,6 +218,8 @@ def test_the_shipped_headers_declare_every_kernel_the_code_calls():
     assert len(integrate["pb_loop"][1]) == 15  # world_step.c's pb_loop_t
     yaw = _compiled.header_signatures((_compiled.KERNELS / "model_yaw.h").read_text())
     assert set(yaw) == {"pb_f_yaw", "pb_energy_yaw", "pb_step_yaw"}
+    controllers = _compiled.header_signatures((_compiled.KERNELS / "controllers.h").read_text())
+    assert set(controllers) == {"pb_ctrl_balancer_standup"}
 
 
 def test_libraries_load_from_the_package_folder_only(tmp_path, monkeypatch):
