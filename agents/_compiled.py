@@ -8,7 +8,8 @@ Two backends evaluate the same casadi expression graphs over a batch of rows:
   the periods of a closed loop. The model's functions run as casadi's code generator
   wrote them ahead (``agents/kernels/model_planar.c``, ``model_yaw.c``, from
   ``python -m agents.kernels.generate``; the parameters are inputs, so the C holds no
-  parameter set); any other casadi function (a controller built at run time with its
+  parameter set), and so does the balancer task's controller (``controllers.c``, its
+  numbers inputs too); any other casadi function (a controller built at run time with its
   numbers in it, the hardware-in-the-loop step) runs in ``integrate.c``'s interpreter
   of casadi's instruction list, each operation the C expression the code generator
   writes for it. Nothing is compiled at run time. One call advances the whole batch,
@@ -431,7 +432,8 @@ _SAID: set[str] = set()
 
 def _generated_address(fn: ca.Function, digest: str) -> int:
     """The address of ``fn`` as casadi's code generator wrote it ahead (the model's
-    functions in ``agents/kernels/model_*.c``), or 0: then it is interpreted."""
+    functions in ``agents/kernels/model_*.c``, the controllers in ``controllers.c``), or
+    0: then it is interpreted."""
     if not _GENERATED:
         for kernel in GENERATED_KERNELS:
             header = (KERNELS / f"{kernel}.h").read_text()
@@ -479,8 +481,8 @@ class _Function:
 
 
 class CompiledBackend:
-    """Evaluate through ``agents/kernels/integrate.c`` and the generated model C, both
-    built with the package."""
+    """Evaluate through ``agents/kernels/integrate.c`` and the generated C, all built
+    with the package."""
 
     name = "compiled"
 

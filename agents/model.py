@@ -309,8 +309,9 @@ class BalancerModel:
         period, ``inputs`` (n, T, nu), the final ``memory`` (n, nc) and ``rejected`` (n,),
         how many periods a row kept its state because the step was not finite (a state
         that turns non-finite is not taken: the robot keeps its last finite state).
-        The model's step runs as generated C, the controller in the compiled
-        interpreter of its instruction list (:mod:`agents._compiled`), both in one call.
+        The model's step runs as generated C, the controller too when it is one of
+        ``agents/kernels/controllers.c`` (the balancer task's), else in the compiled
+        interpreter of its instruction list (:mod:`agents._compiled`), all in one call.
         """
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a positive finite number, got {dt_s!r}")

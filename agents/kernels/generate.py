@@ -47,7 +47,6 @@ __all__ = ["KERNELS", "functions", "recorded_casadi_version", "sources", "write"
 HERE = Path(__file__).resolve().parent
 
 
-
 def _controllers() -> dict[str, ca.Function]:
     from arena.classic.balancer import _balancer_controller  # see the module docstring
 

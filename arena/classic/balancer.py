@@ -110,9 +110,10 @@ def _balancer_controller() -> ca.Function:
     """The stand-up controller with every number an input, so that one function serves
     any settings and casadi's code generator writes it ahead (``python -m
     agents.kernels.generate``). It computes, bit for bit, what the same expressions with
-    the settings as numbers compute: casadi's simplifications with such numbers (1 * a,
-    folding c1 * (c2 * a) into (c1 c2) * a, -(a) - b into -(a + b)) change no bit, the
-    last given the form ``cpg_switching_sx`` writes (tests/arena/classic/test_balancer.py)."""
+    the settings as numbers computed: casadi's simplifications with numbers (1 * a into
+    a, a number's negation) change no bit; its folding of c1 * (c2 * a) into (c1 c2) * a
+    would, so ``cpg_switching_sx`` writes that product in the folded order. This holds
+    for settings without a zero (docs/kernels.md; tests/arena/classic/test_balancer.py)."""
     x, noise = ca.SX.sym("x", 4), ca.SX.sym("noise", 4)
     c, theta = ca.SX.sym("c", 2), ca.SX.sym("theta", 7 + len(SETTINGS))
     dt_s, t_max_nm, obs_noise, q, r = theta[7], theta[8], theta[9], theta[10:14], theta[14]
