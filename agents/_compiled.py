@@ -8,7 +8,8 @@ Two backends evaluate the same casadi expression graphs over a batch of rows:
   the periods of a closed loop. The model's functions run as casadi's code generator
   wrote them ahead (``agents/kernels/model_planar.c``, ``model_yaw.c``, from
   ``python -m agents.kernels.generate``; the parameters are inputs, so the C holds no
-  parameter set); any other casadi function (a controller built at run time with its
+  parameter set), and so does the balancer task's controller (``controllers.c``, its
+  numbers inputs too); any other casadi function (a controller built at run time with its
   numbers in it, the hardware-in-the-loop step) runs in ``integrate.c``'s interpreter
   of casadi's instruction list, each operation the C expression the code generator
   writes for it. Nothing is compiled at run time. One call advances the whole batch,
@@ -41,10 +42,11 @@ from agents.params import PARAM_NAMES
 __all__ = ["backend", "CompiledBackend", "NumpyBackend", "kernel_library", "library_path", "header_signatures",
            "header_enum", "program"]  # fmt: skip
 
-#: where the model's kernels are: integrate.c and the generated model_*.c
+#: where the model's kernels are: integrate.c and the generated model_*.c, controllers.c
 KERNELS = Path(__file__).resolve().parent / "kernels"
-#: the generated model sources, one per variant (python -m agents.kernels.generate)
-MODEL_KERNELS = ("model_planar", "model_yaw")
+#: the generated kernels (python -m agents.kernels.generate): the model's, one per
+#: variant, and the controllers whose numbers are inputs
+GENERATED_KERNELS = ("model_planar", "model_yaw", "controllers")
 
 
 def header_enum(header: str, prefix: str) -> list[str]:
@@ -430,9 +432,10 @@ _SAID: set[str] = set()
 
 def _generated_address(fn: ca.Function, digest: str) -> int:
     """The address of ``fn`` as casadi's code generator wrote it ahead (the model's
-    functions in ``agents/kernels/model_*.c``), or 0: then it is interpreted."""
+    functions in ``agents/kernels/model_*.c``, the controllers in ``controllers.c``), or
+    0: then it is interpreted."""
     if not _GENERATED:
-        for kernel in MODEL_KERNELS:
+        for kernel in GENERATED_KERNELS:
             header = (KERNELS / f"{kernel}.h").read_text()
             for fname, recorded in re.findall(r"\b(pb_\w+):\(.*?instructions sha256 ([0-9a-f]{64})", header):
                 _GENERATED[fname] = (kernel, recorded)
@@ -478,8 +481,8 @@ class _Function:
 
 
 class CompiledBackend:
-    """Evaluate through ``agents/kernels/integrate.c`` and the generated model C, both
-    built with the package."""
+    """Evaluate through ``agents/kernels/integrate.c`` and the generated C, all built
+    with the package."""
 
     name = "compiled"
 
