@@ -453,6 +453,13 @@ class World:
         self._state, self._const_for = None, (None, None)
         self.sync()
 
+    def set_payloads(self, mask: np.ndarray, texts) -> None:
+        """The robots ``mask`` (n,) selects show ``texts`` (one per selected robot, in
+        index order) as their QR codes from now on; one array assignment, no loop."""
+        shown = np.array(self.payloads, dtype=object)
+        shown[mask] = texts
+        self.payloads = shown.tolist()
+
     def close(self) -> None:
         """Empty the contact space now (see "pymunk's lifetime" in the module
         docstring); the world cannot step after this. Dropping a world does the same."""

@@ -2,8 +2,9 @@
 and the timing of the real-time HIL loop.
 
 1. The full four-layer stack balance + approach + forage + mate (sender), fed
-   observations recorded from an arena episode; the time of ``Runtime.step`` with its
-   safety checks. Target: <= 200 us per tick (a slow phone then keeps most of its 5 ms).
+   observations recorded from an arena episode (:func:`arena.scenario.run_stack`); the
+   time of ``Runtime.step`` with its safety checks. Target: <= 200 us per tick (a slow
+   phone then keeps most of its 5 ms).
 2. ``hw.hil.run_hil_realtime``: the phone loop at 200 Hz on the wall clock against the
    simulated IOIO board over loopback TCP (board and watchdog in their own threads):
    tick lateness and period percentiles, reported.
@@ -24,7 +25,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 import numpy as np  # noqa: E402
 
 from arena.observer import Observer  # noqa: E402
-from arena.layer_tasks import FROZEN_BALANCE, HAND_GENES  # noqa: E402
+from arena.scenario import FROZEN_BALANCE, HAND_GENES, run_stack  # noqa: E402
 from arena.world import ArenaConfig, World  # noqa: E402
 from behaviours.bundle import bundle_dict, stack_from_bundle  # noqa: E402
 from hw.hil import run_hil_realtime  # noqa: E402
@@ -51,11 +52,7 @@ def main() -> None:
     stack = stack_from_bundle(bundle)
     stack.reset(1)
     recorded = []
-    for _ in range(2000):
-        o = obs.observe()
-        recorded.append([float(v) for v in o[0]])
-        w.step(stack.act(o).motors)
-        obs.after_step()
+    run_stack(w, obs, stack, 2000, on_step=lambda t, o, cmd, died: recorded.append([float(v) for v in o[0]]))
     rt = Runtime(bundle)
     t0 = time.perf_counter()
     for k in range(args.ticks):

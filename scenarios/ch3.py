@@ -113,11 +113,9 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
 
 
 def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
-    from arena import TASKS
-
     ex = sc.experiment
     try:
-        task = TASKS[ex.task](**ex.task_options)
+        task = sc.make_task()
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{sc.scenario.name}: experiment.task_options: {exc}") from None
     rows: list[dict] = []

@@ -1,9 +1,16 @@
 r"""A population of balancers living in one room (the embodied-evolution setting of the
-Cyber Rodent line, thesis §1.3 and §7): every robot runs the stack balance < mate <
-forage, so it forages when hungry and mates when fed; genomes pass by QR codes.
+Cyber Rodent line, thesis §1.3 and §7): every robot runs the stack of ``[stack]``, by
+default balance < mate < forage (:attr:`Population.default_stack`), so it forages when
+hungry and mates when fed; genomes pass by QR codes. The run is a
+:class:`arena.scenario.Scenario` stepped by :func:`arena.scenario.run_stack`; its
+bookkeeping visits the events of a period (deaths, charges, attempts, matings), not
+the robots.
 
-Every robot starts with the hand-written mate (approach) genes of
-:mod:`behaviours.layers`, each gene perturbed by ``genome.spread`` (relative, seeded).
+The genome is the learned layer's genes (``stack.learned``, the mate layer, whose
+handshake passes them). Every robot starts with that layer's parameters in the stack
+(by default the hand-written genes, :data:`arena.scenario.HAND_GENES`), each gene but
+the CPG's (omega, beta: they stand the robot up) perturbed by ``genome.spread``
+(relative, seeded).
 Roles alternate (even robots send, odd ones receive) and swap after each completed
 mating, after ``genome.cooldown_s``. A receiver that decodes a valid genome records it
 and, by ``genome.rule``, adopts it (``adopt``), averages it with its own (``mix``) or
@@ -35,192 +42,252 @@ import numpy as np
 
 from agents.battery import BatteryParams
 from agents.snapshot import pack, unpack
-from arena.observer import Observer
-from arena.layer_tasks import FROZEN_BALANCE
-from arena.layer_tasks import HAND_GENES as _HAND
-from arena.world import ArenaConfig, World
+from arena.scenario import Scenario, StackError, run_stack
+from arena.world import ArenaConfig
+from behaviours.contract import spec
 from behaviours.genome import Genome, encode
-from behaviours.layers import Balance, Forage, Mate, Stack
+from behaviours.layers import Mate
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
+
+__all__ = ["CHECKPOINT", "Population", "run"]
 
 #: the population's state at its last completed simulated minute, in the run's partial folder
 CHECKPOINT = "population_checkpoint.json"
 
-#: The hand-written genes the population starts from (docs/behaviours.md).
-HAND_GENES = np.array(_HAND)
+#: the genes that stay as the stack gives them (the CPG's: they stand the robot up)
+_KEPT_GENES = ("omega", "beta")
 
 
-def _diversity(genes: np.ndarray, alive: np.ndarray) -> float:
+class Population(Scenario):
+    """A population scenario (module docstring): the world of ``[world]`` (one room,
+    robots upright where the layout puts them), the stack of ``[stack]``, roles
+    alternating (even robots send), every robot's QR payload its genome."""
+
+    name = "population"
+    read_qr = True
+    default_stack = {
+        "layers": [
+            {"name": "balance", "params": "hand"},
+            {"name": "mate", "params": "hand"},
+            {"name": "forage", "params": "hand", "options": {"low_leds": 2}},
+        ],
+        "learned": "mate",
+    }
+
+    @classmethod
+    def check_stack(cls, stack) -> None:
+        super().check_stack(stack)
+        if stack.learned != "mate":
+            raise StackError("learned", f"must be 'mate', got {stack.learned!r}: a population's genome is the mate layer's genes, which its QR handshake passes")
+
+    def __init__(self, sc) -> None:
+        super().__init__(sc.stack.spec)
+        self.world_table = sc.world
+        self.vision = sc.world.vision
+        self.ids = [f"robot_{i}" for i in range(sc.world.n_robots)]
+
+    def config(self, n_rooms: int = 1) -> ArenaConfig:
+        wc = self.world_table
+        return ArenaConfig(
+            n_robots=wc.n_robots,
+            n_chargers=wc.n_chargers,
+            size_m=tuple(wc.size_m),
+            n_rooms=n_rooms,
+            start="upright",
+            battery=BatteryParams(capacity_wh=wc.battery_wh),
+            battery_level=wc.battery_level,
+        )
+
+    def make_layer(self, use, params, n):
+        if use.name != "mate":
+            return super().make_layer(use, params, n)
+        roles = np.where(np.arange(n) % 2 == 0, Mate.SENDER, Mate.RECEIVER)
+        payloads = [encode(Genome(self.ids[i], use.name, tuple(params[i]))) for i in range(n)]
+        return Mate(params, roles=roles, payload=payloads, **use.options)
+
+
+def _diversity(genes: np.ndarray, alive: np.ndarray, base: np.ndarray) -> float:
     if alive.sum() < 2:
         return 0.0
-    scale = np.maximum(np.abs(HAND_GENES), 1.0)
+    scale = np.maximum(np.abs(base), 1.0)
     return float(np.mean(genes[alive].std(axis=0) / scale))
 
 
-def run(sc, out: Path, progress=None) -> dict:
-    wc, gc = sc.world, sc.genome
-    n = wc.n_robots
-    rng = np.random.default_rng(wc.seed)
-    cfg = ArenaConfig(
-        n_robots=n,
-        n_chargers=wc.n_chargers,
-        size_m=tuple(wc.size_m),
-        start="upright",
-        battery=BatteryParams(capacity_wh=wc.battery_wh),
-        battery_level=wc.battery_level,
-    )
-    world = World(cfg, rng)
-    obs = Observer(world, vision=wc.vision, read_qr=True)
-    genes = HAND_GENES * (1.0 + gc.spread * rng.standard_normal((n, HAND_GENES.size)))
-    genes[:, 12:] = HAND_GENES[12:]  # the CPG genes stay: they stand the robot up
-    roles = np.where(np.arange(n) % 2 == 0, Mate.SENDER, Mate.RECEIVER)
-    ids = [f"robot_{i}" for i in range(n)]
-    payloads = [encode(Genome(ids[i], "mate", tuple(genes[i]))) for i in range(n)]
-    mate = Mate(genes.copy(), roles=roles, payload=payloads)
-    forage = Forage(tuple(HAND_GENES), low_leds=wc.hungry_leds)
-    stack = Stack([Balance(FROZEN_BALANCE), mate, forage])
-    stack.reset(n)
-    steps = int(round(wc.minutes * 60 / cfg.dt_s))
-    per_s = int(round(1.0 / cfg.dt_s))
-    events, metrics = [], []
-    charges = attempts = completions = 0
-    was_charging = np.zeros(n, dtype=bool)
-    last_charging = np.full(n, -np.inf)
-    was_showing = np.zeros(n, dtype=bool)
-    done_at = np.full(n, np.nan)
-    died_at = np.full(n, np.nan)
-    battery_at_mating = []
-    diversity0 = _diversity(genes, world.alive)
-    minute = int(round(60.0 / cfg.dt_s))
-    first = 0
-    saved = read_checkpoint(out / CHECKPOINT, max_depth=12)
-    if saved is not None:
-        try:
-            world.restore(saved["world"])
-            obs.restore(saved["observer"])
-            stack.restore(saved["stack"])
-            loop = {k: unpack(v) for k, v in saved["loop"].items()}
-            first = int(saved["step"])
-            if not 0 < first < steps:
-                raise ValueError(f"step must lie in (0, {steps}), got {first}")
-            genes, charges, attempts, completions = loop["genes"], loop["charges"], loop["attempts"], loop["completions"]
-            was_charging, last_charging, was_showing = loop["was_charging"], loop["last_charging"], loop["was_showing"]
-            done_at, died_at, battery_at_mating = loop["done_at"], loop["died_at"], loop["battery_at_mating"]
-            events, metrics = [tuple(e) for e in loop["events"]], [tuple(m) for m in loop["metrics"]]
-        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
-            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc!r})") from None
-        if progress:
-            progress(first // per_s)
-    for step in range(first, steps):
-        t = step * cfg.dt_s
-        o = obs.observe()
-        cmd = stack.act(o, [None if q is None else q[1] for q in obs.qr])
-        for i, text in enumerate(cmd.payloads or ()):
-            if text is not None:
-                world.payloads[i] = text
-        died = world.step(cmd.motors, cmd.screen)
-        obs.after_step()
+class _Life:
+    """The run's bookkeeping after each period (:func:`run_stack`'s ``on_step``): the
+    events of the period, the genome rule, the metrics every simulated second and the
+    checkpoint every simulated minute. :data:`STATE` is what a checkpoint keeps."""
+
+    STATE = ("genes", "charges", "attempts", "completions", "was_charging", "last_charging", "was_showing",
+             "done_at", "died_at", "battery_at_mating", "events", "metrics")  # fmt: skip
+
+    def __init__(self, pop, sc, world, observer, stack, genes, base, out, progress) -> None:
+        n = world.n
+        self.pop, self.gc, self.world, self.observer, self.stack = pop, sc.genome, world, observer, stack
+        self.mate = pop.layer(stack, pop.stack_spec.learned)
+        self.base, self.out, self.progress = base, out, progress
+        self.dt_s = world.config.dt_s
+        self.steps = int(round(sc.world.minutes * 60 / self.dt_s))
+        self.per_s = int(round(1.0 / self.dt_s))
+        self.minute = int(round(60.0 / self.dt_s))
+        self.genes = genes
+        self.events, self.metrics = [], []
+        self.charges = self.attempts = self.completions = 0
+        self.was_charging = np.zeros(n, dtype=bool)
+        self.last_charging = np.full(n, -np.inf)
+        self.was_showing = np.zeros(n, dtype=bool)
+        self.done_at = np.full(n, np.nan)
+        self.died_at = np.full(n, np.nan)
+        self.battery_at_mating = []
+
+    def after_step(self, step, obs, cmd, died) -> None:
+        world, mate, ids, gc = self.world, self.mate, self.pop.ids, self.gc
+        t = step * self.dt_s
         level = world.batteries.level
         for i in np.flatnonzero(died):
-            died_at[i] = t
-            events.append((t, "death", i, -1, 0.0))
+            self.died_at[i] = t
+            self.events.append((t, "death", i, -1, 0.0))
         # a charge: charging starts after at least 2 s off the plate (a robot that rocks
         # on the plate's edge is not counted again)
-        new_charge = world.charging & ~was_charging & (t - last_charging > 2.0)
+        new_charge = world.charging & ~self.was_charging & (t - self.last_charging > 2.0)
         for i in np.flatnonzero(new_charge):
-            charges += 1
-            events.append((t, "charge", i, -1, float(level[i])))
-        last_charging = np.where(world.charging, t, last_charging)
-        was_charging = world.charging.copy()
+            self.charges += 1
+            self.events.append((t, "charge", i, -1, float(level[i])))
+        self.last_charging = np.where(world.charging, t, self.last_charging)
+        self.was_charging = world.charging.copy()
         showing = (world.screens == 3) & world.alive
-        for i in np.flatnonzero(showing & ~was_showing):
-            attempts += 1
-            events.append((t, "attempt", i, -1, float(level[i])))
-        was_showing = showing
+        for i in np.flatnonzero(showing & ~self.was_showing):
+            self.attempts += 1
+            self.events.append((t, "attempt", i, -1, float(level[i])))
+        self.was_showing = showing
         # a receiver that got a genome: record it, apply the rule
-        for i in np.flatnonzero(mate.completed & np.isnan(done_at) & (mate.roles_n == Mate.RECEIVER)):
+        for i in np.flatnonzero(mate.completed & np.isnan(self.done_at) & (mate.roles_n == Mate.RECEIVER)):
             g = mate.received[i]
             partner = ids.index(g.id) if g is not None and g.id in ids else -1
-            completions += 1
-            battery_at_mating.append(float(level[i]))
-            events.append((t, "mating", i, partner, float(level[i])))
-            if g is not None and len(g.theta) == HAND_GENES.size:
+            self.completions += 1
+            self.battery_at_mating.append(float(level[i]))
+            self.events.append((t, "mating", i, partner, float(level[i])))
+            if g is not None and len(g.theta) == self.base.size:
                 new = np.asarray(g.theta, dtype=float)
                 if gc.rule == "adopt":
-                    genes[i] = new
+                    self.genes[i] = new
                 elif gc.rule == "mix":
-                    genes[i] = 0.5 * (genes[i] + new)
-                mate.set_params([i], genes[i])
-                mate.payload[i] = encode(Genome(ids[i], "mate", tuple(genes[i])))
-        finished = (mate.completed | mate.failed) & np.isnan(done_at)
-        done_at[finished] = t
+                    self.genes[i] = 0.5 * (self.genes[i] + new)
+                mate.set_params([i], self.genes[i])
+                mate.payload[i] = encode(Genome(ids[i], mate.name, tuple(self.genes[i])))
+        finished = (mate.completed | mate.failed) & np.isnan(self.done_at)
+        self.done_at[finished] = t
         # after the cooldown, swap roles and try again
-        ready = ~np.isnan(done_at) & (t - done_at >= gc.cooldown_s) & world.alive
+        ready = ~np.isnan(self.done_at) & (t - self.done_at >= gc.cooldown_s) & world.alive
         if ready.any():
             rows = np.flatnonzero(ready)
             mate.rearm(rows, 1 - mate.roles_n[rows])
-            done_at[rows] = np.nan
-        if (step + 1) % per_s == 0:
-            metrics.append(
+            self.done_at[rows] = np.nan
+        if (step + 1) % self.per_s == 0:
+            self.metrics.append(
                 (
-                    round(t + cfg.dt_s, 3),
+                    round(t + self.dt_s, 3),
                     int(world.alive.sum()),
                     float(level[world.alive].mean()) if world.alive.any() else 0.0,
                     int(world.charging.sum()),
-                    charges,
-                    attempts,
-                    completions,
-                    _diversity(genes, world.alive),
+                    self.charges,
+                    self.attempts,
+                    self.completions,
+                    _diversity(self.genes, world.alive, self.base),
                 )
             )
-            if progress:
-                progress(1)
-        if (step + 1) % minute == 0 and step + 1 < steps:
+            if self.progress:
+                self.progress(1)
+        if (step + 1) % self.minute == 0 and step + 1 < self.steps:
             # every simulated minute, resumed or not: pymunk's contact caches are cleared
             # (a snapshot does not hold them), then the state is kept
             world.sync()
-            loop = dict(genes=genes, charges=charges, attempts=attempts, completions=completions,
-                        was_charging=was_charging, last_charging=last_charging, was_showing=was_showing,
-                        done_at=done_at, died_at=died_at, battery_at_mating=battery_at_mating,
-                        events=events, metrics=metrics)  # fmt: skip
-            write_checkpoint(out / CHECKPOINT, {"step": step + 1, "world": world.snapshot(), "observer": obs.snapshot(),
-                                    "stack": stack.snapshot(), "loop": {k: pack(v) for k, v in loop.items()}})  # fmt: skip
+            loop = {k: pack(getattr(self, k)) for k in self.STATE}
+            write_checkpoint(self.out / CHECKPOINT, {"step": step + 1, "world": world.snapshot(),
+                             "observer": self.observer.snapshot(), "stack": self.stack.snapshot(), "loop": loop})  # fmt: skip
+
+    def resume(self) -> int:
+        """Continue from the checkpoint in the run's folder, if any: the period to start at."""
+        out = self.out
+        saved = read_checkpoint(out / CHECKPOINT, max_depth=12)
+        if saved is None:
+            return 0
+        try:
+            self.world.restore(saved["world"])
+            self.observer.restore(saved["observer"])
+            self.stack.restore(saved["stack"])
+            loop = {k: unpack(v) for k, v in saved["loop"].items()}
+            first = int(saved["step"])
+            if not 0 < first < self.steps:
+                raise ValueError(f"step must lie in (0, {self.steps}), got {first}")
+            for k in self.STATE:
+                setattr(self, k, loop[k])
+            self.events = [tuple(e) for e in self.events]
+            self.metrics = [tuple(m) for m in self.metrics]
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
+            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc!r})") from None
+        if self.progress:
+            self.progress(first // self.per_s)
+        return first
+
+
+def run(sc, out: Path, progress=None) -> dict:
+    pop = Population(sc)
+    n = sc.world.n_robots
+    rng = np.random.default_rng(sc.world.seed)
+    world = pop.world([rng])
+    base = np.asarray(pop.stack_spec.learned_use.params, dtype=float)
+    genes = base * (1.0 + sc.genome.spread * rng.standard_normal((n, base.size)))
+    kept = [j for j, name in enumerate(spec(pop.stack_spec.learned).names) if name in _KEPT_GENES]
+    genes[:, kept] = base[kept]
+    observer = pop.observer(world)
+    stack = pop.stack(n, genes.copy())
+    stack.reset(n)
+    diversity0 = _diversity(genes, world.alive, base)
+    life = _Life(pop, sc, world, observer, stack, genes, base, out, progress)
+    first = life.resume()
+    run_stack(world, observer, stack, life.steps, first, on_step=life.after_step)
+    return _outputs(sc, out, life, diversity0)
+
+
+def _outputs(sc, out: Path, life: _Life, diversity0: float) -> dict:
+    world, steps, dt_s, n = life.world, life.steps, life.dt_s, life.world.n
     out.mkdir(parents=True, exist_ok=True)
     with (out / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(("t_s", "alive", "mean_battery", "charging", "charges", "attempts", "completions", "diversity"))
-        w.writerows(metrics)
+        w.writerows(life.metrics)
     with (out / "events.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(("t_s", "event", "robot", "partner", "battery"))
-        w.writerows((f"{e[0]:.3f}", e[1], e[2], e[3], f"{e[4]:.4f}") for e in events)
-    minutes = steps * cfg.dt_s / 60
-    lifespans = np.where(np.isnan(died_at), steps * cfg.dt_s, died_at)
+        w.writerows((f"{e[0]:.3f}", e[1], e[2], e[3], f"{e[4]:.4f}") for e in life.events)
+    minutes = steps * dt_s / 60
+    lifespans = np.where(np.isnan(life.died_at), steps * dt_s, life.died_at)
     summary = {
         "scenario": sc.scenario.name,
         "simulated_minutes": minutes,
         "robots": n,
         "alive_fraction_end": float(world.alive.mean()),
-        "charges": charges,
-        "charges_per_robot_minute": charges / (n * minutes),
-        "handshakes_attempted": attempts,
-        "handshakes_completed": completions,
+        "charges": life.charges,
+        "charges_per_robot_minute": life.charges / (n * minutes),
+        "handshakes_attempted": life.attempts,
+        "handshakes_completed": life.completions,
         "battery_at_mating": {
-            "mean": float(np.mean(battery_at_mating)) if battery_at_mating else None,
-            "n": len(battery_at_mating),
+            "mean": float(np.mean(life.battery_at_mating)) if life.battery_at_mating else None,
+            "n": len(life.battery_at_mating),
         },
         "lifespan_s": {
             "min": float(lifespans.min()),
             "median": float(np.median(lifespans)),
-            "died": int(np.isfinite(died_at).sum()),
+            "died": int(np.isfinite(life.died_at).sum()),
         },
-        "genome_diversity": {"start": diversity0, "end": _diversity(genes, world.alive)},
-        "genome_rule": gc.rule,
+        "genome_diversity": {"start": diversity0, "end": _diversity(life.genes, world.alive, life.base)},
+        "genome_rule": sc.genome.rule,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     from scenarios import plots
 
-    plots.population_figure(out, metrics)
+    plots.population_figure(out, life.metrics)
     (out / CHECKPOINT).unlink(missing_ok=True)
     return summary

@@ -50,9 +50,28 @@ strategy's options: each strategy's method table is made from its options model
 (:mod:`learning.options`), so every hyperparameter can be set, with the model's
 default when left out, and an unknown key is an error listing the allowed ones.
 
+A ``ch3`` scenario of a layer task (``arena.layer_tasks``) and a ``population`` name
+their behaviour stack in a ``[stack]`` table: the layers bottom to top by contract
+name, each with its parameters (a list, a named set, or a bundle file) and options, and
+the learned layer (docs/scenarios.md)::
+
+    [stack]
+    learned = "forage"
+    layers = [
+      { name = "balance", params = "hand" },
+      { name = "forage", params = "eta0", options = { angle_unit = "rad" } },
+    ]
+
+It is checked at load by :meth:`arena.scenario.StackSpec.from_table` (layer names from
+:data:`behaviours.contract.LAYERS`, parameter counts and options from their specs,
+bundles read with :func:`behaviours.bundle.read_bundle`, relative to the scenario
+file's folder) and by the task or population that runs it. A file without one gets the
+task's (the population's) default stack, written into the resolved scenario.
+
 The choice lists are the registries': ``strategy`` from :data:`learning.STRATEGIES`,
 ``weighting``/``weightings`` from :data:`learning.WEIGHTINGS`, ``controllers`` from
-:data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.TASKS``.
+:data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.TASKS``, a stack's
+layers from :data:`behaviours.contract.LAYERS`.
 """
 
 from __future__ import annotations
@@ -60,6 +79,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+import sys
 import tomllib
 from dataclasses import fields as dc_fields
 from pathlib import Path
@@ -74,8 +94,10 @@ from pydantic import (
     Discriminator,
     Field,
     Strict,
+    PrivateAttr,
     Tag,
     ValidationError,
+    ValidationInfo,
     create_model,
     field_validator,
     model_validator,
@@ -266,6 +288,48 @@ MAX_EPISODES_PER_ITERATION = 100_000
 MAX_HORIZON = 1_000_000
 
 
+class StackTable(BaseModel):
+    """``[stack]``: ``layers`` bottom to top (tables ``{name, params or bundle,
+    options}``) and the ``learned`` layer; :meth:`arena.scenario.StackSpec.from_table`
+    checks it (its :class:`arena.scenario.StackError` names the field) and :attr:`spec`
+    is the result."""
+
+    model_config = _STRICT
+    layers: tuple[dict[str, Any], ...] = Field(min_length=1, max_length=16)
+    learned: Annotated[str, Strict()] | None = None
+    _spec = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo):
+        from arena.scenario import StackSpec
+
+        self._spec = StackSpec.from_table(self.model_dump(), (info.context or {}).get("folder"))
+        return self
+
+    @property
+    def spec(self):
+        """The checked stack (:class:`arena.scenario.StackSpec`)."""
+        return self._spec
+
+
+def _stack_of(scenario_cls, stack: StackTable) -> None:
+    """The stack checked against the scenario class that runs it; its StackError names
+    the field under ``stack``."""
+    from arena.scenario import StackError
+
+    try:
+        scenario_cls.check_stack(stack.spec)
+    except StackError as exc:
+        raise StackError(f"stack.{exc.field}", exc.reason) from None
+
+
+def _default_stack(data, default):
+    """``data`` with the ``stack`` table ``default`` where it has none."""
+    if isinstance(data, dict) and "stack" not in data and default is not None:
+        return {**data, "stack": copy.deepcopy(default)}
+    return data
+
+
 def _check_task_options(value: Any):
     """Task options: ``horizon`` an integer in [1, MAX_HORIZON]; other options text."""
     if not isinstance(value, dict):
@@ -313,7 +377,7 @@ class Ch3Experiment(BaseModel):
             raise ValueError(
                 f"runs x popsize x n_starts is {episodes} episodes per iteration, more than {MAX_EPISODES_PER_ITERATION}"
             )
-        accepted = [p for p in inspect.signature(TASKS[self.task].__init__).parameters if p != "self"]
+        accepted = [p for p in inspect.signature(TASKS[self.task].__init__).parameters if p not in ("self", "stack")]
         unknown = sorted(set(self.task_options) - set(accepted))
         if unknown:
             raise ValueError(f"task_options: {', '.join(unknown)} not accepted by task {self.task!r} (allowed: {', '.join(accepted) or 'none'})")
@@ -382,7 +446,25 @@ class Ch3Scenario(BaseModel):
     scenario: Meta
     experiment: Ch3Experiment
     method: tuple[Method, ...] = Field(min_length=1, max_length=50)
+    stack: StackTable | None = None  # a layer task's stack; default: the task's
     thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _task_stack(cls, data):
+        from arena import TASKS
+
+        ex = data.get("experiment") if isinstance(data, dict) else None
+        task = ex.get("task") if isinstance(ex, dict) else None
+        return _default_stack(data, getattr(TASKS.get(task) if isinstance(task, str) else None, "default_stack", None))
+
+    def make_task(self):
+        """The experiment's task, with its options and the scenario's stack."""
+        from arena import TASKS
+
+        ex = self.experiment
+        stack = {} if self.stack is None else {"stack": self.stack.spec}
+        return TASKS[ex.task](**ex.task_options, **stack)
 
     @model_validator(mode="after")
     def _methods(self):
@@ -390,10 +472,16 @@ class Ch3Scenario(BaseModel):
         if len(set(labels)) != len(labels):
             raise ValueError("method labels must be unique")
         from arena import TASKS
+        from arena.scenario import Scenario
 
         ex = self.experiment
+        if self.stack is not None:
+            runs_stack = [n for n, t in TASKS.items() if isinstance(t, type) and issubclass(t, Scenario)]
+            if ex.task not in runs_stack:
+                raise ValueError(f"stack: the task {ex.task!r} runs no behaviour stack (tasks with one: {', '.join(runs_stack)})")
+            _stack_of(TASKS[ex.task], self.stack)
         try:
-            task = TASKS[ex.task](**ex.task_options)
+            task = self.make_task()
         except (TypeError, ValueError) as exc:
             raise ValueError(f"experiment.task_options: {exc}") from None
         for i, m in enumerate(self.method):
@@ -454,7 +542,6 @@ class PopulationWorld(BaseModel):
     battery_wh: Float = Field(0.1, gt=0, le=100)  # small, so that robots get hungry in minutes
     battery_level: Float = Field(1.0, gt=0, le=1)
     vision: Literal["analytic", "camera"] = "analytic"
-    hungry_leds: Int = Field(2, ge=1, le=3)  # forage from this many lit LEDs or fewer
     seed: Int = Field(0, ge=0)
 
     @field_validator("size_m")
@@ -479,7 +566,22 @@ class PopulationScenario(BaseModel):
     scenario: Meta
     world: PopulationWorld = Field(default_factory=PopulationWorld)
     genome: PopulationGenome = Field(default_factory=PopulationGenome)
+    stack: StackTable  # default: scenarios.population.Population.default_stack
     thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _population_stack(cls, data):
+        from scenarios.population import Population
+
+        return _default_stack(data, Population.default_stack)
+
+    @model_validator(mode="after")
+    def _runs(self):
+        from scenarios.population import Population
+
+        _stack_of(Population, self.stack)
+        return self
 
 
 Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario]
@@ -505,6 +607,13 @@ def _not_an_option(key: str, strategy: str) -> str:
     return f"not an option of {strategy} (allowed: {', '.join(METHODS[strategy].model_fields)})"
 
 
+def _names_its_field(exc) -> bool:
+    """An error that names its field below pydantic's location: an OptionError, or the
+    arena's StackError (its module is loaded when one was raised)."""
+    stack_error = getattr(sys.modules.get("arena.scenario"), "StackError", None)
+    return isinstance(exc, OptionError) or (stack_error is not None and isinstance(exc, stack_error))
+
+
 def _format_error(source: str, err: ValidationError) -> str:
     """One line per independent error: ``FILE: KEY: what is wrong``. An error at a key
     above another error's key is a knock-on of it (pydantic reports a tuple that lost its
@@ -528,8 +637,8 @@ def _format_error(source: str, err: ValidationError) -> str:
             else:
                 msg = f"must be a table with label and strategy, got {short(e['input'])}"
         exc = (e.get("ctx") or {}).get("error")
-        if isinstance(exc, OptionError):
-            key += exc.field if exc.field.startswith("[") else f".{exc.field}"
+        if _names_its_field(exc):
+            key += exc.field if exc.field.startswith("[") or not key else f".{exc.field}"
             msg = exc.reason
         if e["type"] == "literal_error":
             msg = msg.replace("Input should be", "must be one of:")
@@ -540,8 +649,10 @@ def _format_error(source: str, err: ValidationError) -> str:
     return "\n".join(lines)
 
 
-def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    """Validate a parsed TOML document; raise :class:`ScenarioError` on any problem."""
+def parse_scenario(data: dict, source: str = "<scenario>", folder: str | Path | None = None) -> Scenario:
+    """Validate a parsed TOML document; raise :class:`ScenarioError` on any problem.
+    Bundle files the stack names are read relative to ``folder`` (default: the
+    current folder)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: (top level): must be a TOML table")
     meta = data.get("scenario")
@@ -555,7 +666,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     except UntrustedError as exc:
         raise ScenarioError(f"{source}: {exc.path.removeprefix('$.')}: {exc.reason}") from None
     try:
-        return _KINDS[kind].model_validate(data)
+        return _KINDS[kind].model_validate(data, context={"folder": folder})
     except ValidationError as err:
         raise ScenarioError(_format_error(source, err)) from None
 
@@ -575,4 +686,4 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
-    return parse_scenario(data, str(path))
+    return parse_scenario(data, str(path), path.parent)

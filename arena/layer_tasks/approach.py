@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from agents.observation import INDEX
-from arena.layer_tasks.base import FROZEN_BALANCE, _approach_reward, _PairTask
-from behaviours.layers import Approach as ApproachLayer
-from behaviours.layers import Balance, Masked, Stack
+from arena.layer_tasks.base import _approach_reward, _PairTask
+from behaviours.layers import Masked
 
 __all__ = ["Approach"]
 
 
 class Approach(_PairTask):
     """Approach a visual target (thesis §3.4.3.2): the 14-parameter approach layer on a
-    partner robot's blue figure, to D = 5 dm, above a frozen balance layer.
+    partner robot's blue figure, to D = 5 dm, above a frozen balance layer. The learned
+    layer is the learner's alone: the partner runs the others.
 
     Starts X1..X4: 0.2 m facing it, 1 m facing it, 1 m turned 30 deg away, 1 m facing
     away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
@@ -25,21 +25,19 @@ class Approach(_PairTask):
     name = "approach"
     horizon = 12_000
     starts = ((0.2, 0.0), (1.0, 0.0), (1.0, 30.0), (1.0, 180.0))
+    default_stack = {
+        "layers": [
+            {"name": "balance", "params": "hand"},
+            {"name": "approach", "params": "eta0", "options": {"angle_unit": "rad", "colour": "blue", "d_target": 5.0}},
+        ],
+        "learned": "approach",
+    }
 
-    @property
-    def layer_class(self):
-        return ApproachLayer
-
-    def stack(self, thetas):
-        n = len(thetas)
-        params = np.repeat(thetas, 2, axis=0)
-        learner = np.tile([True, False], n)
-        layer = ApproachLayer(params, colour="blue", d_target=5.0, angle_unit=self.angle_unit)
-        return Stack([Balance(FROZEN_BALANCE), Masked(layer, learner)])
-
-    def bundle_layers(self, theta):
-        options = {"angle_unit": self.angle_unit, "colour": "blue", "d_target": 5.0}
-        return [("balance", list(FROZEN_BALANCE), {}), ("approach", list(theta), options)]
+    def make_layer(self, use, params, n):
+        layer = super().make_layer(use, params, n)
+        if use.name == self.stack_spec.learned:
+            return Masked(layer, np.arange(n) % self.robots_per_room == 0)
+        return layer
 
     def screens(self, screen):
         screen = screen.copy()

@@ -1,7 +1,7 @@
 """What the layer-learning tasks share (thesis §3.4.3, §4): :class:`ArenaLayerTask`, one
-robot learning one behaviour layer of a stack in its own room of one :class:`World`;
-:class:`_PairTask`, a learner with a fixed partner robot per room; the hand-tuned genes
-the upper layers' tasks keep frozen or start from; and the thesis's approach reward.
+robot learning one behaviour layer of a stack in its own room of one world, a
+:class:`arena.scenario.Scenario` whose stack is data; :class:`_PairTask`, a learner with
+a fixed partner robot per room; and the thesis's approach reward.
 """
 
 from __future__ import annotations
@@ -11,19 +11,12 @@ import math
 import numpy as np
 
 from agents.observation import INDEX
-from arena.observer import Observer
+from arena.scenario import Scenario, StackError, run_stack
 from arena.task import Task
-from arena.world import ArenaConfig, World
+from arena.world import ArenaConfig
+from behaviours.contract import spec
 
-__all__ = ["ArenaLayerTask", "FROZEN_BALANCE", "HAND_GENES"]
-
-#: The hand-tuned balance layer the upper layers' tasks keep frozen below them: the
-#: LQR gains of the arena robot with the motor model (docs/behaviours.md) and a CPG
-#: that stands it up from its bumper.
-FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
-#: The hand-written 14 genes of the approach-shaped layers (forage, approach, mate): the
-#: balance gains per wheel, a forward offset, steering on the cue (docs/behaviours.md).
-HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+__all__ = ["ArenaLayerTask"]
 
 
 def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x") -> np.ndarray:
@@ -40,13 +33,17 @@ def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "
     return np.where(seen, r, 0.0)
 
 
-class ArenaLayerTask(Task):
+class ArenaLayerTask(Task, Scenario):
     """Learn one behaviour layer of a stack in the arena (thesis §3.4.3, §4).
 
-    Every episode of a batch is one robot in its own room of one :class:`World` (rooms
-    never interact), stepped together at dt = 5 ms; each episode's room is laid out from
-    its own generator. Subclasses give the layer, the layers frozen below it, the start,
-    the reward and the success criterion.
+    Every episode of a batch is one robot in its own room of one :class:`arena.world.World` (rooms
+    never interact), stepped together at dt = 5 ms by :func:`arena.scenario.run_stack`;
+    each episode's room is laid out from its own generator. The stack is
+    ``default_stack`` (data) or the one given (``stack``: a scenario file's
+    ``[stack]``); its learned layer is the task's parameter vector, and that layer's
+    parameters in the description are the search's initial mean. Subclasses give the
+    ``name``, ``horizon``, ``default_stack``, the reward and the success criterion, and
+    where needed the start (``place``), ``screens`` and ``final_ok``.
     """
 
     dt_s = 0.005
@@ -55,29 +52,32 @@ class ArenaLayerTask(Task):
     n_chargers = 0
     battery_level = 1.0
     success_starts = 4
+    robots_per_room = 1  # the learner is each room's first robot; the others are partners
+    read_qr = False
 
-    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
-        if angle_unit not in ("rad", "deg"):
-            raise ValueError(f"angle_unit must be 'rad' or 'deg', got {angle_unit!r}")
-        self.angle_unit = angle_unit
+    def __init__(self, horizon: int | None = None, stack=None) -> None:
+        Scenario.__init__(self, stack)
         if horizon is not None:
             if int(horizon) != horizon or horizon < 1:
                 raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
             self.horizon = int(horizon)
-        spec = self.layer_class.spec
-        self.dim = spec.dim
-        self.initial_mean = np.asarray(spec.eta0, dtype=float)
-        self.initial_sigma = np.asarray(spec.sigma0, dtype=float)
+        learned = self.stack_spec.learned_use
+        layer = spec(learned.name)
+        self.dim = layer.dim
+        self.initial_mean = np.asarray(learned.params, dtype=float)
+        self.initial_sigma = np.asarray(layer.sigma0, dtype=float)
         self.initial_low = self.initial_high = self.initial_mean
 
-    robots_per_room = 1  # the learner is each room's first robot; the others are partners
-    read_qr = False
+    @classmethod
+    def check_stack(cls, stack) -> None:
+        super().check_stack(stack)
+        if stack.learned is None:
+            raise StackError("learned", f"missing: the {cls.name} task learns one layer of its stack (its layers: {', '.join(stack.names)})")
 
-    def world(self, rngs) -> World:
-        k = self.robots_per_room
-        cfg = ArenaConfig(
-            n_robots=len(rngs) * k,
-            n_rooms=len(rngs),
+    def config(self, n_rooms: int) -> ArenaConfig:
+        return ArenaConfig(
+            n_robots=n_rooms * self.robots_per_room,
+            n_rooms=n_rooms,
             n_chargers=self.n_chargers,
             size_m=self.size_m,
             start="lying",
@@ -85,10 +85,10 @@ class ArenaLayerTask(Task):
             dt_s=self.dt_s,
             room_layout="exact",
         )
-        return World(cfg, np.random.default_rng(0), room_rngs=rngs)
 
-    def stack(self, thetas):
-        raise NotImplementedError
+    def bundle_layers(self, theta):
+        """The learned stack as bundle layers (:mod:`behaviours.bundle`)."""
+        return self.stack_spec.bundle_layers(theta)
 
     def record(self, theta, path, seed: int = 0, fps: float = 5.0, scale_px_per_m: float = 150.0):
         """Write a GIF of one episode of ``theta``: the room from above with the
@@ -110,50 +110,36 @@ class ArenaLayerTask(Task):
         return write_gif(frames, path, fps)
 
     def run(self, thetas, rngs, on_step=None) -> dict:
+        """One episode per row of ``thetas`` (the learned layer's parameters), each with
+        its generator of ``rngs``: the returns, the learners' tilt trace, which episodes
+        ended and the fraction of the last 5 s where :meth:`final_ok` held.
+        ``on_step(t, world)`` is called after every period (recording)."""
         n, k = len(thetas), self.robots_per_room
-        w = self.world(rngs)
-        self.place(w, rngs)
-        w.sync()
-        obs_ = Observer(w, vision=self.vision, read_qr=self.read_qr)
-        stack = self.stack(thetas)
-        stack.reset(n * k)
-        self.learners = np.arange(n) * k
+        world, observer, stack = self.start(np.repeat(thetas, k, axis=0), rngs)
+        learners = self.learners = np.arange(n) * k
         ret = np.zeros(n)
         done = np.zeros(n, dtype=bool)
         trace = np.zeros((self.horizon, n))
         window = min(self.horizon, int(round(5.0 / self.dt_s)))
         final = np.zeros(n)
-        obs = obs_.observe()
-        for t in range(self.horizon):
-            messages = [None if q is None else q[1] for q in obs_.qr] if self.read_qr else None
-            cmd = stack.act(obs, messages)
-            for i, text in enumerate(cmd.payloads or ()):
-                if text is not None:
-                    w.payloads[i] = text
-            w.step(cmd.motors, self.screens(cmd.screen))
-            obs_.after_step()
-            obs = obs_.observe()  # also the next period's observation
-            seen = obs[self.learners]
-            r, end = self.reward(w, seen, stack)
-            ret += np.where(done, 0.0, r)
-            done |= end
-            trace[t] = w.x[self.learners, 2]
+
+        def observed(t, obs):
+            seen = obs[learners]
+            r, end = self.reward(world, seen, stack)
+            ret[:] += np.where(done, 0.0, r)
+            done[:] |= end
+            trace[t] = world.x[learners, 2]
             if t >= self.horizon - window:
-                final += self.final_ok(seen)
+                final[:] += self.final_ok(seen)
             if on_step is not None:
-                on_step(t, w)
+                on_step(t, world)
+
+        run_stack(world, observer, stack, self.horizon, screens=self.screens, on_observe=observed)
         return {"returns": ret, "theta": trace, "done": done, "final_fraction": final / window}
 
     def final_ok(self, obs) -> np.ndarray:
         """Whether each learner is where the task wants it, counted over the last 5 s."""
         return np.zeros(len(obs), dtype=bool)
-
-    def screens(self, screen: np.ndarray) -> np.ndarray:
-        """The screens to show this period (default: the stack's)."""
-        return screen
-
-    def place(self, world, rngs) -> None:
-        """Adjust the start poses after the world laid out its rooms (default: as laid out)."""
 
     def _fixed_rngs(self, n_rows: int) -> list:
         seeds = np.random.SeedSequence(12345).spawn(self.success_starts)
@@ -170,8 +156,8 @@ class _PairTask(ArenaLayerTask):
     vision = "analytic"
     starts = ((1.0, 0.0),)
 
-    def __init__(self, horizon: int | None = None, angle_unit: str = "rad") -> None:
-        super().__init__(horizon, angle_unit)
+    def __init__(self, horizon: int | None = None, stack=None) -> None:
+        super().__init__(horizon, stack)
         self.forced_starts = None
 
     def place(self, world, rngs) -> None:

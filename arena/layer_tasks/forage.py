@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from arena.layer_tasks.base import FROZEN_BALANCE, ArenaLayerTask, _approach_reward
-from behaviours.layers import Balance, Stack
-from behaviours.layers import Forage as ForageLayer
+from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
 
 __all__ = ["Forage"]
 
 
 class Forage(ArenaLayerTask):
     """Find the charger and start charging (thesis §4.2): the forage layer above a frozen
-    balance layer (:data:`FROZEN_BALANCE`), analytic vision.
+    balance layer (the hand-tuned :data:`arena.scenario.FROZEN_BALANCE`), analytic vision.
 
     Start: upright on the green circle's edge (0.44 m from the plate), heading random, the
     battery at one LED (hungry). Reward per period while the circle is seen:
@@ -29,16 +27,13 @@ class Forage(ArenaLayerTask):
     n_chargers = 1
     battery_level = 0.2
     start_distance_m = 0.44
-
-    @property
-    def layer_class(self):
-        return ForageLayer
-
-    def stack(self, thetas):
-        return Stack([Balance(FROZEN_BALANCE), ForageLayer(thetas, angle_unit=self.angle_unit)])
-
-    def bundle_layers(self, theta):
-        return [("balance", list(FROZEN_BALANCE), {}), ("forage", list(theta), {"angle_unit": self.angle_unit})]
+    default_stack = {
+        "layers": [
+            {"name": "balance", "params": "hand"},
+            {"name": "forage", "params": "eta0", "options": {"angle_unit": "rad"}},
+        ],
+        "learned": "forage",
+    }
 
     def place(self, world, rngs) -> None:
         for i, g in enumerate(rngs):

@@ -8,7 +8,6 @@ import numpy as np
 
 from arena.layer_tasks.base import ArenaLayerTask
 from arena.world import standing
-from behaviours.layers import Balance, Stack
 
 __all__ = ["StandUp"]
 
@@ -24,17 +23,7 @@ class StandUp(ArenaLayerTask):
 
     name = "standup"
     horizon = 12_000
-
-    @property
-    def layer_class(self):
-        return Balance
-
-    def stack(self, thetas):
-        return Stack([Balance(thetas, angle_unit=self.angle_unit)])
-
-    def bundle_layers(self, theta):
-        """The learned stack as bundle layers (:mod:`behaviours.bundle`)."""
-        return [("balance", list(theta), {"angle_unit": self.angle_unit})]
+    default_stack = {"layers": [{"name": "balance", "params": "eta0", "options": {"angle_unit": "rad"}}], "learned": "balance"}
 
     def reward(self, world, obs, stack):
         up = standing(world.x[self.learners])

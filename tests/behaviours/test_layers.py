@@ -5,7 +5,7 @@ import pytest
 
 from agents.observation import INDEX, OBSERVATION_NAMES
 from arena.observer import Observer
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
 from behaviours.layers import Balance, Command, Forage, Stack
 

@@ -6,7 +6,7 @@ import pytest
 
 from agents.observation import OBSERVATION_NAMES
 from arena.observer import Observer
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.layers import Balance, Command, Mate, Stack

@@ -29,7 +29,7 @@ import time
 import numpy as np
 import pytest
 
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from behaviours.bundle import bundle_dict
 from hw import bridge
 

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from behaviours.bundle import bundle_dict, write_bundle
 
 TO = "127.0.0.1:9"  # nothing listens there: a value that got through would fail later, differently

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from behaviours.bundle import bundle_dict, read_bundle
 from hw import hil
 

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from behaviours.bundle import bundle_dict, read_bundle, write_bundle
 from hw import hil
 from hw.identify import identify_log, model_ab, relative_error, retune

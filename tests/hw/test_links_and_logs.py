@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arena.layer_tasks import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE
 from behaviours.bundle import BundleError, bundle_dict
 from hw.phone import PhoneConfig
 from hw.runtime import Safety

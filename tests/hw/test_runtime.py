@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arena.observer import Observer
-from arena.layer_tasks import FROZEN_BALANCE, HAND_GENES
+from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.bundle import bundle_dict, stack_from_bundle
 from hw.runtime import Runtime, Safety

@@ -97,7 +97,7 @@ def test_task_options_are_checked_against_the_task(tmp_path):
         '[scenario]\nkind = "ch3"\nname = "x"\n[experiment]\ntask = "standup"\ntask_options = { speed = 3 }\n'
         '[[method]]\nlabel = "a"\nstrategy = "ephe"\n'
     )
-    with pytest.raises(ScenarioError, match="speed not accepted by task 'standup' \\(allowed: horizon, angle_unit\\)"):
+    with pytest.raises(ScenarioError, match="speed not accepted by task 'standup' \\(allowed: horizon\\)"):
         load_scenario(f)
 
 
@@ -310,3 +310,119 @@ def test_no_import_cycles_in_scenarios():
 
     for name in graph:
         visit(name, [])
+
+
+# -- the [stack] of layer tasks and populations ------------------------------------------
+STACKED = """
+[scenario]
+kind = "ch3"
+name = "stacked"
+
+[experiment]
+task = "forage"
+runs = 1
+iterations = 1
+popsize = 4
+
+[stack]
+learned = "forage"
+layers = [
+  { name = "balance", params = "hand" },
+  {layer},
+]
+
+[[method]]
+label = "m"
+strategy = "ephe"
+"""
+
+
+def _stacked(tmp_path, layer='{ name = "forage" }', **edits):
+    text = STACKED.replace("{layer}", layer)
+    for old, new in edits.values():
+        text = text.replace(old, new)
+    return _write(tmp_path, text, "stacked.toml")
+
+
+def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
+    from arena import TASKS
+    from arena.scenario import StackSpec
+    from scenarios.population import Population
+
+    for name, path in bundled().items():
+        sc = load_scenario(path)
+        if sc.scenario.kind == "population":
+            assert sc.stack.spec == StackSpec.from_table(Population.default_stack), name
+        elif sc.scenario.kind == "ch3" and sc.stack is not None:
+            default = StackSpec.from_table(TASKS[sc.experiment.task].default_stack)
+            if name == "standup_deg":  # the same stack with its gains per degree
+                assert sc.stack.spec.layers[0].options == {"angle_unit": "deg"}
+                assert sc.stack.spec.layers[0].params == default.layers[0].params
+            else:
+                assert sc.stack.spec == default, name
+
+
+def test_a_file_without_a_stack_gets_the_tasks_and_the_resolved_scenario_shows_it(tmp_path):
+    from arena.layer_tasks import Forage
+
+    sc = load_scenario(_ch3(tmp_path, task="forage"))
+    assert sc.model_dump(mode="json")["stack"] == Forage.default_stack
+    assert sc.make_task().stack_spec == Forage().stack_spec
+    assert load_scenario(_ch3(tmp_path, task="cartpole")).stack is None  # a classic task runs no stack
+
+
+@pytest.mark.parametrize(
+    "layer, key, words",
+    [
+        ('{ name = "fly" }', "stack.layers.1.name", "'fly' is not a layer (layers: balance, approach, mate, forage)"),
+        ('{ name = "forage", params = [1.0, 2.0] }', "stack.layers.1.params",
+         "has 2 values; the forage layer takes 14 (k_th_L, k_thd_L, "),
+        ('{ name = "forage", params = "best" }', "stack.layers.1.params", "'best' is not a parameter set (sets: eta0, hand)"),
+        ('{ name = "forage", options = { low_leds = 7 } }', "stack.layers.1.options.low_leds", "must lie in [0, 4], got 7"),
+        ('{ name = "approach" }', "stack.learned", "'forage' is not a layer of the stack (its layers: balance, approach)"),
+        ('{ name = "forage", bundle = "missing.json" }', "stack.layers.1.bundle", "missing.json: cannot read"),
+    ],
+)
+def test_a_bad_stack_names_its_field(tmp_path, layer, key, words):
+    path = _stacked(tmp_path, layer)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(err.value).startswith(f"{path}: {key}: ") and words in str(err.value), str(err.value)
+
+
+def test_a_stack_is_checked_against_the_task_that_runs_it(tmp_path):
+    path = _stacked(tmp_path, edit=('task = "forage"', 'task = "mate"'))
+    with pytest.raises(ScenarioError, match=r"stacked.toml: stack.layers: the mate scenario needs a mate layer"):
+        load_scenario(path)
+    path = _stacked(tmp_path, edit=('task = "forage"', 'task = "pendulum"'))
+    with pytest.raises(ScenarioError, match=r"stacked.toml: stack: the task 'pendulum' runs no behaviour stack"):
+        load_scenario(path)
+    path = _stacked(tmp_path, edit=('learned = "forage"\n', ""))
+    with pytest.raises(ScenarioError, match=r"stacked.toml: stack.learned: missing: the forage task learns one layer"):
+        load_scenario(path)
+
+
+def test_a_bundle_in_the_stack_is_read_beside_the_scenario_file(tmp_path, monkeypatch):
+    from arena.scenario import FROZEN_BALANCE, HAND_GENES
+    from behaviours.bundle import bundle_dict, write_bundle
+
+    learned = [v + 1.0 for v in HAND_GENES]
+    (tmp_path / "runs").mkdir()
+    write_bundle(tmp_path / "runs" / "b.json", bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("forage", learned, {})]))
+    path = _stacked(tmp_path, '{ name = "forage", bundle = "runs/b.json" }')
+    monkeypatch.chdir(tmp_path / "runs")  # not where the file is
+    task = load_scenario(path).make_task()
+    assert task.initial_mean.tolist() == learned and task.stack_spec.layers[1].params == tuple(learned)
+
+
+def test_a_populations_stack_carries_its_genome_in_the_mate_layer(tmp_path):
+    text = '[scenario]\nkind = "population"\nname = "p"\n[stack]\nlearned = "{learned}"\nlayers = [{layers}]\n'
+    ok = '{ name = "balance", params = "hand" }, { name = "mate", params = "hand" }'
+    sc = load_scenario(_write(tmp_path, text.replace("{learned}", "mate").replace("{layers}", ok)))
+    assert sc.stack.spec.names == ("balance", "mate")
+    path = _write(tmp_path, text.replace("{learned}", "balance").replace("{layers}", ok))
+    with pytest.raises(ScenarioError, match=r"stack.learned: must be 'mate', got 'balance': a population's genome"):
+        load_scenario(path)
+    path = _write(tmp_path, '[scenario]\nkind = "population"\nname = "p"\n[world]\nhungry_leds = 2\n')
+    with pytest.raises(ScenarioError, match=r"world.hungry_leds: unknown key"):  # the forage layer's low_leds now
+        load_scenario(path)

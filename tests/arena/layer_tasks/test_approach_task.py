@@ -1,6 +1,7 @@
 import numpy as np
 
-from arena.layer_tasks import HAND_GENES, Approach
+from arena.layer_tasks import Approach
+from arena.scenario import HAND_GENES
 
 
 def test_approach_task_sees_the_target_only_when_facing_it():

@@ -1,6 +1,7 @@
 import numpy as np
 
-from arena.layer_tasks import HAND_GENES, Forage
+from arena.layer_tasks import Forage
+from arena.scenario import HAND_GENES
 
 
 def test_forage_charging_bonus_is_earned_by_the_hand_written_layer_only():

@@ -1,6 +1,7 @@
 import numpy as np
 
-from arena.layer_tasks import HAND_GENES, Mate
+from arena.layer_tasks import Mate
+from arena.scenario import HAND_GENES
 
 
 def test_mate_task_hand_written_sender_completes_the_handshake():

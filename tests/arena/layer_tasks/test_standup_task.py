@@ -1,6 +1,7 @@
 import numpy as np
 
-from arena.layer_tasks import FROZEN_BALANCE, StandUp
+from arena.layer_tasks import StandUp
+from arena.scenario import FROZEN_BALANCE
 
 
 def test_standup_scores_a_working_and_a_null_policy():
