@@ -378,9 +378,12 @@ def run_stack(world, observer, stack, steps: int, first: int = 0, screens=None, 
     observation (the place for events, recording and checkpoints; it may call
     ``world.sync()``); ``on_observe(t, obs)`` gets the next observation (rewards) and
     ends the run by returning True. Returns the number of the period after the last
-    one run."""
+    one run. The payloads are set when the stack's differ from the ones it set last
+    (a code shown for seconds is set once); a callback that writes ``world.payloads``
+    replaces the list (as :meth:`arena.world.World.set_payloads` does), not an item."""
     obs = observer.observe()
     seen_qr, texts = None, None
+    set_payloads, set_on = None, None  # the stack's payloads last set, and the list they were set on
     t = first
     while t < steps:
         if observer.read_qr and observer.qr is not seen_qr:  # a new frame's reads
@@ -388,10 +391,13 @@ def run_stack(world, observer, stack, steps: int, first: int = 0, screens=None, 
             texts = _qr_texts(seen_qr)
         cmd = stack.act(obs, texts)
         payloads = cmd.payloads
-        if payloads is not None and payloads.count(None) != len(payloads):
+        if payloads is not None and payloads.count(None) != len(payloads) and not (
+            world.payloads is set_on and payloads == set_payloads
+        ):
             shown = np.fromiter(payloads, dtype=object, count=len(payloads))
             mask = shown != None  # noqa: E711 - elementwise on an object array
             world.set_payloads(mask, shown[mask])
+            set_payloads, set_on = payloads, world.payloads
         died = world.step(cmd.motors, cmd.screen if screens is None else screens(cmd.screen))
         observer.after_step()
         if on_step is not None:

@@ -142,48 +142,49 @@ class _Life:
         self.battery_at_mating = []
 
     def after_step(self, step, obs, cmd, died) -> None:
-        world, mate, ids, gc = self.world, self.mate, self.pop.ids, self.gc
+        world, mate, ids, gc, events = self.world, self.mate, self.pop.ids, self.gc, self.events
         t = step * self.dt_s
-        level = world.batteries.level
+        level, charging, alive = world.batteries.level, world.charging, world.alive
         for i in np.flatnonzero(died):
             self.died_at[i] = t
-            self.events.append((t, "death", i, -1, 0.0))
+            events.append((t, "death", i, -1, 0.0))
         # a charge: charging starts after at least 2 s off the plate (a robot that rocks
         # on the plate's edge is not counted again)
-        new_charge = world.charging & ~self.was_charging & (t - self.last_charging > 2.0)
+        new_charge = charging & ~self.was_charging & (t - self.last_charging > 2.0)
         for i in np.flatnonzero(new_charge):
             self.charges += 1
-            self.events.append((t, "charge", i, -1, float(level[i])))
-        self.last_charging = np.where(world.charging, t, self.last_charging)
-        self.was_charging = world.charging.copy()
-        showing = (world.screens == 3) & world.alive
+            events.append((t, "charge", i, -1, float(level[i])))
+        self.last_charging = np.where(charging, t, self.last_charging)
+        self.was_charging = charging.copy()
+        showing = (world.screens == 3) & alive
         for i in np.flatnonzero(showing & ~self.was_showing):
             self.attempts += 1
-            self.events.append((t, "attempt", i, -1, float(level[i])))
+            events.append((t, "attempt", i, -1, float(level[i])))
         self.was_showing = showing
         # a receiver that got a genome: record it, apply the rule
-        for i in np.flatnonzero(mate.completed & np.isnan(self.done_at) & (mate.roles_n == Mate.RECEIVER)):
+        done_at, genes = self.done_at, self.genes
+        for i in np.flatnonzero(mate.completed & np.isnan(done_at) & (mate.roles_n == Mate.RECEIVER)):
             g = mate.received[i]
             partner = ids.index(g.id) if g is not None and g.id in ids else -1
             self.completions += 1
             self.battery_at_mating.append(float(level[i]))
-            self.events.append((t, "mating", i, partner, float(level[i])))
+            events.append((t, "mating", i, partner, float(level[i])))
             if g is not None and len(g.theta) == self.base.size:
                 new = np.asarray(g.theta, dtype=float)
                 if gc.rule == "adopt":
-                    self.genes[i] = new
+                    genes[i] = new
                 elif gc.rule == "mix":
-                    self.genes[i] = 0.5 * (self.genes[i] + new)
-                mate.set_params([i], self.genes[i])
-                mate.payload[i] = encode(Genome(ids[i], mate.name, tuple(self.genes[i])))
-        finished = (mate.completed | mate.failed) & np.isnan(self.done_at)
-        self.done_at[finished] = t
+                    genes[i] = 0.5 * (genes[i] + new)
+                mate.set_params([i], genes[i])
+                mate.payload[i] = encode(Genome(ids[i], mate.name, tuple(genes[i])))
+        finished = (mate.completed | mate.failed) & np.isnan(done_at)
+        done_at[finished] = t
         # after the cooldown, swap roles and try again
-        ready = ~np.isnan(self.done_at) & (t - self.done_at >= gc.cooldown_s) & world.alive
+        ready = ~np.isnan(done_at) & (t - done_at >= gc.cooldown_s) & alive
         if ready.any():
             rows = np.flatnonzero(ready)
             mate.rearm(rows, 1 - mate.roles_n[rows])
-            self.done_at[rows] = np.nan
+            done_at[rows] = np.nan
         if (step + 1) % self.per_s == 0:
             self.metrics.append(
                 (

@@ -123,14 +123,16 @@ class ArenaLayerTask(Task, Scenario):
         window = min(self.horizon, int(round(5.0 / self.dt_s)))
         final = np.zeros(n)
 
+        reward, last_window = self.reward, self.horizon - window
+
         def observed(t, obs):
             seen = obs[learners]
-            r, end = self.reward(world, seen, stack)
-            ret[:] += np.where(done, 0.0, r)
-            done[:] |= end
+            r, end = reward(world, seen, stack)
+            np.add(ret, np.where(done, 0.0, r), out=ret)
+            np.logical_or(done, end, out=done)
             trace[t] = world.x[learners, 2]
-            if t >= self.horizon - window:
-                final[:] += self.final_ok(seen)
+            if t >= last_window:
+                np.add(final, self.final_ok(seen), out=final)
             if on_step is not None:
                 on_step(t, world)
 

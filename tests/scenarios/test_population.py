@@ -1,6 +1,7 @@
 import csv
 import json
 
+from behaviours.layers import Mate
 from scenarios.cli import main
 
 
@@ -36,3 +37,27 @@ def test_population_file_errors_name_the_key(tmp_path, capsys):
     assert main(["run", str(f), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "genome.rule" in err and "'mix'" in err
+
+
+def test_a_populations_stack_is_the_files_with_the_genome_in_the_mate_layer(tmp_path):
+    import numpy as np
+
+    from behaviours.genome import decode
+    from scenarios.population import Population
+    from scenarios.schema import load_scenario
+
+    stack = (
+        '[stack]\nlearned = "mate"\nlayers = [{ name = "balance", params = "hand" }, '
+        '{ name = "mate", params = "hand", options = { retries = 1 } }, { name = "forage", params = "hand" }]\n'
+    )
+    sc = load_scenario(_write(tmp_path, extra=stack))
+    pop = Population(sc)
+    genes = np.arange(4 * 14, dtype=float).reshape(4, 14) + 1.0
+    built = pop.stack(4, genes)
+    assert [layer.name for layer in built.layers] == ["balance", "mate", "forage"]
+    mate, forage = built.layers[1], built.layers[2]
+    assert mate.retries == 1 and forage.low_leds == 1  # the file's options; the contract's default
+    assert mate.roles.tolist() == [Mate.SENDER, Mate.RECEIVER] * 2
+    assert [decode(p).theta for p in mate.payload] == [tuple(g) for g in genes] and decode(mate.payload[3]).id == "robot_3"
+    default = Population(load_scenario(_write(tmp_path))).stack(4, genes)
+    assert default.layers[2].low_leds == 2  # the default stack forages from 2 lit LEDs, as world.hungry_leds did
