@@ -8,18 +8,16 @@ import math
 
 import numpy as np
 
-from arena.layer_tasks.base import FROZEN_BALANCE, HAND_GENES, ArenaLayerTask, _approach_reward
+from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
 from arena.sensors.range import RangeParams, touching
-from behaviours.layers import Avoid as AvoidLayer
-from behaviours.layers import Balance, Forage, Stack
 
 __all__ = ["Avoid"]
 
 
 class Avoid(ArenaLayerTask):
     """Reach the charger without touching anything: the avoid layer (learned) above the
-    hand-written forage layer (:data:`HAND_GENES`) and the frozen balance layer
-    (:data:`FROZEN_BALANCE`), analytic vision, the range sensor on.
+    hand-written forage layer (:data:`arena.scenario.HAND_GENES`) and the frozen balance
+    layer (:data:`arena.scenario.FROZEN_BALANCE`), analytic vision, the range sensor on.
 
     Room: 3 m x 3 m, the charger moved to its centre. Start (per episode, from its
     generator): upright, hungry (battery 0.2), 1.2 m from the plate at a random bearing,
@@ -53,20 +51,14 @@ class Avoid(ArenaLayerTask):
     robots_per_room = 1 + tombs
     tomb_spacing_m = 0.15
 
-    @property
-    def layer_class(self):
-        return AvoidLayer
-
-    def stack(self, thetas):
-        params = np.repeat(thetas, self.robots_per_room, axis=0)
-        return Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES), AvoidLayer(params, angle_unit=self.angle_unit)])
-
-    def bundle_layers(self, theta):
-        return [
-            ("balance", list(FROZEN_BALANCE), {}),
-            ("forage", list(HAND_GENES), {}),
-            ("avoid", list(theta), {"angle_unit": self.angle_unit}),
-        ]
+    default_stack = {
+        "layers": [
+            {"name": "balance", "params": "hand"},
+            {"name": "forage", "params": "hand"},
+            {"name": "avoid", "params": "eta0", "options": {"angle_unit": "rad"}},
+        ],
+        "learned": "avoid",
+    }
 
     def place(self, world, rngs) -> None:
         k = self.robots_per_room

@@ -20,7 +20,7 @@ def _obs(n=1, left=0.8, front=0.8, right=0.8, **kw):
 
 
 def test_the_spec_follows_its_written_rules():
-    from arena.layer_tasks.base import FROZEN_BALANCE, HAND_GENES
+    from arena.scenario import FROZEN_BALANCE, HAND_GENES
 
     s = spec("avoid")
     p = dict(zip(s.names, s.eta0))
@@ -60,7 +60,7 @@ def test_the_law_on_hand_made_readings():
 
 
 def test_it_suppresses_forage_only_while_something_is_near():
-    from arena.layer_tasks.base import FROZEN_BALANCE, HAND_GENES
+    from arena.scenario import FROZEN_BALANCE, HAND_GENES
 
     stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES), Avoid()])
     stack.reset(3)

@@ -1,7 +1,8 @@
 import numpy as np
 
 from arena import TASKS
-from arena.layer_tasks import FROZEN_BALANCE, HAND_GENES, Avoid
+from arena.layer_tasks import Avoid
+from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.sensors.range import touching
 from behaviours.layers import Balance, Forage, Stack
 
@@ -38,7 +39,7 @@ def test_forage_alone_hits_the_tombs_and_the_initial_avoid_layer_goes_around():
     out = task.run(mean, rngs())
     assert out["done"].all() and not out["touched"].any()
     assert (out["returns"] > task.horizon / 3).all()  # the bonus, paid without contact
-    task.stack = lambda thetas: Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
+    task.stack = lambda n, params=None: Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
     alone = task.run(mean, rngs())
     assert alone["touched"].all()
     assert (alone["returns"] < task.horizon / 3).all()  # no bonus after a contact, -1 per period in it
