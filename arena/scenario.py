@@ -71,6 +71,7 @@ from types import MappingProxyType
 import numpy as np
 
 from arena.sensors.observer import Observer
+from arena.sensors.range import RangeParams
 from arena.world import ArenaConfig, World
 from behaviours.bundle_format import MAX_ABS_PARAM
 from behaviours.contract import LAYERS
@@ -314,8 +315,18 @@ class Scenario:
     def place(self, world: World, rngs) -> None:
         """Adjust the start poses after the world laid out its rooms (default: as laid out)."""
 
+    #: the seed of the range sensor's noise when the stack turns it on (a scenario with a
+    #: seed of its own gives it here)
+    sensor_seed = 0
+
     def observer(self, world: World) -> Observer:
-        return Observer(world, vision=self.vision, read_qr=self.read_qr, ranging=self.ranging)
+        """The batch's observer: ``vision``, ``read_qr``, and the range sensor where
+        ``ranging`` says so or a layer of the stack reads it (its spec's ``sensors``;
+        then with the default :class:`RangeParams` seeded by :attr:`sensor_seed`)."""
+        ranging = self.ranging
+        if ranging is None and any("range" in LAYERS[u.name].sensors for u in self.stack_spec.layers):
+            ranging = RangeParams(seed=self.sensor_seed)
+        return Observer(world, vision=self.vision, read_qr=self.read_qr, ranging=ranging)
 
     # -- the stack -----------------------------------------------------------------
     def make_layer(self, use: LayerUse, params, n: int):

@@ -84,6 +84,7 @@ class Population(Scenario):
     def __init__(self, sc) -> None:
         super().__init__(sc.stack.spec)
         self.world_table = sc.world
+        self.sensor_seed = int(sc.world.seed)
         self.vision = sc.world.vision
         self.ids = [f"robot_{i}" for i in range(sc.world.n_robots)]
 

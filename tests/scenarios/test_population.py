@@ -61,3 +61,28 @@ def test_a_populations_stack_is_the_files_with_the_genome_in_the_mate_layer(tmp_
     assert [decode(p).theta for p in mate.payload] == [tuple(g) for g in genes] and decode(mate.payload[3]).id == "robot_3"
     default = Population(load_scenario(_write(tmp_path))).stack(4, genes)
     assert default.layers[2].low_leds == 2  # the default stack forages from 2 lit LEDs, as world.hungry_leds did
+
+
+def test_a_population_with_the_avoid_layer_ranges_and_keeps_its_robots_apart(tmp_path):
+    """The avoid layer in a population's stack turns the range sensor on (its spec reads
+    it), and the robots live and touch each other less than without it."""
+    import numpy as np
+
+    from arena.scenario import run_stack
+    from arena.sensors.range import touching
+    from scenarios.population import Population
+    from scenarios.schema import load_scenario
+
+    layers = '{ name = "balance", params = "hand" }, { name = "mate", params = "hand" }, { name = "forage", params = "hand" }'
+    contacts = {}
+    for label, top in (("without", ""), ("with", ', { name = "avoid", params = "eta0" }')):
+        stack = f'[stack]\nlearned = "mate"\nlayers = [{layers}{top}]\n'
+        pop = Population(load_scenario(_write(tmp_path, minutes=0.5, extra=stack)))
+        genes = np.tile(np.asarray(pop.stack_spec.layers[1].params, dtype=float), (4, 1))
+        world, observer, stack_ = pop.start(genes, [np.random.default_rng(0)])
+        assert (observer.range is not None) == (label == "with")
+        touched = []
+        run_stack(world, observer, stack_, 6000, on_step=lambda t, obs, cmd, died: touched.append(touching(world).sum()))
+        assert world.alive.all()
+        contacts[label] = int(np.sum(touched))
+    assert contacts["with"] < contacts["without"], contacts

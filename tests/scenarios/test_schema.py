@@ -351,7 +351,10 @@ def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
 
     for name, path in bundled().items():
         sc = load_scenario(path)
-        if sc.scenario.kind == "population":
+        if name == "population_avoid":  # the default stack with the avoid layer on top
+            default = StackSpec.from_table(Population.default_stack)
+            assert sc.stack.spec.layers[:-1] == default.layers and sc.stack.spec.names[-1] == "avoid", name
+        elif sc.scenario.kind == "population":
             assert sc.stack.spec == StackSpec.from_table(Population.default_stack), name
         elif sc.scenario.kind == "ch3" and sc.stack is not None:
             default = StackSpec.from_table(TASKS[sc.experiment.task].default_stack)
