@@ -36,8 +36,9 @@ printed linearization):
 
 :func:`cpg_switching_sx` is chapter 3's whole switching policy (linear feedback inside
 ``theta_thre``, the CPG outside, saturation) as one casadi expression, which
-:meth:`agents.model.BalancerModel.closed_loop` compiles together with the model so an
-episode runs without Python in the loop. It computes what ``SwitchingController(
+:meth:`agents.model.BalancerModel.closed_loop` runs with the model (as C generated
+ahead, ``agents/kernels/controllers.c``, or interpreted) so an episode runs without
+Python in the loop. It computes what ``SwitchingController(
 LinearStabilizer(-k), CPGOscillator(omega, -beta, dt), T_max, thre, thre)`` computes
 (tested to 1e-12). Its step is :func:`behaviours.contract.cpg_step` on casadi expressions;
 its coefficients are the same ones written with casadi's ``if_else`` for ``omega -> 0``
