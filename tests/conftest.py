@@ -1,11 +1,12 @@
-"""The test session's one precondition: where a C compiler exists, the kernels are built
-(from the sources there are now).
+"""The test session's one precondition: a C compiler, and every kernel built from the
+sources there are now.
 
-The tests that compare a compiled kernel with its numpy specification skip only when the
-kernel is missing; a kernel is missing legitimately only where no C compiler exists (the
-package build then leaves it out and phonebots runs numpy). So, with a compiler on the
-machine, a kernel library that is missing (or older than its sources, or not loadable)
-fails the session here, with the way to build it, instead of letting those tests skip.
+phonebots itself runs without a compiler (the package build leaves the kernels out and
+the numpy specifications run, said once: tested in tests/agents/test_kernels.py with a
+folder that has no library). Its tests compare every compiled kernel with its numpy
+specification, so they need both: no test skips for want of a kernel; a machine without
+a compiler, or a kernel library that is missing (or older than its sources, or not
+loadable), stops the session here with the way to mend it.
 """
 
 import sys
@@ -38,9 +39,15 @@ def pytest_sessionstart(session) -> None:
 
     failed = [(src, _compiled._load(src.parent, src.stem)) for src in kernel_sources()]
     failed = [f"{src.name}: {lib}" for src, lib in failed if isinstance(lib, Exception)]
-    if failed and find_compiler() is not None:
+    if find_compiler() is None:
         pytest.exit(
-            f"a C compiler exists but these kernels are not usable: {'; '.join(failed)}. Build them with "
+            "the tests compare the compiled kernels with their numpy specifications and need a C compiler "
+            "(Debian: apt-get install gcc; or set $CC), then 'pip install .' again to build the kernels",
+            returncode=1,
+        )
+    if failed:
+        pytest.exit(
+            f"these kernels are not usable: {'; '.join(failed)}. Build them with "
             "'pip install -e .' (or 'pip install .'); the package build says why one failed.",
             returncode=1,
         )

@@ -21,7 +21,6 @@ ROOT = Path(__file__).resolve().parents[2]
 KERNELS = {"world_step": ROOT / "arena" / "kernels", "geometry": ROOT / "arena" / "sensors" / "kernels"}
 SOURCES = sorted(path for folder in compiler.KERNEL_FOLDERS for path in (ROOT / folder).glob("*.c"))
 CC = compiler.find_compiler()
-needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on this machine: the kernels cannot be built here")
 
 
 def test_every_kernel_source_is_found():
@@ -29,7 +28,6 @@ def test_every_kernel_source_is_found():
     assert {"integrate.c", "model_planar.c", "model_yaw.c", "controllers.c", "world_step.c", "geometry.c"} <= names
 
 
-@needs_cc
 @pytest.mark.parametrize("source", SOURCES, ids=lambda p: p.name)
 def test_every_kernel_builds_with_warnings_on_and_none_appear(source, tmp_path):
     assert f'#include "{source.stem}.h"' in source.read_text()  # the prototypes are the definitions' own
@@ -42,7 +40,6 @@ def test_every_kernel_builds_with_warnings_on_and_none_appear(source, tmp_path):
     assert not any(f.startswith(("-march", "-mtune", "-ffast-math", "-Ofast")) for f in flags)
 
 
-@needs_cc
 def test_a_warning_fails_the_strict_build(tmp_path):
     bad = tmp_path / "bad.c"
     bad.write_text("int pb_bad(int unused) { return 0; }\n")
@@ -138,8 +135,6 @@ def test_regenerating_the_kernels_gives_the_committed_bytes_or_the_same_numbers(
                     f"{committed} differs from what casadi {ca.__version__} generates now: "
                     "regenerate with python -m agents.kernels.generate and commit"
                 )
-        elif CC is None:
-            pytest.skip(f"casadi {ca.__version__} (the kernels are of {recorded}) and no C compiler to compare them")
         else:
             _assert_committed_kernel_computes_what_casadi_derives(stem, tmp_path)
 
@@ -151,7 +146,6 @@ def test_the_recorded_casadi_version_is_read_from_the_header():
         generate.recorded_casadi_version("/* a header */\n#define PB_X_H\n")
 
 
-@needs_cc
 @pytest.mark.parametrize("stem", _compiled.GENERATED_KERNELS)
 def test_the_committed_kernels_compute_what_the_installed_casadi_derives(stem, tmp_path):
     """The check the regeneration test makes under another casadi, made under this one too
@@ -160,7 +154,6 @@ def test_the_committed_kernels_compute_what_the_installed_casadi_derives(stem, t
     _assert_committed_kernel_computes_what_casadi_derives(stem, tmp_path)
 
 
-@needs_cc
 def test_the_comparison_of_committed_and_derived_kernels_can_fail(tmp_path, monkeypatch):
     """A derivation that computes otherwise (casadi's C with one sine made a cosine, and
     recorded as another instruction list) fails the comparison, tolerance or not."""
@@ -241,7 +234,6 @@ def test_libraries_load_from_the_package_folder_only(tmp_path, monkeypatch):
         assert _compiled.kernel_library(KERNELS["world_step"], "world_step", "world step") is None
 
 
-@needs_cc
 def test_a_library_older_than_its_sources_is_not_loaded(tmp_path):
     import shutil
 
@@ -263,7 +255,6 @@ def test_a_library_older_than_its_sources_is_not_loaded(tmp_path):
     assert isinstance(_compiled._load(tmp_path / "c", "tiny"), Exception)
 
 
-@needs_cc
 def test_no_compiler_is_needed_at_run_time():
     """With no compiler reachable (an empty PATH, CC naming nothing), a fresh process
     still runs the compiled model and closed loop, and loads every kernel."""
@@ -327,7 +318,6 @@ def test_the_instruction_set_is_the_numpy_replays():
         _compiled.program(ca.Function("pb_floor", [x], [ca.floor(x)]))
 
 
-@needs_cc
 def test_the_interpreter_equals_casadis_generated_c_bit_for_bit(tmp_path):
     """Every operation, on values that reach its special cases (signs, zeros, ties)."""
     fn, _ = _all_ops()
@@ -357,8 +347,7 @@ def test_the_interpreter_equals_casadis_generated_c_bit_for_bit(tmp_path):
 @pytest.mark.parametrize("yaw", [False, True])
 def test_the_generated_model_and_its_interpretation_agree_bit_for_bit(yaw):
     model = derive_balancer(yaw=yaw)
-    if model.backend_name != "compiled":
-        pytest.skip("no C compiler on this machine: the kernels were not built")
+    assert model.backend_name == "compiled"
     rng = np.random.default_rng(7)
     n = 300
     x = rng.normal(size=(n, model.nx)) * 1.5

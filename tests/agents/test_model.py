@@ -5,7 +5,6 @@ import pytest
 
 from agents import BalancerParams, backend, derive_balancer
 from agents import _compiled
-from agents.kernels.compiler import find_compiler
 from agents.printed import printed_linear
 
 CONSERVATIVE = BalancerParams(axle_friction_nms=0.0, damper_ns_per_rad=0.0)
@@ -24,8 +23,6 @@ def _start(nx):
 @pytest.mark.parametrize("choice", ["compiled", "numpy"])
 @pytest.mark.parametrize("yaw", [False, True])
 def test_energy_is_conserved_without_friction_damping_or_input(yaw, choice):
-    if choice == "compiled" and find_compiler() is None:
-        pytest.skip("no C compiler on this machine: the kernels could not be built")
     with backend.use(choice):
         m = derive_balancer(CONSERVATIVE, yaw=yaw)
     assert m.backend_name == choice
@@ -113,10 +110,7 @@ def test_compiled_and_numpy_backends_agree():
     x = rng.normal(size=(40, 4)) * [1, 3, 1.2, 3]
     u = rng.normal(size=(40, 1)) * 0.1
     p = m.param_rows(m.params)
-    if m.backend_name != "compiled":
-        if find_compiler() is None:
-            pytest.skip("no C compiler on this machine: the kernels could not be built")
-        pytest.fail("a C compiler is on this machine, so the package build must have built the kernels")
+    assert m.backend_name == "compiled"
     assert np.allclose(m.f(x, u[:, 0]), vm.call("f", x, u, p), rtol=1e-13, atol=1e-12)
     assert np.allclose(m.step(x, u[:, 0], 0.05, 50), vm.step(x, u, p, 0.001, 50), rtol=1e-11, atol=1e-11)
 

@@ -11,7 +11,6 @@ from pettingzoo.test import parallel_api_test
 import arena
 from agents.observation import CORE_NAMES
 from agents import backend
-from arena.world_backend import _step_lib
 
 
 @pytest.mark.parametrize("vision", ["analytic", "camera"])
@@ -143,7 +142,6 @@ def test_single_robot_gymnasium_env_passes_the_checker():
     assert obs.shape == (len(CORE_NAMES),)
 
 
-@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")
 def test_compiled_and_numpy_step_readouts_are_identical():
     """The compiled world bookkeeping, vision block and observation readout give the same
     observations, rewards, terminations and infos, bit for bit, as their numpy lines."""

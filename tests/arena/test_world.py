@@ -5,7 +5,7 @@ import pytest
 
 from agents import backend
 from arena.world import ARENA_ROBOT, ArenaConfig, World
-from arena.world_backend import BodyIO, _step_lib
+from arena.world_backend import BodyIO
 
 
 def _world(n=1, **kw):
@@ -165,7 +165,6 @@ def test_step_rejects_screen_states_out_of_range():
     assert w.screens.tolist() == [3, 1]
 
 
-@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: both paths would run the numpy lines")
 def test_compiled_and_numpy_world_steps_are_identical():
     """The compiled bookkeeping around pymunk (WorldBackend.advance) and the numpy lines
     of World.advance it replaces give the same states, wheel rates, batteries, deaths,
@@ -288,7 +287,6 @@ def test_worlds_and_spaces_rebuilt_thousands_of_times_never_crash(backend):
     assert deaths > 600 and rebuilds > 2000, (deaths, rebuilds)
 
 
-@pytest.mark.skipif(_step_lib() is None, reason="no C compiler: no compiled step to remember addresses")
 def test_the_backend_gives_the_addresses_of_the_arrays_the_world_holds():
     """The compiled readouts read the world's state through WorldBackend.state_addresses:
     after a compiled step, after the world's arrays were replaced, and after a restore,

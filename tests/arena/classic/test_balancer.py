@@ -63,8 +63,7 @@ def test_the_controller_with_its_settings_as_inputs_computes_what_it_did_with_th
     that reach every branch: the small-angle CPG, the threshold, the torque limit."""
     from agents import _compiled, backend
 
-    if name == "compiled" and balancer.model.backend_name != "compiled":
-        pytest.skip("no C compiler on this machine: the kernels were not built")
+    assert name == "numpy" or balancer.model.backend_name == "compiled"
     numbers = _with_numbers(balancer)
     assert numbers.n_instructions() < balancer.controller().n_instructions()  # casadi did fold some in
     rng = np.random.default_rng(12)
@@ -109,8 +108,7 @@ def test_the_controller_with_its_settings_as_inputs_computes_what_it_did_with_th
 def test_the_controller_runs_as_generated_c_and_agrees_with_its_interpretation(balancer):
     from agents import _compiled
 
-    if balancer.model.backend_name != "compiled":
-        pytest.skip("no C compiler on this machine: the kernels were not built")
+    assert balancer.model.backend_name == "compiled"
     fn = balancer.controller()
     generated = balancer.model.loop_backend(fn)
     assert generated._fn["loop"].generated  # agents/kernels/controllers.c, not the interpreter
