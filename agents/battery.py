@@ -20,12 +20,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from agents.observation import BATTERY_LEDS
 from agents.params import check_numbers
 
-__all__ = ["BatteryParams", "Batteries", "LED_PINS"]
-
-#: IOIO digital inputs of the four level LEDs, lowest level first (thesis §4.2.1).
-LED_PINS = (22, 23, 24, 25)
+__all__ = ["BatteryParams", "Batteries"]
 
 
 @dataclass(frozen=True)
@@ -65,8 +63,8 @@ class Batteries:
         return self.energy_j / self.params.capacity_j
 
     def leds(self) -> np.ndarray:
-        """How many of the four LEDs are lit (0..4), as the IOIO reads them."""
-        return np.ceil(np.round(4.0 * self.level, 12)).astype(int)
+        """How many of the level LEDs are lit (0..BATTERY_LEDS), as the IOIO reads them."""
+        return np.ceil(np.round(BATTERY_LEDS * self.level, 12)).astype(int)
 
     @staticmethod
     def next_energy(params: BatteryParams, energy_j, dt_s, motor_w, charging, fmin=np.fmin, fmax=np.fmax):

@@ -41,6 +41,7 @@ __all__ = [
     "RANGE_MAX_M",
     "SENSOR_FIELDS",
     "TARGET_COLOURS",
+    "BATTERY_LEDS",
     "INDEX",
     "INVISIBLE_CX",
     "INVISIBLE_D",
@@ -48,6 +49,8 @@ __all__ = [
 ]
 
 TARGET_COLOURS = ("green", "red", "blue")
+#: the battery's level LEDs (thesis §4.2.1); the observation's ``battery_leds`` is lit / BATTERY_LEDS
+BATTERY_LEDS = 4
 VISION_FEATURES = ("visible", "c_x", "c_y", "D", "delta")
 #: what every observer gives: the IMU, the encoders, the battery LEDs, the charger, vision
 CORE_NAMES = ("theta", "theta_dot", "phi_dot_L", "phi_dot_R", "battery_leds", "charging") + tuple(

@@ -60,7 +60,7 @@ import math
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from agents.observation import RANGE_MAX_M, RANGE_MIN_M, SENSOR_FIELDS, TARGET_COLOURS
+from agents.observation import BATTERY_LEDS, RANGE_MAX_M, RANGE_MIN_M, SENSOR_FIELDS, TARGET_COLOURS
 
 __all__ = [
     "Param",
@@ -71,7 +71,6 @@ __all__ = [
     "Implementations",
     "THETA_THRE_RAD",
     "DT_S",
-    "LEVEL_LEDS",
     "CPG",
     "cpg_step",
     "sinc",
@@ -83,8 +82,6 @@ __all__ = [
 THETA_THRE_RAD = math.radians(20.0)
 #: the control period of the thesis's robot tasks (§3.4.3), s
 DT_S = 0.005
-#: the battery's level LEDs (thesis §4.2.1); the observation's ``battery_leds`` is lit / 4
-LEVEL_LEDS = 4
 
 
 @dataclass(frozen=True)
@@ -281,7 +278,7 @@ _FORAGE = LayerSpec(
         _ANGLE_UNIT,
         Option("colour", str, "green"),  # the charger's circle
         Option("d_target", float, 0.0),  # on the plate, dm
-        Option("low_leds", int, 1, (0, LEVEL_LEDS)),  # hungry from this many lit LEDs or fewer
+        Option("low_leds", int, 1, (0, BATTERY_LEDS)),  # hungry from this many lit LEDs or fewer
     ),
 )
 
@@ -408,6 +405,6 @@ class CPG:
 
 def hungry(was_hungry, leds, low_leds):
     """The forage layer's hunger after a reading ``leds`` (the observation's lit LEDs / 4):
-    from ``low_leds`` lit LEDs or fewer until all :data:`LEVEL_LEDS` are lit. Bools and
+    from ``low_leds`` lit LEDs or fewer until all :data:`agents.observation.BATTERY_LEDS` are lit. Bools and
     floats (the phone) or numpy bool and float arrays (a batch)."""
-    return (was_hungry | (leds <= low_leds / LEVEL_LEDS + 1e-9)) & (leds < 1.0 - 1e-9)
+    return (was_hungry | (leds <= low_leds / BATTERY_LEDS + 1e-9)) & (leds < 1.0 - 1e-9)

@@ -41,6 +41,7 @@ import threading
 import time
 
 from agents.observation import (
+    BATTERY_LEDS,
     INDEX,
     INVISIBLE_CX,
     INVISIBLE_D,
@@ -271,7 +272,7 @@ class PhoneLoop:
         sl, sr = self.config.encoder_signs
         o[INDEX["phi_dot_L"]] = sl * self.wheels["left"].sample(now_s)
         o[INDEX["phi_dot_R"]] = sr * self.wheels["right"].sample(now_s)
-        o[INDEX["battery_leds"]] = sum(self.leds.values()) / 4.0
+        o[INDEX["battery_leds"]] = sum(self.leds.values()) / BATTERY_LEDS
         if self.senses is not None:
             for name, value in self.senses(now_s).items():
                 o[INDEX[name]] = float(value)

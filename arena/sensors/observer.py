@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 
-from agents.observation import CORE_NAMES, INVISIBLE_CX, INVISIBLE_D, RANGE_NAMES, TARGET_COLOURS
+from agents.observation import BATTERY_LEDS, CORE_NAMES, INVISIBLE_CX, INVISIBLE_D, RANGE_NAMES, TARGET_COLOURS
 from arena.sensors import blobs, qr
 from arena.sensors._geometry import Addresses
 from arena.sensors.camera import Camera, CameraParams
@@ -193,7 +193,7 @@ class Observer:
         obs[:, 0:2] = w.x[:, 2:4]
         obs[:, 2:4] = w.wheel_rates
         obs[:, 4] = w.batteries.leds()
-        obs[:, 4] *= 0.25
+        obs[:, 4] /= BATTERY_LEDS
         obs[:, 5] = w.charging
         obs[:, 6:] = self._block
         return obs
