@@ -24,7 +24,7 @@ The scenario class
 
 The stack description
     A stack is a list of layers bottom (survival) to top, each named by its contract
-    name (:data:`behaviours.contract.LAYERS`), with its parameters and options, and at
+    name (:data:`behaviours.layers.LAYERS`), with its parameters and options, and at
     most one of them **learned**. :meth:`StackSpec.from_table` reads it from a table
     of the scenario file's shape::
 
@@ -74,8 +74,9 @@ from arena.sensors.observer import Observer
 from arena.sensors.range import RangeParams
 from arena.world import ArenaConfig, World
 from behaviours.bundle_format import MAX_ABS_PARAM
-from behaviours.contract import LAYERS
-from behaviours.layers import LAYER_CLASSES, Stack
+from behaviours.layers import LAYERS
+from behaviours import stack as batch
+from behaviours.stack import Stack
 
 __all__ = [
     "FROZEN_BALANCE",
@@ -333,7 +334,7 @@ class Scenario:
         """One layer of the stack for ``n`` robots: the contract's numpy class with
         ``params`` and the use's options (a task that gives a layer roles or restricts
         it to some robots overrides this)."""
-        return LAYER_CLASSES.of(use.name)(params, **use.options)
+        return batch.layer(use.name, params, **use.options)
 
     def stack(self, n: int, params=None) -> Stack:
         """The stack for ``n`` robots; the learned layer gets ``params`` (one row per
@@ -404,12 +405,9 @@ def run_stack(world, observer, stack, steps: int, first: int = 0, screens=None, 
             texts = _qr_texts(seen_qr)
         cmd = stack.act(obs, texts)
         payloads = cmd.payloads
-        if payloads is not None and payloads.count(None) != len(payloads) and not (
-            world.payloads is set_on and payloads == set_payloads
-        ):
-            shown = np.fromiter(payloads, dtype=object, count=len(payloads))
-            mask = shown != None  # noqa: E711 - elementwise on an object array
-            world.set_payloads(mask, shown[mask])
+        mask = payloads != None  # noqa: E711 - elementwise on an object array
+        if mask.any() and not (world.payloads is set_on and np.array_equal(payloads, set_payloads)):
+            world.set_payloads(mask, payloads[mask])
             set_payloads, set_on = payloads, world.payloads
         died = world.step(cmd.motors, cmd.screen if screens is None else screens(cmd.screen))
         observer.after_step()

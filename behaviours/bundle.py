@@ -15,9 +15,9 @@ Format (UTF-8 JSON, at most 1 MB)::
 :data:`behaviours.bundle_format.CALIBRATION` lists them with their ranges) is the
 robot's: encoder counts and signs, PWM frequency, IMU offsets, camera frame, and the
 runtime's safety thresholds. Layers are listed bottom (survival) to top; ``type`` is a
-layer of :data:`behaviours.contract.LAYERS`, ``params`` follow its spec's order and
+layer of :data:`behaviours.layers.LAYERS`, ``params`` follow its spec's order and
 ``options`` are the ones its spec lets a bundle set; the simulator builds each layer
-with the numpy class registered for it (:data:`behaviours.layers.LAYER_CLASSES`).
+with its numpy class (:data:`behaviours.stack.LAYER_CLASSES`).
 
 A bundle is untrusted input: it is parsed by :func:`untrusted.loads` only (never eval,
 exec or pickle: at most 1 MB, nested at most 16 deep, finite numbers, integers within
@@ -47,7 +47,7 @@ from behaviours.bundle_format import (
     parse_bundle,
 )
 from behaviours.bundle_format import check_bundle as _check
-from behaviours.layers import LAYER_CLASSES, Stack
+from behaviours.stack import Stack, layer
 
 __all__ = ["BundleError", "bundle_dict", "write_bundle", "read_bundle", "stack_from_bundle"]
 
@@ -111,7 +111,7 @@ def stack_from_bundle(data: dict) -> Stack:
     _check(data)
     try:
         return Stack(
-            [LAYER_CLASSES.of(layer["type"])(layer["params"], **layer.get("options", {})) for layer in data["layers"]]
+            [layer(d["type"], d["params"], **d.get("options", {})) for d in data["layers"]]
         )
     except (TypeError, ValueError) as exc:
         raise BundleError(f"cannot build the stack: {exc}") from None

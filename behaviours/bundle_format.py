@@ -1,7 +1,7 @@
 """The behaviour-bundle format, in pure Python (no numpy): the calibration a bundle
 carries and the validation of an untrusted bundle. The layer types, their parameter
 counts and the options each accepts come from the layer contract
-(:data:`behaviours.contract.LAYERS`). :mod:`behaviours.bundle` (simulator side),
+(:data:`behaviours.layers.LAYERS`). :mod:`behaviours.bundle` (simulator side),
 :mod:`hw.runtime` and :mod:`hw.bridge` (phone side) share it. See :mod:`behaviours.bundle`
 for the format.
 
@@ -32,7 +32,7 @@ import json
 import math
 
 from agents.command import MAX_COMMAND
-from behaviours.contract import LAYERS
+from behaviours.layers import LAYERS
 from untrusted import UntrustedError, check_tree, loads, short
 
 __all__ = [

@@ -1,16 +1,18 @@
-r"""The layer contract: every behaviour layer declared once, in pure Python.
+r"""The layer contract: what every behaviour layer is made of, in pure Python.
 
-Nothing here (nor anything it imports) loads numpy, so the phone imports it too. The
-numpy layers (:mod:`behaviours.layers`), the bundle format (:mod:`behaviours.bundle_format`,
-:mod:`behaviours.bundle`) and the phone's scalar twins (:mod:`hw.runtime`) read it.
+Nothing here (nor anything it imports) loads numpy, so the phone imports it too. A layer
+is one file of :mod:`behaviours.layers` holding its :class:`LayerSpec` (``SPEC``) and its
+:class:`Law` (``Law``), written once; :data:`behaviours.layers.LAYERS` lists the layers
+in their order of priority. Two hosts run every law: :mod:`behaviours.stack` on numpy
+arrays (a batch of robots, the simulator) and :mod:`hw.runtime` on floats (one robot,
+the phone).
 
 A layer's spec (:class:`LayerSpec`, frozen) holds
 
-* ``name``: the bundle's ``type``, and the key of :data:`LAYERS`;
+* ``name``: the bundle's ``type``, and the key of :data:`behaviours.layers.LAYERS`;
 * ``params``: its parameters in order (:class:`Param`), each with its name, unit (for
-  ``angle_unit = "rad"``; with ``"deg"`` the gains are per degree), the thesis's initial
-  mean ``eta0`` and spread ``sigma0`` (thesis §3.4.3 and §4, as the layers had them),
-  and its reference **scale**;
+  ``angle_unit = "rad"``; with ``"deg"`` the gains are per degree), the initial mean
+  ``eta0`` and spread ``sigma0`` of its search distribution, and its reference **scale**;
 * ``options``: its options (:class:`Option`) with kinds, defaults and, for those a bundle
   may set, the bounds :func:`behaviours.bundle_format.check_bundle` checks; an option
   without bounds is a fixed value of the layer (the forage layer's green target);
@@ -20,23 +22,30 @@ A layer's spec (:class:`LayerSpec`, frozen) holds
   :data:`agents.observation.SENSOR_FIELDS`; the avoid layer's ``("range",)``): a
   stack with it refuses an observation without them, naming the layer and the sensor.
 
-:data:`LAYERS` maps names to specs in the order of priority, bottom (survival) to top:
-balance < approach < mate < forage < avoid (hunger subsumes mating: the population's
-stack; collision avoidance, the thesis's next layer (ch. 4.4, ch. 7), subsumes the goal
-layers, but only while something is within its activation distance).
-It is the only list of layer names in the package; :func:`spec` looks one up.
-
-Reference scale. A parameter's scale is the size of the values the thesis's initial
-search distribution ``N(eta0, sigma0**2)`` covers: ``max(|eta0|, sigma0)``, the initial
-mean's magnitude or, where that is smaller (every balance gain: eta0 = 0), the initial
-spread. A relative measure of a parameter (a population's spread of a gene, a relative
+Reference scale. A parameter's scale is the size of the values the initial search
+distribution ``N(eta0, sigma0**2)`` covers: ``max(|eta0|, sigma0)``, the initial mean's
+magnitude or, where that is smaller (every balance gain: eta0 = 0), the initial spread.
+A relative measure of a parameter (a population's spread of a gene, a relative
 tolerance, a perturbation of 5 %) is taken against it; it is never 0 (``sigma0 > 0``).
 
-Registration. An implementation registers against a spec with one line, the class
-decorator of a :class:`Implementations` table: ``@LAYER_CLASSES.register("balance")``
-(numpy, :mod:`behaviours.layers`), ``@TWINS.register("balance")`` (scalar, :mod:`hw.runtime`).
-The decorator gives the class its ``spec``; :meth:`Implementations.of` names a layer of
-:data:`LAYERS` that has no implementation.
+A law (:class:`Law`) is written once for both hosts, on the operations of ``self.o``:
+:class:`Floats` here (``where(c, a, b)`` is ``a if c else b``) or numpy's
+(:class:`behaviours.stack.Arrays`, ``numpy.where``). It reads
+
+* ``self.p[name]``: a parameter (a float, or one value per robot), under the spec's
+  names and the law's ``aliases`` (another name for a column, where a layer reuses its
+  parent's law);
+* ``self.options``: the spec's options, resolved; ``self.angle_scale`` (1, or 180/pi
+  for ``angle_unit = "deg"``); ``self.dt_s``, the control period; ``self.theta_thre_rad``;
+  ``self.n``, the number of robots (1 on the phone);
+* its inputs (:attr:`Law.INPUTS`: the mate layer's roles and payloads), as attributes.
+
+It defines ``setup()`` (once, from the options), ``start()`` (the state of an episode:
+:attr:`Law.STATE` names it) and ``law(obs, below, messages) -> Out``: from the
+observation ``obs`` (read with ``o.field(obs, INDEX[name])``), the :class:`Out` of the
+layers below and the QR texts decoded this period (``None`` where none), its motor
+commands, screen, activity and QR payload. The hosts do the rest: parameters, batching,
+the stack's arbitration, snapshots, the phone's safety.
 
 Shared laws, written once for floats (the phone) and numpy arrays (a batch):
 
@@ -51,24 +60,33 @@ Shared laws, written once for floats (the phone) and numpy arrays (a batch):
   ``sin``, ``cos`` and ``sinc`` are arguments (``math``'s by default, numpy's for a batch);
 * the forage layer's hunger on the battery's LED readout (thesis §4.2.1: 4 level LEDs; the
   observation carries lit / 4): hungry from ``low_leds`` lit LEDs or fewer until all are
-  lit (:func:`hungry`).
+  lit (:func:`hungry`);
+* the motor command of a thesis-convention control ``u``: ``clip(-u, +-MAX_COMMAND)``
+  (``o.command``; chapter 3's sign: a positive command drives the wheels forward and
+  pitches the body back).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from types import MappingProxyType
 
-from agents.observation import BATTERY_LEDS, RANGE_MAX_M, RANGE_MIN_M, SENSOR_FIELDS, TARGET_COLOURS
+from agents.command import MAX_COMMAND
+from agents.observation import BATTERY_LEDS, SENSOR_FIELDS
 
 __all__ = [
     "Param",
     "Option",
     "LayerSpec",
-    "LAYERS",
-    "spec",
-    "Implementations",
+    "make_params",
+    "ANGLE_UNIT",
+    "GAIN_UNITS",
+    "CPG_UNITS",
+    "Law",
+    "CPGLaw",
+    "Out",
+    "Floats",
+    "clip",
     "THETA_THRE_RAD",
     "DT_S",
     "CPG",
@@ -201,169 +219,19 @@ class LayerSpec:
         return {**defaults, **options}
 
 
-def _params(names, units, eta0, sigma0) -> tuple:
+def make_params(names, units, eta0, sigma0) -> tuple:
+    """The :class:`Param` rows of a spec from its four columns (one entry per parameter)."""
     if not len(names) == len(units) == len(eta0) == len(sigma0):
         raise ValueError("names, units, eta0 and sigma0 must have one entry per parameter")
     return tuple(Param(*row) for row in zip(names, units, eta0, sigma0))
 
 
-_ANGLE_UNIT = Option("angle_unit", str, "rad", ("rad", "deg"))
-_GAINS = ("cmd/rad", "cmd s/rad", "cmd s/rad")  # k_th (per rad), k_thd and k_phid (per rad/s)
+#: the option every layer has: the unit its gains multiply angles and rates in
+ANGLE_UNIT = Option("angle_unit", str, "rad", ("rad", "deg"))
+#: the linear feedback's units: k_th (per rad), k_thd and k_phid (per rad/s)
+GAIN_UNITS = ("cmd/rad", "cmd s/rad", "cmd s/rad")
 #: the CPG's omega and beta: x_c' = omega y_c + beta theta_dot in commands per second
-_CPG_UNITS = ("rad/s", "cmd/rad")
-
-
-def _wheel_law(cue: str) -> tuple:
-    """The 14 names of the per-wheel approach law with cue ``cue`` (c for c_x, delta)."""
-    per_wheel = ("k_th", "k_thd", "k_phid")
-    return (
-        tuple(f"{k}_{w}" for w in "LR" for k in per_wheel)
-        + ("ref_L", "ref_R", f"k_{cue}_L", "k_d_L", f"k_{cue}_R", "k_d_R")
-        + ("omega", "beta")
-    )
-
-
-_WHEEL_UNITS = _GAINS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + _CPG_UNITS
-#: foraging's first stage (thesis §4.2), which mating starts from as well (§4.3)
-_FORAGE_ETA0 = (290, 955, 4, 226, 1096, 9, 204, 189, -2000, 0, 2000, 0, -16, 38)
-_FORAGE_SIGMA0 = (50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10)
-
-_BALANCE = LayerSpec(
-    name="balance",
-    section="§3.4.3.1",
-    params=_params(
-        ("k_th", "k_thd", "k_phid", "omega", "beta"),
-        _GAINS + _CPG_UNITS,
-        (0.0, 0.0, 0.0, 0.0, 0.0),
-        (100.0, 200.0, 20.0, 20.0, 20.0),
-    ),
-    options=(_ANGLE_UNIT,),
-    survival=True,
-)
-_APPROACH = LayerSpec(
-    name="approach",
-    section="§3.4.3.2",
-    params=_params(
-        _wheel_law("c"),
-        _WHEEL_UNITS,
-        (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),
-        (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
-    ),
-    options=(
-        _ANGLE_UNIT,
-        Option("colour", str, "green", TARGET_COLOURS),  # the target's colour
-        Option("d_target", float, 5.0, (0.0, 15.0)),  # the distance D to approach to, dm
-    ),
-)
-_MATE = LayerSpec(
-    name="mate",
-    section="§4.3 (Table 6)",
-    params=_params(_wheel_law("c"), _WHEEL_UNITS, _FORAGE_ETA0, _FORAGE_SIGMA0),
-    options=(
-        _ANGLE_UNIT,
-        Option("colour", str, "red"),  # the receiver's heart
-        Option("d_target", float, 3.0),  # dm
-        Option("d_thre", float, 3.0, (0.1, 15.0)),  # D at which the sender shows its code, dm
-        Option("qr_timeout_s", float, 8.0, (0.1, 600.0)),  # how long it waits for blue
-        Option("backoff_s", float, 1.0),  # how long it backs off after a timeout
-        Option("retries", int, 3, (0, 100)),  # its retries before it gives up
-        Option("blue_s", float, 2.0),  # how long the receiver shows blue
-    ),
-)
-_FORAGE = LayerSpec(
-    name="forage",
-    section="§4.2",
-    params=_params(_wheel_law("delta"), _WHEEL_UNITS, _FORAGE_ETA0, _FORAGE_SIGMA0),
-    options=(
-        _ANGLE_UNIT,
-        Option("colour", str, "green"),  # the charger's circle
-        Option("d_target", float, 0.0),  # on the plate, dm
-        Option("low_leds", int, 1, (0, BATTERY_LEDS)),  # hungry from this many lit LEDs or fewer
-    ),
-)
-
-# Collision avoidance (the thesis names it, ch. 4.4 and ch. 7, and gives no law): the
-# rules that set eta0 and sigma0 from our robot, written before any run (docs/behaviours.md):
-#: the balance gains: the hand-tuned balance layer the layer tasks freeze below
-#: (arena.layer_tasks.base.FROZEN_BALANCE; a test keeps them equal); sigma0 10 % of each
-_AVOID_BALANCE = (7694.0, 924.0, 208.0)
-#: the forward offset: the hand-written goal layers' (HAND_GENES: ref = -300 cmd), so
-#: the robot keeps the goal layers' approach speed, about |ref| / k_phid * r_wheel =
-#: 300 / 208 * 0.03 m = 0.043 m/s; sigma0 a third of it
-_AVOID_REF = -300.0
-#: the activation distance: below the mating distance's reading (a sender stops at D =
-#: 3 dm from the receiver's screen, its ray then reads about 0.33 m of the receiver), so
-#: it does not stop mating, and above r_min with room to brake: 0.30 m
-_AVOID_D_ACT_M = 0.30
-#: the brake cancels the forward offset when the front reads r_min:
-#: k_brake (d_act - r_min) = |ref|  ->  300 / 0.2 = 1500 cmd/m; sigma0 a third
-_AVOID_K_BRAKE = float(round(-_AVOID_REF / (_AVOID_D_ACT_M - RANGE_MIN_M)))
-#: the turn: at 0.043 m/s the robot covers d_act in T = 6.9 s; turning pi/2 (along the
-#: obstacle's face) in T takes psi_dot = 0.23 rad/s, a wheel-speed difference
-#: psi_dot b / r = 0.76 rad/s, a command difference of 0.76 * 1000 / 12.6 = 60 cmd
-#: (the motor's no-load speed is 12.6 rad/s at 1000), +-30 cmd per wheel; at a range
-#: difference of half d_act (0.15 m): k_turn = 30 / 0.15 = 200 cmd/m; sigma0 half of it.
-#: The front's deficit turns as a side's of the same size would: k_spin = k_turn.
-_AVOID_K_TURN = 200.0
-
-_AVOID = LayerSpec(
-    name="avoid",
-    section="ch. 4.4, ch. 7 (named, no law: ours)",
-    params=_params(
-        ("k_th", "k_thd", "k_phid", "ref", "k_brake", "k_turn", "k_spin"),
-        _GAINS + ("cmd", "cmd/m", "cmd/m", "cmd/m"),
-        _AVOID_BALANCE + (_AVOID_REF, _AVOID_K_BRAKE, _AVOID_K_TURN, _AVOID_K_TURN),
-        tuple(round(0.1 * g, 1) for g in _AVOID_BALANCE) + (100.0, 500.0, 100.0, 100.0),
-    ),
-    options=(
-        _ANGLE_UNIT,
-        # active while the nearest reading is below this, m (within the sensor's span)
-        Option("d_act_m", float, _AVOID_D_ACT_M, (RANGE_MIN_M, RANGE_MAX_M)),
-    ),
-    sensors=("range",),
-)
-
-#: name -> spec, in the order of priority, bottom (survival) to top
-LAYERS = MappingProxyType({s.name: s for s in (_BALANCE, _APPROACH, _MATE, _FORAGE, _AVOID)})
-
-
-def spec(name: str) -> LayerSpec:
-    """The spec of the layer ``name``; a KeyError naming the layers there are."""
-    try:
-        return LAYERS[name]
-    except (KeyError, TypeError):
-        raise KeyError(f"{name!r} is not a layer (layers: {', '.join(LAYERS)})") from None
-
-
-class Implementations(dict):
-    """Layer name -> the class that implements it (``what``: 'numpy layer', 'scalar
-    twin'), filled by the one-line decorator :meth:`register`."""
-
-    def __init__(self, what: str, where: str) -> None:
-        super().__init__()
-        self.what, self.where = what, where
-
-    def register(self, name: str):
-        """A class decorator: the class implements the layer ``name`` of :data:`LAYERS`
-        and gets its ``spec``."""
-        layer_spec = spec(name)
-
-        def add(cls):
-            if name in self:
-                raise ValueError(f"{self.what} of {name!r} registered twice: {self[name].__name__}, {cls.__name__}")
-            cls.spec = layer_spec
-            self[name] = cls
-            return cls
-
-        return add
-
-    def of(self, name: str):
-        """The class of layer ``name``; a LookupError naming a layer of :data:`LAYERS`
-        that has none here."""
-        spec(name)
-        if name not in self:
-            raise LookupError(f"the layer {name!r} of behaviours.contract.LAYERS has no {self.what} in {self.where}")
-        return self[name]
+CPG_UNITS = ("rad/s", "cmd/rad")
 
 
 def sinc(x: float) -> float:
@@ -408,3 +276,141 @@ def hungry(was_hungry, leds, low_leds):
     from ``low_leds`` lit LEDs or fewer until all :data:`agents.observation.BATTERY_LEDS` are lit. Bools and
     floats (the phone) or numpy bool and float arrays (a batch)."""
     return (was_hungry | (leds <= low_leds / BATTERY_LEDS + 1e-9)) & (leds < 1.0 - 1e-9)
+
+
+class Out:
+    """A layer's output for its robots (floats, or one value per robot): the motor
+    commands ``left`` and ``right``, the ``screen`` (0 off, 1 heart, 2 blue, 3 QR), whether
+    it is ``active`` (drives the robot this period) and the QR ``payload`` its screen shows
+    (``None``: none)."""
+
+    __slots__ = ("left", "right", "screen", "active", "payload")
+
+    def __init__(self, left, right, screen, active, payload) -> None:
+        self.left, self.right, self.screen, self.active, self.payload = left, right, screen, active, payload
+
+
+def clip(v: float, lim: float) -> float:
+    return -lim if v < -lim else lim if v > lim else v
+
+
+class Floats:
+    """The operations a law is written on, for one robot's floats (the phone). The
+    batch's are :class:`behaviours.stack.Arrays`, with the same names on numpy arrays;
+    ``rows`` are the robots a per-robot operation addresses (here ``None``: the one)."""
+
+    sin, cos, sinc = staticmethod(math.sin), staticmethod(math.cos), staticmethod(sinc)
+    abs = staticmethod(abs)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def maximum(a, b):
+        return a if a >= b else b
+
+    @staticmethod
+    def minimum(a, b):
+        return a if a <= b else b
+
+    @staticmethod
+    def not_(cond) -> bool:
+        return not cond
+
+    @staticmethod
+    def full(n: int, value):
+        """``value`` for every robot (here: the one)."""
+        return value
+
+    @staticmethod
+    def field(obs, i: int) -> float:
+        """Field ``i`` (:data:`agents.observation.INDEX`) of the observation."""
+        return obs[i]
+
+    @staticmethod
+    def command(u: float) -> float:
+        """The motor command of a thesis-convention control ``u``: ``clip(-u)``."""
+        return clip(-u, MAX_COMMAND)
+
+    @staticmethod
+    def rows(mask) -> tuple:
+        """The robots ``mask`` selects, to address one at a time (a message decoded)."""
+        return (None,) if mask else ()
+
+    @staticmethod
+    def per_robot(value, n: int):
+        """``value`` (one, or a list of one per robot) for each robot."""
+        return value[0] if isinstance(value, (list, tuple)) else value
+
+    @staticmethod
+    def items(values) -> tuple:
+        """The robots' values one by one."""
+        return (values,)
+
+    @staticmethod
+    def present(values):
+        """Where ``values`` (texts, or None) hold something."""
+        return values is not None
+
+    @staticmethod
+    def get(values, row):
+        return values
+
+    @staticmethod
+    def put(values, rows, value):
+        """``values`` with the robots ``rows`` set to ``value`` (arrays: in place)."""
+        return value
+
+
+class Law:
+    """A layer's law, written once on ``self.o`` (module docstring). A layer file
+    subclasses it with ``spec``, and ``setup``, ``start`` and ``law``; :attr:`INPUTS` are
+    its inputs other than parameters and options (name -> default), :attr:`STATE` the
+    attributes ``start`` sets (a snapshot's), ``aliases`` other names of parameters."""
+
+    spec: LayerSpec = None
+    INPUTS: dict = {}
+    STATE: tuple = ()
+    aliases: dict = {}
+
+    def setup(self) -> None:
+        """Read the options (``self.options``) and the inputs; once."""
+
+    def renew(self) -> None:
+        """Follow new parameters (``self.p``): the hosts call it when they change."""
+
+    def start(self) -> None:
+        """The state of an episode for ``self.n`` robots."""
+
+    def law(self, obs, below: Out, messages) -> Out:
+        raise NotImplementedError
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def survival(self) -> bool:
+        return self.spec.survival
+
+    @classmethod
+    def phone_inputs(cls, params, role: str, robot_id: str) -> dict:
+        """The inputs of the layer on a phone with this ``role`` and ``robot_id`` (the mate
+        layer's: its role and its genome's QR text); by default none."""
+        return {}
+
+
+class CPGLaw(Law):
+    """A law that drives a fallen robot by the CPG of eq. (3.14) on its genes ``omega``
+    and ``beta``: ``self.cpg``, made by :meth:`renew` (which the hosts call whenever the
+    parameters change, keeping the oscillator's state), zeroed by ``start``."""
+
+    def renew(self) -> None:
+        o, old = self.o, getattr(self, "cpg", None)
+        self.cpg = CPG(self.p["omega"], self.p["beta"], self.dt_s, o.sin, o.cos, o.sinc)
+        if old is not None:
+            self.cpg.xc, self.cpg.yc = old.xc, old.yc
+
+    def start(self) -> None:
+        self.cpg.xc = self.cpg.yc = self.o.full(self.n, 0.0)

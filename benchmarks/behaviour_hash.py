@@ -35,7 +35,7 @@ import arena
 from agents.command import MAX_COMMAND
 from arena import TASKS
 from behaviours.bundle import bundle_dict
-from behaviours.contract import spec
+from behaviours.layers import spec
 
 LAYER_TASKS = ("standup", "forage", "approach", "mate")
 #: the layers of part 3's bundle, in the order the fingerprint was first taken in (the

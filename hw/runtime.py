@@ -5,13 +5,13 @@ phone under Chaquopy or Termux. Each tick takes a sensor snapshot (the observati
 vector of :mod:`agents.observation` as a list of floats, its timestamp and, optionally,
 a decoded QR text) and returns the motor commands and the screen state.
 
-The layers compute what :mod:`behaviours.layers` computes, one robot at a time: every
-layer of :data:`behaviours.contract.LAYERS` has a scalar twin here, registered against
-the same spec in one line (``@TWINS.register(name)``, which gives it the spec's parameter
-names, option defaults and survival flag), with the same laws and signs, and the CPG
-and the hunger rule of the contract itself (tests/hw/test_runtime.py checks every layer
-of the registry against its numpy class on random observations and parameters). The
-mate handshake's genome is decoded by :mod:`behaviours.genome`, pure Python too.
+The layers are the laws of :mod:`behaviours.layers` (one file each, pure Python),
+which the simulator runs on numpy arrays (:mod:`behaviours.stack`): here each runs on
+floats, one robot, hosted by :class:`Twin` (its parameters by name, its options, its
+inputs; :data:`TWINS` holds one for every layer, and no layer is named here). The CPG,
+the hunger rule and the mate handshake's genome codec (:mod:`behaviours.genome`) are
+pure Python too. tests/hw/test_runtime.py checks every layer of the registry against the
+simulator's on random observations and parameters.
 
 Safety, applied after the stack on every tick:
 
@@ -39,198 +39,58 @@ from __future__ import annotations
 
 import math
 import time
+from types import MappingProxyType
 
 from agents.command import MAX_COMMAND
 from agents.observation import INDEX
 from behaviours.bundle_format import calibration, check_bundle
-from behaviours.contract import CPG, DT_S, THETA_THRE_RAD, Implementations, hungry
-from behaviours.genome import Genome, GenomeError
-from behaviours.genome import decode as decode_genome
-from behaviours.genome import encode as encode_genome
+from behaviours.contract import DT_S, THETA_THRE_RAD, Floats, Law, Out, clip
+from behaviours.layers import LAWS
 
-__all__ = ["Runtime", "Safety", "Tick", "TWINS", "percentiles"]
+__all__ = ["Runtime", "Safety", "Tick", "Twin", "TWINS", "percentiles"]
 
-#: layer name (:data:`behaviours.contract.LAYERS`) -> its scalar twin
-TWINS = Implementations("scalar twin", "hw.runtime")
-
-_TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
-_LEDS, _CHARGING = INDEX["battery_leds"], INDEX["charging"]
+_TH = INDEX["theta"]
 
 
-def _clip(v: float, lim: float) -> float:
-    return -lim if v < -lim else lim if v > lim else v
+class Twin(Law):
+    """The phone's host of a law (module docstring): ``params`` in the spec's order,
+    ``options`` from a checked bundle (the others at the spec's defaults), the control
+    period ``dt_s``, the law's inputs; one robot."""
 
+    o = Floats
+    n = 1
 
-class _Layer:
-    """A scalar twin: ``params`` in the spec's order, ``options`` from a checked bundle
-    (the others at the spec's defaults), the control period ``dt_s``."""
-
-    spec = None
-
-    def __init__(self, params: list, options: dict, dt_s: float) -> None:
+    def __init__(self, params: list, options: dict, dt_s: float, **inputs) -> None:
         self.options = self.spec.resolve(options)
-        self.survival = self.spec.survival
+        self.angle_scale = 180.0 / math.pi if self.options["angle_unit"] == "deg" else 1.0
+        self.dt_s, self.theta_thre_rad = dt_s, THETA_THRE_RAD
+        for k, default in self.INPUTS.items():
+            setattr(self, k, inputs.get(k, default))
         self.p = dict(zip(self.spec.names, params))
-        self.scale = 180.0 / math.pi if self.options["angle_unit"] == "deg" else 1.0
-        # a layer without the CPG's genes (avoid) never drives a fallen robot
-        self.cpg = CPG(self.p["omega"], self.p["beta"], dt_s) if "omega" in self.p else None
+        for alias, name in self.aliases.items():
+            self.p[alias] = self.p[name]
+        self.renew()
+        self.setup()
+        self.start()
 
     @classmethod
     def build(cls, params: list, options: dict, dt_s: float, role: str, robot_id: str):
-        """The twin for a bundle's layer (``role`` and ``robot_id``: the mate layer's)."""
-        return cls(params, options, dt_s)
+        """The twin for a bundle's layer (``role`` and ``robot_id``: the law's
+        :meth:`behaviours.contract.Law.phone_inputs`)."""
+        return cls(params, options, dt_s, **cls.phone_inputs(params, role, robot_id))
+
+    def act(self, obs, below: tuple, message):
+        """``(motors, screen, active, payload)`` from the command ``below`` = ``(motors,
+        screen, payload)`` of the layers below."""
+        (left, right), screen, payload = below
+        out = self.law(obs, Out(left, right, screen, True, payload), message)
+        return (out.left, out.right), out.screen, out.active, out.payload
 
 
-@TWINS.register("balance")
-class _Balance(_Layer):
-    def act(self, obs, below, message):
-        a, p = self.scale, self.p
-        th, thd = obs[_TH], obs[_THD]
-        phid = 0.5 * (obs[_PL] + obs[_PR])
-        y = self.cpg.step(a * thd)
-        lin = -a * (p["k_th"] * th + p["k_thd"] * thd + p["k_phid"] * phid)
-        u = lin if abs(th) < THETA_THRE_RAD else y
-        c = _clip(-u, MAX_COMMAND)
-        return (c, c), below[1], True, below[2]
-
-
-@TWINS.register("approach")
-class _Approach(_Layer):
-    cue = "c_x"
-    gain = "k_c"
-
-    def __init__(self, params, options, dt_s) -> None:
-        super().__init__(params, options, dt_s)
-        colour = self.options["colour"]
-        self.d_target = float(self.options["d_target"])
-        self.ic, self.idist = INDEX[f"{colour}_{self.cue}"], INDEX[f"{colour}_D"]
-        self.ivisible = INDEX[f"{colour}_visible"]
-
-    def command(self, obs):
-        a, p, g = self.scale, self.p, self.gain
-        th, thd, pl, pr = a * obs[_TH], a * obs[_THD], a * obs[_PL], a * obs[_PR]
-        c, d = obs[self.ic], obs[self.idist] - self.d_target
-        y = self.cpg.step(thd)
-        left = -(
-            p["k_th_L"] * th + p["k_thd_L"] * thd + p["k_phid_L"] * pl + p["ref_L"] + p[g + "_L"] * c + p["k_d_L"] * d
-        )
-        right = -(
-            p["k_th_R"] * th + p["k_thd_R"] * thd + p["k_phid_R"] * pr + p["ref_R"] + p[g + "_R"] * c + p["k_d_R"] * d
-        )
-        if abs(obs[_TH]) >= THETA_THRE_RAD:
-            left = right = y
-        return _clip(-left, MAX_COMMAND), _clip(-right, MAX_COMMAND)
-
-    def act(self, obs, below, message):
-        return self.command(obs), below[1], True, below[2]
-
-
-@TWINS.register("forage")
-class _Forage(_Approach):
-    cue = "delta"
-    gain = "k_delta"
-
-    def __init__(self, params, options, dt_s) -> None:
-        super().__init__(params, options, dt_s)
-        self.low_leds = self.options["low_leds"]
-        self.hungry = False
-
-    def act(self, obs, below, message):
-        self.hungry = hungry(self.hungry, obs[_LEDS], self.low_leds)
-        motors = self.command(obs)
-        return motors, below[1], self.hungry and obs[_CHARGING] < 0.5, below[2]
-
-
-@TWINS.register("mate")
-class _Mate(_Approach):
-    """The handshake of thesis Table 6, as :class:`behaviours.layers.Mate` runs it for
-    one robot: a receiver shows the heart until a valid genome arrives (``message``: the
-    text the phone's QR decoder read), then blue for ``blue_s``; a sender approaches the
-    heart, shows its genome's QR code at ``D <= d_thre``, completes on seeing blue, backs
-    off and retries on a timeout."""
-
-    def __init__(self, params, options, dt_s, role="sender", payload=None) -> None:
-        super().__init__(params, options, dt_s)
-        if role not in ("sender", "receiver"):
-            raise ValueError(f"a mate role is 'sender' or 'receiver', got {role!r}")
-        self.receiver = role == "receiver"
-        self.payload = payload
-        self.dt_s = dt_s
-        o = self.options
-        self.d_thre, self.qr_timeout_s, self.retries = float(o["d_thre"]), float(o["qr_timeout_s"]), int(o["retries"])
-        self.blue_s, self.backoff_s = float(o["blue_s"]), float(o["backoff_s"])
-        self.iblue = INDEX["blue_visible"]
-        self.state, self.timer, self.tries = 0, 0.0, 0
-        self.completed = self.failed = False
-        self.rejected, self.received = 0, None
-
-    @classmethod
-    def build(cls, params, options, dt_s, role, robot_id):
-        """A sender shows its own genome: this layer's parameters (:mod:`behaviours.genome`)."""
-        text = encode_genome(Genome(robot_id, cls.spec.name, tuple(float(v) for v in params)))
-        return cls(params, options, dt_s, role=role, payload=text)
-
-    def act(self, obs, below, message):
-        active = not (self.completed or self.failed)
-        approach = self.command(obs)
-        if self.receiver:
-            if active and self.state == 0 and message is not None:
-                try:
-                    self.received = decode_genome(message)
-                    self.state, self.timer = 1, -self.dt_s
-                except GenomeError:
-                    self.rejected += 1
-            if active and self.state == 1:
-                self.timer += self.dt_s
-                self.completed = self.timer >= self.blue_s
-            return below[0], 2 if self.state == 1 else 1, active, below[2]
-        motors = below[0]
-        if active:
-            st = self.state
-            if st == 0 and obs[self.ivisible] > 0 and obs[self.idist] <= self.d_thre:
-                self.state, self.timer = 1, 0.0
-            elif st == 1:
-                self.timer += self.dt_s
-                if obs[self.iblue] > 0:
-                    self.completed = True
-                elif self.timer >= self.qr_timeout_s:
-                    self.tries += 1
-                    self.failed = self.tries > self.retries
-                    self.state, self.timer = 2, 0.0
-            elif st == 2:
-                self.timer += self.dt_s
-                if self.timer >= self.backoff_s:
-                    self.state = 0
-            if self.state == 0:
-                motors = approach
-            elif self.state == 2:  # back off: balance from below minus the forward offset
-                ref = 0.5 * (self.p["ref_L"] + self.p["ref_R"])
-                motors = (below[0][0] - ref, below[0][1] - ref)
-        showing = active and self.state == 1
-        return motors, 3 if showing else 1, active, self.payload if showing else None
-
-
-@TWINS.register("avoid")
-class _Avoid(_Layer):
-    """Collision avoidance on the range readings (:class:`behaviours.layers.Avoid`): the
-    phone's observation carries them as ``range_left_m``, ``range_front_m`` and
-    ``range_right_m`` (:func:`hw.phone.range_from_volts` of the ranger's analog pin)."""
-
-    def __init__(self, params, options, dt_s) -> None:
-        super().__init__(params, options, dt_s)
-        self.d_act_m = float(self.options["d_act_m"])
-        self.il, self.if_, self.ir = (INDEX[n] for n in self.spec.fields)
-
-    def act(self, obs, below, message):
-        a, p, d_act = self.scale, self.p, self.d_act_m
-        left, front, right = obs[self.il], obs[self.if_], obs[self.ir]
-        phid = 0.5 * (obs[_PL] + obs[_PR])
-        ahead = max(d_act - front, 0.0)
-        common = p["k_th"] * (a * obs[_TH]) + p["k_thd"] * (a * obs[_THD]) + p["k_phid"] * (a * phid) + p["ref"]
-        common += p["k_brake"] * ahead
-        s = p["k_turn"] * (right - left) + p["k_spin"] * ahead
-        motors = (_clip(common + s, MAX_COMMAND), _clip(common - s, MAX_COMMAND))
-        return motors, below[1], min(left, front, right) < d_act, below[2]
+#: layer name (:data:`behaviours.layers.LAYERS`) -> its scalar twin (the law with :class:`Twin`)
+TWINS = MappingProxyType(
+    {name: type(f"Twin{law.__name__}_{name}", (law, Twin), {"__module__": __name__}) for name, law in LAWS.items()}
+)
 
 
 class Safety:
@@ -294,7 +154,7 @@ class Runtime:
         self.bundle = bundle
         self.layers = []
         for layer in bundle["layers"]:
-            twin = TWINS.of(layer["type"])
+            twin = TWINS[layer["type"]]  # check_bundle let only layers of behaviours.layers.LAYERS through
             self.layers.append(twin.build(layer["params"], layer.get("options", {}), dt_s, role, robot_id))
         self.safety = safety or Safety.from_bundle(bundle)
         self.last = (0.0, 0.0)
@@ -330,14 +190,14 @@ class Runtime:
             stopped = "fallen"
         if not stopped:
             for layer in self.layers:
-                if type(layer) is _Approach:
-                    if obs[layer.ivisible] > 0 and obs[layer.idist] <= sf.forced_stop_dm:
+                if layer.spec.name == "approach":
+                    if obs[layer.i_visible] > 0 and obs[layer.i_d] <= sf.forced_stop_dm:
                         stopped = f"forced stop at D <= {sf.forced_stop_dm:g}"
         if stopped:
             motors = (0.0, 0.0)
         lim, slew = sf.max_command, sf.max_slew
         motors = tuple(
-            _clip(max(prev - slew, min(prev + slew, _clip(m, lim))), lim) if not stopped else 0.0
+            clip(max(prev - slew, min(prev + slew, clip(m, lim))), lim) if not stopped else 0.0
             for m, prev in zip(motors, self.last)
         )
         self.last = motors

@@ -44,9 +44,9 @@ from agents.battery import BatteryParams
 from agents.snapshot import pack, unpack
 from arena.scenario import Scenario, StackError, run_stack
 from arena.world import ArenaConfig
-from behaviours.contract import spec
+from behaviours.layers import spec
 from behaviours.genome import Genome, encode
-from behaviours.layers import Mate
+from behaviours.stack import LAYER_CLASSES
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
 
@@ -103,9 +103,10 @@ class Population(Scenario):
     def make_layer(self, use, params, n):
         if use.name != "mate":
             return super().make_layer(use, params, n)
-        roles = np.where(np.arange(n) % 2 == 0, Mate.SENDER, Mate.RECEIVER)
+        mate = LAYER_CLASSES["mate"]
+        roles = np.where(np.arange(n) % 2 == 0, mate.SENDER, mate.RECEIVER)
         payloads = [encode(Genome(self.ids[i], use.name, tuple(params[i]))) for i in range(n)]
-        return Mate(params, roles=roles, payload=payloads, **use.options)
+        return mate(params, roles=roles, payload=payloads, **use.options)
 
 
 def _diversity(genes: np.ndarray, alive: np.ndarray, base: np.ndarray) -> float:
@@ -164,7 +165,7 @@ class _Life:
         self.was_showing = showing
         # a receiver that got a genome: record it, apply the rule
         done_at, genes = self.done_at, self.genes
-        for i in np.flatnonzero(mate.completed & np.isnan(done_at) & (mate.roles_n == Mate.RECEIVER)):
+        for i in np.flatnonzero(mate.completed & np.isnan(done_at) & (mate.roles == mate.RECEIVER)):
             g = mate.received[i]
             partner = ids.index(g.id) if g is not None and g.id in ids else -1
             self.completions += 1
@@ -184,7 +185,7 @@ class _Life:
         ready = ~np.isnan(done_at) & (t - done_at >= gc.cooldown_s) & alive
         if ready.any():
             rows = np.flatnonzero(ready)
-            mate.rearm(rows, 1 - mate.roles_n[rows])
+            mate.rearm(rows, 1 - mate.roles[rows])
             done_at[rows] = np.nan
         if (step + 1) % self.per_s == 0:
             self.metrics.append(

@@ -63,7 +63,7 @@ the learned layer (docs/scenarios.md)::
     ]
 
 It is checked at load by :meth:`arena.scenario.StackSpec.from_table` (layer names from
-:data:`behaviours.contract.LAYERS`, parameter counts and options from their specs,
+:data:`behaviours.layers.LAYERS`, parameter counts and options from their specs,
 bundles read with :func:`behaviours.bundle.read_bundle`, relative to the scenario
 file's folder) and by the task or population that runs it. A file without one gets the
 task's (the population's) default stack, written into the resolved scenario.
@@ -71,7 +71,7 @@ task's (the population's) default stack, written into the resolved scenario.
 The choice lists are the registries': ``strategy`` from :data:`learning.STRATEGIES`,
 ``weighting``/``weightings`` from :data:`learning.WEIGHTINGS`, ``controllers`` from
 :data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.TASKS``, a stack's
-layers from :data:`behaviours.contract.LAYERS`.
+layers from :data:`behaviours.layers.LAYERS`.
 """
 
 from __future__ import annotations

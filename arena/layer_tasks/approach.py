@@ -6,7 +6,7 @@ import numpy as np
 
 from agents.observation import INDEX
 from arena.layer_tasks.base import _approach_reward, _PairTask
-from behaviours.layers import Masked
+from behaviours.stack import Masked
 
 __all__ = ["Approach"]
 

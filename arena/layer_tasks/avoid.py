@@ -36,7 +36,7 @@ class Avoid(ArenaLayerTask):
     could have earned at most, so that arriving sooner always pays more than waiting
     near the plate; the forage task's fixed T/3 does not), paid only if the robot has
     not touched anything so far (reaching the plate without contact is the goal). 12 000 periods (60 s). Initialization: the
-    spec's eta0 and sigma0 (:data:`behaviours.contract.LAYERS`). Success: from the 20
+    spec's eta0 and sigma0 (:data:`behaviours.layers.LAYERS`). Success: from the 20
     fixed starts (:attr:`success_starts`), the plate reached without any contact in at
     least 18 (90 %); :meth:`success_rate` gives the fraction."""
 

@@ -14,7 +14,7 @@ from agents.observation import INDEX
 from arena.scenario import Scenario, StackError, run_stack
 from arena.task import Task
 from arena.world import ArenaConfig
-from behaviours.contract import spec
+from behaviours.layers import spec
 
 __all__ = ["ArenaLayerTask"]
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from arena.layer_tasks.base import _approach_reward, _PairTask
 from behaviours.genome import Genome, encode
-from behaviours.layers import Mate as MateLayer
+from behaviours.stack import LAYER_CLASSES
 
 __all__ = ["Mate"]
 
@@ -36,10 +36,11 @@ class Mate(_PairTask):
     def make_layer(self, use, params, n):
         if use.name != "mate":
             return super().make_layer(use, params, n)
-        genes = np.broadcast_to(np.atleast_2d(np.asarray(params, dtype=float)), (n, MateLayer.spec.dim))
-        roles = np.tile([MateLayer.SENDER, MateLayer.RECEIVER], n // 2)
+        mate = LAYER_CLASSES["mate"]
+        genes = np.broadcast_to(np.atleast_2d(np.asarray(params, dtype=float)), (n, mate.spec.dim))
+        roles = np.tile([mate.SENDER, mate.RECEIVER], n // 2)
         payloads = [encode(Genome(f"robot_{j}", "mate", tuple(float(v) for v in genes[j]))) for j in range(n)]
-        return MateLayer(params, roles=roles, payload=payloads, **use.options)
+        return mate(params, roles=roles, payload=payloads, **use.options)
 
     def reward(self, world, obs, stack):
         done = self.layer(stack, "mate").completed[self.learners]

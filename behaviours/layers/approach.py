@@ -1,0 +1,78 @@
+r"""The approach layer (thesis §3.4.3.2): approach a coloured target to a distance.
+
+Fourteen parameters, per wheel ``w`` (L, R) on the target's cue ``c`` (its ``c_x``; the
+forage layer's ``delta``) and its distance ``D`` (dm)::
+
+    u_w = -(k_th,w theta + k_thd,w theta_dot + k_phid,w phi_dot_w + ref_w + k_c,w c + k_d,w (D - d_target))
+
+and the CPG of eq. (3.14) on ``omega`` and ``beta`` outside the switching threshold (the
+same command to both wheels); the motors get ``clip(-u_w)``. Options: the target's
+``colour`` and ``d_target`` (dm). Active on every upright robot; the phone's runtime
+stops the motors at ``D <= forced_stop_dm`` (thesis §6).
+"""
+
+from __future__ import annotations
+
+from agents.observation import INDEX, TARGET_COLOURS, vision_index
+from behaviours.contract import ANGLE_UNIT, CPG_UNITS, GAIN_UNITS, CPGLaw, LayerSpec, Option, Out, make_params
+
+__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS"]
+
+
+def wheel_law(cue: str) -> tuple:
+    """The 14 names of the per-wheel approach law with cue ``cue`` (c for c_x, delta)."""
+    per_wheel = ("k_th", "k_thd", "k_phid")
+    return (
+        tuple(f"{k}_{w}" for w in "LR" for k in per_wheel)
+        + ("ref_L", "ref_R", f"k_{cue}_L", "k_d_L", f"k_{cue}_R", "k_d_R")
+        + ("omega", "beta")
+    )
+
+
+#: the 14 parameters' units
+WHEEL_UNITS = GAIN_UNITS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + CPG_UNITS
+
+SPEC = LayerSpec(
+    name="approach",
+    section="§3.4.3.2",
+    params=make_params(
+        wheel_law("c"),
+        WHEEL_UNITS,
+        (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),
+        (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
+    ),
+    options=(
+        ANGLE_UNIT,
+        Option("colour", str, "green", TARGET_COLOURS),  # the target's colour
+        Option("d_target", float, 5.0, (0.0, 15.0)),  # the distance D to approach to, dm
+    ),
+)
+
+_TH, _THD, _PL, _PR = INDEX["theta"], INDEX["theta_dot"], INDEX["phi_dot_L"], INDEX["phi_dot_R"]
+
+
+class Law(CPGLaw):
+    spec = SPEC
+    #: the cue the law steers on
+    cue = "c_x"
+
+    def setup(self) -> None:
+        self.colour, self.d_target = self.options["colour"], float(self.options["d_target"])
+        self.i_cue, self.i_d = vision_index(self.colour, self.cue), vision_index(self.colour, "D")
+        self.i_visible = vision_index(self.colour, "visible")
+
+    def command(self, obs) -> tuple:
+        """The approach law's motor commands ``(left, right)``; steps the CPG."""
+        o, p, a = self.o, self.p, self.angle_scale
+        th, thd = a * o.field(obs, _TH), a * o.field(obs, _THD)
+        pl, pr = a * o.field(obs, _PL), a * o.field(obs, _PR)
+        c, d = o.field(obs, self.i_cue), o.field(obs, self.i_d) - self.d_target
+        y = self.cpg.step(thd)  # thesis eq. (3.14)
+        left = -(p["k_th_L"] * th + p["k_thd_L"] * thd + p["k_phid_L"] * pl + p["ref_L"] + p["k_c_L"] * c + p["k_d_L"] * d)
+        right = -(p["k_th_R"] * th + p["k_thd_R"] * thd + p["k_phid_R"] * pr + p["ref_R"] + p["k_c_R"] * c + p["k_d_R"] * d)
+        fallen = o.abs(o.field(obs, _TH)) >= self.theta_thre_rad
+        return o.command(o.where(fallen, y, left)), o.command(o.where(fallen, y, right))
+
+    def law(self, obs, below, messages):
+        left, right = self.command(obs)
+        return Out(left, right, below.screen, self.o.full(self.n, True), below.payload)
