@@ -42,7 +42,7 @@ from behaviours.contract import CPG, DT_S, THETA_THRE_RAD, Law, Out
 from behaviours.layers import LAWS, spec
 from behaviours.standup import _sinc
 
-__all__ = ["Arrays", "Command", "BatchLayer", "LAYER_CLASSES", "layer", "Masked", "Stack", "require_sensors"]
+__all__ = ["Arrays", "Command", "BatchLayer", "LAYER_CLASSES", "hosted", "layer", "Masked", "Stack", "require_sensors"]
 
 _TH = INDEX["theta"]
 
@@ -198,7 +198,8 @@ class BatchLayer(Law):
         if obs.shape[1] <= self._fields:
             require_sensors(self, tuple(name for name, k in INDEX.items() if k < obs.shape[1]))
         m = below.motors
-        out = self.law(obs, Out(m[:, 0], m[:, 1], below.screen, below.active, below.payloads), _nothing(n) if messages is None else messages)
+        messages = _nothing(n) if messages is None else np.asarray(messages, dtype=object)
+        out = self.law(obs, Out(m[:, 0], m[:, 1], below.screen, below.active, below.payloads), messages)
         motors = np.empty((n, 2))
         motors[:, 0], motors[:, 1] = out.left, out.right
         return Command(motors, _rows(out.screen, n), _rows(out.active, n), _rows(out.payload, n))
@@ -226,10 +227,16 @@ class BatchLayer(Law):
             load_attrs(self.cpg, CPG.STATE, data["cpg"])
 
 
-#: layer name -> its numpy class (the law with :class:`BatchLayer`), in the order of priority
-LAYER_CLASSES = MappingProxyType(
-    {name: type(f"Batch{law.__name__}_{name}", (law, BatchLayer), {"__module__": __name__}) for name, law in LAWS.items()}
-)
+def hosted(laws) -> MappingProxyType:
+    """name -> the numpy class of each law of ``laws`` (name -> law class): the law with
+    :class:`BatchLayer`."""
+    return MappingProxyType(
+        {name: type(name.capitalize(), (law, BatchLayer), {"__module__": __name__}) for name, law in laws.items()}
+    )
+
+
+#: layer name -> its numpy class, in the order of priority
+LAYER_CLASSES = hosted(LAWS)
 
 
 def layer(name: str, params=None, **kw) -> BatchLayer:

@@ -47,7 +47,7 @@ from behaviours.bundle_format import calibration, check_bundle
 from behaviours.contract import DT_S, THETA_THRE_RAD, Floats, Law, Out, clip
 from behaviours.layers import LAWS
 
-__all__ = ["Runtime", "Safety", "Tick", "Twin", "TWINS", "percentiles"]
+__all__ = ["Runtime", "Safety", "Tick", "Twin", "TWINS", "twins", "percentiles"]
 
 _TH = INDEX["theta"]
 
@@ -87,10 +87,16 @@ class Twin(Law):
         return (out.left, out.right), out.screen, out.active, out.payload
 
 
-#: layer name (:data:`behaviours.layers.LAYERS`) -> its scalar twin (the law with :class:`Twin`)
-TWINS = MappingProxyType(
-    {name: type(f"Twin{law.__name__}_{name}", (law, Twin), {"__module__": __name__}) for name, law in LAWS.items()}
-)
+def twins(laws) -> MappingProxyType:
+    """name -> the scalar twin of each law of ``laws`` (name -> law class): the law with
+    :class:`Twin`."""
+    return MappingProxyType(
+        {name: type(f"{name.capitalize()}Twin", (law, Twin), {"__module__": __name__}) for name, law in laws.items()}
+    )
+
+
+#: layer name (:data:`behaviours.layers.LAYERS`) -> its scalar twin
+TWINS = twins(LAWS)
 
 
 class Safety:

@@ -25,15 +25,23 @@ __all__ = ["ORDER", "LAYERS", "LAWS", "spec", "law"]
 #: module of this package with ``SPEC`` and ``Law``
 ORDER = ("balance", "approach", "mate", "forage", "avoid")
 
-_modules = [importlib.import_module(f"{__name__}.{name}") for name in ORDER]
-for _name, _module in zip(ORDER, _modules):
-    if _module.SPEC.name != _name or _module.Law.spec is not _module.SPEC:
-        raise ImportError(f"behaviours/layers/{_name}.py: its SPEC must be named {_name!r} and be its Law's spec")
 
-#: name -> spec, in the order of priority
-LAYERS = MappingProxyType({m.SPEC.name: m.SPEC for m in _modules})
-#: name -> law class, in the order of priority
-LAWS = MappingProxyType({m.SPEC.name: m.Law for m in _modules})
+
+def load(order) -> tuple:
+    """``(specs, laws)``: read-only maps name -> ``SPEC`` and name -> ``Law`` of the
+    modules of this package named in ``order``, in that order; an ImportError names a
+    module whose ``SPEC`` has another name or is not its ``Law``'s."""
+    modules = [importlib.import_module(f"{__name__}.{name}") for name in order]
+    for name, module in zip(order, modules):
+        if module.SPEC.name != name or module.Law.spec is not module.SPEC:
+            raise ImportError(f"behaviours/layers/{name}.py: its SPEC must be named {name!r} and be its Law's spec")
+    return MappingProxyType({n: m.SPEC for n, m in zip(order, modules)}), MappingProxyType(
+        {n: m.Law for n, m in zip(order, modules)}
+    )
+
+
+#: name -> spec, and name -> law class, in the order of priority
+LAYERS, LAWS = load(ORDER)
 
 
 def spec(name: str):

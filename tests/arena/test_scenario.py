@@ -10,9 +10,11 @@ from arena.sensors.observer import Observer
 from arena.scenario import FROZEN_BALANCE, HAND_GENES, PARAMETER_SETS, StackError, StackSpec, run_stack
 from arena.world import ArenaConfig, World
 from behaviours.bundle import bundle_dict, write_bundle
-from behaviours.contract import LAYERS
+from behaviours.layers import LAYERS
 from behaviours.genome import Genome, decode, encode
-from behaviours.layers import Balance, Forage as ForageLayer, Mate as MateLayer, Stack
+from behaviours.stack import LAYER_CLASSES, Stack
+
+Balance, ForageLayer, MateLayer = (LAYER_CLASSES[n] for n in ("balance", "forage", "mate"))
 
 
 def _pair():

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from agents.observation import CORE_NAMES, INDEX, OBSERVATION_NAMES, RANGE_MIN_M
-from behaviours.contract import LAYERS, spec
-from behaviours.layers import Avoid, Balance, Command, Forage, Stack
+from behaviours.layers import LAYERS, spec
+from behaviours.stack import LAYER_CLASSES, Command, Stack
+
+Avoid, Balance, Forage = (LAYER_CLASSES[n] for n in ("avoid", "balance", "forage"))
 
 
 def _obs(n=1, left=0.8, front=0.8, right=0.8, **kw):
@@ -102,7 +104,7 @@ def test_the_twin_commands_what_the_layer_commands_on_random_readings():
             o[INDEX["theta"]], o[INDEX["theta_dot"]] = rng.uniform(-0.3, 0.3), rng.normal(0, 2)
             o[INDEX["phi_dot_L"]], o[INDEX["phi_dot_R"]] = rng.normal(0, 5, 2)
             below = ((0.0, 0.0), int(rng.integers(4)), None)
-            out = layer.act(o[None], Command(np.zeros((1, 2)), np.array([below[1]]), np.zeros(1, bool)))
+            out = layer.act(o[None], Command(np.zeros((1, 2)), np.array([below[1]]), np.zeros(1, bool), np.full(1, None)))
             motors, screen, on, payload = twin.act(o.tolist(), below, None)
             assert on == bool(out.active[0]) and screen == below[1] and payload is None
             assert motors == pytest.approx(tuple(out.motors[0]), rel=0, abs=1e-9)

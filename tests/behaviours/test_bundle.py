@@ -3,7 +3,9 @@ import json
 import pytest
 
 from behaviours.bundle import BundleError, bundle_dict, read_bundle, stack_from_bundle, write_bundle
-from behaviours.layers import Balance, Forage
+from behaviours.stack import LAYER_CLASSES
+
+Balance, Forage = LAYER_CLASSES["balance"], LAYER_CLASSES["forage"]
 
 BAL = [7694.0, 924.0, 208.0, 27.0, 10000.0]
 FOR = [7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000]

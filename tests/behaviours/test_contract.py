@@ -1,6 +1,7 @@
-"""The layer contract (behaviours.contract): one pure-Python declaration per layer that
-the numpy layers, the bundle format and the phone runtime read; the CPG of eq. (3.14)
-and the hunger rule written once for floats and arrays."""
+"""The layer contract (behaviours.contract) and the layer files (behaviours.layers): one
+pure-Python file per layer, its spec and its law written once, that the numpy host, the
+bundle format and the phone runtime read; the CPG of eq. (3.14) and the hunger rule
+written once for floats and arrays."""
 
 import math
 import subprocess
@@ -9,11 +10,12 @@ import sys
 import numpy as np
 import pytest
 
-from behaviours.contract import CPG, LAYERS, Implementations, hungry, spec
+from behaviours.contract import CPG, hungry
+from behaviours.layers import LAYERS, spec
 from behaviours.standup import CPGOscillator
 
 
-@pytest.mark.parametrize("modules", ["behaviours.contract", "behaviours.contract, hw.runtime"])
+@pytest.mark.parametrize("modules", ["behaviours.contract", "behaviours.layers", "behaviours.contract, hw.runtime"])
 def test_the_contract_and_the_runtime_import_without_numpy(modules):
     code = f"import sys, {modules}; print(sorted(m for m in ('numpy', 'casadi', 'cv2') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
@@ -21,15 +23,20 @@ def test_the_contract_and_the_runtime_import_without_numpy(modules):
 
 
 def test_the_registry_is_ordered_by_priority_and_every_layer_is_implemented():
-    from behaviours.layers import LAYER_CLASSES
-    from hw.runtime import TWINS
+    from behaviours.layers import LAWS
+    from behaviours.stack import LAYER_CLASSES, BatchLayer
+    from hw.runtime import TWINS, Twin
 
     # hunger subsumes mating; avoiding a collision subsumes the goals (only while something is near)
     assert list(LAYERS) == ["balance", "approach", "mate", "forage", "avoid"]
     assert [name for name, s in LAYERS.items() if s.survival] == ["balance"]
     assert set(LAYER_CLASSES) == set(TWINS) == set(LAYERS)
     for name, s in LAYERS.items():
-        assert LAYER_CLASSES[name].spec is s and TWINS[name].spec is s and s.name == name
+        assert LAYER_CLASSES[name].spec is s and TWINS[name].spec is s and s.name == name and LAWS[name].spec is s
+        # the law's own methods come before its host's: one law, two hosts
+        assert LAYER_CLASSES[name].__mro__[1] is LAWS[name] is TWINS[name].__mro__[1]
+        assert issubclass(LAYER_CLASSES[name], BatchLayer) and issubclass(TWINS[name], Twin)
+        assert LAYER_CLASSES[name].law is LAWS[name].law is TWINS[name].law
     with pytest.raises(TypeError):
         LAYERS["fly"] = LAYERS["balance"]  # read-only
 
@@ -83,18 +90,52 @@ def test_the_options_a_bundle_may_set_and_the_defaults():
         spec("forage").resolve({"speed": 1})
 
 
-def test_lookups_and_registrations_name_what_is_wrong():
-    with pytest.raises(KeyError, match="'fly' is not a layer .layers: balance, approach, mate, forage"):
+def test_lookups_name_what_is_wrong():
+    from behaviours.layers import law
+
+    with pytest.raises(KeyError, match="'fly' is not a layer .layers: balance, approach, mate, forage, avoid"):
         spec("fly")
-    table = Implementations("test twin", "here")
-    table.register("balance")(type("A", (), {}))
-    with pytest.raises(ValueError, match="test twin of 'balance' registered twice: A, B"):
-        table.register("balance")(type("B", (), {}))
     with pytest.raises(KeyError, match="'fly' is not a layer"):
-        table.register("fly")
-    assert table.of("balance").spec is LAYERS["balance"]
-    with pytest.raises(LookupError, match="the layer 'mate' of behaviours.contract.LAYERS has no test twin in here"):
-        table.of("mate")
+        law("fly")
+
+
+def test_a_new_layer_is_its_file_and_its_name_in_the_order(monkeypatch):
+    """The recipe of docs/architecture.md: a layer file (here a module put in place of
+    behaviours/layers/wander.py) with its SPEC and its Law, named in the order, gets a
+    numpy class and a phone twin, which command the same; nothing else names it. A file
+    whose SPEC has another name is refused, naming the file."""
+    import types
+
+    from behaviours import contract as c
+    from behaviours.layers import ORDER, load
+    from behaviours.stack import Command, hosted
+    from hw.runtime import twins
+
+    wander = types.ModuleType("behaviours.layers.wander")
+    wander.SPEC = c.LayerSpec("wander", "ours", c.make_params(("speed",), ("cmd",), (100.0,), (10.0,)), (c.ANGLE_UNIT,))
+
+    class Law(c.Law):
+        spec = wander.SPEC
+
+        def law(self, obs, below, messages):
+            u = self.o.command(-self.p["speed"] * (1.0 + self.o.field(obs, 0)))
+            return c.Out(u, u, below.screen, self.o.field(obs, 0) > 0, below.payload)
+
+    wander.Law = Law
+    monkeypatch.setitem(sys.modules, "behaviours.layers.wander", wander)
+    specs, laws = load(ORDER + ("wander",))
+    assert list(specs) == [*ORDER, "wander"] and laws["wander"] is Law
+    batch, phone = hosted(laws)["wander"]([120.0]), twins(laws)["wander"]([120.0], {}, 0.005)
+    batch.reset(1)
+    for theta in (-0.1, 0.2):
+        obs = np.zeros((1, 21))
+        obs[0, 0] = theta
+        out = batch.act(obs, Command.idle(1))
+        motors, screen, active, payload = phone.act(obs[0].tolist(), ((0.0, 0.0), 0, None), None)
+        assert motors == tuple(out.motors[0]) == (120.0 * (1 + theta),) * 2 and active == bool(out.active[0]) == (theta > 0)
+    wander.SPEC = c.LayerSpec("roam", "ours", wander.SPEC.params, (c.ANGLE_UNIT,))
+    with pytest.raises(ImportError, match="behaviours/layers/wander.py: its SPEC must be named 'wander'"):
+        load(ORDER + ("wander",))
 
 
 def test_the_cpg_on_floats_and_on_arrays_is_one_law():

@@ -7,7 +7,9 @@ from agents.observation import INDEX, OBSERVATION_NAMES
 from arena.sensors.observer import Observer
 from arena.scenario import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
-from behaviours.layers import Balance, Command, Forage, Stack
+from behaviours.stack import LAYER_CLASSES, Command, Stack
+
+Balance, Forage = LAYER_CLASSES["balance"], LAYER_CLASSES["forage"]
 
 HAND_FORAGE = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
 

@@ -9,7 +9,9 @@ from arena.sensors.observer import Observer
 from arena.scenario import FROZEN_BALANCE
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
-from behaviours.layers import Balance, Command, Mate, Stack
+from behaviours.stack import LAYER_CLASSES, Command, Stack
+
+Balance, Mate = LAYER_CLASSES["balance"], LAYER_CLASSES["mate"]
 
 HAND = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
 
@@ -68,7 +70,6 @@ def test_receiver_rejects_bad_payloads_without_crashing():
     mate.reset(4)
     obs = np.zeros((4, len(OBSERVATION_NAMES)), dtype=np.float32)
     bad = ['{"v": 1, "id": "a", "layer": "b", "theta": [NaN], "crc": 0}', "x" * 5000, "not json", None]
-    mate.receive(bad)
-    cmd = mate.act(obs, Command.idle(4))
-    assert mate.rejected.tolist() == [1, 1, 1, 0] and mate.received == [None] * 4
+    cmd = mate.act(obs, Command.idle(4), bad)
+    assert mate.rejected.tolist() == [1, 1, 1, 0] and mate.received.tolist() == [None] * 4
     assert cmd.screen.tolist() == [1, 1, 1, 1]  # still showing the heart

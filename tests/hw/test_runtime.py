@@ -77,8 +77,9 @@ def test_the_mate_layer_equals_the_simulator_handshake():
     complete the handshake."""
     from agents.observation import INDEX
     from behaviours.genome import Genome, encode
-    from behaviours.layers import Balance, Mate, Stack
+    from behaviours.stack import LAYER_CLASSES, Stack
 
+    Balance, Mate = LAYER_CLASSES["balance"], LAYER_CLASSES["mate"]
     mate_genes = list(HAND_GENES)
     bundle = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("mate", mate_genes, {"qr_timeout_s": 0.5})])
     good = encode(Genome("robot_9", "mate", tuple(mate_genes)))
@@ -162,24 +163,14 @@ def test_the_runtime_refuses_an_unhashed_or_changed_bundle():
         Runtime(flipped)
 
 
-def _implementations(name: str):
-    """The numpy class and the scalar twin of the layer ``name``; the test fails naming a
-    layer of the registry that has either missing."""
-    from behaviours.layers import LAYER_CLASSES
-    from hw.runtime import TWINS
+def test_a_difference_between_the_two_hosts_fails_the_equivalence_test_naming_the_layer(monkeypatch):
+    """The laws are written once; what can differ is the operations the two hosts give
+    them. A planted difference (the phone's maximum taking the minimum) is caught."""
+    from behaviours.contract import Floats
 
-    try:
-        return LAYER_CLASSES.of(name), TWINS.of(name)
-    except LookupError as exc:
-        pytest.fail(str(exc))
-
-
-def test_a_layer_without_a_scalar_twin_fails_the_equivalence_test_naming_it(monkeypatch):
-    from hw.runtime import TWINS
-
-    monkeypatch.delitem(TWINS, "forage")
-    with pytest.raises(pytest.fail.Exception, match="the layer 'forage' of behaviours.contract.LAYERS has no scalar twin"):
-        _implementations("forage")
+    monkeypatch.setattr(Floats, "maximum", staticmethod(lambda a, b: a if a <= b else b))
+    with pytest.raises(AssertionError, match="avoid"):
+        _compare("avoid")
 
 
 def _random_obs(rng, seen_p) -> np.ndarray:
@@ -222,9 +213,9 @@ def _random_options(spec, rng) -> dict:
     return out
 
 
-@pytest.mark.parametrize("name", list(__import__("behaviours.contract").contract.LAYERS))
+@pytest.mark.parametrize("name", list(__import__("behaviours.layers").layers.LAYERS))
 def test_every_layer_of_the_registry_commands_what_its_scalar_twin_commands(name):
-    """For every layer of behaviours.contract.LAYERS: the numpy layer and the phone's
+    """For every layer of behaviours.layers.LAYERS: the numpy layer and the phone's
     scalar twin, built from the same parameters (the spec's eta0 plus its reference
     scales times normal noise) and options (the defaults, then drawn within the bundle's
     bounds), given the same random observations and commands from below, are active at
@@ -234,10 +225,16 @@ def test_every_layer_of_the_registry_commands_what_its_scalar_twin_commands(name
     The motors agree to 1e-9: they are bit-identical where numpy's sin and cos are the
     C library's (here); a numpy with SIMD approximations of a few ulp carries those
     through the CPG."""
-    from behaviours.contract import spec
-    from behaviours.layers import Command
+    _compare(name)
 
-    numpy_class, twin_class = _implementations(name)
+
+def _compare(name: str) -> None:
+    """The comparison of the test above, for the layer ``name``."""
+    from behaviours.layers import spec
+    from behaviours.stack import LAYER_CLASSES, Command
+    from hw.runtime import TWINS
+
+    numpy_class, twin_class = LAYER_CLASSES[name], TWINS[name]
     s = spec(name)
     rng = np.random.default_rng(sum(map(ord, name)))
     compared = unsaturated = fallen = episodes = 0
@@ -253,9 +250,8 @@ def test_every_layer_of_the_registry_commands_what_its_scalar_twin_commands(name
         for k in range(600):
             o = _random_obs(rng, seen_p)
             below = (tuple(rng.uniform(-1000.0, 1000.0, 2)), int(rng.integers(4)), None)
-            if hasattr(layer, "receive"):
-                layer.receive([None])
-            out = layer.act(o[None, :], Command(np.array([below[0]]), np.array([below[1]]), np.zeros(1, bool), [None]))
+            nothing = np.array([None], dtype=object)
+            out = layer.act(o[None, :], Command(np.array([below[0]]), np.array([below[1]]), np.zeros(1, bool), nothing))
             motors, screen, active, payload = twin.act(o.tolist(), below, None)
             assert active == bool(out.active[0]), (name, episodes, k)
             idle = 0 if active else idle + 1
@@ -264,7 +260,7 @@ def test_every_layer_of_the_registry_commands_what_its_scalar_twin_commands(name
             if not active:  # the stack passes the command from below: what the layer says is unused
                 continue
             assert motors == pytest.approx(tuple(out.motors[0]), rel=0, abs=1e-9), (name, episodes, k)
-            assert screen == int(out.screen[0]) and payload == (out.payloads or [None])[0], (name, episodes, k)
+            assert screen == int(out.screen[0]) and payload == out.payloads[0], (name, episodes, k)
             compared += 1
             unsaturated += max(abs(m) for m in motors) < 999.0
             fallen += abs(o[0]) >= math.radians(20.0)

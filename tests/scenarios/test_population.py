@@ -1,7 +1,9 @@
 import csv
 import json
 
-from behaviours.layers import Mate
+from behaviours.stack import LAYER_CLASSES
+
+Mate = LAYER_CLASSES["mate"]
 from scenarios.cli import main
 
 

@@ -4,7 +4,9 @@ from arena import TASKS
 from arena.layer_tasks import Avoid
 from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.sensors.range import touching
-from behaviours.layers import Balance, Forage, Stack
+from behaviours.stack import LAYER_CLASSES, Stack
+
+Balance, Forage = LAYER_CLASSES["balance"], LAYER_CLASSES["forage"]
 
 
 def test_the_task_is_registered_and_puts_dead_robots_between_the_robot_and_the_plate():
