@@ -1,10 +1,11 @@
-"""Controllers as layers: the layer contract that declares every layer once
-(:mod:`behaviours.contract`), the stand-up controllers of thesis ch. 2 and eq. (3.14)
-(:mod:`behaviours.standup`), the subsumption layers (:mod:`behaviours.layers`), genome
-payloads (:mod:`behaviours.genome`) and bundles (:mod:`behaviours.bundle`).
+"""Controllers as layers: what a layer is made of (:mod:`behaviours.contract`), the layers,
+one file each with its spec and its law (:mod:`behaviours.layers`), their numpy host and
+the subsumption stack (:mod:`behaviours.stack`), the stand-up controllers of thesis ch. 2
+and eq. (3.14) (:mod:`behaviours.standup`), genome payloads (:mod:`behaviours.genome`)
+and bundles (:mod:`behaviours.bundle`).
 
 Names are imported on first use (PEP 562), so a pure-Python submodule such as
-:mod:`behaviours.contract` or :mod:`behaviours.bundle_format` can be imported without
+:mod:`behaviours.contract`, :mod:`behaviours.layers` or :mod:`behaviours.bundle_format` can be imported without
 numpy (the phone runtime does).
 """
 

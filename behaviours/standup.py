@@ -236,7 +236,7 @@ def cpg_switching_sx(obs, c, theta, dt_s, t_max_nm):
     advanced every period with the exact zero-order hold of :class:`CPGOscillator`.
     ``dt_s`` and ``t_max_nm`` are numbers or casadi symbols (the function's inputs).
     """
-    import casadi as ca  # only here: the layers import this module for CPGOscillator
+    import casadi as ca  # only here: behaviours.stack imports this module (the sinc on arrays)
 
     k, thre = theta[0:4], theta[4] * (math.pi / 180.0)
     omega, beta = theta[5], theta[6]

@@ -172,7 +172,7 @@ class Runtime:
         """The stack's ``(motors, screen, payload)`` for one observation (before the
         safety limits): layers bottom to top, a later active layer replacing the
         command, and only the survival layers acting on a fallen robot, as
-        :class:`behaviours.layers.Stack`. ``message``: a QR text decoded this tick."""
+        :class:`behaviours.stack.Stack`. ``message``: a QR text decoded this tick."""
         out, upright = ((0.0, 0.0), 0, None), abs(obs[_TH]) < THETA_THRE_RAD
         for layer in self.layers:
             motors, screen, active, payload = layer.act(obs, out, message)

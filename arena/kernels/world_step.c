@@ -115,18 +115,19 @@ long pb_world_after(const long long* I, const double* D, double* x, double* rate
 }
 
 /* The observation of :mod:`agents.observation` (n x (6 + nb) float32): theta,
-   theta_dot, the encoder rates, the lit LEDs / 4 (ceil of 4 E / E_max rounded to 12
-   decimals, as numpy rounds), charging, then the vision block (n x nb). */
-void pb_observe(long n, const double* x, const double* rates, const double* energy, double capacity,
+   theta_dot, the encoder rates, the lit LEDs / n_leds (ceil of n_leds E / E_max rounded
+   to 12 decimals, as numpy rounds; n_leds is agents.observation.BATTERY_LEDS), charging,
+   then the vision block (n x nb). */
+void pb_observe(long n, const double* x, const double* rates, const double* energy, double capacity, long n_leds,
                 const unsigned char* charging, long nb, const double* block, float* out) {
   long i, k, w = 6 + nb;
   for (i = 0; i < n; ++i) {
     float* o = out + w * i;
-    double level4 = 4.0 * (energy[i] / capacity);
-    float leds = (float)ceil(nearbyint(level4 * 1e12) / 1e12);
+    double lit = (double)n_leds * (energy[i] / capacity);
+    float leds = (float)ceil(nearbyint(lit * 1e12) / 1e12);
     o[0] = (float)x[8 * i + 2]; o[1] = (float)x[8 * i + 3];
     o[2] = (float)rates[2 * i]; o[3] = (float)rates[2 * i + 1];
-    o[4] = leds; o[4] *= 0.25f;
+    o[4] = leds; o[4] /= (float)n_leds;
     o[5] = charging[i] ? 1.0f : 0.0f;
     for (k = 0; k < nb; ++k) o[6 + k] = (float)block[nb * i + k];
   }

@@ -12,8 +12,8 @@ long pb_world_after(const long long* I, const double* D, double* x, double* rate
     unsigned char* alive, double* energy, unsigned char* died, unsigned char* charging, unsigned char* stands,
     long n_plates, const double* plates);
 
-void pb_observe(long n, const double* x, const double* rates, const double* energy, double capacity, const
-    unsigned char* charging, long nb, const double* block, float* out);
+void pb_observe(long n, const double* x, const double* rates, const double* energy, double capacity, long n_leds,
+    const unsigned char* charging, long nb, const double* block, float* out);
 
 int pb_all_finite(long m, const double* v);
 

@@ -186,7 +186,7 @@ class Observer:
             block = self._block
             p_block = self._block_ptr if self._block_ptr_of is block else self._address("block", block, float)
             lib.pb_observe(
-                w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, p_charging, block.shape[1], p_block, ptr
+                w.n, p_x, p_rates, p_energy, w.batteries.params.capacity_j, BATTERY_LEDS, p_charging, block.shape[1], p_block, ptr
             )
             return obs
         obs = np.empty((w.n, len(CORE_NAMES)), dtype=np.float32)
