@@ -191,7 +191,7 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
     bounce = complex(pair[0])
     omega_b = abs(bounce)
     H = np.linalg.solve(1j * omega_b * np.eye(3) - Fb, Gb)[2]  # theta_dot per command
-    rate_full = C * abs(H)
+    rate_full = float(C * abs(H))
     beta = C * omega_b / rate_full
     growth = {s: _loop_growth(Fb, Gb, s * omega_b, beta) for s in (1, -1)}
     omega_sign = 1 if growth[1] > growth[-1] else -1
