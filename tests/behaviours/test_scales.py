@@ -133,7 +133,7 @@ def test_table3_robot():
     triple = np.array(p)
     triple[4] *= 3.0
     th = _pumping(robot, MotorParams(), p, extra=[triple])
-    # at the scales the bounce saturates between about 47 and 65 deg and never reaches
+    # at the scales the bounce saturates between about 47 and 66 deg and never reaches
     # the switching threshold; three times beta stands it up
     assert th[:, :2].min() > 40.0
     assert th[-400:, 4].max() < 5.0
