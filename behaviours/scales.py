@@ -2,7 +2,7 @@ r"""Reference scales of every layer parameter, computed from a robot and its mot
 
 :func:`scales` takes a :class:`agents.params.BalancerParams` and an
 :class:`agents.motor.MotorParams` and returns, for every layer of
-:data:`behaviours.contract.LAYERS` and in the order of its ``names``, each parameter's
+:data:`behaviours.layers.LAYERS` and in the order of its ``names``, each parameter's
 **scale** (a positive size: what a working value of it is in magnitude), its **sign**
 (+1 or -1 where the robot fixes it, 0 where the task or the learning does) and whether
 it is **positive by nature** once its sign is applied (a log-scale candidate). No
@@ -66,7 +66,7 @@ and reduced to ``[phi_dot, theta, theta_dot]`` (no column of ``A`` depends on ``
    * ``k_d`` on ``D - d_target``: scale ``c_g / 10 dm`` (the distance cue's visible span,
      0-10 dm: thesis §3.4.3.2, §4.2), so the far edge asks for the forward offset;
      sign 0.
-5. **Avoid** (contract.py's rules above ``_AVOID``, computed): ``ref`` as in 4 (the
+5. **Avoid** (the rules of behaviours/layers/avoid.py, computed): ``ref`` as in 4 (the
    approach speed ``v = |ref| / k_phid r``), the activation distance ``d_act`` the
    contract's option default, ``k_brake = |ref| / (d_act - r_min)`` (the brake cancels
    the offset when the front reads ``r_min``); the turn: covering ``d_act`` at ``v``
@@ -95,7 +95,7 @@ from agents.model import derive_balancer
 from agents.motor import MotorParams
 from agents.observation import RANGE_MIN_M
 from agents.params import ARENA_ROBOT, BalancerParams
-from behaviours.contract import LAYERS
+from behaviours.layers import LAYERS
 
 __all__ = ["scales", "Scales"]
 
@@ -168,7 +168,7 @@ def _per_wheel(name: str) -> str:
 
 def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None) -> Scales:
     """The reference scales, signs and positivity of every layer parameter of
-    :data:`behaviours.contract.LAYERS` for ``robot`` driven by ``motor`` (module
+    :data:`behaviours.layers.LAYERS` for ``robot`` driven by ``motor`` (module
     docstring for the rules). A ValueError says which rule the robot defeats (no
     stabilizing LQR, no resting contact, no bounce)."""
     motor = MotorParams() if motor is None else motor

@@ -25,8 +25,8 @@ from arena.layer_tasks.standup import StandUp
 from arena.scenario import FROZEN_BALANCE, run_stack
 from arena.sensors.observer import Observer
 from arena.world import ArenaConfig, World
-from behaviours.contract import LAYERS
-from behaviours.layers import Balance, Stack
+from behaviours.layers import LAYERS
+from behaviours.stack import Stack, layer
 from behaviours.scales import scales
 
 HEAVY = ARENA_ROBOT.replace(body_mass_kg=2 * ARENA_ROBOT.body_mass_kg)
@@ -45,7 +45,7 @@ def _episode(robot, motor, params, start: str, steps: int, tilt_rad=None) -> np.
     if tilt_rad is not None:
         world.x[:, 2] = tilt_rad
     world.sync()
-    stack = Stack([Balance(params)])
+    stack = Stack([layer("balance", params)])
     stack.reset(n)
     states = np.zeros((steps, n, 8))
 
