@@ -70,8 +70,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from agents.ranger import RangeParams
 from arena.sensors.observer import Observer
-from arena.sensors.range import RangeParams
 from arena.world import ArenaConfig, World
 from behaviours.bundle_format import MAX_ABS_PARAM
 from behaviours.layers import LAYERS
@@ -276,7 +276,7 @@ class Scenario:
     * for a learning scenario :meth:`reward` and ``horizon``.
 
     ``vision`` and ``read_qr`` configure the observer (:class:`arena.sensors.observer.Observer`); ``ranging`` (the range
-    sensor's :class:`arena.sensors.range.RangeParams`, or None: off) turns the range sensor on.
+    sensor's :class:`agents.ranger.RangeParams`, or None: off) turns the range sensor on.
     """
 
     name = "scenario"

@@ -9,7 +9,8 @@ import math
 import numpy as np
 
 from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
-from arena.sensors.range import RangeParams, touching
+from agents.ranger import RangeParams
+from arena.sensors.range import touching
 
 __all__ = ["Avoid"]
 

@@ -13,10 +13,11 @@ import numpy as np
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 
 from agents.observation import BATTERY_LEDS, CORE_NAMES, INVISIBLE_CX, INVISIBLE_D, RANGE_NAMES, TARGET_COLOURS
+from agents.ranger import RangeParams
 from arena.sensors import blobs, qr
 from arena.sensors._geometry import Addresses
 from arena.sensors.camera import Camera, CameraParams
-from arena.sensors.range import RangeParams, RangeSensor
+from arena.sensors.range import RangeSensor
 
 __all__ = ["Observer", "qr_reader"]
 
@@ -42,7 +43,7 @@ class Observer:
     with cameras, else "geometry") or False. ``camera``: the cameras' parameters, of which
     the observer builds its :class:`arena.sensors.camera.Camera` for ``world``
     (``self.camera``, which keeps the views' caches). ``ranging``: the infrared range
-    sensor's figures (:class:`arena.sensors.range.RangeParams`), or None (off, the
+    sensor's figures (:class:`agents.ranger.RangeParams`), or None (off, the
     default): when on, ``self.range`` is its :class:`~arena.sensors.range.RangeSensor`
     and the observation's fields :data:`names` end with its readings."""
 

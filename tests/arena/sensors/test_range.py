@@ -10,7 +10,8 @@ import pytest
 
 from agents.observation import CORE_NAMES, INDEX, RANGE_NAMES
 from arena.sensors.observer import Observer
-from arena.sensors.range import WALL_RADIUS_M, RangeParams, RangeSensor, clearance, touching, true_ranges
+from agents.ranger import RangeParams
+from arena.sensors.range import WALL_RADIUS_M, RangeSensor, clearance, touching, true_ranges
 from arena.world import ArenaConfig, World
 
 R = 0.07  # the footprint radius
