@@ -41,6 +41,7 @@ from agents.motor import MAX_COMMAND, MotorParams
 from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.bundle import bundle_dict
 from behaviours.bundle_format import check_bundle
+from behaviours.contract import spec
 
 __all__ = ["identify_log", "model_ab", "retune", "relative_error", "zoh", "DEFAULT_Q", "DEFAULT_R"]
 
@@ -274,13 +275,15 @@ def retune(bundle: dict, A, B, Q=DEFAULT_Q, R=DEFAULT_R, source: dict | None = N
     if not np.all(np.abs(E) < 1.0):
         raise ValueError(f"the re-tuned loop is not stable (closed-loop eigenvalue moduli {np.abs(E).round(4)})")
     k = K[0]
-    gains = [-k[0], -k[1], -(k[2] + k[3])]
+    gains = {"k_th": -k[0], "k_thd": -k[1], "k_phid": -(k[2] + k[3])}
+    names = spec("balance").names
     layers, done = [], False
     for layer in bundle["layers"]:
         params = list(layer["params"])
         if layer["type"] == "balance" and not done:
             deg = layer.get("options", {}).get("angle_unit", "rad") == "deg"
-            params[:3] = [g * math.pi / 180.0 for g in gains] if deg else gains
+            for name, g in gains.items():  # by the spec's names, not by position
+                params[names.index(name)] = g * math.pi / 180.0 if deg else g
             done = True
         layers.append((layer["type"], params, layer.get("options", {})))
     if not done:
