@@ -43,7 +43,8 @@ is taken at ``t = k period`` (the first at the start, :func:`next_reading_s`) an
 between readings (zero-order hold).
 
 Contact (:func:`surface_clearance`): the distance from a floor point to the nearest
-wall surface or box, in all directions.
+wall surface or box, in all directions; a robot touches a surface when its axle point
+is within ``r_f + CONTACT_MARGIN_M`` (1 mm) of it.
 """
 
 from __future__ import annotations
@@ -56,7 +57,18 @@ import numpy as np
 from agents.observation import RANGE_ANGLES_DEG, RANGE_MAX_M, RANGE_MIN_M, RANGE_NAMES
 from agents.params import check_numbers
 
-__all__ = ["RangeParams", "rays", "surface_distances", "surface_clearance", "reading", "next_reading_s"]
+__all__ = [
+    "RangeParams",
+    "CONTACT_MARGIN_M",
+    "rays",
+    "surface_distances",
+    "surface_clearance",
+    "reading",
+    "next_reading_s",
+]
+
+#: a robot touches a surface within this of its footprint, m
+CONTACT_MARGIN_M = 0.001
 
 
 @dataclass(frozen=True)
@@ -141,7 +153,8 @@ def reading(d: np.ndarray, params: RangeParams, rng: np.random.Generator) -> np.
     """The readings (m) of true distances ``d`` (module docstring), one standard normal
     draw of ``rng`` per element of ``d``."""
     p = params
-    noisy = d + (p.sigma0_m + p.sigma1 * d) * rng.standard_normal(d.shape)
+    with np.errstate(invalid="ignore"):  # inf + inf n is nan where n < 0: replaced by r_max
+        noisy = d + (p.sigma0_m + p.sigma1 * d) * rng.standard_normal(d.shape)
     return np.where(d < p.r_max_m, np.clip(noisy, p.r_min_m, p.r_max_m), p.r_max_m)
 
 

@@ -1,7 +1,7 @@
 """The deploy commands of ``phonebots`` (registered by :mod:`scenarios.cli`)::
 
     phonebots hil BUNDLE [--seconds 60] [--seed 0] [--start lying|upright] [--fault KIND@T]
-                         [--excite A] [--telemetry LOG] [--realtime]
+                         [--excite A] [--scene SCENE.json] [--telemetry LOG] [--realtime]
     phonebots identify LOG --bundle BUNDLE [--out NEW] [--method sampled|eq2.3] [--q ...] [--r R]
     phonebots deploy BUNDLE --to HOST[:PORT] [--telemetry LOG --seconds S]
     phonebots phone --bundle PATH [--listen HOST:PORT] [--hil] [--seconds S]
@@ -10,7 +10,10 @@ The bridge token comes from the environment variable named by ``--token-env``
 (default ``PHONEBOTS_TOKEN``), never from the command line (it would show in ``ps``).
 Errors print one line and exit with status 2; ``hil`` exits 1 when the robot did not
 stand up and balance (``--start upright`` starts 5 deg off upright:
-:data:`hw.hil.UPRIGHT_TILT_DEG`).
+:data:`hw.hil.UPRIGHT_TILT_DEG`) or, with ``--scene``, touched a wall or a box. A scene
+file is a JSON object of :class:`hw.hil.Scene`'s fields, e.g. a wall 0.5 m ahead of the
+rangers: ``{"room_m": [-1.5, -1.5, 0.57, 1.5]}``; it is read when the option is parsed
+(at most 1 MB, :func:`untrusted.loads`; a bad field is named).
 
 Every numeric option is checked when it is parsed (a finite number in its range, else
 one line naming the option, status 2, before anything runs):
@@ -20,6 +23,7 @@ one line naming the option, status 2, before anything runs):
 ``hil --seed``              an integer, 0 <= N <= 2**32 - 1
 ``hil --excite``            command step amplitude, 0 <= A <= 1000 (the command range)
 ``hil --fault KIND@T``      KIND one of :data:`hw.hil.FAULTS`, 0 <= T <= 3600 s
+``hil --scene FILE``        finite coordinates within +-1000 m, at most 256 boxes
 ``identify --q``            4 comma-separated weights, each 0 <= q <= 1e6
 ``identify --r``            the command weight, 0 < R <= 1e6
 ``deploy --seconds``        telemetry recording time, 0 < S <= 3600 s
@@ -98,6 +102,21 @@ def _fault(text: str) -> dict:
     return {"kind": kind, "t_s": _in(_real(t), 0.0, HIL_MAX_SECONDS, False, " s", t)}
 
 
+def _scene(text: str):
+    """A scene file (JSON) as a :class:`hw.hil.Scene`."""
+    from hw.hil import Scene  # only when a scene is given: hw.hil loads numpy and casadi
+    from untrusted import loads
+
+    try:
+        with open(text, "rb") as fh:
+            raw = fh.read(1_000_001)
+        return Scene.from_data(loads(raw, f"scene {text}", max_bytes=1_000_000))
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot read {text!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+
+
 def _weights(text: str) -> tuple[float, ...]:
     parts = text.split(",")
     if len(parts) != 4:
@@ -158,6 +177,9 @@ def add_parsers(sub) -> None:
         default=0.0,
         help="random command steps (+-A, 0 <= A <= 1000) for identification",
     )
+    p.add_argument(
+        "--scene", type=_scene, default=None, metavar="FILE", help="walls and boxes for the rangers (JSON, hw.hil.Scene)"
+    )
     p.add_argument("--telemetry", default=None, metavar="LOG", help="write the phone's telemetry (NDJSON)")
     p.add_argument("--realtime", action="store_true", help="run on the wall clock with threads (timing)")
 
@@ -216,7 +238,8 @@ def _hil(args) -> int:
     try:
         if args.realtime:
             out = run_hil_realtime(
-                bundle, seconds=args.seconds, seed=args.seed, start=args.start, telemetry_stream=stream
+                bundle, seconds=args.seconds, seed=args.seed, start=args.start, telemetry_stream=stream,
+                scene=args.scene,
             )
             print(json.dumps(out, indent=2))
             return 0 if not (out["phone_fault"] or out["diverged"]) else 1
@@ -228,6 +251,7 @@ def _hil(args) -> int:
             faults=args.fault,
             excite=args.excite,
             telemetry_stream=stream,
+            scene=args.scene,
         )
     finally:
         if stream:

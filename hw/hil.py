@@ -10,14 +10,31 @@ unmodified; only its IMU and the far end of its board link are simulated.
   wheels' back-EMF time constant is about 6 ms, close to the control period, so a
   torque held over a step would misstate it; the arena holds it over its period).
   Quadrature encoders on the relative wheel angles ``phi_i - theta``
-  (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU: samples every 5-6 ms (uniform intervals), tilt with bias
-  ``tilt_bias_rad`` and white noise ``tilt_noise_rad``, gyro with bias and noise.
+  (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU:
+  samples every 5-6 ms (uniform intervals), tilt with bias ``tilt_bias_rad`` and white
+  noise ``tilt_noise_rad``, gyro with bias and noise.
+* Its surroundings, optional (:class:`Scene`): a room's walls and boxes on the floor,
+  the robot's start point and heading. The three infrared rangers see them by the
+  arena's law (:mod:`agents.ranger`: the same rays, wall and box geometry, noise
+  ``s0 + s1 d`` from the ranger's own generator, :class:`agents.ranger.RangeParams`
+  seeded like the run, and the 38.3 ms hold: a reading at the end of the first physics
+  step at or after ``k period``), and each reading's output voltage is
+  :func:`hw.phone.volts_from_range` of it. The body has no contact forces: a robot that
+  reaches a surface passes into it; the run records the least clearance (axle point to
+  surface) and the first contact (within ``footprint_radius_m`` + 1 mm,
+  :data:`agents.ranger.CONTACT_MARGIN_M`), and with a scene a contact fails the run.
+  Without a scene the rangers see nothing: their pins read 0 V, which the phone reads
+  as r_max.
 * :class:`SimBoard`, the IOIO: a TCP server on 127.0.0.1 that sends the
   establish-connection message, answers the interface check, keeps the pin state from
   :class:`hw.ioio.HostDecoder`'s messages, drives the motors (TB6593FNG: In1/In2 give
   the sign, the PWM duty over the period the magnitude) and reports every encoder edge
-  on a change-notify pin as a digital-input message. A soft close, a protocol error
-  or a dropped connection resets every pin (motors off), as the firmware does.
+  on a change-notify pin as a digital-input message. Analog inputs the host opens and
+  samples (the rangers' pins; any other analog pin reads 0 V) get the analog format
+  when the sampled set changes and an analog status whenever a sample changed (the
+  firmware samples at 1 kHz; the values between are the same), each voltage rounded
+  to the 10-bit ADC's step (:func:`hw.ioio.analog_code`). A soft close, a protocol
+  error or a dropped connection resets every pin (motors off), as the firmware does.
 * :func:`run_hil`, the harness, in simulated time: events at the phone's ticks
   (5 ms apart with Gaussian jitter), the watchdog's 1 ms polls and injected faults;
   between events the board integrates the robot. Bytes really cross the loopback
@@ -56,9 +73,12 @@ import numpy as np
 
 from agents import derive_balancer
 from agents.motor import DCMotor, MotorParams
+from agents.observation import INDEX as OBSERVATION_INDEX
+from agents.observation import RANGE_NAMES
 from agents.params import ARENA_ROBOT, BalancerParams
+from agents.ranger import CONTACT_MARGIN_M, RangeParams, next_reading_s, rays, reading, surface_clearance, surface_distances
 from hw import ioio
-from hw.phone import ImuSample, PhoneLoop
+from hw.phone import ImuSample, PhoneLoop, volts_from_range
 from hw.runtime import Runtime, Safety
 from hw.telemetry import Telemetry
 from hw.transport import LinkLost, TcpLink
@@ -66,6 +86,7 @@ from untrusted import short
 
 __all__ = [
     "ImuNoise",
+    "Scene",
     "SimRobot",
     "SimBoard",
     "HilResult",
@@ -82,6 +103,9 @@ UPRIGHT_TILT_DEG = 5.0
 #: the largest excitation step: the motor command range
 MAX_EXCITE = 1000.0
 _GRAY = ((0, 0), (0, 1), (1, 1), (1, 0))
+#: a scene's coordinates and sizes are within this (m), its boxes at most this many
+MAX_SCENE_M = 1000.0
+MAX_BOXES = 256
 SUPPORTED_INTERFACES = (b"IOIO0003", b"IOIO0004", b"IOIO0005")
 
 
@@ -95,6 +119,89 @@ class ImuNoise:
     tilt_bias_rad: float = 0.003
     gyro_noise_rad_s: float = 0.02
     gyro_bias_rad_s: float = 0.01
+
+
+def _numbers(value, k: int, name: str) -> tuple:
+    """``value`` as ``k`` finite floats within +-MAX_SCENE_M, else a ValueError naming it."""
+    if not isinstance(value, (list, tuple)) or len(value) != k:
+        raise ValueError(f"{name} must be {k} numbers, got {short(value)}")
+    out = []
+    for j, v in enumerate(value):
+        f = _finite(v)
+        if f is None or abs(f) > MAX_SCENE_M:
+            raise ValueError(f"{name}[{j}] must be a finite number of metres within +-{MAX_SCENE_M:g}, got {short(v)}")
+        out.append(f)
+    return tuple(out)
+
+
+def _rectangle(value, name: str) -> tuple:
+    x0, y0, x1, y1 = _numbers(value, 4, name)
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"{name} must be (x_min, y_min, x_max, y_max) with x_min < x_max and y_min < y_max, got {short(value)}")
+    return (x0, y0, x1, y1)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The simulated robot's surroundings (module docstring), in floor coordinates (m):
+    ``room_m`` the rectangle ``(x_min, y_min, x_max, y_max)`` of the walls' surfaces
+    (None: no walls), ``boxes_m`` axis-aligned boxes of the same form, the robot's
+    ``start_m`` (its axle's floor point) and ``heading_deg`` (0: along +x, + counter-
+    clockwise), and its ``footprint_radius_m`` (the rays start at its edge; the arena's
+    robot's, :class:`arena.world.ArenaConfig`). Checked when made: a bad field raises a
+    ValueError naming it, and so does a start that touches a surface."""
+
+    room_m: tuple | None = None
+    boxes_m: tuple = ()
+    start_m: tuple = (0.0, 0.0)
+    heading_deg: float = 0.0
+    footprint_radius_m: float = 0.07
+
+    FIELDS = ("room_m", "boxes_m", "start_m", "heading_deg", "footprint_radius_m")
+
+    def __post_init__(self) -> None:
+        if self.room_m is not None:
+            object.__setattr__(self, "room_m", _rectangle(self.room_m, "scene.room_m"))
+        if not isinstance(self.boxes_m, (list, tuple)) or len(self.boxes_m) > MAX_BOXES:
+            raise ValueError(f"scene.boxes_m must be a list of at most {MAX_BOXES} boxes, got {short(self.boxes_m)}")
+        boxes = tuple(_rectangle(b, f"scene.boxes_m[{k}]") for k, b in enumerate(self.boxes_m))
+        object.__setattr__(self, "boxes_m", boxes)
+        object.__setattr__(self, "start_m", _numbers(self.start_m, 2, "scene.start_m"))
+        heading = _finite(self.heading_deg)
+        if heading is None or abs(heading) > 360.0:
+            raise ValueError(f"scene.heading_deg must be a finite angle within +-360 deg, got {short(self.heading_deg)}")
+        object.__setattr__(self, "heading_deg", heading)
+        r = _finite(self.footprint_radius_m)
+        if r is None or not 0.0 < r <= 1.0:
+            raise ValueError(f"scene.footprint_radius_m must be in (0, 1] m, got {short(self.footprint_radius_m)}")
+        object.__setattr__(self, "footprint_radius_m", r)
+        if self.room_m is not None and not self._inside(self.start_m, self.room_m):
+            raise ValueError(f"scene.start_m {self.start_m} is outside scene.room_m {self.room_m}")
+        if self.clearance(np.asarray([self.start_m])) <= r + CONTACT_MARGIN_M:
+            raise ValueError(f"scene.start_m {self.start_m}: the robot (radius {r} m) starts touching a wall or a box")
+
+    @staticmethod
+    def _inside(p, rect) -> bool:
+        return rect[0] < p[0] < rect[2] and rect[1] < p[1] < rect[3]
+
+    @classmethod
+    def from_data(cls, data) -> Scene:
+        """A scene from untrusted JSON data (a dict of :attr:`FIELDS`; unknown keys are errors)."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a scene is a JSON object with keys among {', '.join(cls.FIELDS)}, got {short(data)}")
+        for key in data:
+            if key not in cls.FIELDS:
+                raise ValueError(f"scene: unknown key {short(key)} (keys: {', '.join(cls.FIELDS)})")
+        return cls(**data)
+
+    def distances(self, p: np.ndarray, psi: float) -> np.ndarray:
+        """The true distances (m) along the rays of a robot at ``p`` heading ``psi``, (1, K)."""
+        o, u = rays(np.asarray([p], dtype=float), np.asarray([psi], dtype=float), self.footprint_radius_m)
+        return surface_distances(o, u, self.room_m, 0.0, self.boxes_m)
+
+    def clearance(self, p: np.ndarray) -> float:
+        """The distance (m) from the floor point ``p`` (1, 2) to the nearest surface."""
+        return float(surface_clearance(np.asarray(p, dtype=float), self.room_m, 0.0, self.boxes_m)[0])
 
 
 @functools.lru_cache(maxsize=None)
@@ -127,9 +234,11 @@ def _physics(motor: MotorParams, half: float):
 
 
 class SimRobot:
-    """The simulated body, motors, encoders and IMU (module docstring). ``start``:
-    ``"lying"`` on the bumper (front or back by ``rng``) or ``"upright"``, tilted by
-    ``tilt_rad`` (0: exactly upright), at rest."""
+    """The simulated body, motors, encoders, IMU and rangers (module docstring).
+    ``start``: ``"lying"`` on the bumper (front or back by ``rng``) or ``"upright"``,
+    tilted by ``tilt_rad`` (0: exactly upright), at rest; with a ``scene``, at its start
+    point and heading among its walls and boxes, the rangers' figures and noise
+    generator ``ranging`` (default :class:`agents.ranger.RangeParams`)."""
 
     def __init__(
         self,
@@ -141,6 +250,8 @@ class SimRobot:
         physics_dt_s: float = 0.001,
         counts_per_rev: int = 1920,
         tilt_rad: float = 0.0,
+        scene: Scene | None = None,
+        ranging: RangeParams | None = None,
     ) -> None:
         self.params, self.rng = params, rng
         self.motor = DCMotor(motor)
@@ -168,6 +279,42 @@ class SimRobot:
         self._next_imu = rng.uniform(0.0, self.imu_noise.period_max_s)
         self.trace_t: list[float] = []
         self.trace_theta: list[float] = []
+        self.scene = scene
+        #: the rangers' held reading (m, RANGE_NAMES's order), None without a scene
+        self.range_m: tuple | None = None
+        #: every reading: (t, p_x, p_y, psi, reading), for the sim/phone comparison
+        self.range_trace: list[tuple] = []
+        self.min_clearance_m: float | None = None
+        self.touched_at_s: float | None = None
+        if scene is not None:
+            self.x[6:8] = scene.start_m
+            self.x[4] = math.radians(scene.heading_deg)
+            self.ranging = ranging or RangeParams()
+            self._range_rng = np.random.default_rng(self.ranging.seed)
+            self._take_reading()
+            self._check_contact()
+
+    def _take_reading(self) -> None:
+        """A ranger reading now (:mod:`agents.ranger`), held until the next is due."""
+        x = self.x
+        z = reading(self.scene.distances(x[6:8], x[4]), self.ranging, self._range_rng)[0]
+        self.range_m = tuple(float(v) for v in z)
+        self.range_trace.append((self.t, float(x[6]), float(x[7]), float(x[4]), self.range_m))
+        self._next_range_s = next_reading_s(self.t, self.ranging.period_s)
+
+    def _check_contact(self) -> None:
+        c = self.scene.clearance(self.x[6:8].reshape(1, 2))
+        if self.min_clearance_m is None or c < self.min_clearance_m:
+            self.min_clearance_m = c
+        if self.touched_at_s is None and c <= self.scene.footprint_radius_m + CONTACT_MARGIN_M:
+            self.touched_at_s = self.t
+
+    def range_volts(self) -> tuple:
+        """The rangers' output voltages (V): the held reading through the curve's
+        inverse, 0 V without a scene (nothing fitted: the pins pulled low)."""
+        if self.range_m is None:
+            return (0.0,) * len(RANGE_NAMES)
+        return tuple(volts_from_range(z) for z in self.range_m)
 
     def rel_angles(self) -> tuple[float, float]:
         x = self.x
@@ -207,6 +354,10 @@ class SimRobot:
                     edges.append((k, 0, a1) if a0 != a1 else (k, 1, b1))
             if self.imu_on and self.t >= self._next_imu - 1e-12:
                 self._sample_imu(self.t)
+            if self.scene is not None:
+                self._check_contact()
+                if self.t + 1e-12 >= self._next_range_s:
+                    self._take_reading()
             self.trace_t.append(self.t)
             self.trace_theta.append(float(self.x[2]))
         return edges
@@ -237,6 +388,9 @@ class SimBoard:
         self.pwm_of_pin: dict[int, int] = {}
         self.duty: dict[int, int] = {}
         self.period: dict[int, int] = {}
+        self.analog: set[int] = set()  # pins opened as analog inputs
+        self.sampled: list[int] = []  # the analog format: pins sampled, in report order
+        self._sent_samples: tuple | None = None
         self._apply_motors()
 
     def accept(self, timeout_s: float = 5.0) -> None:
@@ -254,6 +408,11 @@ class SimBoard:
         if pin in leds:
             return leds.index(pin) < self.battery_leds
         return False
+
+    def _samples(self) -> tuple:
+        """The ADC's samples of the sampled pins: the rangers' voltages, 0 V elsewhere."""
+        volts = dict(zip(ioio.PINS["rangers"], self.robot.range_volts()))
+        return tuple(ioio.analog_code(volts.get(pin, 0.0)) for pin in self.sampled)
 
     def _command(self, side: str) -> float:
         p = ioio.PINS[side]
@@ -301,16 +460,43 @@ class SimBoard:
         except LinkLost as exc:
             self.close(f"link lost: {exc}")
 
+    def _not_analog(self, pin: int) -> bytes:
+        """A pin set digital stops being an analog input (a new format if it was sampled)."""
+        self.analog.discard(pin)
+        self._apply_motors()
+        if pin not in self.sampled:
+            return b""
+        self.sampled.remove(pin)
+        self._sent_samples = None
+        return ioio.report_analog_in_format(self.sampled)
+
     def _handle(self, msg: tuple) -> bytes:
         kind = msg[0]
         if kind == "check_interface":
             return ioio.check_interface_response(msg[1] in SUPPORTED_INTERFACES)
         if kind == "digital_out":
             self.levels[msg[1]] = msg[2]
+            return self._not_analog(msg[1])
         elif kind == "digital_out_level":
             self.levels[msg[1]] = msg[2]
         elif kind == "digital_in":
             self.levels.pop(msg[1], None)
+            return self._not_analog(msg[1])
+        elif kind == "pin_analog_in":
+            self.levels.pop(msg[1], None)
+            self.analog.add(msg[1])
+        elif kind == "analog_sampling":
+            pin, enable = msg[1], msg[2]
+            if pin not in self.analog:
+                raise ioio.ProtocolError(f"analog sampling of pin {pin}, which is not an analog input")
+            if enable == (pin in self.sampled):
+                return b""
+            if enable:
+                self.sampled.append(pin)
+            else:
+                self.sampled.remove(pin)
+            self._sent_samples = None  # a new format: its first status is due
+            return ioio.report_analog_in_format(self.sampled)
         elif kind == "change_notify":
             if msg[2]:
                 self.notify.add(msg[1])
@@ -349,6 +535,11 @@ class SimBoard:
             pin = p["enc_a"] if ch == 0 else p["enc_b"]
             if pin in self.notify:
                 out += ioio.report_digital_in(pin, bool(level))
+        if self.sampled:
+            samples = self._samples()
+            if samples != self._sent_samples:
+                out += ioio.report_analog_in_status(samples)
+                self._sent_samples = samples
         if self.corrupt_next:
             out += b"\x7f"
             self.corrupt_next = False
@@ -406,9 +597,19 @@ class HilResult:
     telemetry: list = field(default_factory=list)
     diverged: str = ""  # why the simulation stopped, if its state stopped being finite
     start_tilt_deg: float = 0.0  # the body's tilt at t = 0 (the upright start's disturbance)
+    # with a scene: the least axle-to-surface distance (m) and the first contact (s);
+    # the heading's change (deg, + counter-clockwise); per tick the ranges the phone's
+    # observation carried and the simulator's held reading ({"t", "phone", "sim"}, m,
+    # RANGE_NAMES's order; sim None without a scene); every reading the simulator took
+    # with the pose it took it at ((t, p_x, p_y, psi, reading))
+    min_clearance_m: float | None = None
+    touched_at_s: float | None = None
+    yaw_change_deg: float = 0.0
+    ranges: list = field(default_factory=list)
+    range_readings: list = field(default_factory=list)
 
     def summary(self) -> dict:
-        out = {k: v for k, v in self.__dict__.items() if k != "telemetry"}
+        out = {k: v for k, v in self.__dict__.items() if k not in ("telemetry", "ranges", "range_readings")}
         return out
 
 
@@ -432,6 +633,11 @@ def _check_time(name: str, value, positive: bool = True) -> float:
     return float(value)
 
 
+
+
+def _check_scene(scene) -> None:
+    if scene is not None and not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a hw.hil.Scene (Scene.from_data reads JSON data), got {short(scene)}")
 
 
 def _check_faults(faults) -> list[dict]:
@@ -461,6 +667,8 @@ def run_hil(
     excite: float = 0.0,
     keep_telemetry: bool = False,
     telemetry_stream=None,
+    scene: Scene | None = None,
+    ranging: RangeParams | None = None,
 ) -> HilResult:
     """Stand the simulated robot up with ``bundle``'s stack over the real protocol.
 
@@ -472,7 +680,13 @@ def run_hil(
     (uniform in +-``excite``, new every 50 ms, independent per wheel) for
     identification runs (:mod:`hw.identify`). With faults the run stops 0.5 s after
     the last one. Starting upright, the body is tilted :data:`UPRIGHT_TILT_DEG` at
-    t = 0 (the disturbance of the module docstring; ``start_tilt_deg`` in the result)."""
+    t = 0 (the disturbance of the module docstring; ``start_tilt_deg`` in the result).
+
+    ``scene`` (:class:`Scene`) puts walls and boxes around the robot for its rangers
+    (``ranging``: their figures, default :class:`agents.ranger.RangeParams` seeded with
+    ``seed``); the result then has the least clearance, the first contact (which fails
+    the run), the heading's change and, per tick, the ranges the phone's observation
+    carried beside the simulator's held reading (``ranges``)."""
     seconds = _check_time("seconds", seconds)
     stand_within_s = _check_time("stand_within_s", stand_within_s)
     if _finite(excite) is None or not 0 <= excite <= MAX_EXCITE:
@@ -482,7 +696,11 @@ def run_hil(
     tilt = 0.0
     if start == "upright":
         tilt = (1.0 if rng.random() < 0.5 else -1.0) * math.radians(UPRIGHT_TILT_DEG)
-    robot = SimRobot(rng, start=start, imu=imu, tilt_rad=tilt)
+    _check_scene(scene)
+    if scene is not None and ranging is None:
+        ranging = RangeParams(seed=seed)
+    robot = SimRobot(rng, start=start, imu=imu, tilt_rad=tilt, scene=scene, ranging=ranging)
+    psi0 = float(robot.x[4])
     board = SimBoard(robot)
     link = TcpLink.connect("127.0.0.1", board.port)
     board.accept()
@@ -504,6 +722,8 @@ def run_hil(
     blocked_until = -1.0
     pending = list(faults)
     records = []
+    ranges = []
+    range_index = [OBSERVATION_INDEX[name] for name in RANGE_NAMES]
     while t < limit - 1e-12:
         t = min(next_tick, next_poll, pending[0]["t_s"] if pending else math.inf, limit)
         try:
@@ -526,7 +746,10 @@ def run_hil(
                 robot.imu_on = False
         if t >= next_tick - 1e-12:
             if t >= blocked_until:
-                phone.tick(t)
+                if phone.tick(t) is not None:
+                    obs = phone.observation
+                    sim = list(robot.range_m) if robot.range_m is not None else None
+                    ranges.append({"t": t, "phone": [obs[k] for k in range_index], "sim": sim})
                 board.pump(expect_total=phone.link.bytes_sent if not phone.link.closed else None)
             next_tick = t + max(0.0005, dt_s + tick_jitter_s * rng.standard_normal())
         if t >= next_poll - 1e-12:
@@ -568,6 +791,7 @@ def run_hil(
         last10_within_5deg=last10,
         success=bool(
             not diverged
+            and robot.touched_at_s is None
             and stood is not None
             and stood <= stand_within_s
             and not touched
@@ -582,6 +806,11 @@ def run_hil(
         telemetry=telem.records,
         diverged=diverged,
         start_tilt_deg=math.degrees(tilt),
+        min_clearance_m=robot.min_clearance_m,
+        touched_at_s=robot.touched_at_s,
+        yaw_change_deg=math.degrees(float(robot.x[4]) - psi0),
+        ranges=ranges,
+        range_readings=robot.range_trace,
     )
 
 
@@ -635,17 +864,21 @@ def run_hil_realtime(
     imu: ImuNoise | None = None,
     telemetry_stream=None,
     stop=None,
+    scene: Scene | None = None,
 ) -> dict:
     """The phone loop (:meth:`hw.phone.PhoneLoop.run`) against the simulated board in
     real time: the board in its own thread, the watchdog in another, the same loopback
     protocol. For the loop's timing on this machine (lateness and period percentiles)
     and for ``phonebots phone --hil``; the outcome is what the wall clock allowed.
     ``seconds`` may be ``math.inf`` (until ``stop`` is set); the start is exactly
-    upright or lying (no disturbance: there is no success verdict here)."""
+    upright or lying (no disturbance: there is no success verdict here); ``scene`` as in
+    :func:`run_hil` (the rangers' noise seeded with ``seed``; the result has the least
+    clearance and the first contact)."""
     if not (seconds == math.inf or (_finite(seconds) is not None and seconds >= 0)):
         raise ValueError(f"seconds must be a time >= 0 (inf: until stopped), got {seconds!r}")
     rng = np.random.default_rng(seed)
-    robot = SimRobot(rng, start=start, imu=imu)
+    _check_scene(scene)
+    robot = SimRobot(rng, start=start, imu=imu, scene=scene, ranging=RangeParams(seed=seed) if scene else None)
     board = SimBoard(robot)
     t0 = time.monotonic()
 
@@ -679,6 +912,8 @@ def run_hil_realtime(
         "tick_compute_us": {k: v * 1e6 for k, v in runtime.jitter_percentiles().items()},
         "max_tilt_deg": float(np.degrees(th.max())) if len(th) else 0.0,
         "phone_fault": phone.fault,
+        "min_clearance_m": robot.min_clearance_m,
+        "touched_at_s": robot.touched_at_s,
         "watchdog_stops": phone.watchdog_stops,
         "diverged": str(runner.error) if runner.error is not None else "",
     }

@@ -4,14 +4,15 @@ r"""The phone side of a robot: IOIO handshake, sensors, the runtime, motor comma
 numpy, casadi or OpenCV here). Each control tick, at ``now_s``:
 
 1. read what the board sent (:class:`hw.ioio.Decoder`): encoder edges into
-   :class:`hw.ioio.Quadrature` (left A/B on pins 36/37, right on 34/35) and the battery
-   LED inputs (pins 22-25);
+   :class:`hw.ioio.Quadrature` (left A/B on pins 36/37, right on 34/35), the battery
+   LED inputs (pins 22-25) and the infrared rangers' analog samples (pins 31-33, the
+   board's analog status: ``range_left_m``, ``range_front_m``, ``range_right_m`` of
+   :func:`range_from_volts` of each pin's voltage; until a sample has come, r_max:
+   nothing in range);
 2. take the latest IMU sample (``imu.latest(now_s)`` → :class:`ImuSample` or ``None``:
    the phone's tilt in rad and gyro rate in rad/s with the sensor's timestamp) and the
    other senses (``senses(now_s)`` → observation entries by name: vision features from
-   the camera pipeline, ``charging`` from Android's battery manager, the infrared
-   ranger's ``range_*_m`` through :func:`range_from_volts`; without them the ranges
-   read r_max, nothing in range) and a QR text
+   the camera pipeline, ``charging`` from Android's battery manager) and a QR text
    decoded since the last tick (``qr(now_s)`` → str or None). On a phone with OpenCV the
    camera thread fills both from each 30 ms frame with :func:`agents.perception.
    blob_features_all` and :func:`agents.perception.decode_qr`; the control path
@@ -56,7 +57,7 @@ from hw import ioio
 from hw.runtime import Runtime, percentiles
 from hw.transport import LinkLost
 
-__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation", "range_from_volts"]
+__all__ = ["ImuSample", "PhoneConfig", "PhoneLoop", "invisible_observation", "range_from_volts", "volts_from_range"]
 
 
 class ImuSample:
@@ -120,6 +121,7 @@ class PhoneConfig:
 
 #: the infrared ranger's calibration curve (a Sharp GP2Y0A21-class part, its data
 #: sheet's "output voltage vs inverse distance" line): V = a / (L + l0) + v0, L in cm
+#: (:func:`range_from_volts` reads it, :func:`volts_from_range` is its inverse)
 SHARP_A_V_CM, SHARP_L0_CM, SHARP_V0_V = 22.74, 0.42, 0.117
 
 
@@ -131,6 +133,15 @@ def range_from_volts(volts: float) -> float:
         return RANGE_MAX_M
     metres = (SHARP_A_V_CM / (volts - SHARP_V0_V) - SHARP_L0_CM) / 100.0
     return min(max(metres, RANGE_MIN_M), RANGE_MAX_M)
+
+
+def volts_from_range(metres: float) -> float:
+    """The ranger's output voltage at a reading of ``metres`` in [r_min, r_max] (the
+    curve above; the simulated board's output, :mod:`hw.hil`): the inverse of
+    :func:`range_from_volts` there."""
+    if not RANGE_MIN_M <= metres <= RANGE_MAX_M:
+        raise ValueError(f"a range reading is within [{RANGE_MIN_M}, {RANGE_MAX_M}] m, got {metres!r}")
+    return SHARP_A_V_CM / (100.0 * metres + SHARP_L0_CM) + SHARP_V0_V
 
 
 def invisible_observation() -> list:
@@ -165,6 +176,7 @@ class PhoneLoop:
             self._enc_pins[p["enc_b"]] = (side, 1)
         self._levels = {side: [False, False] for side in ("left", "right")}
         self.leds = dict.fromkeys(ioio.PINS["battery_leds"], False)
+        self._ranger_index = {pin: INDEX[name] for pin, name in zip(ioio.PINS["rangers"], RANGE_NAMES)}
         self.established = None
         self.fault = ""
         self.running = False
@@ -179,7 +191,7 @@ class PhoneLoop:
     # ------------------------------------------------------------------ connection
     def connect(self, timeout_s: float = 5.0, between=None) -> None:
         """The IOIO handshake: wait for the board's establish-connection message, check
-        the protocol interface, then set up the motor, encoder and LED pins.
+        the protocol interface, then set up the motor, encoder, LED and ranger pins.
         ``between()`` is called while waiting (the HIL harness pumps its board there)."""
         deadline, step = time.monotonic() + timeout_s, 0.0 if between else 0.01
         supported = None
@@ -205,7 +217,7 @@ class PhoneLoop:
         setup = ioio.motor_setup(self.config.pwm_freq_hz)
         for pin in ioio.PINS["battery_leds"]:
             setup += ioio.set_pin_digital_in(pin, "down") + ioio.set_change_notify(pin, True)
-        self.link.send(setup)
+        self.link.send(setup + ioio.ranger_setup())
         self.running = True
 
     def _handle(self, msg: tuple) -> None:
@@ -219,6 +231,10 @@ class PhoneLoop:
                 self.wheels[side].update(lv[0], lv[1])
             elif pin in self.leds:
                 self.leds[pin] = level
+        elif kind == "analog_in":
+            for pin, volts in msg[1]:
+                if pin in self._ranger_index:
+                    self._obs[self._ranger_index[pin]] = range_from_volts(volts)
         elif kind == "soft_close":
             raise LinkLost("the board closed the connection")
 
@@ -290,6 +306,11 @@ class PhoneLoop:
         if self.telemetry is not None:
             self.telemetry.record(now_s, stamp, o, tick)
         return tick
+
+    @property
+    def observation(self) -> tuple:
+        """The observation of the last tick (:mod:`agents.observation`'s order)."""
+        return tuple(self._obs)
 
     def watchdog(self, now_s: float) -> bool:
         """Motors off when no tick has run for ``watchdog_s``; True when it fired now."""

@@ -19,7 +19,8 @@ Chargers are flat (a floor circle and a plate) and do not block.
 
 The contact test (:func:`clearance`, :func:`touching`): the distance from each robot's
 axle point to the nearest surface (wall surfaces, boxes, other robots' circles of its
-room), in all directions, and ``touching = clearance <= r_f + 1 mm``.
+room), in all directions, and ``touching = clearance <= r_f + 1 mm``
+(:data:`agents.ranger.CONTACT_MARGIN_M`).
 
 Everything is numpy over all robots and rays at once (robots of one room compared with
 each other as a (rooms, per room, K, per room) array); no Python loop over robots.
@@ -30,15 +31,13 @@ from __future__ import annotations
 import numpy as np
 
 from agents.observation import RANGE_NAMES
-from agents.ranger import RangeParams, next_reading_s, rays, reading, surface_clearance, surface_distances
+from agents.ranger import CONTACT_MARGIN_M, RangeParams, next_reading_s, rays, reading, surface_clearance, surface_distances
 from agents.snapshot import load_attrs, save_attrs
 
-__all__ = ["RangeSensor", "WALL_RADIUS_M", "CONTACT_MARGIN_M", "true_ranges", "clearance", "touching"]
+__all__ = ["RangeSensor", "WALL_RADIUS_M", "true_ranges", "clearance", "touching"]
 
 #: the radius of the world's wall segments (arena.world builds them so), m
 WALL_RADIUS_M = 0.01
-#: a robot touches a surface within this of its footprint, m
-CONTACT_MARGIN_M = 0.001
 
 
 def _room(world) -> tuple:
