@@ -49,6 +49,11 @@ HOSTILE = {
     "deploy --seconds inf": (["deploy", "{good}", "--to", TO, "--telemetry", "{out}", "--seconds", "inf"], "--seconds"),
     "deploy --to port 99999": (["deploy", "{good}", "--to", "127.0.0.1:99999"], "--to"),
     "deploy --to port -1": (["deploy", "{good}", "--to", "127.0.0.1:-1"], "--to"),
+    "hil --scene nan": (["hil", "{good}", "--scene", "{scene_nan}"], "--scene"),
+    "hil --scene unknown key": (["hil", "{good}", "--scene", "{scene_key}"], "--scene"),
+    "hil --scene start in the wall": (["hil", "{good}", "--scene", "{scene_touch}"], "--scene"),
+    "hil --scene not JSON": (["hil", "{good}", "--scene", "{log}"], "--scene"),
+    "hil --scene missing": (["hil", "{good}", "--scene", "{out}"], "--scene"),
     "phone --seconds nan": (["phone", "--hil", "--bundle", "{out}", "--seconds", "nan"], "--seconds"),
     "phone --seconds -5": (["phone", "--hil", "--bundle", "{out}", "--seconds", "-5"], "--seconds"),
     "phone --listen port 99999": (["phone", "--hil", "--bundle", "{out}", "--listen", "127.0.0.1:99999"], "--listen"),
@@ -66,7 +71,19 @@ def files(tmp_path):
     (tmp_path / "log.ndjson").write_text(
         "".join(json.dumps({"t": 0.005 * k, **rec, "stopped": ""}) + "\n" for k in range(3))
     )
-    return {"good": tmp_path / "good.json", "log": tmp_path / "log.ndjson", "out": tmp_path / "out.json"}
+    scenes = {
+        "scene_nan": '{"room_m": [-1, -1, NaN, 1]}',
+        "scene_key": '{"room_m": [-1, -1, 1, 1], "walls": []}',
+        "scene_touch": '{"room_m": [-1, -1, 0.05, 1]}',  # the wall 5 cm from the axle: inside the footprint
+    }
+    for name, text in scenes.items():
+        (tmp_path / f"{name}.json").write_text(text)
+    return {
+        "good": tmp_path / "good.json",
+        "log": tmp_path / "log.ndjson",
+        "out": tmp_path / "out.json",
+        **{name: tmp_path / f"{name}.json" for name in scenes},
+    }
 
 
 @pytest.mark.parametrize("name", list(HOSTILE))
@@ -123,3 +140,19 @@ def test_parsed_values_reach_the_commands_as_numbers():
     assert parser.parse_args(["phone", "--bundle", "b"]).seconds is None  # until stopped
     q = parser.parse_args(["identify", "log", "--bundle", "b", "--q", "1,0.1,0.05,0.05", "--r", "1e-5"])
     assert q.q == (1.0, 0.1, 0.05, 0.05) and q.r == 1e-5
+
+
+def test_a_scene_file_reaches_the_hil_and_a_contact_fails_it(files, tmp_path, capsys):
+    from scenarios.cli import main
+
+    (tmp_path / "wall.json").write_text('{"room_m": [-1.5, -1.5, 0.3, 1.5], "heading_deg": 0}')
+    wall = ["--start", "upright", "--seconds", "12", "--scene", str(tmp_path / "wall.json")]
+    assert main(["hil", str(files["good"]), *wall]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] and out["touched_at_s"] is None and out["min_clearance_m"] == pytest.approx(0.3, abs=0.02)
+    # an IMU offset of 0.03 rad rolls the balancer forward (about 4 cm/s): into the wall
+    drifting = bundle_dict([("balance", list(FROZEN_BALANCE), {})], calibration={"imu": {"tilt_offset_rad": 0.03}})
+    write_bundle(tmp_path / "drifting.json", drifting)
+    assert main(["hil", str(tmp_path / "drifting.json"), *wall]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert not out["success"] and 0 < out["touched_at_s"] < 12.0

@@ -262,3 +262,177 @@ def test_the_hil_command_fails_a_zero_controller_started_upright(tmp_path, capsy
 def test_run_hil_refuses_bad_arguments_before_it_runs(kw, message):
     with pytest.raises(ValueError, match=message):
         hil.run_hil(BALANCE, **{"seconds": 1.0, **kw})
+
+
+# ----------------------------------------------------------------------------- rangers
+R_F = hil.Scene().footprint_radius_m
+#: the IMU's tilt offset in the bundle's calibration: the balancer's set point leans
+#: 0.03 rad, so it rolls forward at about 4 cm/s (a forward offset of k_th 0.03 = 230 cmd)
+FORWARD = {"imu": {"tilt_offset_rad": 0.03}}
+
+
+def _bundle(*layers):
+    """The frozen balance layer (the spec's balance eta0 is all zeros: it would not stand)
+    and ``layers`` at their spec's eta0, with the forward offset."""
+    from behaviours.contract import spec
+
+    return bundle_dict(
+        [("balance", list(FROZEN_BALANCE), {})] + [(n, list(spec(n).eta0), {}) for n in layers], calibration=FORWARD
+    )
+
+
+def test_the_scene_footprint_is_the_arenas():
+    from arena.world import ArenaConfig
+
+    assert R_F == ArenaConfig.footprint_radius_m
+
+
+@pytest.mark.parametrize(
+    "seed, scene",
+    [
+        (0, hil.Scene(room_m=(-1.5, -1.5, R_F + 0.5, 1.5))),  # the room's east wall 0.5 m ahead of the rangers
+        (1, hil.Scene(boxes_m=[(R_F + 0.5, -1.0, R_F + 0.7, 1.0)])),  # a 2 m long box, no room
+        (2, hil.Scene(room_m=(-1.0, -1.0, 2.0, 2.0), start_m=(0.5, 2.0 - R_F - 0.5), heading_deg=90.0)),
+    ],
+)
+def test_the_avoid_bundle_turns_away_from_a_wall_the_balancer_alone_drives_into(seed, scene):
+    seconds = 20.0
+    avoid = hil.run_hil(_bundle("avoid"), seconds=seconds, seed=seed, start="upright", scene=scene)
+    alone = hil.run_hil(_bundle(), seconds=seconds, seed=seed, start="upright", scene=scene)
+    # without avoid: straight ahead (no yaw), into the wall within about 12 s
+    assert alone.touched_at_s is not None and alone.touched_at_s < 15.0 and not alone.success
+    assert abs(alone.yaw_change_deg) < 1.0
+    # with avoid: never within 5 cm of touching, turned by more than 60 deg, still balanced
+    assert avoid.touched_at_s is None, avoid.summary()
+    assert avoid.min_clearance_m > R_F + 0.05
+    assert abs(avoid.yaw_change_deg) > 60.0
+    assert avoid.success and avoid.max_tilt_after_stand_deg < 5.0 and avoid.phone_fault == ""
+    # the layer acted on what the phone read: its front range fell below d_act = 0.30 m
+    assert min(r["phone"][1] for r in avoid.ranges) < 0.30 < min(r["phone"][1] for r in avoid.ranges[:20])
+
+
+def _adc_bound_m(z: float) -> float:
+    """How far the phone's reading of ``z`` can be from ``z``: half the ADC's step through
+    the curve's steepest slope within it, |dL/dV| = a / (V - v0)^2 (cm/V)."""
+    from hw.ioio import ANALOG_MAX, ANALOG_REF_V
+    from hw.phone import SHARP_A_V_CM, SHARP_V0_V, volts_from_range
+
+    half = ANALOG_REF_V / ANALOG_MAX / 2
+    return SHARP_A_V_CM / (volts_from_range(z) - half - SHARP_V0_V) ** 2 / 100.0 * half
+
+
+def test_the_phone_reads_the_arena_sensors_ranges_within_the_adc_step():
+    """The sim/phone equivalence of the ranger chain: the arena's sensor
+    (arena.sensors.range.RangeSensor, same figures and seed) at the poses the HIL took
+    its readings gives the HIL's readings; the phone's observation (volts, the 10-bit
+    ADC, the analog status over the socket, range_from_volts) carries them within the
+    ADC's step."""
+    import numpy as np
+
+    from agents.observation import RANGE_MAX_M
+    from agents.ranger import RangeParams
+    from arena.sensors.range import WALL_RADIUS_M, RangeSensor
+    from arena.world import ArenaConfig, World
+
+    W, H = 3.0, 3.0
+    wall = W - WALL_RADIUS_M
+    box = (1.6, 1.9, 1.9, 2.6)  # beside the path, seen by the left ray as it turns
+    # the arena's walls' surfaces are WALL_RADIUS_M inside its floor: the HIL room is them
+    scene = hil.Scene(
+        room_m=(WALL_RADIUS_M, WALL_RADIUS_M, W - WALL_RADIUS_M, H - WALL_RADIUS_M),
+        boxes_m=[box],
+        start_m=(wall - R_F - 0.55, 1.5),
+    )
+    params = RangeParams(seed=7)
+    r = hil.run_hil(_bundle("avoid"), seconds=12.0, seed=3, start="upright", scene=scene, ranging=params)
+    assert r.touched_at_s is None and len(r.range_readings) > 300  # one every 38.3 ms
+
+    w = World(ArenaConfig(n_robots=1, n_chargers=0, size_m=(W, H), obstacles=(box,), start="upright"), np.random.default_rng(0))
+    sensor = None
+    held = []
+    for t, px, py, psi, z in r.range_readings:
+        w.x[0, 6:8], w.x[0, 4] = (px, py), psi
+        if sensor is None:
+            sensor = RangeSensor(w, params)  # its first reading, at construction
+        else:
+            sensor.refresh()
+        assert sensor.reading[0] == pytest.approx(z, abs=1e-12), t
+        held.append((t, tuple(sensor.reading[0])))
+    zs = np.array([z for _, z in held])
+    assert zs.min() < 0.30 and (zs == RANGE_MAX_M).any() and zs.std(axis=0).min() > 0.02  # a span of readings
+
+    k, errors = 0, []
+    for rec in r.ranges:
+        while k + 1 < len(held) and held[k + 1][0] <= rec["t"]:
+            k += 1
+        arena = held[k][1]
+        assert rec["sim"] == list(arena)
+        for phone, z in zip(rec["phone"], arena):
+            errors.append(abs(phone - z))
+            assert abs(phone - z) <= _adc_bound_m(z) + 1e-12, (rec, arena)
+    assert len(errors) == 3 * r.ticks and 0 < max(errors) < 0.01  # the step is real, and small
+
+
+def test_without_a_scene_the_rangers_read_nothing_in_range():
+    from agents.observation import RANGE_MAX_M
+
+    r = hil.run_hil(BALANCE, seconds=1.0, seed=0, start="upright")
+    assert r.ranges and all(rec["phone"] == [RANGE_MAX_M] * 3 and rec["sim"] is None for rec in r.ranges)
+    assert r.min_clearance_m is None and r.touched_at_s is None and r.range_readings == []
+
+
+def test_the_curve_and_its_inverse():
+    from agents.observation import RANGE_MAX_M, RANGE_MIN_M
+    from hw.phone import SHARP_V0_V, range_from_volts, volts_from_range
+
+    for z in (RANGE_MIN_M, 0.1234, 0.3, 0.5, 0.777, RANGE_MAX_M):
+        assert range_from_volts(volts_from_range(z)) == pytest.approx(z, abs=1e-12)
+    assert volts_from_range(RANGE_MIN_M) > volts_from_range(0.5) > volts_from_range(RANGE_MAX_M) > SHARP_V0_V
+    assert range_from_volts(0.0) == RANGE_MAX_M  # a pin pulled low: nothing in range
+    with pytest.raises(ValueError, match=r"within \[0.1, 0.8\] m"):
+        volts_from_range(0.05)
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ([1, 2], "a scene is a JSON object"),
+        ({"walls": []}, "unknown key 'walls'"),
+        ({"room_m": [0, 0, 1]}, r"scene.room_m must be 4 numbers"),
+        ({"room_m": [0, 0, 1, float("nan")]}, r"scene.room_m\[3\] must be a finite number"),
+        ({"room_m": [0, 0, True, 1]}, r"scene.room_m\[2\] must be a finite number"),
+        ({"room_m": [1, 0, 0, 1]}, r"scene.room_m must be \(x_min, y_min, x_max, y_max\)"),
+        ({"room_m": [0, 0, 1e9, 1]}, r"within \+-1000"),
+        ({"boxes_m": [[1, 1, 2, 2], [1, 1, 2]]}, r"scene.boxes_m\[1\] must be 4 numbers"),
+        ({"boxes_m": [[1, 1, 2, 2]] * 257}, "at most 256 boxes"),
+        ({"boxes_m": "box"}, "scene.boxes_m must be a list"),
+        ({"start_m": [0, "x"]}, r"scene.start_m\[1\]"),
+        ({"heading_deg": float("inf")}, "scene.heading_deg must be a finite angle"),
+        ({"footprint_radius_m": 0}, r"scene.footprint_radius_m must be in \(0, 1\]"),
+        ({"room_m": [1, 1, 2, 2]}, "outside scene.room_m"),
+        ({"boxes_m": [[-0.05, -1, 0.3, 1]]}, "starts touching a wall or a box"),
+        ({"room_m": [-1, -1, 0.071, 1]}, "starts touching"),
+    ],
+)
+def test_bad_scenes_are_refused_naming_the_field(data, message):
+    with pytest.raises(ValueError, match=message):
+        hil.Scene.from_data(data)
+
+
+def test_a_scene_must_be_a_scene_and_bad_ranger_pins_close_the_board():
+    import numpy as np
+
+    from hw import ioio
+    from hw.transport import TcpLink
+
+    with pytest.raises(ValueError, match="scene must be a hw.hil.Scene"):
+        hil.run_hil(BALANCE, seconds=1.0, scene={"room_m": [-1, -1, 1, 1]})
+    board = hil.SimBoard(hil.SimRobot(np.random.default_rng(0), start="upright"))
+    link = TcpLink.connect("127.0.0.1", board.port)
+    board.accept()
+    link.send(ioio.set_pin_digital_in(31) + ioio.set_analog_in_sampling(31, True))  # sampled, never opened as analog
+    board.pump(expect_total=link.bytes_sent)
+    assert board.closed_reason == "protocol error: analog sampling of pin 31, which is not an analog input"
+    assert board.robot.commands.tolist() == [0.0, 0.0]
+    board.server.close()
+    link.close()

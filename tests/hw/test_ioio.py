@@ -1,4 +1,5 @@
 import math
+import re
 
 import pytest
 from hypothesis import given, settings
@@ -135,3 +136,115 @@ def test_host_decoder_never_crashes_on_noise(data):
         ioio.HostDecoder().feed(data)
     except ioio.ProtocolError:
         pass
+
+
+def test_golden_analog_messages_both_ways():
+    # host -> board: open pin 31 as an analog input, sample it (enable << 7 | pin)
+    assert ioio.set_pin_analog_in(31) == bytes([0x0B, 31])
+    assert ioio.set_analog_in_sampling(33, True) == bytes([0x0C, 0x80 | 33])
+    assert ioio.set_analog_in_sampling(46, False) == bytes([0x0C, 46])
+    assert ioio.ranger_setup() == bytes([0x0B, 31, 0x0C, 0x9F, 0x0B, 32, 0x0C, 0xA0, 0x0B, 33, 0x0C, 0xA1])
+    assert ioio.HostDecoder().feed(ioio.ranger_setup()[:4] + ioio.set_analog_in_sampling(31, False)) == [
+        ("pin_analog_in", 31),
+        ("analog_sampling", 31, True),
+        ("analog_sampling", 31, False),
+    ]
+    # board -> host: the format, then samples 1, 1023, 517, 0, 600: a header per 4 pins
+    # with their 2 low bits (1 | 3 << 2 | 1 << 4 | 0 << 6 = 0x1D), then the 8 high bits
+    pins = (31, 32, 33, 40, 41)
+    assert ioio.report_analog_in_format(pins) == bytes([0x0C, 5, 31, 32, 33, 40, 41])
+    status = ioio.report_analog_in_status((1, 1023, 517, 0, 600))
+    assert status == bytes([0x0B, 0x1D, 0, 255, 129, 0, 600 & 3, 600 >> 2])
+    d = ioio.Decoder()
+    stream = ioio.report_analog_in_format(pins) + status
+    out = [m for k in range(len(stream)) for m in d.feed(stream[k : k + 1])]  # byte by byte
+    assert out[0] == ("analog_format", pins)
+    kind, values = out[1]
+    assert kind == "analog_in" and [p for p, _ in values] == list(pins)
+    assert [v for _, v in values] == pytest.approx([s / 1023 * 3.3 for s in (1, 1023, 517, 0, 600)], abs=1e-15)
+    assert ioio.analog_code(3.3) == 1023 and ioio.analog_code(-1.0) == 0 and ioio.analog_code(9.0) == 1023
+    assert ioio.analog_code(1.0) == round(1023 / 3.3)
+    assert d.feed(ioio.soft_reset()) == [("soft_reset",)] and d.analog_pins == ()  # the format is forgotten
+
+
+@pytest.mark.parametrize(
+    "stream, message",
+    [
+        (bytes([0x0B, 0x00, 0x10]), "analog status before any analog format"),
+        (bytes([0x0C, 17]), "17 pins, the board has 16 analog inputs"),
+        (bytes([0x0C, 255]), "255 pins"),
+        (bytes([0x0C, 2, 31, 12]), "pin 12 is not an analog input"),
+        (bytes([0x0C, 2, 31, 31]), "a pin is listed twice"),
+        (bytes([0x0C, 0, 0x0B]), "analog status before any analog format (or of no pins)"),
+    ],
+)
+def test_bad_analog_reports_are_protocol_errors_naming_the_field(stream, message):
+    with pytest.raises(ioio.ProtocolError, match=re.escape(message)):
+        ioio.Decoder().feed(stream)
+
+
+def test_bad_analog_arguments_are_refused_naming_them():
+    with pytest.raises(ioio.ProtocolError, match="pin 12 is not an analog input"):
+        ioio.set_pin_analog_in(12)
+    with pytest.raises(ioio.ProtocolError, match="pin must be"):
+        ioio.set_analog_in_sampling(48, True)
+    with pytest.raises(ioio.ProtocolError, match="pin 5 is not an analog input"):
+        ioio.HostDecoder().feed(bytes([0x0B, 5]))
+    with pytest.raises(ioio.ProtocolError, match="pin 30 is not an analog input"):
+        ioio.HostDecoder().feed(bytes([0x0C, 0x80 | 30]))
+    with pytest.raises(ioio.ProtocolError, match="analog sample must be an integer in"):
+        ioio.report_analog_in_status((1024,))
+    with pytest.raises(ioio.ProtocolError, match="at most 16 distinct pins"):
+        ioio.report_analog_in_format((31, 31))
+    with pytest.raises(ioio.ProtocolError, match="finite"):
+        ioio.analog_code(float("nan"))
+
+
+#: a format of the rangers' pins, so that noise after it reaches the status messages
+RANGER_FORMAT = ioio.report_analog_in_format(ioio.PINS["rangers"])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=96), st.lists(st.integers(1, 8), max_size=24))
+def test_the_decoder_with_an_analog_format_never_crashes_and_chunks_change_nothing(data, cuts):
+    """Noise after a valid format, fed at once and in chunks: only ProtocolError, the same
+    messages either way (a partial message is kept, never guessed at)."""
+
+    def run(chunks):
+        d, out = ioio.Decoder(), []
+        try:
+            for c in chunks:
+                out += d.feed(c)
+        except ioio.ProtocolError as exc:
+            return out, str(exc)
+        return out, None
+
+    stream = RANGER_FORMAT + data
+    whole = run([stream])
+    chunks, k = [], 0
+    for n in cuts:
+        chunks.append(stream[k : k + n])
+        k += n
+    chunks.append(stream[k:])
+    pieces = run(chunks)
+    assert pieces[1] == whole[1]  # the same error, or none
+    if whole[1] is None:
+        assert pieces[0] == whole[0]
+    else:  # a feed that raises returns nothing of its call; the chunks before it had theirs
+        assert whole[0] == pieces[0][: len(whole[0])]
+
+
+def test_a_long_hostile_stream_ends_in_a_protocol_error_quickly():
+    import time
+
+    rng = __import__("random").Random(5)
+    data = RANGER_FORMAT + bytes(rng.randrange(256) for _ in range(200_000))
+    t0 = time.perf_counter()
+    with pytest.raises(ioio.ProtocolError):
+        d = ioio.Decoder()
+        for k in range(0, len(data), 4096):
+            d.feed(data[k : k + 4096])
+    assert time.perf_counter() - t0 < 1.0
+    # a valid stream of 10 000 statuses decodes in one feed
+    many = RANGER_FORMAT + ioio.report_analog_in_status((100, 200, 300)) * 10_000
+    assert len(ioio.Decoder().feed(many)) == 10_001
