@@ -41,7 +41,7 @@ from agents.motor import MAX_COMMAND, MotorParams
 from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.bundle import bundle_dict
 from behaviours.bundle_format import check_bundle
-from behaviours.contract import spec
+from behaviours.layers import spec
 
 __all__ = ["identify_log", "model_ab", "retune", "relative_error", "zoh", "DEFAULT_Q", "DEFAULT_R"]
 

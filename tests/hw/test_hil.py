@@ -274,7 +274,7 @@ FORWARD = {"imu": {"tilt_offset_rad": 0.03}}
 def _bundle(*layers):
     """The frozen balance layer (the spec's balance eta0 is all zeros: it would not stand)
     and ``layers`` at their spec's eta0, with the forward offset."""
-    from behaviours.contract import spec
+    from behaviours.layers import spec
 
     return bundle_dict(
         [("balance", list(FROZEN_BALANCE), {})] + [(n, list(spec(n).eta0), {}) for n in layers], calibration=FORWARD
