@@ -90,8 +90,8 @@ def _proposed_mean_lies_still(robot, motor, p) -> None:
 
 
 def _common(s) -> None:
-    for name, layer in LAYERS.items():
-        assert len(s.scale[name]) == len(s.sign[name]) == len(s.positive[name]) == layer.dim
+    for name, spec in LAYERS.items():
+        assert len(s.scale[name]) == len(s.sign[name]) == len(s.positive[name]) == spec.dim
         assert all(v > 0 and math.isfinite(v) for v in s.scale[name])
     b = dict(zip(LAYERS["balance"].names, s.sign["balance"]))
     assert (b["k_th"], b["k_thd"], b["k_phid"], b["omega"], b["beta"]) == (1, 1, 1, -1, 1)
