@@ -62,6 +62,19 @@ forces follow from the relative angles ``phi_i - theta``: ``Q_psi = (d / 2 r)(T_
 minus the axle friction. The position integrates ``p_dot = r phi_dot (cos psi, sin psi)``.
 With ``T_L = T_R`` and ``psi_dot = 0`` the yaw model reduces exactly to the planar one.
 
+Motors inside the step (yaw model)
+----------------------------------
+``functions["motor_step"]`` (``pb_step_motor_yaw``) is one RK4 step whose derivative
+holds the wheels' DC motors (:meth:`agents.motor.DCMotor.equations`): its input is the
+commands ``c = [c_L, c_R]`` (+-1000, held over the step) and each of the four stages
+evaluates ``T_i = tau(c_i, phi_i_dot - theta_dot)`` at that stage's state, so the
+back-EMF's damping (the wheel's mechanical time constant is about 6 ms, close to the
+5 ms control period) is integrated with the body, not held over the period as a
+torque. Its parameter input is the body's row followed by the motor's figures
+(:func:`motor_parameter_row`), so its C holds no numbers and is generated ahead with
+the model's. The arena (:mod:`arena.world`) and the hardware-in-the-loop robot
+(:mod:`hw.hil`) both step with it: one law of body and motors.
+
 Numerics
 --------
 :func:`derive_balancer` returns a :class:`BalancerModel` whose functions take batches
@@ -78,15 +91,17 @@ from __future__ import annotations
 
 import functools
 import math
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from agents import _compiled, backend
+from agents.motor import MOTOR_PARAM_NAMES, DCMotor
 from agents.params import PARAM_NAMES, BalancerParams
 
-__all__ = ["BalancerModel", "ClosedLoop", "derive_balancer", "PLANAR_STATE", "YAW_STATE"]
+__all__ = ["BalancerModel", "ClosedLoop", "derive_balancer", "motor_parameter_row", "PLANAR_STATE", "YAW_STATE"]
 
 PLANAR_STATE = ("phi", "phi_dot", "theta", "theta_dot")
 #: Speed (m/s) below which the bumper's Coulomb friction is regularized to viscous.
@@ -201,7 +216,44 @@ def _symbolic(yaw: bool) -> dict[str, ca.Function]:
     k4 = f(xs + dt * k3, u, p)
     x_next = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     step = ca.Function(f"pb_step_{tag}", [xs, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
-    return {"f": f, "energy": energy, "step": step}
+    out = {"f": f, "energy": energy, "step": step}
+    if yaw:
+        out["motor_step"] = _motor_step(f, d / (2 * r), p)
+    return out
+
+
+def _motor_step(f: ca.Function, half, p) -> ca.Function:
+    """One RK4 step of the body with its motors inside the derivative (module docstring,
+    "Motors inside the step"): ``(x, c, p_motor, dt) -> x_next``, ``c = [c_L, c_R]``
+    the commands (+-1000), ``p_motor`` the body's parameter row followed by the motor's
+    figures (:data:`agents.motor.MOTOR_PARAM_NAMES`). ``half`` (``d / 2r``) is an
+    expression of ``p``, the body's parameters, which are the first entries of
+    ``p_motor``."""
+    xs, c, dt = ca.SX.sym("x", 8), ca.SX.sym("c", 2), ca.SX.sym("dt")
+    pm = ca.SX.sym("p_motor", len(PARAM_NAMES) + len(MOTOR_PARAM_NAMES))
+    body = pm[: len(PARAM_NAMES)]
+    figures = SimpleNamespace(**dict(zip(MOTOR_PARAM_NAMES, ca.vertsplit(pm[len(PARAM_NAMES) :]))))
+    half = ca.substitute(half, p, body)
+    law = DCMotor().equations
+
+    def rhs(s):
+        rel = s[1] - s[3]  # the wheels' speed relative to the body: (phi_dot - theta_dot) -+ half psi_dot
+        tau_l = law(c[0], rel - half * s[5], ca.fmin, ca.fmax, figures)[0]
+        tau_r = law(c[1], rel + half * s[5], ca.fmin, ca.fmax, figures)[0]
+        return f(s, ca.vertcat(tau_l, tau_r), body)
+
+    k1 = rhs(xs)
+    k2 = rhs(xs + dt / 2 * k1)
+    k3 = rhs(xs + dt / 2 * k2)
+    k4 = rhs(xs + dt * k3)
+    x_next = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("pb_step_motor_yaw", [xs, c, pm, dt], [x_next], ["x", "c", "p_motor", "dt"], ["x_next"])
+
+
+def motor_parameter_row(params: BalancerParams, motor) -> np.ndarray:
+    """The ``p_motor`` row (1, n) of the motor step: ``params``'s vector, then ``motor``'s
+    (:class:`agents.motor.MotorParams`) figures."""
+    return np.asarray([list(params.vector()) + motor.vector()], dtype=float)
 
 
 class ClosedLoop(NamedTuple):
@@ -330,14 +382,17 @@ class BalancerModel:
         be = self.loop_backend(controller)
         return ClosedLoop(*be.closed_loop(x0, c0, theta, noise, self._pp(p, n), dt_s / substeps, int(substeps)))
 
-    def loop_backend(self, controller: ca.Function):
+    def loop_backend(self, controller: ca.Function, step: str = "step"):
         """The backend that runs ``controller``'s closed loop (built once per controller).
         Its ``closed_loop(x0, c0, theta, noise, p, h, substeps)`` takes contiguous float
         arrays as :meth:`closed_loop` documents, without checks: for callers in a hot loop
-        that validated their arrays once."""
-        key = id(controller)
+        that validated their arrays once. ``step``: the step between the controller's
+        calls, ``"step"`` (torques held over the period) or, for the yaw model,
+        ``"motor_step"`` (the controller gives the motor commands, the motors are
+        evaluated inside the RK4 stages; ``p`` is then :func:`motor_parameter_row`'s)."""
+        key = (id(controller), step)
         if key not in self._loops:
-            fns = {**self.functions, "loop": controller}
+            fns = {**self.functions, "step": self.functions[step], "loop": controller}
             self._loops[key] = (controller, fns, _compiled.backend(fns, self._backend.name))
         return self._loops[key][2]
 

@@ -47,8 +47,7 @@ import numpy as np
 from agents.command import MAX_COMMAND
 from agents.params import check_numbers
 
-__all__ = ["MotorParams", "DCMotor", "MAX_COMMAND"]
-
+__all__ = ["MotorParams", "DCMotor", "MAX_COMMAND", "MOTOR_PARAM_NAMES"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +63,15 @@ class MotorParams:
     def __post_init__(self) -> None:
         check_numbers(self, [f.name for f in fields(self)])
 
+    def vector(self) -> list[float]:
+        """The figures in :data:`MOTOR_PARAM_NAMES` order (the motor step's parameter
+        row after the body's, :mod:`agents.model`)."""
+        return [float(getattr(self, name)) for name in MOTOR_PARAM_NAMES]
+
+
+#: the motor's figures in the order of :meth:`MotorParams.vector`
+MOTOR_PARAM_NAMES = tuple(f.name for f in fields(MotorParams))
+
 
 class DCMotor:
     """Batched DC motor: every method takes arrays of commands and relative wheel rates.
@@ -75,9 +83,12 @@ class DCMotor:
     def __init__(self, params: MotorParams | None = None) -> None:
         self.params = params or MotorParams()
 
-    def equations(self, command, wheel_rate_rel, fmin=np.fmin, fmax=np.fmax):
-        """``(torque N m, current A, supply power W)`` of commands and relative rates."""
-        p = self.params
+    def equations(self, command, wheel_rate_rel, fmin=np.fmin, fmax=np.fmax, params=None):
+        """``(torque N m, current A, supply power W)`` of commands and relative rates.
+        ``params``: figures to use instead of :attr:`params` (any object with
+        :class:`MotorParams`'s attributes: the motor step of :mod:`agents.model` passes
+        casadi symbols, so its C takes the figures as inputs)."""
+        p = self.params if params is None else params
         duty = fmin(fmax(command / MAX_COMMAND, -1.0), 1.0)
         drive = duty - wheel_rate_rel / p.no_load_speed_rad_s
         torque = fmin(fmax(p.stall_torque_nm * drive, -p.torque_limit_nm), p.torque_limit_nm)

@@ -8,7 +8,13 @@ Robots
     phi_dot, theta, theta_dot, psi, psi_dot, p_x, p_y]``), all robots integrated as one
     batch with RK4 (``substeps`` per control period ``dt_s``). The wheel torques come
     from the motor model (:mod:`agents.motor`) driven by the commands ``[c_L, c_R]``
-    (±1000) and the wheels' speeds relative to the body, held over the period.
+    (±1000, held over the period) and the wheels' speeds relative to the body,
+    evaluated inside every RK4 stage: the model's motor step
+    (``functions["motor_step"]`` of :mod:`agents.model`), the one the
+    hardware-in-the-loop robot (:mod:`hw.hil`) steps with. (Before, the torque was
+    computed once per period and held, an explicit Euler step of the motor's back-EMF
+    damping, which made a stiff wheel-speed feedback unstable in the arena where it is
+    stable on the robot: ``docs/arena.md``.)
 Contacts (pymunk)
     In pymunk each robot is a dynamic circle of radius ``footprint_radius_m`` (it covers
     the wheels and the body lying on its bumper). Every period the model proposes a
@@ -184,20 +190,23 @@ def _room_origins(cfg: ArenaConfig) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def _period_function(motor: MotorParams, battery: BatteryParams, dt_s: float, half_track: float) -> ca.Function:
-    """One control period of the robot's electrics as a casadi function for
-    ``BalancerModel.closed_loop``: inputs ``[c_L, c_R, charging]`` through the 'noise'
-    row, the battery energy (J) as memory; out the wheel torques, the next energy and
-    the motors' supply power (W) as the 'reward'. The lines are :class:`DCMotor`'s and
-    :class:`Batteries`'s own equations, evaluated on casadi symbols."""
+    """One control period of the robot's electrics as a casadi function for the closed
+    loop of the model's motor step (``BalancerModel.loop_backend(..., "motor_step")``):
+    inputs ``[c_L, c_R, charging]`` through the 'noise' row, the battery energy (J) as
+    memory; out the commands (the motor step evaluates the motors inside its RK4
+    stages), the next energy and the motors' supply power (W) as the 'reward', taken at
+    the period's start (the battery's bookkeeping; the torques are the step's). The
+    lines are :class:`DCMotor`'s and :class:`Batteries`'s own equations, evaluated on
+    casadi symbols."""
     x, inp, energy, unused = ca.SX.sym("x", 8), ca.SX.sym("inputs", 3), ca.SX.sym("energy", 1), ca.SX.sym("unused", 1)
     rate_l = x[1] - half_track * x[5] - x[3]
     rate_r = x[1] + half_track * x[5] - x[3]
     m = DCMotor(motor)
-    tau_l, _, p_l = m.equations(inp[0], rate_l, ca.fmin, ca.fmax)
-    tau_r, _, p_r = m.equations(inp[1], rate_r, ca.fmin, ca.fmax)
+    _, _, p_l = m.equations(inp[0], rate_l, ca.fmin, ca.fmax)
+    _, _, p_r = m.equations(inp[1], rate_r, ca.fmin, ca.fmax)
     watts = p_l + p_r
     e_next = Batteries.next_energy(battery, energy, dt_s, watts, inp[2], ca.fmin, ca.fmax)
-    return ca.Function("pb_ctrl_arena_period", [x, inp, energy, unused], [ca.vertcat(tau_l, tau_r), e_next, watts])
+    return ca.Function("pb_ctrl_arena_period", [x, inp, energy, unused], [inp[0:2], e_next, watts])
 
 
 def _empty_space(space: pymunk.Space) -> None:

@@ -13,8 +13,9 @@ built and chosen then, once, by the switch :mod:`agents.backend`:
     when the model kernel itself runs in numpy). The observer's readouts take the same
     path as the world they read (:class:`arena.sensors.observer.Observer`).
 The model kernel
-    ``BalancerModel.closed_loop`` of the world's period function, bound once to its
-    input buffers (:meth:`run_model`).
+    The closed loop of the world's period function and the model's motor step (the
+    motors inside the RK4 stages, :mod:`agents.model`), bound once to its input
+    buffers (:meth:`run_model`).
 pymunk's body records
     The map from pymunk's native body order to robot indices and the record buffers
     (:meth:`bind_bodies`, after every change of the space's bodies), exchanged through
@@ -34,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import pymunk.batch as pmb
 
+from agents.model import motor_parameter_row
 from arena.sensors._geometry import Addresses
 
 __all__ = ["WorldBackend", "BodyIO"]
@@ -153,8 +155,8 @@ class WorldBackend:
         self._inputs = np.zeros((n, 1, 3))
         self._x_in = np.zeros((n, 8))
         self._e_in = np.zeros((n, 1))
-        self._p_row = np.ascontiguousarray(np.asarray(cfg.robot.vector(), dtype=float).reshape(1, -1))
-        self._run_kernel = world.model.loop_backend(period).bind_loop(
+        self._p_row = np.ascontiguousarray(motor_parameter_row(cfg.robot, cfg.motor))
+        self._run_kernel = world.model.loop_backend(period, "motor_step").bind_loop(
             self._x_in, self._e_in, self._no_theta, self._inputs, self._p_row, cfg.dt_s / cfg.substeps, cfg.substeps
         )
         self._inv_dt = 1.0 / cfg.dt_s

@@ -8,11 +8,14 @@ unmodified; only its IMU and the far end of its board link are simulated.
   at most ``physics_dt_s`` (1 ms), its wheel torques from :class:`agents.motor.DCMotor`
   of the commands the board's pins express, evaluated inside each RK4 stage (the
   wheels' back-EMF time constant is about 6 ms, close to the control period, so a
-  torque held over a step would misstate it; the arena holds it over its period).
+  torque held over a step would misstate it): the model's motor step
+  (:mod:`agents.model`), the one the arena steps with.
   Quadrature encoders on the relative wheel angles ``phi_i - theta``
-  (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU:
-  samples every 5-6 ms (uniform intervals), tilt with bias ``tilt_bias_rad`` and white
-  noise ``tilt_noise_rad``, gyro with bias and noise.
+  (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU
+  is :class:`agents.imu.PhoneImu` (the arena's observer reads the same model): a
+  sample every 5-6 ms, tilt and gyro with bias and white noise, the physics step cut
+  at each sample's time; its generator is spawned from the run's, so its samples are
+  what the arena's IMU gives for the same generator.
 * Its surroundings, optional (:class:`Scene`): a room's walls and boxes on the floor,
   the robot's start point and heading. The three infrared rangers see them by the
   arena's law (:mod:`agents.ranger`: the same rays, wall and box geometry, noise
@@ -62,7 +65,6 @@ moment the board's both motor commands are 0.
 
 from __future__ import annotations
 
-import functools
 import math
 import socket
 import threading
@@ -72,6 +74,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents import derive_balancer
+from agents.imu import ImuParams, PhoneImu
+from agents.model import custom_step_backend, motor_parameter_row
 from agents.motor import DCMotor, MotorParams
 from agents.observation import INDEX as OBSERVATION_INDEX
 from agents.observation import RANGE_NAMES
@@ -85,7 +89,6 @@ from hw.transport import LinkLost, TcpLink
 from untrusted import short
 
 __all__ = [
-    "ImuNoise",
     "Scene",
     "SimRobot",
     "SimBoard",
@@ -107,18 +110,6 @@ _GRAY = ((0, 0), (0, 1), (1, 1), (1, 0))
 MAX_SCENE_M = 1000.0
 MAX_BOXES = 256
 SUPPORTED_INTERFACES = (b"IOIO0003", b"IOIO0004", b"IOIO0005")
-
-
-@dataclass(frozen=True)
-class ImuNoise:
-    """The simulated phone IMU (defaults: a phone-grade MEMS unit, assumptions)."""
-
-    period_min_s: float = 0.005
-    period_max_s: float = 0.006
-    tilt_noise_rad: float = 0.002
-    tilt_bias_rad: float = 0.003
-    gyro_noise_rad_s: float = 0.02
-    gyro_bias_rad_s: float = 0.01
 
 
 def _numbers(value, k: int, name: str) -> tuple:
@@ -204,33 +195,12 @@ class Scene:
         return float(surface_clearance(np.asarray(p, dtype=float), self.room_m, 0.0, self.boxes_m)[0])
 
 
-@functools.lru_cache(maxsize=None)
-def _physics(motor: MotorParams, half: float):
+def _physics():
     """The backend of one RK4 step of the body with its motors inside the derivative:
-    the torque follows the wheel's relative speed within the step (the motor's
-    electrical time constant is neglected, the wheel's mechanical one, about 6 ms, is
-    not). Its motor numbers are in the expression, so no C of it is generated ahead: the
-    compiled backend interprets its instruction list (:mod:`agents._compiled`, with the
-    model's bumper-crossing split), numpy replays it where the kernels were not built."""
-    import casadi as ca
-
-    from agents.model import custom_step_backend
-
-    f = derive_balancer(yaw=True).functions["f"]  # parameters are its third input
-    x, c, h = ca.SX.sym("x", 8), ca.SX.sym("c", 2), ca.SX.sym("h")
-    p = ca.SX.sym("p", f.nnz_in(2))
-    m = DCMotor(motor)
-
-    def rhs(s):
-        tau_l = m.equations(c[0], s[1] - half * s[5] - s[3], ca.fmin, ca.fmax)[0]
-        tau_r = m.equations(c[1], s[1] + half * s[5] - s[3], ca.fmin, ca.fmax)[0]
-        return f(s, ca.vertcat(tau_l, tau_r), p)
-
-    k1 = rhs(x)
-    k2 = rhs(x + h / 2 * k1)
-    k3 = rhs(x + h / 2 * k2)
-    k4 = rhs(x + h * k3)
-    return custom_step_backend(ca.Function("pb_hil_step", [x, c, p, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]))
+    the model's motor step (:mod:`agents.model`, ``functions["motor_step"]``, the one
+    the arena steps with), its C generated ahead; numpy replays it where the kernels
+    were not built. Its parameter row is :func:`agents.model.motor_parameter_row`."""
+    return custom_step_backend(derive_balancer(yaw=True).functions["motor_step"])
 
 
 class SimRobot:
@@ -246,7 +216,7 @@ class SimRobot:
         params: BalancerParams = ARENA_ROBOT,
         motor: MotorParams | None = None,
         start: str = "lying",
-        imu: ImuNoise | None = None,
+        imu: ImuParams | None = None,
         physics_dt_s: float = 0.001,
         counts_per_rev: int = 1920,
         tilt_rad: float = 0.0,
@@ -256,8 +226,8 @@ class SimRobot:
         self.params, self.rng = params, rng
         self.motor = DCMotor(motor)
         self.half = params.wheel_separation_m / (2 * params.wheel_radius_m)
-        self._p = np.asarray([params.vector()], dtype=float)
-        self._backend = _physics(self.motor.params, self.half)
+        self._p = motor_parameter_row(params, self.motor.params)
+        self._backend = _physics()
         self.x = np.zeros(8)
         if start == "lying":
             self.x[2] = (1.0 if rng.random() < 0.5 else -1.0) * params.bumper_angle_rad
@@ -272,11 +242,11 @@ class SimRobot:
         self.commands = np.zeros(2)
         self.cpr = counts_per_rev
         self.counts = [0, 0]
-        self.imu_noise = imu or ImuNoise()
-        self.imu_bias = (self.imu_noise.tilt_bias_rad, self.imu_noise.gyro_bias_rad_s)
+        #: the phone's IMU (:class:`agents.imu.PhoneImu`), its generator spawned from ``rng``
+        self.imu = PhoneImu(imu or ImuParams(), rng.spawn(1), self.x[2:4].reshape(1, 2), 0.0)
         self.imu_samples: list[ImuSample] = []
+        self._keep_imu_sample()
         self.imu_on = True
-        self._next_imu = rng.uniform(0.0, self.imu_noise.period_max_s)
         self.trace_t: list[float] = []
         self.trace_theta: list[float] = []
         self.scene = scene
@@ -320,12 +290,9 @@ class SimRobot:
         x = self.x
         return x[0] - self.half * x[4] - x[2], x[0] + self.half * x[4] - x[2]
 
-    def _sample_imu(self, t: float) -> None:
-        n = self.imu_noise
-        theta = self.x[2] + self.imu_bias[0] + n.tilt_noise_rad * self.rng.standard_normal()
-        rate = self.x[3] + self.imu_bias[1] + n.gyro_noise_rad_s * self.rng.standard_normal()
-        self.imu_samples.append(ImuSample(float(theta), float(rate), t))
-        self._next_imu = t + self.rng.uniform(n.period_min_s, n.period_max_s)
+    def _keep_imu_sample(self) -> None:
+        imu = self.imu
+        self.imu_samples.append(ImuSample(float(imu.value[0, 0]), float(imu.value[0, 1]), float(imu.stamp_s[0])))
 
     def latest(self, now_s: float):
         """The phone's IMU reading: the newest sample taken at or before ``now_s``."""
@@ -338,8 +305,9 @@ class SimRobot:
         edges = []
         while self.t < t_end - 1e-12:
             h = min(self.dt, t_end - self.t)
-            if self.imu_on and self._next_imu <= self.t + h:
-                h = max(self._next_imu - self.t, 1e-9)
+            next_imu = float(self.imu.next_s[0])
+            if self.imu_on and next_imu <= self.t + h:
+                h = max(next_imu - self.t, 1e-9)
             self.x = self._backend.step(self.x.reshape(1, 8), self.commands.reshape(1, 2), self._p, h, 1)[0]
             self.t += h
             if not np.all(np.isfinite(self.x)):
@@ -352,8 +320,9 @@ class SimRobot:
                     a0, _ = _GRAY[old % 4]
                     a1, b1 = _GRAY[self.counts[k] % 4]
                     edges.append((k, 0, a1) if a0 != a1 else (k, 1, b1))
-            if self.imu_on and self.t >= self._next_imu - 1e-12:
-                self._sample_imu(self.t)
+            if self.imu_on and self.t >= next_imu - 1e-12:
+                self.imu.take([0], self.x[2:4], [self.t])
+                self._keep_imu_sample()
             if self.scene is not None:
                 self._check_contact()
                 if self.t + 1e-12 >= self._next_range_s:
@@ -662,7 +631,7 @@ def run_hil(
     dt_s: float = 0.005,
     tick_jitter_s: float = 0.0003,
     faults=None,
-    imu: ImuNoise | None = None,
+    imu: ImuParams | None = None,
     safety: Safety | None = None,
     excite: float = 0.0,
     keep_telemetry: bool = False,
@@ -861,7 +830,7 @@ def run_hil_realtime(
     seconds: float = 10.0,
     seed: int = 0,
     start: str = "upright",
-    imu: ImuNoise | None = None,
+    imu: ImuParams | None = None,
     telemetry_stream=None,
     stop=None,
     scene: Scene | None = None,
