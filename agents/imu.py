@@ -29,8 +29,9 @@ calibration). ``bias="fixed"`` (the default) gives every robot those biases;
 its generator. ``hw.identify`` fits the biases back from HIL runs.
 
 Randomness
-    Every robot has its own ``numpy.random.Generator`` (the arena spawns them from each
-    room's episode generator, the HIL from its run's), and draws from it in one fixed
+    Every robot has its own ``numpy.random.Generator`` (:func:`imu_generators`: the arena
+    derives them from each room's episode generator, the HIL from its run's, without
+    drawing from that generator), and draws from it in one fixed
     order: its biases when drawn (2 normals), the phase of the first sample (1 uniform:
     the first sample is ``U[0, period_min_s]`` old at the start), then blocks of
     :attr:`PhoneImu.BLOCK` samples, each block ``standard_normal((BLOCK, 2))`` then
@@ -48,7 +49,7 @@ import numpy as np
 from agents.params import check_numbers
 from agents.snapshot import load_attrs, save_attrs
 
-__all__ = ["ImuParams", "PhoneImu"]
+__all__ = ["ImuParams", "PhoneImu", "imu_generators", "IMU_SPAWN_KEY"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,26 @@ class ImuParams:
             raise ValueError(f"ImuParams.period_max_s must be >= period_min_s, got {self.period_max_s!r} < {self.period_min_s!r}")
         if self.bias not in ("fixed", "drawn"):
             raise ValueError(f"ImuParams.bias must be 'fixed' or 'drawn', got {self.bias!r}")
+
+
+#: the spawn-key entry under which the IMUs' generators derive from an episode's
+#: (:func:`imu_generators`), apart from the children ``Generator.spawn`` numbers 0, 1, ...
+IMU_SPAWN_KEY = 0x1B0_1B0
+
+
+def imu_generators(rng: np.random.Generator, count: int) -> list[np.random.Generator]:
+    """The generators of ``count`` robots' IMUs, derived from the episode generator
+    ``rng``: children of its seed sequence under :data:`IMU_SPAWN_KEY` (robot ``j`` the
+    key ``(..., IMU_SPAWN_KEY, j)``). Nothing is drawn from ``rng`` and its seed sequence
+    is not spawned from (its count of children is not touched), so the episode's other
+    draws are the same with the IMU on or off, and generators made from one shared seed
+    sequence get the same IMU streams. A generator without a seed sequence (its state
+    set by hand) gives one draw of its own for a seed."""
+    ss = rng.bit_generator.seed_seq
+    if not isinstance(ss, np.random.SeedSequence):
+        ss = np.random.SeedSequence(int(rng.integers(2**63)))
+    return [np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, IMU_SPAWN_KEY, j),
+                                                         pool_size=ss.pool_size)) for j in range(count)]  # fmt: skip
 
 
 def _rng_state(rng: np.random.Generator) -> list:

@@ -224,9 +224,9 @@ def _symbolic(yaw: bool) -> dict[str, ca.Function]:
 
 def _motor_step(f: ca.Function, half, p) -> ca.Function:
     """One RK4 step of the body with its motors inside the derivative (module docstring,
-    "Motors inside the step"): ``(x, c, p_motor, dt) -> x_next``, ``c = [c_L, c_R]``
-    the commands (+-1000), ``p_motor`` the body's parameter row followed by the motor's
-    figures (:data:`agents.motor.MOTOR_PARAM_NAMES`). ``half`` (``d / 2r``) is an
+    "Motors inside the step"): ``(x, u, p, dt) -> x_next`` (the inputs named as the
+    other steps'), ``u = [c_L, c_R]`` the commands (+-1000), ``p`` the body's parameter
+    row followed by the motor's figures (:data:`agents.motor.MOTOR_PARAM_NAMES`). ``half`` (``d / 2r``) is an
     expression of ``p``, the body's parameters, which are the first entries of
     ``p_motor``."""
     xs, c, dt = ca.SX.sym("x", 8), ca.SX.sym("c", 2), ca.SX.sym("dt")
@@ -247,7 +247,7 @@ def _motor_step(f: ca.Function, half, p) -> ca.Function:
     k3 = rhs(xs + dt / 2 * k2)
     k4 = rhs(xs + dt * k3)
     x_next = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("pb_step_motor_yaw", [xs, c, pm, dt], [x_next], ["x", "c", "p_motor", "dt"], ["x_next"])
+    return ca.Function("pb_step_motor_yaw", [xs, c, pm, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
 
 
 def motor_parameter_row(params: BalancerParams, motor) -> np.ndarray:

@@ -320,14 +320,20 @@ class Scenario:
     #: seed of its own gives it here)
     sensor_seed = 0
 
-    def observer(self, world: World) -> Observer:
-        """The batch's observer: ``vision``, ``read_qr``, and the range sensor where
+    #: the phone IMU's figures (:class:`agents.imu.ImuParams`: tilt and rate as the phone
+    #: reads them), or None: exact tilt and rate
+    imu = None
+
+    def observer(self, world: World, rngs=None) -> Observer:
+        """The batch's observer: ``vision``, ``read_qr``, the range sensor where
         ``ranging`` says so or a layer of the stack reads it (its spec's ``sensors``;
-        then with the default :class:`RangeParams` seeded by :attr:`sensor_seed`)."""
+        then with the default :class:`RangeParams` seeded by :attr:`sensor_seed`), and
+        the phone IMU where :attr:`imu` is set, each robot's spawned from its room's
+        episode generator of ``rngs``."""
         ranging = self.ranging
         if ranging is None and any("range" in LAYERS[u.name].sensors for u in self.stack_spec.layers):
             ranging = RangeParams(seed=self.sensor_seed)
-        return Observer(world, vision=self.vision, read_qr=self.read_qr, ranging=ranging)
+        return Observer(world, vision=self.vision, read_qr=self.read_qr, ranging=ranging, imu=self.imu, imu_rngs=rngs)
 
     # -- the stack -----------------------------------------------------------------
     def make_layer(self, use: LayerUse, params, n: int):
@@ -357,7 +363,7 @@ class Scenario:
         world = self.world(rngs)
         self.place(world, rngs)
         world.sync()
-        observer = self.observer(world)
+        observer = self.observer(world, rngs)
         stack = self.stack(world.n, params)
         stack.reset(world.n)
         return world, observer, stack

@@ -14,7 +14,8 @@ unmodified; only its IMU and the far end of its board link are simulated.
   (``phi_L,R = phi -+ (d / 2r) psi``), ``counts_per_rev`` per turn. The phone's IMU
   is :class:`agents.imu.PhoneImu` (the arena's observer reads the same model): a
   sample every 5-6 ms, tilt and gyro with bias and white noise, the physics step cut
-  at each sample's time; its generator is spawned from the run's, so its samples are
+  at each sample's time; its generator is derived from the run's
+  (:func:`agents.imu.imu_generators`), so its samples are
   what the arena's IMU gives for the same generator.
 * Its surroundings, optional (:class:`Scene`): a room's walls and boxes on the floor,
   the robot's start point and heading. The three infrared rangers see them by the
@@ -74,7 +75,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents import derive_balancer
-from agents.imu import ImuParams, PhoneImu
+from agents.imu import ImuParams, PhoneImu, imu_generators
 from agents.model import custom_step_backend, motor_parameter_row
 from agents.motor import DCMotor, MotorParams
 from agents.observation import INDEX as OBSERVATION_INDEX
@@ -242,8 +243,8 @@ class SimRobot:
         self.commands = np.zeros(2)
         self.cpr = counts_per_rev
         self.counts = [0, 0]
-        #: the phone's IMU (:class:`agents.imu.PhoneImu`), its generator spawned from ``rng``
-        self.imu = PhoneImu(imu or ImuParams(), rng.spawn(1), self.x[2:4].reshape(1, 2), 0.0)
+        #: the phone's IMU (:class:`agents.imu.PhoneImu`), its generator derived from ``rng``
+        self.imu = PhoneImu(imu or ImuParams(), imu_generators(rng, 1), self.x[2:4].reshape(1, 2), 0.0)
         self.imu_samples: list[ImuSample] = []
         self._keep_imu_sample()
         self.imu_on = True

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.battery import BatteryParams
+from agents.imu import ImuParams
 from agents.snapshot import pack, unpack
 from arena.scenario import Scenario, StackError, run_stack
 from arena.world import ArenaConfig
@@ -66,6 +67,7 @@ class Population(Scenario):
 
     name = "population"
     read_qr = True
+    imu = ImuParams()  # tilt and rate as the phone's IMU gives them (agents.imu)
     default_stack = {
         "layers": [
             {"name": "balance", "params": "hand"},
@@ -244,7 +246,7 @@ def run(sc, out: Path, progress=None) -> dict:
     genes = base * (1.0 + sc.genome.spread * rng.standard_normal((n, base.size)))
     kept = [j for j, name in enumerate(spec(pop.stack_spec.learned).names) if name in _KEPT_GENES]
     genes[:, kept] = base[kept]
-    observer = pop.observer(world)
+    observer = pop.observer(world, [rng])
     stack = pop.stack(n, genes.copy())
     stack.reset(n)
     diversity0 = _diversity(genes, world.alive, base)

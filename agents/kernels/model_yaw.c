@@ -1942,7 +1942,7 @@ CASADI_SYMBOL_EXPORT int pb_step_yaw_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* pb_step_motor_yaw:(x[8],c[2],p_motor[20],dt)->(x_next[8]) */
+/* pb_step_motor_yaw:(x[8],u[2],p[20],dt)->(x_next[8]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -3379,8 +3379,8 @@ CASADI_SYMBOL_EXPORT casadi_real pb_step_motor_yaw_default_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* pb_step_motor_yaw_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
-    case 1: return "c";
-    case 2: return "p_motor";
+    case 1: return "u";
+    case 2: return "p";
     case 3: return "dt";
     default: return 0;
   }

@@ -16,7 +16,7 @@ int pb_energy_yaw(const double** arg, double** res, long long* iw, double* w, in
 /* pb_step_yaw:(x[8],u[2],p[15],dt)->(x_next[8]), instructions sha256 1b383dcd2d8b848a9a22ac0c91bbb74167acec4433ae24c756c16759352a71d7 */
 int pb_step_yaw(const double** arg, double** res, long long* iw, double* w, int mem);
 
-/* pb_step_motor_yaw:(x[8],c[2],p_motor[20],dt)->(x_next[8]), instructions sha256 6e5a2134b26a0468d7b867d8198933d7277967d3f9521709f88052e2c3c27354 */
+/* pb_step_motor_yaw:(x[8],u[2],p[20],dt)->(x_next[8]), instructions sha256 6e5a2134b26a0468d7b867d8198933d7277967d3f9521709f88052e2c3c27354 */
 int pb_step_motor_yaw(const double** arg, double** res, long long* iw, double* w, int mem);
 
 #endif

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from agents.imu import ImuParams
 from agents.observation import INDEX
 from arena.scenario import Scenario, StackError, run_stack
 from arena.task import Task
@@ -44,6 +45,11 @@ class ArenaLayerTask(Task, Scenario):
     parameters in the description are the search's initial mean. Subclasses give the
     ``name``, ``horizon``, ``default_stack``, the reward and the success criterion, and
     where needed the start (``place``), ``screens`` and ``final_ok``.
+
+    The observation's tilt and rate are the phone IMU's (:attr:`imu`, the HIL's model
+    :mod:`agents.imu`, each episode's IMU derived from its generator), so a learned
+    bundle meets in the HIL the sensor it learned with; ``imu = None`` (on the class or
+    an instance) gives exact ones.
     """
 
     dt_s = 0.005
@@ -54,6 +60,8 @@ class ArenaLayerTask(Task, Scenario):
     success_starts = 4
     robots_per_room = 1  # the learner is each room's first robot; the others are partners
     read_qr = False
+    #: tilt and rate as the phone's IMU gives them (the HIL's model); None: exact
+    imu = ImuParams()
 
     def __init__(self, horizon: int | None = None, stack=None) -> None:
         Scenario.__init__(self, stack)

@@ -2,7 +2,17 @@
 :mod:`agents.observation`, with vision refreshed once per camera frame.
 
 Shared by the PettingZoo environment and the batched behaviour tasks, so both see the
-same observations."""
+same observations.
+
+Tilt and tilt rate: exact (the world's ``theta`` and ``theta_dot`` at the tick), or, with
+``imu`` (:class:`agents.imu.ImuParams`), the phone's IMU of :mod:`agents.imu`, the model
+the hardware-in-the-loop robot's phone reads: each robot's newest sample (bias, white
+noise, 5-6 ms apart, so 0-6 ms old at a tick). The world's state is seen once per
+control period, so a sample taken at ``s`` inside a period ``(t0, t1]`` reads the true
+state linearly interpolated between the period's ends (:meth:`agents.imu.PhoneImu.sample`,
+in :meth:`Observer.after_step`). Each robot's IMU draws from its own generator, derived
+from its room's episode generator (``imu_rngs``, :func:`agents.imu.imu_generators`), so an episode's samples do not depend
+on the other rooms of its batch."""
 
 from __future__ import annotations
 
@@ -12,6 +22,7 @@ import numpy as np
 
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 
+from agents.imu import ImuParams, PhoneImu, imu_generators
 from agents.observation import BATTERY_LEDS, CORE_NAMES, INVISIBLE_CX, INVISIBLE_D, RANGE_NAMES, TARGET_COLOURS
 from agents.ranger import RangeParams
 from arena.sensors import blobs, qr
@@ -45,7 +56,11 @@ class Observer:
     (``self.camera``, which keeps the views' caches). ``ranging``: the infrared range
     sensor's figures (:class:`agents.ranger.RangeParams`), or None (off, the
     default): when on, ``self.range`` is its :class:`~arena.sensors.range.RangeSensor`
-    and the observation's fields :data:`names` end with its readings."""
+    and the observation's fields :data:`names` end with its readings. ``imu``: the
+    phone IMU's figures (:class:`agents.imu.ImuParams`), or None (exact tilt and rate,
+    the default); ``imu_rngs``: one generator per room of the world, from which each
+    robot's IMU generator is derived (:func:`agents.imu.imu_generators`; default: from
+    generators spawned from ``default_rng(0)``)."""
 
     def __init__(
         self,
@@ -55,6 +70,8 @@ class Observer:
         read_qr=True,
         scales=None,
         ranging: RangeParams | None = None,
+        imu: ImuParams | None = None,
+        imu_rngs=None,
     ):
         if vision not in ("camera", "analytic", "none"):
             raise ValueError(f"vision must be 'camera', 'analytic' or 'none', got {vision!r}")
@@ -82,6 +99,17 @@ class Observer:
         self.names = CORE_NAMES + (() if self.range is None else RANGE_NAMES)
         #: the optional sensors that are on (:data:`agents.observation.SENSOR_FIELDS`)
         self.sensors = () if self.range is None else ("range",)
+        #: the robots' phone IMUs (:class:`agents.imu.PhoneImu`), or None: exact tilt and rate
+        self.imu = None
+        if imu is not None:
+            rooms = world.config.n_rooms
+            gens = list(imu_rngs) if imu_rngs is not None else np.random.default_rng(0).spawn(rooms)
+            if len(gens) != rooms:
+                raise ValueError(f"imu_rngs must hold one generator per room ({rooms}), got {len(gens)}")
+            per_room = world.n // rooms
+            robots = [g for room in gens for g in imu_generators(room, per_room)]
+            self.imu = PhoneImu(imu, robots, world.x[:, 2:4], world.time_s)
+            self._imu_truth, self._imu_t = world.x[:, 2:4].copy(), world.time_s
         self.refresh()
 
     _STATE = ("features", "_last_sign", "_next_frame_s", "_block")
@@ -92,16 +120,23 @@ class Observer:
         data = {**save_attrs(self, self._STATE), "qr": pack([None if q is None else list(q) for q in self.qr])}
         if self.range is not None:
             data["range"] = self.range.snapshot()
+        if self.imu is not None:
+            data["imu"] = {**self.imu.snapshot(), "truth": pack(self._imu_truth), "t": pack(self._imu_t)}
         return data
 
     def restore(self, data: dict) -> None:
         if ("range" in data) != (self.range is not None):
             raise ValueError("the snapshot is of an observer " + ("without" if self.range else "with") + " a range sensor")
+        if ("imu" in data) != (self.imu is not None):
+            raise ValueError("the snapshot is of an observer " + ("without" if self.imu else "with") + " an IMU")
         load_attrs(self, self._STATE, data)
         self.qr = [None if q is None else tuple(q) for q in unpack(data["qr"])]
         self._block_ptr_of = None
         if self.range is not None:
             self.range.restore(data["range"])
+        if self.imu is not None:
+            self.imu.restore(data["imu"])
+            self._imu_truth, self._imu_t = unpack(data["imu"]["truth"]), unpack(data["imu"]["t"])
 
     def refresh(self) -> None:
         """Take a camera frame now (vision features, QR codes)."""
@@ -161,8 +196,14 @@ class Observer:
         return self._chunk[k], self._chunk_ptr + k * self._chunk.strides[0]
 
     def after_step(self) -> None:
-        """Call after each world step: takes a frame, and a range reading, when one is due."""
-        if self.world.time_s + 1e-12 >= self._next_frame_s:
+        """Call after each world step: takes a frame, and a range reading, when one is
+        due, and the IMU samples taken during the step."""
+        w = self.world
+        if self.imu is not None:
+            truth = w.x[:, 2:4]
+            self.imu.sample(self._imu_t, self._imu_truth, w.time_s, truth)
+            self._imu_truth, self._imu_t = truth.copy(), w.time_s
+        if w.time_s + 1e-12 >= self._next_frame_s:
             self.refresh()
         if self.range is not None:
             self.range.after_step()
@@ -171,6 +212,8 @@ class Observer:
         """A fresh (n, len(names)) float32 array (rows handed out earlier are never
         overwritten): the core fields, then the range readings where that sensor is on."""
         core = self._observe_core()
+        if self.imu is not None:
+            core[:, 0:2] = self.imu.value
         if self.range is None:
             return core
         obs = np.empty((self.world.n, len(self.names)), dtype=np.float32)

@@ -16,6 +16,8 @@ import pytest
 
 from agents import _compiled, backend, derive_balancer
 from agents.kernels import compiler, generate
+from agents.model import motor_parameter_row
+from agents.motor import MotorParams
 
 ROOT = Path(__file__).resolve().parents[2]
 KERNELS = {"world_step": ROOT / "arena" / "kernels", "geometry": ROOT / "arena" / "sensors" / "kernels"}
@@ -54,8 +56,10 @@ def _sample_inputs(fn: ca.Function, rng, n: int) -> list[np.ndarray]:
 
     if fn.name().startswith(("pb_f_", "pb_energy_", "pb_step_")):
         model = derive_balancer(yaw=fn.name().endswith("_yaw"))
-        p = model.param_rows(model.params) * rng.uniform(0.9, 1.1, (n, fn.nnz_in("p")))
-        scales = {"x": 1.5, "u": 0.1, "dt": 0.0}
+        motor = fn.name() == "pb_step_motor_yaw"  # commands (+-1000) in, the motor's figures after the body's
+        rows = motor_parameter_row(model.params, MotorParams()) if motor else model.param_rows(model.params)
+        p = rows * rng.uniform(0.9, 1.1, (n, fn.nnz_in("p")))
+        scales = {"x": 1.5, "u": 600.0 if motor else 0.1, "dt": 0.0}
         out = [rng.normal(size=(n, fn.nnz_in(k))) * scales[k] for k in fn.name_in() if k != "p"]
         out.insert(fn.name_in().index("p"), p)
         if "dt" in fn.name_in():

@@ -304,3 +304,87 @@ def test_the_backend_gives_the_addresses_of_the_arrays_the_world_holds():
     assert w.backend.state_addresses() == held()
     w.restore(w.snapshot())
     assert w.backend.state_addresses() == held()
+
+
+# -- the motors inside the RK4 stages (agents.model's motor step, shared with the HIL) -------
+
+
+def _yaw_mode(k_phid: float, dt_s: float = 0.005):
+    """The yaw mode at rest upright under the per-wheel law c_i = k_phid * w_i (w_i the
+    wheel's speed relative to the body, sampled at the tick and held): psi_ddot = a psi_dot
+    + b c with the motors' back-EMF and the axle friction in ``a`` (linearized with the
+    model's f and the motor's torque). Returns (the exact one-period factor of the held
+    command, e^(a dt) + (e^(a dt) - 1) / a * bK; the continuous mode's factor e^((a + bK) dt);
+    the explicit-Euler factor of a torque held over the period, 1 + (a + bK) dt)."""
+    from agents import derive_balancer
+    from agents.motor import DCMotor
+
+    m, motor = derive_balancer(ARENA_ROBOT, yaw=True), DCMotor()
+    half, eps = ARENA_ROBOT.wheel_separation_m / (2 * ARENA_ROBOT.wheel_radius_m), 1e-4
+
+    def psi_ddot(x, c):
+        w = np.array([x[1] - x[3] - half * x[5], x[1] - x[3] + half * x[5]])
+        return m.f(x, motor.torque(c, w))[5]
+
+    x = np.zeros(8)
+    x[5] = eps
+    a = psi_ddot(x, np.zeros(2)) / eps
+    bk = psi_ddot(np.zeros(8), k_phid * np.array([-half * eps, half * eps])) / eps
+    held = math.exp(a * dt_s) + (math.exp(a * dt_s) - 1) / a * bk
+    return held, math.exp((a + bk) * dt_s), 1 + (a + bk) * dt_s
+
+
+@pytest.mark.parametrize("name", ["compiled", "numpy"])
+def test_the_yaw_mode_under_a_per_wheel_law_grows_and_decays_as_the_held_command_makes_it(name):
+    # the probe of issue 14: with the torque held over the period (explicit Euler on the
+    # motor loop) the factor was 1 + 315/s * 5 ms = 2.576 at k_phid = 208 and -1.21 at
+    # -100 (unstable where the robot is stable); with the motors inside the RK4 stages it is
+    # the exact factor of the held command within 0.2 % (RK4's error at 2.5 ms substeps)
+    with backend.use(name):
+        for k_phid, held_exact, old in ((208.0, 2.0023, 2.576), (-100.0, -0.4100, -1.217)):
+            held, continuous, euler = _yaw_mode(k_phid)
+            assert held == pytest.approx(held_exact, abs=1e-3) and euler == pytest.approx(old, abs=2e-3)
+            w = World(ArenaConfig(n_robots=1, start="upright"), np.random.default_rng(0))
+            w.x[0, 5] = 1e-4
+            w.sync()
+            w.step(k_phid * w.wheel_rates)
+            factor = w.x[0, 5] / 1e-4
+            assert factor == pytest.approx(held, rel=2e-3)
+    # at k_phid = -100 the mode decays (the robot's, |factor| 0.41 < 1); at 208 it grows
+    # by 2.0 a period, not by the continuous mode's e^(315/s * 5 ms) = 4.84: the command is
+    # the phone's, held for the period (on the robot and in the HIL alike)
+    assert abs(_yaw_mode(-100.0)[0]) < 0.5 and _yaw_mode(208.0)[1] == pytest.approx(4.84, abs=0.01)
+
+
+def test_the_arena_and_the_hil_agree_on_the_same_command_sequence():
+    # 2 s of the same commands (a random step per wheel every 50 ms, held per 5 ms tick)
+    # from the same state, lying and tilted: the arena (RK4 at 2.5 ms, pymunk, no contact)
+    # and the HIL robot (RK4 at <= 1 ms, the same motor step) within 5e-4 rad in the
+    # angles, 0.02 rad/s in the rates and 0.1 mm in position over the whole run; a torque
+    # held over the period (the old arena) is off by more than 0.1 rad/s in the rates
+    from agents import derive_balancer
+    from agents.motor import DCMotor
+    from hw.hil import SimRobot
+
+    model, motor = derive_balancer(ARENA_ROBOT, yaw=True), DCMotor()
+    for seed, start in ((0, "lying"), (1, "lying"), (2, "upright")):
+        rng = np.random.default_rng(seed)
+        robot = SimRobot(np.random.default_rng(seed), start=start, tilt_rad=0.05 if start == "upright" else 0.0)
+        robot.x[6:8] = 3.0
+        w = World(ArenaConfig(n_robots=1, start="upright", size_m=(6.0, 6.0)), np.random.default_rng(0))
+        w.x[0] = robot.x
+        w.sync()
+        held_torque = robot.x.copy()
+        commands = np.repeat(rng.uniform(-600, 600, (40, 2)), 10, axis=0)
+        err, err_held = np.zeros(8), np.zeros(8)
+        for k, c in enumerate(commands):
+            robot.commands = c.copy()
+            robot.advance(0.005 * (k + 1))
+            w.step(c.reshape(1, 2))
+            rates = w.relative_wheel_rates(held_torque.reshape(1, 8))[0]
+            held_torque = model.step(held_torque, motor.torque(c, rates), 0.005, 2)
+            err = np.maximum(err, np.abs(w.x[0] - robot.x))
+            err_held = np.maximum(err_held, np.abs(held_torque - robot.x))
+        assert not w.contact.any()
+        assert err[[0, 2, 4]].max() < 5e-4 and err[[1, 3, 5]].max() < 0.02 and err[6:].max() < 1e-4
+        assert err_held[[1, 3, 5]].max() > 0.1
