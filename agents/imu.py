@@ -131,8 +131,10 @@ class PhoneImu:
                 self.bias[i] *= g.standard_normal(2)
             phase[i] = g.random()
         self._sd = np.array([p.tilt_noise_rad, p.gyro_noise_rad_s])
-        self._z = np.empty((n, self.BLOCK, 2))
-        self._u = np.empty((n, self.BLOCK))
+        #: the drawn block: each sample's bias plus noise (n, BLOCK, 2) and the interval
+        #: to the next (n, BLOCK), and how many of each robot's are used
+        self._offset = np.empty((n, self.BLOCK, 2))
+        self._gap = np.empty((n, self.BLOCK))
         self._k = np.zeros(n, dtype=np.int64)
         self._draw(np.arange(n))
         self.value = np.empty((n, 2))
@@ -141,21 +143,22 @@ class PhoneImu:
         self._record(np.arange(n), truth0, t0_s - p.period_min_s * phase)
 
     def _draw(self, rows) -> None:
+        p = self.params
         for i in rows:
             g = self.rngs[i]
-            self._z[i] = g.standard_normal((self.BLOCK, 2))
-            self._u[i] = g.random(self.BLOCK)
+            self._offset[i] = self.bias[i] + self._sd * g.standard_normal((self.BLOCK, 2))
+            self._gap[i] = p.period_min_s + (p.period_max_s - p.period_min_s) * g.random(self.BLOCK)
         self._k[rows] = 0
 
     def _record(self, rows: np.ndarray, truth: np.ndarray, stamps: np.ndarray) -> None:
-        p, k = self.params, self._k[rows]
-        self.value[rows] = truth + self.bias[rows] + self._sd * self._z[rows, k]
+        k = self._k[rows]
+        self.value[rows] = truth + self._offset[rows, k]
         self.stamp_s[rows] = stamps
-        self.next_s[rows] = stamps + (p.period_min_s + (p.period_max_s - p.period_min_s) * self._u[rows, k])
-        self._k[rows] += 1
-        full = rows[self._k[rows] >= self.BLOCK]
-        if full.size:
-            self._draw(full)
+        self.next_s[rows] = stamps + self._gap[rows, k]
+        k += 1
+        self._k[rows] = k
+        if k.max() >= self.BLOCK:
+            self._draw(rows[k >= self.BLOCK])
 
     def due(self, t_s: float) -> np.ndarray:
         """Which robots have a sample due at or before ``t_s`` (n,) bool."""
@@ -171,21 +174,25 @@ class PhoneImu:
     def sample(self, t0_s: float, truth0: np.ndarray, t1_s: float, truth1: np.ndarray) -> None:
         """Take every sample due in ``(t0_s, t1_s]``, each from the true states ``truth0``
         at ``t0_s`` and ``truth1`` at ``t1_s`` (n, 2) interpolated linearly to its time."""
-        span = t1_s - t0_s
-        due = self.due(t1_s)
-        while due.any():
-            rows = np.flatnonzero(due)
+        span, last = t1_s - t0_s, t1_s + 1e-12
+        rows = np.flatnonzero(self.next_s <= last)
+        while rows.size:
             s = self.next_s[rows]
-            w = np.clip((s - t0_s) / span, 0.0, 1.0)[:, None] if span > 0 else np.ones((len(rows), 1))
             a = truth0[rows]
-            self._record(rows, a + w * (truth1[rows] - a), s)
-            due = self.due(t1_s)
+            if span > 0:
+                w = (s - t0_s) / span
+                np.clip(w, 0.0, 1.0, out=w)
+                truth = a + w[:, None] * (truth1[rows] - a)
+            else:
+                truth = truth1[rows]
+            self._record(rows, truth, s)
+            rows = rows[self.next_s[rows] <= last]
 
     def age_s(self, t_s: float) -> np.ndarray:
         """The age (s) of each robot's newest sample at ``t_s``."""
         return t_s - self.stamp_s
 
-    _STATE = ("bias", "value", "stamp_s", "next_s", "_z", "_u", "_k")
+    _STATE = ("bias", "value", "stamp_s", "next_s", "_offset", "_gap", "_k")
 
     def snapshot(self) -> dict:
         """The IMUs' state as JSON data (the drawn block and the generators' states)."""

@@ -214,7 +214,7 @@ def test_the_shipped_headers_declare_every_kernel_the_code_calls():
     assert set(integrate) == {"pb_batch", "pb_step", "pb_loop"}
     assert len(integrate["pb_loop"][1]) == 15  # world_step.c's pb_loop_t
     yaw = _compiled.header_signatures((_compiled.KERNELS / "model_yaw.h").read_text())
-    assert set(yaw) == {"pb_f_yaw", "pb_energy_yaw", "pb_step_yaw"}
+    assert set(yaw) == {"pb_f_yaw", "pb_energy_yaw", "pb_step_yaw", "pb_step_motor_yaw"}
     controllers = _compiled.header_signatures((_compiled.KERNELS / "controllers.h").read_text())
     assert set(controllers) == {"pb_ctrl_balancer_standup"}
 
