@@ -5,14 +5,11 @@ import pytest
 
 from agents.observation import INDEX, OBSERVATION_NAMES
 from arena.sensors.observer import Observer
-from arena.scenario import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.stack import LAYER_CLASSES, Command, Stack
 
 Balance, Forage = LAYER_CLASSES["balance"], LAYER_CLASSES["forage"]
-
-HAND_FORAGE = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
-
 
 def _obs(n=3, **cols):
     o = np.zeros((n, len(OBSERVATION_NAMES)), dtype=np.float32)
@@ -41,7 +38,7 @@ def test_balance_law_signs_and_saturation():
 
 
 def test_arbitration_fallen_hungry_and_fed():
-    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE)])
+    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
     stack.reset(4)
     o = _obs(4, theta=[0.0, 0.0, math.radians(25.0), 0.0], battery_leds=[0.25, 1.0, 0.25, 0.25], charging=[0, 0, 0, 1])
     stack.act(o)
@@ -67,7 +64,7 @@ def test_hand_written_stack_completes_the_forage_task():
         w.x[i, 4] = rng.uniform(-np.pi, np.pi)
     w.sync()
     obs = Observer(w, vision="analytic", read_qr=False)
-    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE)])
+    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
     stack.reset(n)
     charging_steps = np.zeros(n)
     for _ in range(6000):

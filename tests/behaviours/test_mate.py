@@ -6,15 +6,12 @@ import pytest
 
 from agents.observation import OBSERVATION_NAMES
 from arena.sensors.observer import Observer
-from arena.scenario import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.genome import Genome, encode
 from behaviours.stack import LAYER_CLASSES, Command, Stack
 
 Balance, Mate = LAYER_CLASSES["balance"], LAYER_CLASSES["mate"]
-
-HAND = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
-
 
 def _pair():
     w = World(ArenaConfig(n_robots=2, n_chargers=0, size_m=(3.0, 3.0), start="upright"), np.random.default_rng(0))
@@ -46,8 +43,8 @@ def _run(mate, steps, reader="decode"):
 def test_handshake_end_to_end_with_real_qr_codes(reader):
     """With OpenCV decoding the receiver's camera-resolution crop, and with the decoder's
     fitted envelope (the analytic mode's default)."""
-    genome = Genome("robot_1", "approach", tuple(float(v) for v in HAND))
-    mate = Mate(HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=encode(genome))
+    genome = Genome("robot_1", "approach", tuple(float(v) for v in HAND_GENES))
+    mate = Mate(HAND_GENES, roles=[Mate.RECEIVER, Mate.SENDER], payload=encode(genome))
     steps, w = _run(mate, 6000, reader)
     assert mate.completed.all() and steps < 6000  # measured: about 9 s
     assert mate.received[0] == genome and mate.rejected[0] == 0 and mate.tries[1] == 0
@@ -58,7 +55,7 @@ def test_a_corrupted_genome_is_rejected_and_the_sender_retries_then_gives_up():
     good = json.loads(encode(Genome("robot_1", "approach", (1.0, 2.0))))
     good["theta"][0] = 9.0  # the checksum no longer matches
     mate = Mate(
-        HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=json.dumps(good), qr_timeout_s=2.0, backoff_s=0.5, retries=1
+        HAND_GENES, roles=[Mate.RECEIVER, Mate.SENDER], payload=json.dumps(good), qr_timeout_s=2.0, backoff_s=0.5, retries=1
     )
     steps, _ = _run(mate, 6000)
     assert mate.rejected[0] > 0 and mate.received[0] is None and not mate.completed[0]
@@ -66,7 +63,7 @@ def test_a_corrupted_genome_is_rejected_and_the_sender_retries_then_gives_up():
 
 
 def test_receiver_rejects_bad_payloads_without_crashing():
-    mate = Mate(HAND, roles=[Mate.RECEIVER] * 4)
+    mate = Mate(HAND_GENES, roles=[Mate.RECEIVER] * 4)
     mate.reset(4)
     obs = np.zeros((4, len(OBSERVATION_NAMES)), dtype=np.float32)
     bad = ['{"v": 1, "id": "a", "layer": "b", "theta": [NaN], "crc": 0}', "x" * 5000, "not json", None]
