@@ -94,16 +94,12 @@ __all__ = [
 #: that stands it up from its bumper.
 FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
 #: The hand-written 14 genes of the approach-shaped layers (forage, approach, mate): the
-#: balance gains per wheel, a forward offset, steering on the cue (docs/behaviours.md).
-#: The rule: each wheel feeds back its OWN speed, so k_phid is both the pitch mode's and
-#: the yaw (wheel-difference) mode's gain; the yaw mode of the two-wheel model linearized
-#: upright with the motor has the eigenvalue -197 + 2.463 k_phid /s, stable only below
-#: about C / w_0 = 79.4 (the back-EMF gain). k_phid = 0.75 C / w_0 = 59.5 (yaw at -50 /s).
-#: k_th, k_thd are FROZEN_BALANCE's: below k_phid = 80.0 the pitch loop's determinant has
-#: the sign of one positive real root for every (k_th, k_thd) (it crosses zero where the
-#: yaw eigenvalue does), so no re-derivation stabilizes it; at 7694, 924 that root is
-#: +0.52 /s. ref, k_c, k_d as before.
-HAND_GENES = (7694.0, 924.0, 59.5, 7694.0, 924.0, 59.5, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+#: balance gains per wheel (FROZEN_BALANCE's LQR gains), a forward offset, steering on
+#: the cue (docs/behaviours.md). They feed back the mean wheel speed (the layers' default
+#: ``wheel_speed = "mean"``): with each wheel's own speed, k_phid = 208 makes the yaw mode
+#: grow at +315 /s, and no per-wheel k_phid keeps both the yaw and the pitch mode stable
+#: on our motor (behaviours/layers/approach.py).
+HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
 
 #: Named parameter sets: set name -> layer name -> parameters (``"eta0"`` is every
 #: layer's spec ``eta0``, the thesis's initial mean).
