@@ -70,12 +70,15 @@ from types import MappingProxyType
 
 import numpy as np
 
+from agents.motor import MotorParams
+from agents.params import ARENA_ROBOT
 from arena.sensors.observer import Observer
 from arena.sensors.range import RangeParams
 from arena.world import ArenaConfig, World
 from behaviours.bundle_format import MAX_ABS_PARAM
 from behaviours.layers import LAYERS
 from behaviours import stack as batch
+from behaviours.scales import initialization
 from behaviours.stack import Stack
 
 __all__ = [
@@ -97,13 +100,28 @@ FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
 #: balance gains per wheel, a forward offset, steering on the cue (docs/behaviours.md).
 HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
 
-#: Named parameter sets: set name -> layer name -> parameters (``"eta0"`` is every
-#: layer's spec ``eta0``, the thesis's initial mean).
+#: The arena robot's initialization of every layer (:func:`behaviours.scales.initialization`
+#: for :data:`agents.params.ARENA_ROBOT` and its motor): name -> (eta0, sigma0).
+_ROBOT_INIT = {name: initialization(name, ARENA_ROBOT, MotorParams()) for name in LAYERS}
+
+#: Named parameter sets: set name -> layer name -> parameters. ``"eta0"`` is every
+#: layer's spec ``eta0`` (the thesis's initial mean), ``"robot"`` the initial mean the
+#: arena robot's reference scales give (docs/scales.md), ``"hand"`` hand-tuned genes.
 PARAMETER_SETS = MappingProxyType(
     {
         "eta0": MappingProxyType({name: s.eta0 for name, s in LAYERS.items()}),
+        "robot": MappingProxyType({name: init[0] for name, init in _ROBOT_INIT.items()}),
         "hand": MappingProxyType({"balance": FROZEN_BALANCE, "approach": HAND_GENES, "mate": HAND_GENES,
                                   "forage": HAND_GENES}),  # fmt: skip
+    }
+)
+#: The search's initial spread that comes with a set's mean, for a learned layer whose
+#: parameters name the set: set name -> layer name -> sigma0 (a set without one, and
+#: explicit numbers, take the spec's sigma0).
+PARAMETER_SPREADS = MappingProxyType(
+    {
+        "eta0": MappingProxyType({name: s.sigma0 for name, s in LAYERS.items()}),
+        "robot": MappingProxyType({name: init[1] for name, init in _ROBOT_INIT.items()}),
     }
 )
 
@@ -132,6 +150,14 @@ class LayerUse:
     name: str
     params: tuple
     options: dict = field(default_factory=dict)
+    #: the parameter set the params were named by (:data:`PARAMETER_SETS`), or None
+    named: str | None = None
+
+    @property
+    def sigma0(self) -> tuple:
+        """The initial spread of a search from these params: the named set's
+        (:data:`PARAMETER_SPREADS`), else the spec's ``sigma0``."""
+        return tuple(PARAMETER_SPREADS.get(self.named, {}).get(self.name, LAYERS[self.name].sigma0))
 
 
 @dataclass(frozen=True)
@@ -203,8 +229,11 @@ def _layer_use(entry, where: str, folder) -> LayerUse:
         if "params" in entry:
             raise StackError(where, "give params or bundle, not both")
         params, options = _from_bundle(entry["bundle"], name, f"{where}.bundle", folder)
+        named = None
     else:
-        params = _params(entry.get("params", "eta0"), spec, f"{where}.params")
+        value = entry.get("params", "eta0")
+        params = _params(value, spec, f"{where}.params")
+        named = value if isinstance(value, str) else None
     given = entry.get("options", {})
     if not isinstance(given, dict):
         raise StackError(f"{where}.options", "must be a table of the layer's options")
@@ -214,7 +243,7 @@ def _layer_use(entry, where: str, folder) -> LayerUse:
         if key not in allowed:
             raise StackError(path, f"not an option of the {name} layer a stack sets (options: {', '.join(allowed) or 'none'})")
         options[key] = _option(value, allowed[key], path)
-    return LayerUse(name, params, options)
+    return LayerUse(name, params, options, named)
 
 
 def _params(value, spec, where: str) -> tuple:

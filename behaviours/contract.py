@@ -79,6 +79,12 @@ __all__ = [
     "Option",
     "LayerSpec",
     "make_params",
+    "robot_init",
+    "ROBOT_GAIN",
+    "ROBOT_OMEGA",
+    "ROBOT_BETA",
+    "ROBOT_REF",
+    "ROBOT_FREE",
     "ANGLE_UNIT",
     "GAIN_UNITS",
     "CPG_UNITS",
@@ -104,16 +110,24 @@ DT_S = 0.005
 
 @dataclass(frozen=True)
 class Param:
-    """One layer parameter: its name, unit, the thesis's initial mean and spread."""
+    """One layer parameter: its name, unit, the initial mean ``eta0`` and spread
+    ``sigma0`` of the thesis's search (or, for a layer of ours, of its written rules),
+    and the robot's initialization (:func:`behaviours.scales.initialization`): the mean
+    ``robot_mean`` signed reference scales of the robot, the spread ``robot_sigma``
+    scales (a free sign, 0 in the robot's scales, needs ``robot_mean = 0``)."""
 
     name: str
     unit: str
     eta0: float
     sigma0: float
+    robot_mean: float = 0.0
+    robot_sigma: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.eta0) and math.isfinite(self.sigma0) and self.sigma0 > 0):
             raise ValueError(f"{self.name}: eta0 must be finite and sigma0 finite and > 0")
+        if not (math.isfinite(self.robot_mean) and math.isfinite(self.robot_sigma) and self.robot_sigma > 0):
+            raise ValueError(f"{self.name}: robot_mean must be finite and robot_sigma finite and > 0")
 
     @property
     def scale(self) -> float:
@@ -191,6 +205,11 @@ class LayerSpec:
         return tuple(p.scale for p in self.params)
 
     @property
+    def robot_init(self) -> tuple:
+        """``(robot_mean, robot_sigma)``: the robot's initialization in reference scales."""
+        return tuple(p.robot_mean for p in self.params), tuple(p.robot_sigma for p in self.params)
+
+    @property
     def fields(self) -> tuple:
         """The observation fields of its :attr:`sensors`, in their order."""
         return tuple(f for sensor in self.sensors for f in SENSOR_FIELDS[sensor])
@@ -219,11 +238,40 @@ class LayerSpec:
         return {**defaults, **options}
 
 
-def make_params(names, units, eta0, sigma0) -> tuple:
-    """The :class:`Param` rows of a spec from its four columns (one entry per parameter)."""
-    if not len(names) == len(units) == len(eta0) == len(sigma0):
-        raise ValueError("names, units, eta0 and sigma0 must have one entry per parameter")
-    return tuple(Param(*row) for row in zip(names, units, eta0, sigma0))
+def make_params(names, units, eta0, sigma0, robot_mean=None, robot_sigma=None) -> tuple:
+    """The :class:`Param` rows of a spec from its columns (one entry per parameter; the
+    robot's initialization defaults to mean 0, spread 1 scale)."""
+    n = len(names)
+    robot_mean = (0.0,) * n if robot_mean is None else tuple(robot_mean)
+    robot_sigma = (1.0,) * n if robot_sigma is None else tuple(robot_sigma)
+    if not n == len(units) == len(eta0) == len(sigma0) == len(robot_mean) == len(robot_sigma):
+        raise ValueError("names, units, eta0, sigma0, robot_mean and robot_sigma must have one entry per parameter")
+    return tuple(Param(*row) for row in zip(names, units, eta0, sigma0, robot_mean, robot_sigma))
+
+
+# The robot's initialization of a parameter, (mean, spread) in its reference scales
+# (behaviours.scales; Param.robot_mean, robot_sigma), by rules written before any
+# learning run (docs/scales.md, "The robot's initialization"):
+#: a feedback gain the robot's LQR gives: that value; 2 sigma spans +-50 % of it (the
+#: linear design is a model's: the phone's IMU and the encoders' relative wheel speed
+#: are not in it)
+ROBOT_GAIN = (1.0, 0.25)
+#: the CPG's omega: the bumper's bounce frequency, with the sign for which the lying
+#: body and the CPG grow; a quarter of it
+ROBOT_OMEGA = (1.0, 0.25)
+#: the CPG's beta: 0, so that the initial mean lies still and fails (nothing starts at
+#: the answer); one scale of spread, so that samples pump the bounce with either sign
+ROBOT_BETA = (0.0, 1.0)
+#: a forward offset: the goal speed (a tenth of the no-load speed); half of it
+ROBOT_REF = (1.0, 0.5)
+#: a gain whose sign the task's geometry sets (steering, distance): 0, one scale
+ROBOT_FREE = (0.0, 1.0)
+
+
+def robot_init(*rules) -> dict:
+    """The keywords ``robot_mean``, ``robot_sigma`` of :func:`make_params` from one
+    ``(mean, spread)`` rule per parameter."""
+    return {"robot_mean": tuple(r[0] for r in rules), "robot_sigma": tuple(r[1] for r in rules)}
 
 
 #: the option every layer has: the unit its gains multiply angles and rates in

@@ -97,7 +97,7 @@ from agents.observation import RANGE_MIN_M
 from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.layers import LAYERS
 
-__all__ = ["scales", "Scales"]
+__all__ = ["scales", "Scales", "initialization"]
 
 #: the LQR weights on [phi_dot, theta, theta_dot] and on the command (FROZEN_BALANCE's)
 LQR_Q = (0.1, 1.0, 0.1)
@@ -238,3 +238,19 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
         "d_act_m": d_act,
     }
     return Scales(*(MappingProxyType(out[k]) for k in ("scale", "sign", "positive")), MappingProxyType(figures))
+
+
+def initialization(name: str, robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None) -> tuple:
+    """``(eta0, sigma0)`` of the layer ``name`` from ``robot`` and ``motor``: its spec's
+    rule per parameter (:attr:`behaviours.contract.LayerSpec.robot_init`, in reference
+    scales) times the robot's signed scales (mean) and scales (spread). A ValueError
+    names a parameter whose rule gives it a mean where the robot leaves its sign free."""
+    spec = LAYERS[name]
+    s = scales(robot, motor)
+    rel_mean, rel_sigma = spec.robot_init
+    for p, a, sign in zip(spec.params, rel_mean, s.sign[name]):
+        if a != 0.0 and sign == 0:
+            raise ValueError(f"the {name} layer's {p.name}: its robot rule sets a mean, and the robot leaves its sign free")
+    eta0 = tuple(a * v for a, v in zip(rel_mean, s.signed(name)))
+    sigma0 = tuple(b * v for b, v in zip(rel_sigma, s.scale[name]))
+    return eta0, sigma0

@@ -65,7 +65,7 @@ class ArenaLayerTask(Task, Scenario):
         layer = spec(learned.name)
         self.dim = layer.dim
         self.initial_mean = np.asarray(learned.params, dtype=float)
-        self.initial_sigma = np.asarray(layer.sigma0, dtype=float)
+        self.initial_sigma = np.asarray(learned.sigma0, dtype=float)  # the named set's spread, or the spec's
         self.initial_low = self.initial_high = self.initial_mean
 
     @classmethod

@@ -14,9 +14,24 @@ stops the motors at ``D <= forced_stop_dm`` (thesis §6).
 from __future__ import annotations
 
 from agents.observation import INDEX, TARGET_COLOURS, vision_index
-from behaviours.contract import ANGLE_UNIT, CPG_UNITS, GAIN_UNITS, CPGLaw, LayerSpec, Option, Out, make_params
+from behaviours.contract import (
+    ANGLE_UNIT,
+    CPG_UNITS,
+    GAIN_UNITS,
+    ROBOT_BETA,
+    ROBOT_FREE,
+    ROBOT_GAIN,
+    ROBOT_OMEGA,
+    ROBOT_REF,
+    CPGLaw,
+    LayerSpec,
+    Option,
+    Out,
+    make_params,
+    robot_init,
+)
 
-__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS"]
+__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS", "WHEEL_ROBOT_INIT"]
 
 
 def wheel_law(cue: str) -> tuple:
@@ -31,6 +46,11 @@ def wheel_law(cue: str) -> tuple:
 
 #: the 14 parameters' units
 WHEEL_UNITS = GAIN_UNITS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + CPG_UNITS
+#: the 14 parameters' initialization from the robot: the LQR gains per wheel, the goal
+#: speed's offset, the cue gains free (their signs are the task's), the CPG's rules
+WHEEL_ROBOT_INIT = robot_init(
+    *(ROBOT_GAIN,) * 6, ROBOT_REF, ROBOT_REF, *(ROBOT_FREE,) * 4, ROBOT_OMEGA, ROBOT_BETA
+)
 
 SPEC = LayerSpec(
     name="approach",
@@ -40,6 +60,7 @@ SPEC = LayerSpec(
         WHEEL_UNITS,
         (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),
         (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
+        **WHEEL_ROBOT_INIT,
     ),
     options=(
         ANGLE_UNIT,

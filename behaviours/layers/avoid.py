@@ -20,7 +20,7 @@ fields (``sensors = ("range",)``), which an observation has only where that sens
 from __future__ import annotations
 
 from agents.observation import INDEX, RANGE_MAX_M, RANGE_MIN_M
-from behaviours.contract import ANGLE_UNIT, GAIN_UNITS, LayerSpec, Law as _Law, Option, Out, make_params
+from behaviours.contract import ANGLE_UNIT, GAIN_UNITS, LayerSpec, Law as _Law, Option, Out, make_params, robot_init
 
 __all__ = ["SPEC", "Law"]
 
@@ -56,6 +56,9 @@ SPEC = LayerSpec(
         GAIN_UNITS + ("cmd", "cmd/m", "cmd/m", "cmd/m"),
         _AVOID_BALANCE + (_AVOID_REF, _AVOID_K_BRAKE, _AVOID_K_TURN, _AVOID_K_TURN),
         tuple(round(0.1 * g, 1) for g in _AVOID_BALANCE) + (100.0, 500.0, 100.0, 100.0),
+        # from the robot (behaviours.scales, which computes the rules above): the same
+        # relative spreads, the balance gains' 10 %, a third of ref and of the brake
+        **robot_init(*((1.0, 0.1),) * 3, (1.0, 1 / 3), (1.0, 1 / 3), (1.0, 0.5), (1.0, 0.5)),
     ),
     options=(
         ANGLE_UNIT,

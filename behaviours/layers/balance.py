@@ -7,13 +7,27 @@ Five parameters ``{k_th, k_thd, k_phid, omega, beta}``. Inside the switching thr
 
 outside it the CPG destabilizer of eq. (3.14), ``u_th = y_c`` driven by ``theta_dot``
 (:class:`behaviours.contract.CPG`). The motors get ``c = clip(-u_th)``. It is active on
-every robot, fallen or not. Initial search distribution: eta0 = 0, the thesis's sigma0.
+every robot, fallen or not. Initial search distribution: the thesis's eta0 = 0 and
+sigma0, or the robot's (:func:`behaviours.scales.initialization`): the LQR's gains, the
+bounce frequency, beta = 0 (the mean lies still).
 """
 
 from __future__ import annotations
 
 from agents.observation import INDEX
-from behaviours.contract import ANGLE_UNIT, CPG_UNITS, GAIN_UNITS, CPGLaw, LayerSpec, Out, make_params
+from behaviours.contract import (
+    ANGLE_UNIT,
+    CPG_UNITS,
+    GAIN_UNITS,
+    ROBOT_BETA,
+    ROBOT_GAIN,
+    ROBOT_OMEGA,
+    CPGLaw,
+    LayerSpec,
+    Out,
+    make_params,
+    robot_init,
+)
 
 SPEC = LayerSpec(
     name="balance",
@@ -23,6 +37,7 @@ SPEC = LayerSpec(
         GAIN_UNITS + CPG_UNITS,
         (0.0, 0.0, 0.0, 0.0, 0.0),
         (100.0, 200.0, 20.0, 20.0, 20.0),
+        **robot_init(ROBOT_GAIN, ROBOT_GAIN, ROBOT_GAIN, ROBOT_OMEGA, ROBOT_BETA),
     ),
     options=(ANGLE_UNIT,),
     survival=True,

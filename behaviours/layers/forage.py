@@ -23,7 +23,7 @@ SIGMA0 = (50, 100, 10, 50, 100, 10, 50, 50, 500, 100, 500, 100, 10, 10)
 SPEC = LayerSpec(
     name="forage",
     section="§4.2",
-    params=make_params(approach.wheel_law("delta"), approach.WHEEL_UNITS, ETA0, SIGMA0),
+    params=make_params(approach.wheel_law("delta"), approach.WHEEL_UNITS, ETA0, SIGMA0, **approach.WHEEL_ROBOT_INIT),
     options=(
         ANGLE_UNIT,
         Option("colour", str, "green"),  # the charger's circle

@@ -33,7 +33,9 @@ __all__ = ["SPEC", "Law"]
 SPEC = LayerSpec(
     name="mate",
     section="§4.3 (Table 6)",
-    params=make_params(approach.wheel_law("c"), approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0),
+    params=make_params(
+        approach.wheel_law("c"), approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
+    ),
     options=(
         ANGLE_UNIT,
         Option("colour", str, "red"),  # the receiver's heart
