@@ -10,7 +10,8 @@ returns out, all episodes of a batch stepped as arrays.
 * ``initial_mean``, ``initial_sigma``: the thesis's initialization for EM methods;
   ``initial_low``, ``initial_high``: the box a per-run uniform initialization draws
   from (a point for the tasks the thesis starts at 0).
-* ``success(theta) -> bool``: the task's success criterion for one parameter vector.
+* ``success(theta) -> bool``: the task's success criterion for one parameter vector;
+* ``quick_horizon``: a smoke run's longest episode (steps), within which success is possible.
 
 The chapter-3 benchmarks (:mod:`arena.classic`) and the layer-learning tasks in the
 arena (:mod:`arena.layer_tasks`) implement it; ``arena.TASKS`` names them all.
@@ -28,6 +29,9 @@ class Task:
 
     name = "task"
     dt_s = 0.02
+    #: the longest episode of a smoke run (``phonebots run --quick``), in steps: short, and
+    #: long enough that the success criterion can be met
+    quick_horizon = 2000
     horizon = 1000
 
     def evaluate(self, thetas, rng: np.random.Generator, n_starts: int = 1) -> np.ndarray:

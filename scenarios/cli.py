@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         "--executor", default="local", choices=("local", "ray"), help="where episodes run (ray: the optional extra)"
     )
     p_run.add_argument(
-        "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, short episodes"
+        "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, episodes of at most the task's quick_horizon"
     )
     p_run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     p_run.add_argument("--force", action="store_true", help="replace a non-empty results folder")

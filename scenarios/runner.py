@@ -100,7 +100,7 @@ def _override(sc, path, seed, quick):
         update["runs"] = min(ex.runs, 2)
         update["iterations"] = min(ex.iterations, 3)
         if "horizon" in inspect.signature(TASKS[ex.task].__init__).parameters:
-            horizon = min(int(ex.task_options.get("horizon", TASKS[ex.task].horizon)), 2000)
+            horizon = min(int(ex.task_options.get("horizon", TASKS[ex.task].horizon)), TASKS[ex.task].quick_horizon)
             update["task_options"] = {**ex.task_options, "horizon": horizon}
     return sc.model_copy(update={"experiment": ex.model_copy(update=update)})
 

@@ -17,13 +17,17 @@ class StandUp(ArenaLayerTask):
 
     Reward +1 per period with ``|theta| < 5 deg`` and ``|theta_dot| < 173 deg/s``; 12 000
     periods (60 s). Start: lying on the bumper (forward or back, from the episode's
-    generator), heading random. Thesis initialization eta0 = 0,
-    sigma0 = [100, 200, 20, 20, 20]. Success: from 4 fixed starts the robot is within
-    +-5 deg for the last 10 s of every episode."""
+    generator), heading random. Initialization: the robot's (docs/scales.md: the LQR's
+    gains, omega at the bumper's bounce frequency, beta = 0, so that the mean lies still
+    and fails); the thesis's (eta0 = 0, sigma0 = [100, 200, 20, 20, 20]) with
+    ``params = "eta0"``. Success: from 4 fixed starts the robot is within +-5 deg for the
+    last 10 s of every episode."""
 
     name = "standup"
     horizon = 12_000
-    default_stack = {"layers": [{"name": "balance", "params": "eta0", "options": {"angle_unit": "rad"}}], "learned": "balance"}
+    #: a smoke run's episodes: 10 s to stand up, then the success window's 10 s
+    quick_horizon = 4000
+    default_stack = {"layers": [{"name": "balance", "params": "robot", "options": {"angle_unit": "rad"}}], "learned": "balance"}
 
     def reward(self, world, obs, stack):
         up = standing(world.x[self.learners])

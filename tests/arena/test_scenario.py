@@ -111,7 +111,29 @@ def test_named_sets_and_lists_give_the_parameters():
     assert spec.layers[0].params == FROZEN_BALANCE and spec.layers[1].params == LAYERS["forage"].eta0  # eta0: the default
     assert spec.layers[2].params == tuple(float(v) for v in range(14))
     assert spec.bundle_layers([1.0] * 14)[1] == ("forage", [1.0] * 14, {})
-    assert set(PARAMETER_SETS) == {"eta0", "hand"}
+    assert set(PARAMETER_SETS) == {"eta0", "robot", "hand"}
+    # a named set brings its spread: the thesis's sigma0 with eta0, the robot's with robot
+    assert spec.layers[1].named == "eta0" and spec.layers[1].sigma0 == LAYERS["forage"].sigma0
+    assert spec.layers[0].named == "hand" and spec.layers[0].sigma0 == LAYERS["balance"].sigma0  # none of its own
+    assert spec.layers[2].named is None
+
+
+def test_the_robot_set_is_the_robots_initialization():
+    """params = "robot": the mean and spread behaviours.scales.initialization gives the
+    arena robot: the LQR's balance gains, omega at the bounce frequency with the growing
+    sign, beta 0 (the mean lies still); the spreads a quarter scale (one for beta)."""
+    from behaviours.scales import scales
+
+    use = StackSpec.from_table(_table({"name": "balance", "params": "robot"}, learned="balance")).layers[0]
+    s = scales()
+    assert use.params == pytest.approx(s.signed("balance")[:4] + (0.0,), rel=1e-12)
+    assert use.params[:3] == pytest.approx((7694.3, 924.4, 208.1), abs=0.1) and use.params[3] < 0
+    assert use.sigma0 == pytest.approx(tuple(f * v for f, v in zip((0.25,) * 4 + (1.0,), s.scale["balance"])), rel=1e-12)
+    forage = StackSpec.from_table(_table({"name": "forage", "params": "robot"}, learned="forage")).layers[0]
+    spec = LAYERS["forage"]
+    free = [spec.names.index(n) for n in ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R")]
+    assert [forage.params[j] for j in free] == [0.0] * 4  # the task's geometry sets their signs
+    assert forage.params[spec.names.index("ref_L")] < 0  # forward, at the goal speed
 
 
 @pytest.mark.parametrize(
@@ -122,7 +144,7 @@ def test_named_sets_and_lists_give_the_parameters():
         (_table({"name": "balance", "params": [1.0, 2.0]}), "layers.0.params",
          "has 2 values; the balance layer takes 5 (k_th, k_thd, k_phid, omega, beta)"),
         (_table({"name": "balance", "params": [1.0, 2.0, True, 4.0, 5.0]}), "layers.0.params.2", "must be a finite number"),
-        (_table({"name": "balance", "params": "best"}), "layers.0.params", "'best' is not a parameter set (sets: eta0, hand)"),
+        (_table({"name": "balance", "params": "best"}), "layers.0.params", "'best' is not a parameter set (sets: eta0, robot, hand)"),
         (_table({"name": "balance"}, learned="forage"), "learned", "'forage' is not a layer of the stack (its layers: balance)"),
         (_table({"name": "balance"}, {"name": "balance"}, learned="balance"), "learned", "'balance' is 2 layers of the stack"),
         (_table({"name": "forage", "options": {"low_leds": 9}}), "layers.0.options.low_leds", "must lie in [0, 4], got 9"),

@@ -155,3 +155,18 @@ def test_heavy_body_weak_motor_robot():
 def test_a_robot_that_cannot_rest_on_its_bumper_is_refused():
     with pytest.raises(ValueError, match="bumper does not hold the robot"):
         scales(ARENA_ROBOT.replace(spring_n_per_m=10.0))
+
+
+def test_a_rule_that_sets_a_mean_where_the_robot_leaves_the_sign_free_is_refused(monkeypatch):
+    import behaviours.scales as sc
+    from behaviours.contract import Param
+
+    forage = LAYERS["forage"]
+    j = forage.names.index("k_delta_L")
+    params = list(forage.params)
+    params[j] = Param("k_delta_L", "cmd", 0.0, 100.0, robot_mean=1.0, robot_sigma=1.0)
+    monkeypatch.setattr(sc, "LAYERS", {**LAYERS, "forage": dataclasses.replace(forage, params=tuple(params))})
+    with pytest.raises(ValueError, match="the forage layer's k_delta_L: its robot rule sets a mean, and the robot leaves its sign free"):
+        sc.initialization("forage")
+    eta0, sigma0 = sc.initialization("balance")
+    assert eta0[4] == 0.0 and sigma0[4] == scales().scale["balance"][4]  # beta: mean 0, one scale

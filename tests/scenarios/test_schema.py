@@ -108,13 +108,16 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
     assert main(["run", "standup", "--quick", "--seed", "3", "--out", str(out), "--workers", "1", "--quiet"]) == 0
     sc = json.loads((out / "scenario.json").read_text())
     summary = json.loads((out / "summary.json").read_text())
-    assert sc["experiment"]["seed"] == 3 and sc["experiment"]["task_options"]["horizon"] == 2000  # what ran
+    # what ran: the stand-up task's smoke horizon, 10 s to stand up and the 10 s success window
+    assert sc["experiment"]["seed"] == 3 and sc["experiment"]["task_options"]["horizon"] == 4000
     assert summary["runs"] == 2 and summary["iterations"] == 3
     from behaviours.bundle import read_bundle, stack_from_bundle
 
     bundle = read_bundle(out / "bundle.json")  # the best run's learned stack
     assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
     assert (out / "best_episode.gif").stat().st_size > 1000  # the best run's episode, from above
+    # a smoke run still makes a working artefact: the bundle stands up from lying in the HIL
+    assert main(["hil", str(out / "bundle.json"), "--seconds", "10", "--seed", "5"]) == 0
     assert main(["run", "thesis/ch2_example", "--quick", "--quiet", "--out", str(tmp_path / "c")]) == 2
 
 
@@ -358,9 +361,9 @@ def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
             assert sc.stack.spec == StackSpec.from_table(Population.default_stack), name
         elif sc.scenario.kind == "ch3" and sc.stack is not None:
             default = StackSpec.from_table(TASKS[sc.experiment.task].default_stack)
-            if name == "standup_deg":  # the same stack with its gains per degree
-                assert sc.stack.spec.layers[0].options == {"angle_unit": "deg"}
-                assert sc.stack.spec.layers[0].params == default.layers[0].params
+            if name in ("standup_deg", "standup_thesis"):  # the thesis's initialization (per degree)
+                assert sc.stack.spec.layers[0].named == "eta0" and sc.stack.spec.layers[0].params == (0.0,) * 5
+                assert sc.stack.spec.layers[0].options == {"angle_unit": "deg" if name == "standup_deg" else "rad"}
             else:
                 assert sc.stack.spec == default, name
 
@@ -380,7 +383,7 @@ def test_a_file_without_a_stack_gets_the_tasks_and_the_resolved_scenario_shows_i
         ('{ name = "fly" }', "stack.layers.1.name", "'fly' is not a layer (layers: balance, approach, mate, forage, avoid)"),
         ('{ name = "forage", params = [1.0, 2.0] }', "stack.layers.1.params",
          "has 2 values; the forage layer takes 14 (k_th_L, k_thd_L, "),
-        ('{ name = "forage", params = "best" }', "stack.layers.1.params", "'best' is not a parameter set (sets: eta0, hand)"),
+        ('{ name = "forage", params = "best" }', "stack.layers.1.params", "'best' is not a parameter set (sets: eta0, robot, hand)"),
         ('{ name = "forage", options = { low_leds = 7 } }', "stack.layers.1.options.low_leds", "must lie in [0, 4], got 7"),
         ('{ name = "approach" }', "stack.learned", "'forage' is not a layer of the stack (its layers: balance, approach)"),
         ('{ name = "forage", bundle = "missing.json" }', "stack.layers.1.bundle", "missing.json: cannot read"),
