@@ -3,12 +3,28 @@ r"""The approach layer (thesis §3.4.3.2): approach a coloured target to a dista
 Fourteen parameters, per wheel ``w`` (L, R) on the target's cue ``c`` (its ``c_x``; the
 forage layer's ``delta``) and its distance ``D`` (dm)::
 
-    u_w = -(k_th,w theta + k_thd,w theta_dot + k_phid,w phi_dot_w + ref_w + k_c,w c + k_d,w (D - d_target))
+    u_w = -(k_th,w theta + k_thd,w theta_dot + k_phid,w s_w + ref_w + k_c,w c + k_d,w (D - d_target))
 
 and the CPG of eq. (3.14) on ``omega`` and ``beta`` outside the switching threshold (the
 same command to both wheels); the motors get ``clip(-u_w)``. Options: the target's
-``colour`` and ``d_target`` (dm). Active on every upright robot; the phone's runtime
-stops the motors at ``D <= forced_stop_dm`` (thesis §6).
+``colour`` and ``d_target`` (dm), and ``wheel_speed``, what ``s_w`` is:
+
+* ``"mean"`` (the default): the mean wheel speed ``(phi_dot_L + phi_dot_R) / 2`` for both
+  wheels, as the balance layer feeds back;
+* ``"own"``: each wheel's own speed ``phi_dot_w``, as the thesis's equation writes it.
+
+Why the default is not the thesis's: with each wheel's own speed, ``k_phid`` is the gain
+of the differential (yaw) mode as well as of the mean (pitch) mode. Linearized upright
+with our motor, the yaw mode's eigenvalue is ``-197 + 2.463 k_phid`` /s: stable only below
+the back-EMF gain ``C / w0 = 79.4`` commands per rad/s, while the pitch loop has a positive
+real root for every ``(k_th, k_thd)`` below ``k_phid = 80`` (the two change sign where
+the speed feedback cancels the back-EMF). No per-wheel gain keeps both stable on our
+motor (docs/behaviours.md, "Why the per-wheel law fails on our robot"). With the mean
+speed the yaw mode keeps the motor's damping (-197 /s) and the pitch loop is the balance
+layer's; steering stays the cue terms' and the offsets' difference.
+
+Active on every upright robot; the phone's runtime stops the motors at
+``D <= forced_stop_dm`` (thesis §6).
 """
 
 from __future__ import annotations
@@ -31,7 +47,7 @@ from behaviours.contract import (
     robot_init,
 )
 
-__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS", "WHEEL_ROBOT_INIT"]
+__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS", "WHEEL_ROBOT_INIT", "WHEEL_SPEED"]
 
 
 def wheel_law(cue: str) -> tuple:
@@ -44,6 +60,8 @@ def wheel_law(cue: str) -> tuple:
     )
 
 
+#: what each wheel's speed gain multiplies (module docstring): the mean wheel speed or its own
+WHEEL_SPEED = Option("wheel_speed", str, "mean", ("mean", "own"))
 #: the 14 parameters' units
 WHEEL_UNITS = GAIN_UNITS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + CPG_UNITS
 #: the 14 parameters' initialization from the robot: the LQR gains per wheel, the goal
@@ -66,6 +84,7 @@ SPEC = LayerSpec(
         ANGLE_UNIT,
         Option("colour", str, "green", TARGET_COLOURS),  # the target's colour
         Option("d_target", float, 5.0, (0.0, 15.0)),  # the distance D to approach to, dm
+        WHEEL_SPEED,
     ),
 )
 
@@ -81,12 +100,15 @@ class Law(CPGLaw):
         self.colour, self.d_target = self.options["colour"], float(self.options["d_target"])
         self.i_cue, self.i_d = vision_index(self.colour, self.cue), vision_index(self.colour, "D")
         self.i_visible = vision_index(self.colour, "visible")
+        self.own_speed = self.options["wheel_speed"] == "own"
 
     def command(self, obs) -> tuple:
         """The approach law's motor commands ``(left, right)``; steps the CPG."""
         o, p, a = self.o, self.p, self.angle_scale
         th, thd = a * o.field(obs, _TH), a * o.field(obs, _THD)
         pl, pr = a * o.field(obs, _PL), a * o.field(obs, _PR)
+        if not self.own_speed:
+            pl = pr = 0.5 * (pl + pr)
         c, d = o.field(obs, self.i_cue), o.field(obs, self.i_d) - self.d_target
         y = self.cpg.step(thd)  # thesis eq. (3.14)
         left = -(p["k_th_L"] * th + p["k_thd_L"] * thd + p["k_phid_L"] * pl + p["ref_L"] + p["k_c_L"] * c + p["k_d_L"] * d)

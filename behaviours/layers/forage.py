@@ -26,6 +26,7 @@ SPEC = LayerSpec(
     params=make_params(approach.wheel_law("delta"), approach.WHEEL_UNITS, ETA0, SIGMA0, **approach.WHEEL_ROBOT_INIT),
     options=(
         ANGLE_UNIT,
+        approach.WHEEL_SPEED,
         Option("colour", str, "green"),  # the charger's circle
         Option("d_target", float, 0.0),  # on the plate, dm
         Option("low_leds", int, 1, (0, BATTERY_LEDS)),  # hungry from this many lit LEDs or fewer

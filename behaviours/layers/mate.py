@@ -38,6 +38,7 @@ SPEC = LayerSpec(
     ),
     options=(
         ANGLE_UNIT,
+        approach.WHEEL_SPEED,
         Option("colour", str, "red"),  # the receiver's heart
         Option("d_target", float, 3.0),  # dm
         Option("d_thre", float, 3.0, (0.1, 15.0)),  # D at which the sender shows its code, dm
