@@ -101,8 +101,11 @@ FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
 #: the cue (docs/behaviours.md). They feed back the mean wheel speed (the layers' default
 #: ``wheel_speed = "mean"``): with each wheel's own speed, k_phid = 208 makes the yaw mode
 #: grow at +315 /s, and no per-wheel k_phid keeps both the yaw and the pitch mode stable
-#: on our motor (behaviours/layers/approach.py).
-HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+#: on our motor (behaviours/layers/approach.py). The steering gains +-2000 on c_x: the
+#: size of the thesis's forage stage-one k_Delta (§4.2), the sign our camera's: positive
+#: on the left wheel turns towards a target on the right (c_x > 0). At +-600 the
+#: robots orbit the plate at 0.14 m (docs/behaviours.md, "The forage cues").
+HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 2000.0, 0.0, -2000.0, 0.0, 27.0, 10000.0)
 
 #: The arena robot's initialization of every layer (:func:`behaviours.scales.initialization`
 #: for :data:`agents.params.ARENA_ROBOT` and its motor): name -> (eta0, sigma0).

@@ -33,8 +33,7 @@ A law (:class:`Law`) is written once for both hosts, on the operations of ``self
 (:class:`behaviours.stack.Arrays`, ``numpy.where``). It reads
 
 * ``self.p[name]``: a parameter (a float, or one value per robot), under the spec's
-  names and the law's ``aliases`` (another name for a column, where a layer reuses its
-  parent's law);
+  names;
 * ``self.options``: the spec's options, resolved; ``self.angle_scale`` (1, or 180/pi
   for ``angle_unit = "deg"``); ``self.dt_s``, the control period; ``self.theta_thre_rad``;
   ``self.n``, the number of robots (1 on the phone);
@@ -415,12 +414,11 @@ class Law:
     """A layer's law, written once on ``self.o`` (module docstring). A layer file
     subclasses it with ``spec``, and ``setup``, ``start`` and ``law``; :attr:`INPUTS` are
     its inputs other than parameters and options (name -> default), :attr:`STATE` the
-    attributes ``start`` sets (a snapshot's), ``aliases`` other names of parameters."""
+    attributes ``start`` sets (a snapshot's)."""
 
     spec: LayerSpec = None
     INPUTS: dict = {}
     STATE: tuple = ()
-    aliases: dict = {}
 
     def setup(self) -> None:
         """Read the options (``self.options``) and the inputs; once."""

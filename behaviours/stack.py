@@ -174,8 +174,6 @@ class BatchLayer(Law):
     def params(self, p: np.ndarray) -> None:
         self._params = p
         self.p = {name: p[:, j] for j, name in enumerate(self.spec.names)}
-        for alias, name in self.aliases.items():
-            self.p[alias] = self.p[name]
         self.renew()
 
     def column(self, name: str) -> np.ndarray:

@@ -67,8 +67,6 @@ class Twin(Law):
         for k, default in self.INPUTS.items():
             setattr(self, k, inputs.get(k, default))
         self.p = dict(zip(self.spec.names, params))
-        for alias, name in self.aliases.items():
-            self.p[alias] = self.p[name]
         self.renew()
         self.setup()
         self.start()

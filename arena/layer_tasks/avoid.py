@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
+from arena.layer_tasks.base import ArenaLayerTask
+from arena.layer_tasks.forage import forage_reward
 from agents.ranger import RangeParams
 from arena.sensors.range import touching
 
@@ -89,7 +90,7 @@ class Avoid(ArenaLayerTask):
         contact = touching(world)[self.learners] & ~self._ended
         self._touched |= contact
         self._ended |= charging
-        r = np.where(contact, -1.0, _approach_reward(obs, "green", 0.0, 10.0, cue="delta"))
+        r = np.where(contact, -1.0, forage_reward(obs, self.stack_spec.layers[self.stack_spec.index("forage")].options))
         bonus = self.horizon / 3 + (self.horizon - world.steps)
         return r + np.where(charging & ~self._touched, bonus, 0.0), charging
 

@@ -20,16 +20,17 @@ from behaviours.layers import spec
 __all__ = ["ArenaLayerTask"]
 
 
-def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x") -> np.ndarray:
+def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x", distance=None) -> np.ndarray:
     """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
     ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c / Z_c)^2 - 0.6 ((D - d) / Z_D)^2)`` with
-    Z_thd = 173 deg/s, the steering cue c (c_x, or delta for foraging) over Z_c = 0.3
-    (its range) and Z_D the distance cue's span."""
+    Z_thd = 173 deg/s, the steering cue c (c_x, or delta) over Z_c = 0.3 (its range) and
+    Z_D the distance cue's span; D is the observation's, or ``distance`` (dm) where
+    given (the forage layer's regression)."""
     seen = obs[:, INDEX[f"{colour}_visible"]] > 0
     r = np.exp(
         -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
         - 1.2 * (obs[:, INDEX[f"{colour}_{cue}"]] / 0.3) ** 2
-        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
+        - 0.6 * (((obs[:, INDEX[f"{colour}_D"]] if distance is None else distance) - d_target) / z_d) ** 2
     )
     return np.where(seen, r, 0.0)
 

@@ -4,9 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.observation import vision_index
 from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
+from behaviours.layers import forage, spec
+from behaviours.stack import Arrays
 
-__all__ = ["Forage"]
+__all__ = ["Forage", "forage_reward"]
+
+
+def forage_reward(obs, options: dict) -> np.ndarray:
+    """The forage task's reward per period (:class:`Forage`) on the cues of a forage layer
+    with ``options``: its steering cue and its distance regression."""
+    opts = spec("forage").resolve(options)
+    fit = tuple(opts[f"d_b{k}"] for k in range(4))
+    d = forage.charger_distance(Arrays, obs, vision_index("green", "c_y"), vision_index("green", "visible"), fit)
+    return _approach_reward(obs, "green", 0.0, 10.0, cue=opts["steer"], distance=d)
 
 
 class Forage(ArenaLayerTask):
@@ -15,8 +27,9 @@ class Forage(ArenaLayerTask):
 
     Start: upright on the green circle's edge (0.44 m from the plate), heading random, the
     battery at one LED (hungry). Reward per period while the circle is seen:
-    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (delta / Z_delta)^2 - 0.6 (D / Z_D)^2)`` with
-    Z_thd = 173 deg/s (the balance limit), Z_delta = 0.3 and Z_D = 10 dm (the ranges of
+    ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (s / Z_s)^2 - 0.6 (D / Z_D)^2)`` on the forage
+    layer's cues (its steering cue s, c_x by default, and its distance regression D) with
+    Z_thd = 173 deg/s (the balance limit), Z_s = 0.3 and Z_D = 10 dm (the ranges of
     the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
     r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. Thesis
     stage-one initialization. Success: from 4 fixed starts, charging starts in at least 3."""
@@ -43,7 +56,7 @@ class Forage(ArenaLayerTask):
 
     def reward(self, world, obs, stack):
         charging = world.charging[self.learners]
-        r = _approach_reward(obs, "green", 0.0, 10.0, cue="delta")
+        r = forage_reward(obs, self.stack_spec.layers[self.stack_spec.index("forage")].options)
         return r + np.where(charging, self.horizon / 3, 0.0), charging
 
     def successes(self, thetas) -> np.ndarray:

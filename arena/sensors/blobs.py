@@ -33,7 +33,7 @@ from arena.sensors.camera import Camera, CameraParams, camera_poses
 from arena.sensors.render import render_many
 from arena.sensors.scene import FIGURES
 
-__all__ = ["analytic_features", "rendered_features", "distance_scale"]
+__all__ = ["analytic_features", "rendered_features", "distance_scale", "charger_distance_fit"]
 
 
 def rendered_features(camera: Camera, scales: dict[str, float], robots=None) -> np.ndarray:
@@ -207,3 +207,47 @@ def distance_scale(cam: CameraParams, colour: str, robot=None, charger_radius_m:
     if not area > 0:
         raise ValueError(f"the reference view of {colour!r} shows no blob with this camera")
     return 10.0 * math.sqrt(area)
+
+
+#: the grid the charger's distance regression is fitted on (:func:`charger_distance_fit`)
+FIT_DISTANCES_M = tuple(np.linspace(0.0, 1.0, 21))
+FIT_HEADINGS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)
+FIT_TILTS_RAD = (-0.1, -0.05, 0.0, 0.05, 0.1)
+FIT_RATES_RAD_S = (-1.0, 0.0, 1.0)
+
+
+def charger_distance_fit(cam: CameraParams, robot=None, charger_radius_m: float = 0.44) -> tuple:
+    r"""The thesis's charger distance ``D = b0 + b1 theta + b2 c_y + b3 theta_dot c_y``
+    (dm; thesis §4.2.2, fitted by regression), least squares for this camera and robot.
+
+    Samples: an upright-ish robot whose axle is ``r`` from the plate (:data:`FIT_DISTANCES_M`,
+    0-1 m: D = 0-10 dm) with its heading :data:`FIT_HEADINGS_DEG` off the plate, tilt
+    :data:`FIT_TILTS_RAD` and rate :data:`FIT_RATES_RAD_S`, as the observer gives them:
+    the frame is taken half a frame period before the tilt is read, so it shows the body
+    at ``theta - theta_dot T_frame / 2``. Only samples where the circle is seen enter.
+    Returns ``(b0, b1, b2, b3)`` and the fit's RMS error (dm)."""
+    from arena.world import ARENA_ROBOT, ArenaConfig, World
+
+    cfg = ArenaConfig(n_robots=1, n_chargers=1, size_m=(6.0, 6.0), robot=robot or ARENA_ROBOT,
+                      charger_radius_m=charger_radius_m, start="upright")
+    probe = World(cfg, np.random.default_rng(0))
+    probe.chargers = np.array([[3.0, 3.0]])
+    camera = Camera(probe, cam)
+    lag_s = cam.frame_period_s / 2.0
+    grid = [(r, h, t, w) for r in FIT_DISTANCES_M for h in FIT_HEADINGS_DEG for t in FIT_TILTS_RAD for w in FIT_RATES_RAD_S]
+    rows, target = [], []
+    green = TARGET_COLOURS.index("green")
+    for r, h, t, w in grid:
+        probe.x[:] = 0.0
+        probe.x[0, 2] = t - w * lag_s
+        probe.x[0, 6:8] = (3.0 - r, 3.0)
+        probe.x[0, 4] = math.radians(h)
+        f = analytic_features(camera, {c: 1.0 for c in TARGET_COLOURS}, robots=np.array([0]))[0, green]
+        if f[0] > 0:
+            cy = f[2]
+            rows.append((1.0, t, cy, w * cy))
+            target.append(10.0 * r)
+    A, y = np.asarray(rows), np.asarray(target)
+    b, *_ = np.linalg.lstsq(A, y, rcond=None)
+    rms = float(np.sqrt(np.mean((A @ b - y) ** 2)))
+    return tuple(float(v) for v in b), rms

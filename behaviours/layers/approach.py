@@ -47,17 +47,16 @@ from behaviours.contract import (
     robot_init,
 )
 
-__all__ = ["SPEC", "Law", "wheel_law", "WHEEL_UNITS", "WHEEL_ROBOT_INIT", "WHEEL_SPEED"]
+__all__ = ["SPEC", "Law", "WHEEL_NAMES", "WHEEL_UNITS", "WHEEL_ROBOT_INIT", "WHEEL_SPEED"]
 
 
-def wheel_law(cue: str) -> tuple:
-    """The 14 names of the per-wheel approach law with cue ``cue`` (c for c_x, delta)."""
-    per_wheel = ("k_th", "k_thd", "k_phid")
-    return (
-        tuple(f"{k}_{w}" for w in "LR" for k in per_wheel)
-        + ("ref_L", "ref_R", f"k_{cue}_L", "k_d_L", f"k_{cue}_R", "k_d_R")
-        + ("omega", "beta")
-    )
+#: the 14 parameters of the per-wheel law, on the steering cue c (c_x; forage's option)
+_PER_WHEEL = ("k_th", "k_thd", "k_phid")
+WHEEL_NAMES = (
+    tuple(f"{k}_{w}" for w in "LR" for k in _PER_WHEEL)
+    + ("ref_L", "ref_R", "k_c_L", "k_d_L", "k_c_R", "k_d_R")
+    + ("omega", "beta")
+)
 
 
 #: what each wheel's speed gain multiplies (module docstring): the mean wheel speed or its own
@@ -74,7 +73,7 @@ SPEC = LayerSpec(
     name="approach",
     section="§3.4.3.2",
     params=make_params(
-        wheel_law("c"),
+        WHEEL_NAMES,
         WHEEL_UNITS,
         (250, 1000, -9, 250, 1000, -9, 200, 200, 0, 0, 0, 0, -6, 17),
         (50, 50, 10, 50, 50, 10, 500, 500, 2000, 100, 2000, 100, 10, 10),
@@ -102,6 +101,10 @@ class Law(CPGLaw):
         self.i_visible = vision_index(self.colour, "visible")
         self.own_speed = self.options["wheel_speed"] == "own"
 
+    def distance(self, obs):
+        """The distance cue D (dm): the observation's (the blob's area cue)."""
+        return self.o.field(obs, self.i_d)
+
     def command(self, obs) -> tuple:
         """The approach law's motor commands ``(left, right)``; steps the CPG."""
         o, p, a = self.o, self.p, self.angle_scale
@@ -109,7 +112,7 @@ class Law(CPGLaw):
         pl, pr = a * o.field(obs, _PL), a * o.field(obs, _PR)
         if not self.own_speed:
             pl = pr = 0.5 * (pl + pr)
-        c, d = o.field(obs, self.i_cue), o.field(obs, self.i_d) - self.d_target
+        c, d = o.field(obs, self.i_cue), self.distance(obs) - self.d_target
         y = self.cpg.step(thd)  # thesis eq. (3.14)
         left = -(p["k_th_L"] * th + p["k_thd_L"] * thd + p["k_phid_L"] * pl + p["ref_L"] + p["k_c_L"] * c + p["k_d_L"] * d)
         right = -(p["k_th_R"] * th + p["k_thd_R"] * thd + p["k_phid_R"] * pr + p["ref_R"] + p["k_c_R"] * c + p["k_d_R"] * d)

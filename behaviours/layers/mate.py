@@ -34,7 +34,7 @@ SPEC = LayerSpec(
     name="mate",
     section="§4.3 (Table 6)",
     params=make_params(
-        approach.wheel_law("c"), approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
+        approach.WHEEL_NAMES, approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
     ),
     options=(
         ANGLE_UNIT,

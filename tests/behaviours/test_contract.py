@@ -58,7 +58,7 @@ def test_the_specs_keep_the_thesis_values():
         "k_th_L", "k_thd_L", "k_phid_L", "k_th_R", "k_thd_R", "k_phid_R", "ref_L", "ref_R",
         "k_c_L", "k_d_L", "k_c_R", "k_d_R", "omega", "beta",
     )  # fmt: skip
-    assert forage.names == app.names[:8] + ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R", "omega", "beta")
+    assert forage.names == app.names
     assert [s.dim for s in LAYERS.values()] == [5, 14, 14, 14, 7]
     thesis = [s for s in LAYERS.values() if s.name != "avoid"]  # avoid has no CPG: never drives a fallen robot
     assert all(len(s.units) == s.dim and s.units[-2:] == ("rad/s", "cmd/rad") for s in thesis)
@@ -69,23 +69,34 @@ def test_the_specs_keep_the_thesis_values():
 
 
 def test_the_options_a_bundle_may_set_and_the_defaults():
-    unit = (str, ("rad", "deg"))
+    unit, speed = (str, ("rad", "deg")), (str, ("mean", "own"))
     assert {n: s.bundle_options for n, s in LAYERS.items()} == {
         "balance": {"angle_unit": unit},
-        "approach": {"angle_unit": unit, "colour": (str, ("green", "red", "blue")), "d_target": (float, 0.0, 15.0)},
-        "mate": {
-            "angle_unit": unit, "d_thre": (float, 0.1, 15.0), "qr_timeout_s": (float, 0.1, 600.0),
-            "retries": (int, 0, 100),
+        "approach": {
+            "angle_unit": unit, "colour": (str, ("green", "red", "blue")), "d_target": (float, 0.0, 15.0),
+            "wheel_speed": speed,
         },
-        "forage": {"angle_unit": unit, "low_leds": (int, 0, 4)},
+        "mate": {
+            "angle_unit": unit, "wheel_speed": speed, "d_thre": (float, 0.1, 15.0),
+            "qr_timeout_s": (float, 0.1, 600.0), "retries": (int, 0, 100),
+        },
+        "forage": {
+            "angle_unit": unit, "low_leds": (int, 0, 4), "steer": (str, ("c_x", "delta")),
+            **{f"d_b{k}": (float, -1e4, 1e4) for k in range(4)}, "wheel_speed": speed,
+        },
         "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8)},
     }  # fmt: skip
-    assert spec("forage").defaults == {"angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1}
+    assert spec("forage").defaults == {
+        "angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1, "steer": "c_x",
+        "d_b0": 21.0472, "d_b1": -31.7591, "d_b2": -74.8818, "d_b3": 2.0302, "wheel_speed": "mean",
+    }  # fmt: skip
     assert spec("mate").defaults == {
-        "angle_unit": "rad", "colour": "red", "d_target": 3.0, "d_thre": 3.0, "qr_timeout_s": 8.0,
+        "angle_unit": "rad", "wheel_speed": "mean", "colour": "red", "d_target": 3.0, "d_thre": 3.0, "qr_timeout_s": 8.0,
         "backoff_s": 1.0, "retries": 3, "blue_s": 2.0,
     }  # fmt: skip
-    assert spec("approach").resolve({"colour": "blue"}) == {"angle_unit": "rad", "colour": "blue", "d_target": 5.0}
+    assert spec("approach").resolve({"colour": "blue"}) == {
+        "angle_unit": "rad", "colour": "blue", "d_target": 5.0, "wheel_speed": "mean",
+    }  # fmt: skip
     with pytest.raises(TypeError, match="the forage layer has no option 'speed' .options: angle_unit, colour"):
         spec("forage").resolve({"speed": 1})
 

@@ -76,3 +76,29 @@ def test_hand_written_stack_completes_the_forage_task():
     # it stops on the plate (the forage layer passes to balance while charging); a robot
     # that rolls off comes back, so most of the rest of the time is spent charging
     assert np.median(charging_steps[charged]) >= 1000
+
+
+def test_the_forage_distance_regression_is_the_cameras_fit_and_grows_with_the_distance():
+    """The forage layer's default b0-b3 are charger_distance_fit's for the default camera
+    (thesis §4.2.2), and the layer's D read facing the plate grows from the plate to 1 m."""
+    from arena.sensors.blobs import charger_distance_fit
+    from arena.sensors.camera import CameraParams
+    from behaviours.layers.forage import DISTANCE_FIT
+
+    b, rms = charger_distance_fit(CameraParams())
+    assert np.allclose(b, DISTANCE_FIT, atol=1e-4), b
+    assert rms < 1.1
+    n = 6
+    cfg = ArenaConfig(n_robots=n, n_rooms=n, n_chargers=1, size_m=(3.0, 3.0), start="upright", battery_level=0.2)
+    w = World(cfg, np.random.default_rng(0))
+    r = np.array([0.0, 0.1, 0.2, 0.44, 0.7, 1.0])
+    w.x[:, 6:8] = w.chargers - np.c_[r, np.zeros(n)]
+    w.x[:, 4] = 0.0
+    w.sync()
+    ob = Observer(w, vision="analytic", read_qr=False)
+    ob.refresh()
+    layer = Forage(HAND_GENES)
+    layer.reset(n)
+    d = layer.distance(ob.observe())
+    assert np.all(np.diff(d) > 0), d
+    assert abs(d[0]) < 0.5 and abs(d[-1] - 10.0) < 1.5, d

@@ -162,11 +162,11 @@ def test_a_rule_that_sets_a_mean_where_the_robot_leaves_the_sign_free_is_refused
     from behaviours.contract import Param
 
     forage = LAYERS["forage"]
-    j = forage.names.index("k_delta_L")
+    j = forage.names.index("k_c_L")
     params = list(forage.params)
-    params[j] = Param("k_delta_L", "cmd", 0.0, 100.0, robot_mean=1.0, robot_sigma=1.0)
+    params[j] = Param("k_c_L", "cmd", 0.0, 100.0, robot_mean=1.0, robot_sigma=1.0)
     monkeypatch.setattr(sc, "LAYERS", {**LAYERS, "forage": dataclasses.replace(forage, params=tuple(params))})
-    with pytest.raises(ValueError, match="the forage layer's k_delta_L: its robot rule sets a mean, and the robot leaves its sign free"):
+    with pytest.raises(ValueError, match="the forage layer's k_c_L: its robot rule sets a mean, and the robot leaves its sign free"):
         sc.initialization("forage")
     eta0, sigma0 = sc.initialization("balance")
     assert eta0[4] == 0.0 and sigma0[4] == scales().scale["balance"][4]  # beta: mean 0, one scale
