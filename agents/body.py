@@ -54,6 +54,9 @@ class BodyGeometry:
     wheel_radius_m: float = BalancerParams.wheel_radius_m
     wheel_separation_m: float = BalancerParams.wheel_separation_m
     wheel_outset_m: float = 0.008
+    #: the circle the robot covers on the floor (its wheels and bumper arms): the arena's
+    #: pymunk body and the HIL scene's contact radius, where the range sensor's rays start
+    footprint_radius_m: float = 0.07
 
     def __post_init__(self) -> None:
         check_numbers(self, [f.name for f in fields(self)])

@@ -76,6 +76,7 @@ import numpy as np
 import pymunk
 
 from agents import BalancerParams, derive_balancer
+from agents.body import BodyGeometry
 from agents.params import ARENA_ROBOT, check_numbers
 from agents.snapshot import load_attrs, pack, save_attrs, unpack
 from agents.battery import Batteries, BatteryParams
@@ -120,7 +121,7 @@ class ArenaConfig:
     charger_radius_m: float = 0.44
     plate_radius_m: float = 0.035
     upright_deg: float = 20.0
-    footprint_radius_m: float = 0.07
+    footprint_radius_m: float = BodyGeometry.footprint_radius_m
     wall_height_m: float = 0.3
     obstacle_height_m: float = 0.2
 

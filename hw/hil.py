@@ -72,6 +72,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents import derive_balancer
+from agents.body import BodyGeometry
 from agents.motor import DCMotor, MotorParams
 from agents.observation import INDEX as OBSERVATION_INDEX
 from agents.observation import RANGE_NAMES
@@ -148,14 +149,14 @@ class Scene:
     (None: no walls), ``boxes_m`` axis-aligned boxes of the same form, the robot's
     ``start_m`` (its axle's floor point) and ``heading_deg`` (0: along +x, + counter-
     clockwise), and its ``footprint_radius_m`` (the rays start at its edge; the arena's
-    robot's, :class:`arena.world.ArenaConfig`). Checked when made: a bad field raises a
+    robot's, :attr:`agents.body.BodyGeometry.footprint_radius_m`, as :class:`arena.world.ArenaConfig`'s). Checked when made: a bad field raises a
     ValueError naming it, and so does a start that touches a surface."""
 
     room_m: tuple | None = None
     boxes_m: tuple = ()
     start_m: tuple = (0.0, 0.0)
     heading_deg: float = 0.0
-    footprint_radius_m: float = 0.07
+    footprint_radius_m: float = BodyGeometry.footprint_radius_m
 
     FIELDS = ("room_m", "boxes_m", "start_m", "heading_deg", "footprint_radius_m")
 
