@@ -356,11 +356,13 @@ class Floats:
 
     @staticmethod
     def maximum(a, b):
-        return a if a >= b else b
+        """As ``numpy.maximum``: NaN if either is NaN."""
+        return a if a >= b or a != a else b
 
     @staticmethod
     def minimum(a, b):
-        return a if a <= b else b
+        """As ``numpy.minimum``: NaN if either is NaN."""
+        return a if a <= b or a != a else b
 
     @staticmethod
     def not_(cond) -> bool:
@@ -390,6 +392,11 @@ class Floats:
     def per_robot(value, n: int):
         """``value`` (one, or a list of one per robot) for each robot."""
         return value[0] if isinstance(value, (list, tuple)) else value
+
+    @staticmethod
+    def ints(value, n: int) -> int:
+        """``value`` (one, or a list of one) as an int."""
+        return int(value[0] if isinstance(value, (list, tuple)) else value)
 
     @staticmethod
     def items(values) -> tuple:

@@ -74,13 +74,24 @@ class Arrays:
 
     @staticmethod
     def per_robot(value, n: int) -> np.ndarray:
-        """An object array (n,) of ``value`` (one, or a list of one per robot); a number
-        array stays one."""
-        if isinstance(value, np.ndarray) and value.dtype != object:
-            return np.broadcast_to(value, (n,)).copy()
+        """An object array (n,) of ``value``: one for every robot, or a list, tuple or
+        array of one per robot (texts or None); a ValueError names a length other than n."""
         out = np.empty(n, dtype=object)
-        out[:] = list(value) if isinstance(value, (list, tuple)) else [value] * n
+        if isinstance(value, (list, tuple, np.ndarray)):
+            if len(value) != n:
+                raise ValueError(f"one value per robot: got {len(value)} for {n} robots")
+            out[:] = list(value)
+        else:
+            out[:] = [value] * n
         return out
+
+    @staticmethod
+    def ints(value, n: int) -> np.ndarray:
+        """An int array (n,) of ``value``: one for every robot, or one per robot."""
+        out = np.asarray(value, dtype=int)
+        if out.ndim > 1 or (out.ndim == 1 and len(out) != n):
+            raise ValueError(f"one value per robot: got shape {out.shape} for {n} robots")
+        return np.broadcast_to(out, (n,)).copy()
 
     @staticmethod
     def items(values):
@@ -177,9 +188,6 @@ class BatchLayer(Law):
         for alias, name in self.aliases.items():
             self.p[alias] = self.p[name]
         self.renew()
-
-    def column(self, name: str) -> np.ndarray:
-        return self.p[name]
 
     def reset(self, n: int) -> None:
         if self.params.shape[0] not in (1, n):

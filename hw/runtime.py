@@ -8,7 +8,8 @@ a decoded QR text) and returns the motor commands and the screen state.
 The layers are the laws of :mod:`behaviours.layers` (one file each, pure Python),
 which the simulator runs on numpy arrays (:mod:`behaviours.stack`): here each runs on
 floats, one robot, hosted by :class:`Twin` (its parameters by name, its options, its
-inputs; :data:`TWINS` holds one for every layer, and no layer is named here). The CPG,
+inputs; :data:`TWINS` holds one for every layer; only the forced stop below reads a
+layer by name, the approach layer's target). The CPG,
 the hunger rule and the mate handshake's genome codec (:mod:`behaviours.genome`) are
 pure Python too. tests/hw/test_runtime.py checks every layer of the registry against the
 simulator's on random observations and parameters.
@@ -19,6 +20,9 @@ Safety, applied after the stack on every tick:
   sample missed twice; with a 5 ms tick the motors are off within 20 ms of the last
   sample), or the previous tick was more than ``stall_s`` (20 ms) ago → motors off (a
   stalled tick thread cannot do this itself: :meth:`hw.phone.PhoneLoop.watchdog` does);
+* **non-finite**: an observation field that is NaN or infinite (a sensor fault, a ranger's
+  voltage outside its curve) → off, and the layers do not see it (their state, the
+  CPG's, stays finite); a non-finite command → off;
 * **fall cutoff**: ``|theta| > fall_cutoff_rad`` (80 deg: lying beyond the bumper) → off;
 * **forced stop** (thesis §6): an approach layer's target seen at ``D <= forced_stop_dm``
   (1 dm) → off;
@@ -50,6 +54,7 @@ from behaviours.layers import LAWS
 __all__ = ["Runtime", "Safety", "Tick", "Twin", "TWINS", "twins", "percentiles"]
 
 _TH = INDEX["theta"]
+_NAMES = {i: name for name, i in INDEX.items()}
 
 
 class Twin(Law):
@@ -191,7 +196,14 @@ class Runtime:
         elif self.last_tick_s is not None and now_s - self.last_tick_s > sf.stall_s:
             stopped = "stalled loop"
         self.last_tick_s = now_s
-        motors, screen, payload = self.command(obs, message)
+        bad = next((i for i, v in enumerate(obs) if not math.isfinite(v)), None)
+        if bad is not None:  # never into the layers' state (a NaN would stay in the CPG)
+            motors, screen, payload = (0.0, 0.0), 0, None
+            stopped = stopped or f"non-finite sensor {_NAMES.get(bad, bad)}"
+        else:
+            motors, screen, payload = self.command(obs, message)
+        if not stopped and not all(math.isfinite(m) for m in motors):
+            stopped = "non-finite command"
         if not stopped and abs(obs[_TH]) > sf.fall_cutoff_rad:
             stopped = "fallen"
         if not stopped:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 from types import MappingProxyType
 
-__all__ = ["ORDER", "LAYERS", "LAWS", "spec", "law"]
+__all__ = ["ORDER", "LAYERS", "LAWS", "load", "spec", "law"]
 
 #: the layers' names in their order of priority, bottom (survival) to top; each is a
 #: module of this package with ``SPEC`` and ``Law``

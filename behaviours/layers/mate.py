@@ -61,6 +61,11 @@ class Law(approach.Law):
         self.d_thre, self.qr_timeout_s, self.backoff_s = float(o["d_thre"]), float(o["qr_timeout_s"]), float(o["backoff_s"])
         self.retries, self.blue_s = int(o["retries"]), float(o["blue_s"])
         self.i_blue = vision_index("blue", "visible")
+        roles = [] if self.roles is None else self.roles.tolist() if hasattr(self.roles, "tolist") else self.roles
+        roles = roles if isinstance(roles, (list, tuple)) else [roles]
+        bad = [r for r in roles if isinstance(r, bool) or r not in (self.RECEIVER, self.SENDER)]
+        if bad:
+            raise ValueError(f"mate roles are {self.SENDER} (sender) or {self.RECEIVER} (receiver), got {bad[0]!r:.40}")
         self._roles, self._payload = self.roles, self.payload  # the inputs; start() spreads them per robot
 
     @classmethod
@@ -73,8 +78,9 @@ class Law(approach.Law):
     def start(self) -> None:
         super().start()
         o, n = self.o, self.n
-        self.roles = o.per_robot(self.SENDER if self._roles is None else self._roles, n)
-        self.payload = o.per_robot(self._payload, n)
+        self.roles = o.ints(self.SENDER if self._roles is None else self._roles, n)
+        # the payloads as shown, kept across resets (a genome adopted writes its robot's)
+        self.payload = self._payload = o.per_robot(self._payload, n)
         self.state, self.timer, self.tries = o.full(n, 0), o.full(n, 0.0), o.full(n, 0)
         self.completed, self.failed = o.full(n, False), o.full(n, False)
         self.rejected, self.received = o.full(n, 0), o.per_robot(None, n)

@@ -9,6 +9,7 @@ from arena.sensors.observer import Observer
 from arena.scenario import FROZEN_BALANCE, HAND_GENES
 from arena.world import ArenaConfig, World
 from behaviours.bundle import bundle_dict, stack_from_bundle
+from behaviours.layers import spec as spec_of
 from hw.runtime import Runtime, Safety
 
 FORAGE = [7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000]
@@ -269,3 +270,25 @@ def _compare(name: str) -> None:
         assert episodes < 500, f"{name}: active in only {compared} periods of {episodes} episodes"
     assert unsaturated > 300 and fallen > 300  # the laws were compared, not only the clip
     assert len(screens) >= 2  # the screens from below passed, or the layer's own (mate: heart, QR)
+
+
+@pytest.mark.parametrize("field", ["theta", "theta_dot", "range_front_m"])
+def test_a_non_finite_sensor_stops_the_motors_and_stays_out_of_the_layers(field):
+    """A NaN reading (a sensor fault; a ranger's voltage off its curve) stops the motors at
+    once and never reaches the layers: the CPG stays finite and the next finite ticks
+    command again (the slew ramp from 0)."""
+    from agents.observation import INDEX
+
+    bundle = bundle_dict([("balance", list(FROZEN_BALANCE), {}), ("avoid", list(spec_of("avoid").eta0), {})])
+    rt = Runtime(bundle)
+    t = 0.0
+    for k in range(12):
+        o = _obs(0.3, theta_dot=1.0, range_left_m=0.8, range_front_m=0.8, range_right_m=0.8)  # fallen: the CPG drives
+        if 3 <= k < 9:
+            o[INDEX[field]] = math.nan
+        tick = rt.step(o, t, t)
+        t += 0.005
+        if 3 <= k < 9:
+            assert tick.motors == (0.0, 0.0) and tick.stopped == f"non-finite sensor {field}", k
+    assert all(math.isfinite(v) for v in (rt.layers[0].cpg.xc, rt.layers[0].cpg.yc))
+    assert tick.stopped == "" and tick.motors != (0.0, 0.0)
