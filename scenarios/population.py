@@ -229,7 +229,10 @@ class _Life:
             self.events = [tuple(e) for e in self.events]
             self.metrics = [tuple(m) for m in self.metrics]
         except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
-            raise ScenarioError(f"--resume: {out / CHECKPOINT}: not a population checkpoint ({exc!r})") from None
+            raise ScenarioError(
+                f"--resume: {out / CHECKPOINT}: not a checkpoint this version of the population can resume, or not a "
+                f"population checkpoint ({exc!r}); run again without --resume"
+            ) from None
         if self.progress:
             self.progress(first // self.per_s)
         return first
