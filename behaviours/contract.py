@@ -305,6 +305,12 @@ _AVOID_K_BRAKE = float(round(-_AVOID_REF / (_AVOID_D_ACT_M - RANGE_MIN_M)))
 #: difference of half d_act (0.15 m): k_turn = 30 / 0.15 = 200 cmd/m; sigma0 half of it.
 #: The front's deficit turns as a side's of the same size would: k_spin = k_turn.
 _AVOID_K_TURN = 200.0
+#: the activation (option ``activation``): "near", active while the nearest reading is
+#: below d_act; "near_moving", only while the robot also drives forward at half the goal
+#: layers' approach speed or more, |ref| / k_phid / 2 = 300 / 208 / 2 = 0.72 rad/s of
+#: mean wheel speed (0.022 m/s): a robot a goal holds still (a mating receiver, a sender
+#: showing its code, a robot on the plate) is left standing, the robot that moves avoids
+_AVOID_PHID_MOVING = -_AVOID_REF / _AVOID_BALANCE[2] / 2
 
 _AVOID = LayerSpec(
     name="avoid",
@@ -319,6 +325,9 @@ _AVOID = LayerSpec(
         _ANGLE_UNIT,
         # active while the nearest reading is below this, m (within the sensor's span)
         Option("d_act_m", float, _AVOID_D_ACT_M, (RANGE_MIN_M, RANGE_MAX_M)),
+        Option("activation", str, "near", ("near", "near_moving")),
+        # the forward wheel speed of "near_moving", rad/s (fixed: the rule above)
+        Option("phid_moving_rad_s", float, _AVOID_PHID_MOVING),
     ),
     sensors=("range",),
 )

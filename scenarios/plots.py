@@ -187,7 +187,7 @@ def weights_figure(out: Path, R, table: dict) -> Path:
 
 def population_figure(out: Path, metrics: list) -> Path:
     """Alive robots, mean battery, and cumulative charges and matings over time."""
-    m = np.asarray(metrics, dtype=float).reshape(-1, 8)
+    m = np.asarray(metrics, dtype=float).reshape(-1, 9)
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
     t = m[:, 0] / 60
     axes[0].plot(t, m[:, 1], "k-")

@@ -16,13 +16,18 @@ mating, after ``genome.cooldown_s``. A receiver that decodes a valid genome reco
 and, by ``genome.rule``, adopts it (``adopt``), averages it with its own (``mix``) or
 only records it (``record``); a sender's payload always carries its current genes.
 
-A charge is counted when charging starts after at least 2 s off the plate.
+A charge is counted when charging starts after at least 2 s off the plate. A contact
+is a robot-period in which a living robot touches a wall, an obstacle or another robot,
+dead or alive (:func:`arena.sensors.range.touching`: within 1 mm of its footprint).
 
 Outputs: ``metrics.csv`` (every simulated second: ``t_s, alive, mean_battery, charging,
-charges, attempts, completions, diversity``), ``events.csv`` (``t_s, event, robot,
+charges, attempts, completions, diversity, contacts``; the counts cumulative), ``events.csv`` (``t_s, event, robot,
 partner, battery``; events: charge, attempt, mating, death), ``summary.json`` (alive
-fraction at the end, charges per robot-minute, handshakes attempted and completed,
-battery at mating, lifespans, genome diversity at the start and the end) and
+fraction at the end, charges per robot-minute, the time spent charging (robot-seconds:
+robots pushed on and off a plate start many short charges, so the count alone
+overstates foraging), handshakes attempted and completed,
+contacts in robot-periods and as a fraction of the living robots' periods, battery at
+mating, lifespans, genome diversity at the start and the end) and
 ``population.png``. Genome diversity is the mean over genes of the population's standard
 deviation divided by the gene's initial mean magnitude.
 
@@ -43,6 +48,7 @@ import numpy as np
 from agents.battery import BatteryParams
 from agents.snapshot import pack, unpack
 from arena.scenario import Scenario, StackError, run_stack
+from arena.sensors.range import touching
 from arena.world import ArenaConfig
 from behaviours.contract import spec
 from behaviours.genome import Genome, encode
@@ -120,8 +126,8 @@ class _Life:
     events of the period, the genome rule, the metrics every simulated second and the
     checkpoint every simulated minute. :data:`STATE` is what a checkpoint keeps."""
 
-    STATE = ("genes", "charges", "attempts", "completions", "was_charging", "last_charging", "was_showing",
-             "done_at", "died_at", "battery_at_mating", "events", "metrics")  # fmt: skip
+    STATE = ("genes", "charges", "attempts", "completions", "contacts", "alive_periods", "charging_periods", "was_charging",
+             "last_charging", "was_showing", "done_at", "died_at", "battery_at_mating", "events", "metrics")  # fmt: skip
 
     def __init__(self, pop, sc, world, observer, stack, genes, base, out, progress) -> None:
         n = world.n
@@ -134,7 +140,7 @@ class _Life:
         self.minute = int(round(60.0 / self.dt_s))
         self.genes = genes
         self.events, self.metrics = [], []
-        self.charges = self.attempts = self.completions = 0
+        self.charges = self.attempts = self.completions = self.contacts = self.alive_periods = self.charging_periods = 0
         self.was_charging = np.zeros(n, dtype=bool)
         self.last_charging = np.full(n, -np.inf)
         self.was_showing = np.zeros(n, dtype=bool)
@@ -156,6 +162,9 @@ class _Life:
             self.charges += 1
             events.append((t, "charge", i, -1, float(level[i])))
         self.last_charging = np.where(charging, t, self.last_charging)
+        self.contacts += int(np.count_nonzero(touching(world) & alive))
+        self.alive_periods += int(np.count_nonzero(alive))
+        self.charging_periods += int(np.count_nonzero(charging))
         self.was_charging = charging.copy()
         showing = (world.screens == 3) & alive
         for i in np.flatnonzero(showing & ~self.was_showing):
@@ -197,6 +206,7 @@ class _Life:
                     self.attempts,
                     self.completions,
                     _diversity(self.genes, world.alive, self.base),
+                    self.contacts,
                 )
             )
             if self.progress:
@@ -258,7 +268,7 @@ def _outputs(sc, out: Path, life: _Life, diversity0: float) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     with (out / "metrics.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(("t_s", "alive", "mean_battery", "charging", "charges", "attempts", "completions", "diversity"))
+        w.writerow(("t_s", "alive", "mean_battery", "charging", "charges", "attempts", "completions", "diversity", "contacts"))
         w.writerows(life.metrics)
     with (out / "events.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -273,8 +283,11 @@ def _outputs(sc, out: Path, life: _Life, diversity0: float) -> dict:
         "alive_fraction_end": float(world.alive.mean()),
         "charges": life.charges,
         "charges_per_robot_minute": life.charges / (n * minutes),
+        "charging_robot_s": life.charging_periods * dt_s,
         "handshakes_attempted": life.attempts,
         "handshakes_completed": life.completions,
+        "contacts_robot_periods": life.contacts,
+        "contact_fraction": life.contacts / life.alive_periods if life.alive_periods else 0.0,
         "battery_at_mating": {
             "mean": float(np.mean(life.battery_at_mating)) if life.battery_at_mating else None,
             "n": len(life.battery_at_mating),

@@ -71,7 +71,7 @@ def test_the_options_a_bundle_may_set_and_the_defaults():
             "retries": (int, 0, 100),
         },
         "forage": {"angle_unit": unit, "low_leds": (int, 0, 4)},
-        "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8)},
+        "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8), "activation": (str, ("near", "near_moving"))},
     }  # fmt: skip
     assert spec("forage").defaults == {"angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1}
     assert spec("mate").defaults == {

@@ -27,6 +27,33 @@ def test_a_population_forages_and_mates(tmp_path):
     matings = [e for e in events if e["event"] == "mating"]
     assert len(matings) == s["handshakes_completed"] and all(int(e["partner"]) >= 0 for e in matings)
     assert (out / "population.png").exists()
+    assert s["contacts_robot_periods"] == int(rows[-1]["contacts"]) >= int(rows[0]["contacts"]) >= 0
+    assert 0.0 <= s["contact_fraction"] <= 1.0
+
+
+def test_a_population_counts_its_contacts_with_the_range_modules_touching_test(tmp_path, monkeypatch):
+    """contacts_robot_periods: per period, the living robots that touch something
+    (arena.sensors.range.touching), summed; contact_fraction over the living robots' periods."""
+    import numpy as np
+
+    from arena.sensors.range import touching
+    from scenarios import population
+    from scenarios.schema import load_scenario
+
+    seen = {"contacts": 0, "alive": 0}
+
+    def counted(world):
+        got = touching(world)
+        seen["contacts"] += int((got & world.alive).sum())
+        seen["alive"] += int(world.alive.sum())
+        return got
+
+    monkeypatch.setattr(population, "touching", counted)
+    sc = load_scenario(_write(tmp_path, minutes=0.5))
+    s = population.run(sc, tmp_path / "out")
+    assert seen["alive"] == 4 * 6000  # every period counted once, no robot died
+    assert s["contacts_robot_periods"] == seen["contacts"] > 0  # 4 robots in 3 m x 3 m touch
+    assert np.isclose(s["contact_fraction"], seen["contacts"] / seen["alive"])
 
 
 def test_population_file_errors_name_the_key(tmp_path, capsys):
