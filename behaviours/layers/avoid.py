@@ -4,7 +4,10 @@ The thesis names it (ch. 4.4 and 7) and gives no law; this one is ours. Seven pa
 ``{k_th, k_thd, k_phid, ref, k_brake, k_turn, k_spin}`` on the range sensor's readings
 ``l, f, r`` (m: the left, front and right rays, :mod:`arena.sensors.range`; on the phone
 :func:`hw.phone.range_from_volts` of the rangers' analog pins) and the activation
-distance ``d_act`` (m, option ``d_act_m``); active while ``min(l, f, r) < d_act``::
+distance ``d_act`` (m, option ``d_act_m``); active while ``min(l, f, r) < d_act``
+(option ``activation = "near"``) and, with ``activation = "near_moving"``, only while the
+robot also drives forward, ``phi_dot >= phid_moving`` (option ``phid_moving_rad_s``, half
+the goal layers' approach speed)::
 
     u_L,R = -(k_th theta + k_thd theta_dot + k_phid phi_dot + ref
               + k_brake (d_act - f)+  +- s),      s = k_turn (r - l) + k_spin (d_act - f)+
@@ -47,6 +50,12 @@ _AVOID_K_BRAKE = float(round(-_AVOID_REF / (_AVOID_D_ACT_M - RANGE_MIN_M)))
 #: difference of half d_act (0.15 m): k_turn = 30 / 0.15 = 200 cmd/m; sigma0 half of it.
 #: The front's deficit turns as a side's of the same size would: k_spin = k_turn.
 _AVOID_K_TURN = 200.0
+#: the activation (option ``activation``): "near", active while the nearest reading is
+#: below d_act; "near_moving", only while the robot also drives forward at half the goal
+#: layers' approach speed or more, |ref| / k_phid / 2 = 300 / 208 / 2 = 0.72 rad/s of
+#: mean wheel speed (0.022 m/s): a robot a goal holds still (a mating receiver, a sender
+#: showing its code, a robot on the plate) is left standing, the robot that moves avoids
+_AVOID_PHID_MOVING = -_AVOID_REF / _AVOID_BALANCE[2] / 2
 
 SPEC = LayerSpec(
     name="avoid",
@@ -64,6 +73,9 @@ SPEC = LayerSpec(
         ANGLE_UNIT,
         # active while the nearest reading is below this, m (within the sensor's span)
         Option("d_act_m", float, _AVOID_D_ACT_M, (RANGE_MIN_M, RANGE_MAX_M)),
+        Option("activation", str, "near", ("near", "near_moving")),
+        # the forward wheel speed of "near_moving", rad/s (fixed: the rule above)
+        Option("phid_moving_rad_s", float, _AVOID_PHID_MOVING),
     ),
     sensors=("range",),
 )
@@ -76,6 +88,8 @@ class Law(_Law):
 
     def setup(self) -> None:
         self.d_act_m = float(self.options["d_act_m"])
+        self.moving_only = self.options["activation"] == "near_moving"
+        self.phid_moving = float(self.options["phid_moving_rad_s"])
         self.i_left, self.i_front, self.i_right = (INDEX[n] for n in self.spec.fields)
 
     def law(self, obs, below, messages):
@@ -92,4 +106,6 @@ class Law(_Law):
         )
         s = p["k_turn"] * (right - left) + p["k_spin"] * ahead
         active = o.minimum(o.minimum(left, front), right) < d_act
+        if self.moving_only:  # "near_moving": a robot its goal holds still is left standing
+            active = active & (phid >= self.phid_moving)
         return Out(o.command(-(common + s)), o.command(-(common - s)), below.screen, active, below.payload)
