@@ -51,8 +51,11 @@ def test_walls_boxes_and_robots_in_front_beside_behind_and_in_another_room():
     # the left ray meets the west face at y = 1.75, within the box's y span
     ox, oy = 1.0 + R * C40, 1.5 + R * math.sin(math.radians(40))
     t_west = (1.3 - ox) / C40
-    assert 1.3 < oy + t_west * math.sin(math.radians(40)) < 2.0
     assert t[0, 0] == pytest.approx(t_west, abs=1e-12)
+    # the same box raised to y >= 1.8: the left ray passes below its west face's corner
+    # (y = 1.75 at x = 1.3) and meets its south face at y = 1.8 instead
+    raised = _world([(1.0, 1.5, 0.0)], obstacles=((1.3, 1.8, 1.6, 2.0),))
+    assert true_ranges(raised)[0, 0] == pytest.approx((1.8 - oy) / math.sin(math.radians(40)), abs=1e-12)
     # the right ray passes under the box (y = 1.25 at x = 1.3) to the south wall
     oy_r = 1.5 - R * math.sin(math.radians(40))
     assert t[0, 2] == pytest.approx((oy_r - WALL_RADIUS_M) / math.sin(math.radians(40)), abs=1e-12)
