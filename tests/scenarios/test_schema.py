@@ -432,3 +432,23 @@ def test_a_populations_stack_carries_its_genome_in_the_mate_layer(tmp_path):
     path = _write(tmp_path, '[scenario]\nkind = "population"\nname = "p"\n[world]\nhungry_leds = 2\n')
     with pytest.raises(ScenarioError, match=r"world.hungry_leds: unknown key"):  # the forage layer's low_leds now
         load_scenario(path)
+
+
+def test_the_stand_up_files_numbers_follow_their_written_rules():
+    """standup.toml's PGPE rates and standup_thesis.toml's mapped sigma0 are numbers
+    computed by rules stated in the files' comments; they must still be what the rules
+    give for the arena robot (to the 5 significant digits printed), so a change of the
+    robot's scales cannot leave them stale."""
+    from arena.scenario import PARAMETER_SPREADS
+    from behaviours.scales import scales
+
+    sigma0 = np.asarray(PARAMETER_SPREADS["robot"]["balance"])
+    pgpe = next(m for m in load_scenario(bundled()["standup"]).method if m.label == "PGPE")
+    np.testing.assert_allclose(pgpe.alpha_eta, sigma0**2 / 12_000, rtol=1e-4)
+    np.testing.assert_allclose(pgpe.alpha_sigma, 0.1 * sigma0**2 / 12_000, rtol=1e-4)
+    thesis_learned = np.array([248.66, 1007.23, -8.51, -5.85, 17.15])
+    mapped = np.array([100.0, 200.0, 20.0, 20.0, 20.0]) * np.asarray(scales().scale["balance"]) / np.abs(thesis_learned)
+    method = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "mapped" in m.label)
+    np.testing.assert_allclose(method.sigma0, mapped, rtol=5e-4)
+    degrees = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "theta in deg" in m.label)
+    np.testing.assert_allclose(degrees.sigma0, [100.0 * 180.0 / np.pi, 200.0, 20.0, 20.0, 20.0], rtol=1e-6)
