@@ -129,3 +129,21 @@ def test_a_bundle_with_the_avoid_layer_runs_on_the_phone_runtime():
     assert rt.command(o)[0] == pytest.approx((-300.0 + 75.0 + 10.0, -300.0 + 75.0 - 10.0))
     with pytest.raises(BundleError, match=r"layers\[0\].options.d_act_m: must be a number in \[0.1, 0.8\], got 2.0"):
         bundle_dict([("avoid", list(spec("avoid").eta0), {"d_act_m": 2.0})], source={})
+
+
+def test_near_moving_leaves_a_robot_its_goal_holds_still_standing():
+    """activation = "near_moving" (the population's): active only while something is near
+    AND the robot drives forward at half the goal layers' approach speed or more
+    (300 / 208 / 2 = 0.72 rad/s of mean wheel speed); "near" (the default) whenever
+    something is near."""
+    o = _obs(3)
+    o[:, INDEX["range_front_m"]] = 0.2  # something ahead of every robot
+    o[1, INDEX["phi_dot_L"]] = o[1, INDEX["phi_dot_R"]] = 1.0  # driving forward
+    o[2, INDEX["phi_dot_L"]] = o[2, INDEX["phi_dot_R"]] = 0.5  # creeping, below 0.72
+    for activation, expected in (("near", [True, True, True]), ("near_moving", [False, True, False])):
+        layer = Avoid(activation=activation)
+        layer.reset(3)
+        assert layer.act(o, Command.idle(3)).active.tolist() == expected, activation
+    assert Avoid().phid_moving == pytest.approx(300 / 208 / 2)
+    with pytest.raises(TypeError, match="no option 'moving'"):
+        Avoid(moving=True)

@@ -84,7 +84,7 @@ def test_the_options_a_bundle_may_set_and_the_defaults():
             "angle_unit": unit, "low_leds": (int, 0, 4), "steer": (str, ("c_x", "delta")),
             **{f"d_b{k}": (float, -1e4, 1e4) for k in range(4)}, "wheel_speed": speed,
         },
-        "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8)},
+        "avoid": {"angle_unit": unit, "d_act_m": (float, 0.1, 0.8), "activation": (str, ("near", "near_moving"))},
     }  # fmt: skip
     assert spec("forage").defaults == {
         "angle_unit": "rad", "colour": "green", "d_target": 0.0, "low_leds": 1, "steer": "c_x",
