@@ -74,10 +74,10 @@ def test_receiver_rejects_bad_payloads_without_crashing():
 
 def test_roles_are_checked_and_an_adopted_genomes_payload_survives_a_reset():
     with pytest.raises(ValueError, match=r"mate roles are 1 \(sender\) or 0 \(receiver\), got 'receiver'"):
-        Mate(HAND, roles=["receiver", Mate.SENDER])
+        Mate(HAND_GENES, roles=["receiver", Mate.SENDER])
     with pytest.raises(ValueError, match="one value per robot: got 3 for 2 robots"):
-        Mate(HAND, roles=[Mate.RECEIVER, Mate.SENDER], payload=["a", "b", "c"]).reset(2)
-    mate = Mate(HAND, roles=[Mate.SENDER, Mate.RECEIVER], payload=["a", "b"])
+        Mate(HAND_GENES, roles=[Mate.RECEIVER, Mate.SENDER], payload=["a", "b", "c"]).reset(2)
+    mate = Mate(HAND_GENES, roles=[Mate.SENDER, Mate.RECEIVER], payload=["a", "b"])
     mate.reset(2)
     assert mate.roles.dtype.kind == "i" and mate.roles.tolist() == [1, 0]
     mate.payload[0] = "a, adopted"  # the population writes the code of a genome adopted
