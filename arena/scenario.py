@@ -34,7 +34,8 @@ The stack description
 
     ``params`` is a list of numbers in the spec's order, a named set of
     :data:`PARAMETER_SETS` (``"eta0"``, the default: the thesis's initial mean;
-    ``"hand"``: the hand-tuned genes :data:`FROZEN_BALANCE` and :data:`HAND_GENES`),
+    ``"hand"``: the hand-tuned genes :data:`FROZEN_BALANCE`, :data:`HAND_GENES` and
+    :data:`HAND_FORAGE`),
     or, as ``bundle = PATH`` instead of ``params``, the parameters of that layer in a
     bundle file (:func:`behaviours.bundle.read_bundle`; its options are the defaults of
     the entry's). ``options`` are the ones the spec lets a bundle set, within their
@@ -84,6 +85,7 @@ from behaviours.stack import Stack
 __all__ = [
     "FROZEN_BALANCE",
     "HAND_GENES",
+    "HAND_FORAGE",
     "PARAMETER_SETS",
     "StackError",
     "LayerUse",
@@ -96,16 +98,21 @@ __all__ = [
 #: LQR gains of the arena robot with the motor model (docs/behaviours.md) and a CPG
 #: that stands it up from its bumper.
 FROZEN_BALANCE = (7694.0, 924.0, 208.0, 27.0, 10000.0)
-#: The hand-written 14 genes of the approach-shaped layers (forage, approach, mate): the
-#: balance gains per wheel (FROZEN_BALANCE's LQR gains), a forward offset, steering on
-#: the cue (docs/behaviours.md). They feed back the mean wheel speed (the layers' default
-#: ``wheel_speed = "mean"``): with each wheel's own speed, k_phid = 208 makes the yaw mode
-#: grow at +315 /s, and no per-wheel k_phid keeps both the yaw and the pitch mode stable
-#: on our motor (behaviours/layers/approach.py). The steering gains +-2000 on c_x: the
-#: size of the thesis's forage stage-one k_Delta (§4.2), the sign our camera's: positive
-#: on the left wheel turns towards a target on the right (c_x > 0). At +-600 the
-#: robots orbit the plate at 0.14 m (docs/behaviours.md, "The forage cues").
-HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 2000.0, 0.0, -2000.0, 0.0, 27.0, 10000.0)
+#: The hand-written 14 genes of the approach-shaped layers on a figure (approach, mate):
+#: the balance gains per wheel (FROZEN_BALANCE's LQR gains), a forward offset, steering
+#: on the cue c_x (docs/behaviours.md). They feed back the mean wheel speed (the layers'
+#: default ``wheel_speed = "mean"``): with each wheel's own speed, k_phid = 208 makes the
+#: yaw mode grow at +315 /s, and no per-wheel k_phid keeps both the yaw and the pitch
+#: mode stable on our motor (behaviours/layers/approach.py). Signs: positive on the left
+#: wheel turns towards a target on the right (c_x > 0).
+HAND_GENES = (7694.0, 924.0, 208.0, 7694.0, 924.0, 208.0, -300.0, -300.0, 600.0, 0.0, -600.0, 0.0, 27.0, 10000.0)
+#: The hand-written forage genes: HAND_GENES with the steering +-2000 on the circle's c_x
+#: (the size of the thesis's forage stage-one k_Delta, §4.2). A figure's c_x is a point's
+#: bearing; the charger circle's shrinks with the distance to the plate (about 0.85 r at
+#: 90 deg off, r in m), so at +-600 the robots orbit the plate at 0.14 m and none
+#: charges; at +-2000 16 of 16 rooms charge within 30 s (docs/behaviours.md, "The forage
+#: cues").
+HAND_FORAGE = HAND_GENES[:8] + (2000.0, 0.0, -2000.0, 0.0) + HAND_GENES[12:]
 
 #: The arena robot's initialization of every layer (:func:`behaviours.scales.initialization`
 #: for :data:`agents.params.ARENA_ROBOT` and its motor): name -> (eta0, sigma0).
@@ -119,7 +126,7 @@ PARAMETER_SETS = MappingProxyType(
         "eta0": MappingProxyType({name: s.eta0 for name, s in LAYERS.items()}),
         "robot": MappingProxyType({name: init[0] for name, init in _ROBOT_INIT.items()}),
         "hand": MappingProxyType({"balance": FROZEN_BALANCE, "approach": HAND_GENES, "mate": HAND_GENES,
-                                  "forage": HAND_GENES}),  # fmt: skip
+                                  "forage": HAND_FORAGE}),  # fmt: skip
     }
 )
 #: The search's initial spread that comes with a set's mean, for a learned layer whose

@@ -18,7 +18,8 @@ class Approach(_PairTask):
 
     Starts X1..X4: 0.2 m facing it, 1 m facing it, 1 m turned 30 deg away, 1 m facing
     away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
-    episode. 12 000 periods. Thesis initialization. Success: from each start the mean
+    episode. 12 000 periods. The robot's
+    initialization (behaviours.scales). Success: from each start the mean
     policy ends (last 5 s) seeing the target at |D - 5| <= 1.5 with |c_x| <= 0.1, in at
     least 3 of the 4 starts."""
 
@@ -28,7 +29,7 @@ class Approach(_PairTask):
     default_stack = {
         "layers": [
             {"name": "balance", "params": "hand"},
-            {"name": "approach", "params": "eta0", "options": {"angle_unit": "rad", "colour": "blue", "d_target": 5.0}},
+            {"name": "approach", "params": "robot", "options": {"angle_unit": "rad", "colour": "blue", "d_target": 5.0}},
         ],
         "learned": "approach",
     }

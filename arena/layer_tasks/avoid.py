@@ -18,7 +18,7 @@ __all__ = ["Avoid"]
 
 class Avoid(ArenaLayerTask):
     """Reach the charger through a gap without touching anything: the avoid layer
-    (learned) above the hand-written forage layer (:data:`arena.scenario.HAND_GENES`)
+    (learned) above the hand-written forage layer (:data:`arena.scenario.HAND_FORAGE`)
     and the frozen balance layer (:data:`arena.scenario.FROZEN_BALANCE`), analytic
     vision, the range sensor on.
 

@@ -31,8 +31,8 @@ class Forage(ArenaLayerTask):
     layer's cues (its steering cue s, c_x by default, and its distance regression D) with
     Z_thd = 173 deg/s (the balance limit), Z_s = 0.3 and Z_D = 10 dm (the ranges of
     the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
-    r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. Thesis
-    stage-one initialization. Success: from 4 fixed starts, charging starts in at least 3."""
+    r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. The robot's
+    initialization (behaviours.scales). Success: from 4 fixed starts, charging starts in at least 3."""
 
     name = "forage"
     horizon = 12_000
@@ -43,7 +43,7 @@ class Forage(ArenaLayerTask):
     default_stack = {
         "layers": [
             {"name": "balance", "params": "hand"},
-            {"name": "forage", "params": "eta0", "options": {"angle_unit": "rad"}},
+            {"name": "forage", "params": "robot", "options": {"angle_unit": "rad"}},
         ],
         "learned": "forage",
     }

@@ -19,7 +19,7 @@ class Mate(_PairTask):
 
     Start: 1 m from the receiver, facing it (or turned 10 or 20 deg). Reward: the approach
     reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 when the
-    mating completes, which ends the episode. T = 3000 (15 s). Thesis initialization
+    mating completes, which ends the episode. T = 3000 (15 s). The robot's initialization (behaviours.scales)
     (as foraging stage one). Success: the mean policy completes from at least 3 of 4
     starts."""
 
@@ -29,7 +29,7 @@ class Mate(_PairTask):
     needs = ("mate",)
     starts = ((1.0, 0.0), (1.0, 10.0), (1.0, -20.0), (0.8, 20.0))
     default_stack = {
-        "layers": [{"name": "balance", "params": "hand"}, {"name": "mate", "params": "eta0", "options": {"angle_unit": "rad"}}],
+        "layers": [{"name": "balance", "params": "hand"}, {"name": "mate", "params": "robot", "options": {"angle_unit": "rad"}}],
         "learned": "mate",
     }
 

@@ -62,9 +62,9 @@ def test_the_law_on_hand_made_readings():
 
 
 def test_it_suppresses_forage_only_while_something_is_near():
-    from arena.scenario import FROZEN_BALANCE, HAND_GENES
+    from arena.scenario import FROZEN_BALANCE, HAND_FORAGE
 
-    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES), Avoid()])
+    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE), Avoid()])
     stack.reset(3)
     o = _obs(3, battery_leds=0.25)
     o[1, INDEX["range_front_m"]] = 0.29

@@ -5,7 +5,7 @@ import pytest
 
 from agents.observation import INDEX, OBSERVATION_NAMES
 from arena.sensors.observer import Observer
-from arena.scenario import FROZEN_BALANCE, HAND_GENES
+from arena.scenario import FROZEN_BALANCE, HAND_FORAGE
 from arena.world import ArenaConfig, World
 from behaviours.stack import LAYER_CLASSES, Command, Stack
 
@@ -38,7 +38,7 @@ def test_balance_law_signs_and_saturation():
 
 
 def test_arbitration_fallen_hungry_and_fed():
-    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
+    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE)])
     stack.reset(4)
     o = _obs(4, theta=[0.0, 0.0, math.radians(25.0), 0.0], battery_leds=[0.25, 1.0, 0.25, 0.25], charging=[0, 0, 0, 1])
     stack.act(o)
@@ -64,7 +64,7 @@ def test_hand_written_stack_completes_the_forage_task():
         w.x[i, 4] = rng.uniform(-np.pi, np.pi)
     w.sync()
     obs = Observer(w, vision="analytic", read_qr=False)
-    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
+    stack = Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE)])
     stack.reset(n)
     charging_steps = np.zeros(n)
     for _ in range(6000):
@@ -97,7 +97,7 @@ def test_the_forage_distance_regression_is_the_cameras_fit_and_grows_with_the_di
     w.sync()
     ob = Observer(w, vision="analytic", read_qr=False)
     ob.refresh()
-    layer = Forage(HAND_GENES)
+    layer = Forage(HAND_FORAGE)
     layer.reset(n)
     d = layer.distance(ob.observe())
     assert np.all(np.diff(d) > 0), d

@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+from behaviours.layers import LAYERS
+
 from scenarios import ScenarioError, bundled, load_scenario
 from scenarios.cli import main
 
@@ -364,6 +366,10 @@ def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
             if name in ("standup_deg", "standup_thesis"):  # the thesis's initialization (per degree)
                 assert sc.stack.spec.layers[0].named == "eta0" and sc.stack.spec.layers[0].params == (0.0,) * 5
                 assert sc.stack.spec.layers[0].options == {"angle_unit": "deg" if name == "standup_deg" else "rad"}
+            elif name.endswith("_thesis"):  # the default stack with the thesis's eta0 in the learned layer
+                learned = sc.stack.spec.learned_use
+                assert learned.named == "eta0" and learned.params == tuple(float(v) for v in LAYERS[learned.name].eta0)
+                assert [u.name for u in sc.stack.spec.layers] == [u.name for u in default.layers], name
             else:
                 assert sc.stack.spec == default, name
 

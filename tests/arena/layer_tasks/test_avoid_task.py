@@ -2,7 +2,7 @@ import numpy as np
 
 from arena import TASKS
 from arena.layer_tasks import Avoid
-from arena.scenario import FROZEN_BALANCE, HAND_GENES
+from arena.scenario import FROZEN_BALANCE, HAND_FORAGE
 from arena.sensors.range import touching
 from behaviours.stack import LAYER_CLASSES, Stack
 
@@ -60,7 +60,7 @@ def test_forage_alone_hits_the_barrier_eta0_scrapes_the_gap_and_a_sharper_turn_p
     assert out["done"].all() and out["touched"].sum() <= 1  # 90 % of starts pass
     clean = ~out["touched"]
     assert (out["returns"][clean] > task.horizon / 3).all()  # the bonus, paid without contact
-    task.stack = lambda n, params=None: Stack([Balance(FROZEN_BALANCE), Forage(HAND_GENES)])
+    task.stack = lambda n, params=None: Stack([Balance(FROZEN_BALANCE), Forage(HAND_FORAGE)])
     alone = task.run(mean, rngs())
     assert alone["touched"].sum() >= 2  # forage alone passes the gap only where it lies on its line
     touched = alone["touched"]
