@@ -131,7 +131,7 @@ def test_the_robot_set_is_the_robots_initialization():
     assert use.sigma0 == pytest.approx(tuple(f * v for f, v in zip((0.25,) * 4 + (1.0,), s.scale["balance"])), rel=1e-12)
     forage = StackSpec.from_table(_table({"name": "forage", "params": "robot"}, learned="forage")).layers[0]
     spec = LAYERS["forage"]
-    free = [spec.names.index(n) for n in ("k_delta_L", "k_d_L", "k_delta_R", "k_d_R")]
+    free = [spec.names.index(n) for n in ("k_c_L", "k_d_L", "k_c_R", "k_d_R")]
     assert [forage.params[j] for j in free] == [0.0] * 4  # the task's geometry sets their signs
     assert forage.params[spec.names.index("ref_L")] < 0  # forward, at the goal speed
 
@@ -149,7 +149,7 @@ def test_the_robot_set_is_the_robots_initialization():
         (_table({"name": "balance"}, {"name": "balance"}, learned="balance"), "learned", "'balance' is 2 layers of the stack"),
         (_table({"name": "forage", "options": {"low_leds": 9}}), "layers.0.options.low_leds", "must lie in [0, 4], got 9"),
         (_table({"name": "mate", "options": {"colour": "blue"}}), "layers.0.options.colour",
-         "not an option of the mate layer a stack sets (options: angle_unit, d_thre, qr_timeout_s, retries)"),
+         "not an option of the mate layer a stack sets (options: angle_unit, wheel_speed, d_thre, qr_timeout_s, retries)"),
         (_table({"name": "balance", "params": "hand", "bundle": "b.json"}), "layers.0", "give params or bundle, not both"),
         (_table({"name": "balance", "speed": 1}), "layers.0.speed", "unknown key (allowed: name, params, bundle, options)"),
         ({"layers": []}, "layers", "must be a list of 1 to 16 layers"),
