@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from arena.layer_tasks.base import ArenaLayerTask
+from arena.layer_tasks.base import ArenaLayerTask, goal_bonus
 from arena.layer_tasks.forage import forage_reward
 from agents.ranger import RangeParams
 from arena.sensors.range import touching
@@ -116,7 +116,7 @@ class Avoid(ArenaLayerTask):
         self._touched |= contact
         self._ended |= charging
         r = np.where(contact, -1.0, forage_reward(obs, self.stack_spec.layers[self.stack_spec.index("forage")].options))
-        bonus = self.horizon / 3 + (self.horizon - world.steps)
+        bonus = goal_bonus(self.horizon / 3, self.horizon, world.steps)
         return r + np.where(charging & ~self._touched, bonus, 0.0), charging
 
     def run(self, thetas, rngs, on_step=None) -> dict:

@@ -17,7 +17,7 @@ from arena.task import Task
 from arena.world import ArenaConfig
 from behaviours.layers import spec
 
-__all__ = ["ArenaLayerTask"]
+__all__ = ["ArenaLayerTask", "goal_bonus"]
 
 
 def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x", distance=None) -> np.ndarray:
@@ -33,6 +33,17 @@ def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "
         - 0.6 * (((obs[:, INDEX[f"{colour}_D"]] if distance is None else distance) - d_target) / z_d) ** 2
     )
     return np.where(seen, r, 0.0)
+
+
+def goal_bonus(bonus: float, horizon: int, steps: int) -> float:
+    """What an episode earns when its goal event (charging, a completed mating) ends it:
+    the thesis's ``bonus`` plus 1 for each of the ``horizon - steps`` periods left, the
+    most those periods could have earned (a period's reward is at most 1). Ours, not the
+    thesis's: with its fixed bonus alone (T/3 = 4000 for foraging) a robot that keeps the
+    target in view without reaching it (up to 12 000 over 60 s) earns more than one that
+    arrives, so arriving would not pay; with the periods left added, arriving sooner
+    always pays more than waiting (docs/behaviours.md, "Rewards")."""
+    return bonus + (horizon - steps)
 
 
 class ArenaLayerTask(Task, Scenario):

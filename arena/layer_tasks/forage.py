@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.observation import vision_index
-from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
+from arena.layer_tasks.base import ArenaLayerTask, _approach_reward, goal_bonus
 from behaviours.layers import forage, spec
 from behaviours.stack import Arrays
 
@@ -31,7 +31,7 @@ class Forage(ArenaLayerTask):
     layer's cues (its steering cue s, c_x by default, and its distance regression D) with
     Z_thd = 173 deg/s (the balance limit), Z_s = 0.3 and Z_D = 10 dm (the ranges of
     the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
-    r_b = T/3 = 4000 when charging starts, which ends the episode. 12 000 periods. The robot's
+    r_b = T/3 = 4000 plus 1 per period left (:func:`goal_bonus`) when charging starts, which ends the episode. 12 000 periods. The robot's
     initialization (behaviours.scales). Success: from 4 fixed starts, charging starts in at least 3."""
 
     name = "forage"
@@ -57,7 +57,7 @@ class Forage(ArenaLayerTask):
     def reward(self, world, obs, stack):
         charging = world.charging[self.learners]
         r = forage_reward(obs, self.stack_spec.layers[self.stack_spec.index("forage")].options)
-        return r + np.where(charging, self.horizon / 3, 0.0), charging
+        return r + np.where(charging, goal_bonus(self.horizon / 3, self.horizon, world.steps), 0.0), charging
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from arena.layer_tasks.base import _approach_reward, _PairTask
+from arena.layer_tasks.base import _approach_reward, _PairTask, goal_bonus
 from behaviours.genome import Genome, encode
 from behaviours.stack import LAYER_CLASSES
 
@@ -18,9 +18,9 @@ class Mate(_PairTask):
     mate genes as a genome.
 
     Start: 1 m from the receiver, facing it (or turned 10 or 20 deg). Reward: the approach
-    reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 when the
-    mating completes, which ends the episode. T = 3000 (15 s). The robot's initialization (behaviours.scales)
-    (as foraging stage one). Success: the mean policy completes from at least 3 of 4
+    reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 and 1 per period left (:func:`goal_bonus`) when the
+    mating completes, which ends the episode. T = 3000 (15 s). The robot's initialization
+    (behaviours.scales). Success: the mean policy completes from at least 3 of 4
     starts."""
 
     name = "mate"
@@ -44,7 +44,8 @@ class Mate(_PairTask):
 
     def reward(self, world, obs, stack):
         done = self.layer(stack, "mate").completed[self.learners]
-        return _approach_reward(obs, "red", 3.0, 10.0) + np.where(done, 2 * self.horizon / 3, 0.0), done
+        bonus = goal_bonus(2 * self.horizon / 3, self.horizon, world.steps)
+        return _approach_reward(obs, "red", 3.0, 10.0) + np.where(done, bonus, 0.0), done
 
     def succeeded(self, out) -> np.ndarray:
         return out["done"]
