@@ -82,7 +82,8 @@ __all__ = [
     "ROBOT_GAIN",
     "ROBOT_OMEGA",
     "ROBOT_BETA",
-    "ROBOT_REF",
+    "ROBOT_REST",
+    "ROBOT_DISTANCE",
     "ROBOT_FREE",
     "ANGLE_UNIT",
     "GAIN_UNITS",
@@ -261,8 +262,12 @@ ROBOT_OMEGA = (1.0, 0.25)
 #: the CPG's beta: 0, so that the initial mean lies still and fails (nothing starts at
 #: the answer); one scale of spread, so that samples pump the bounce with either sign
 ROBOT_BETA = (0.0, 1.0)
-#: a forward offset: the goal speed (a tenth of the no-load speed); half of it
-ROBOT_REF = (1.0, 0.5)
+#: the goal layers' offset: 0, so that the law's rest point is its target distance (with
+#: ``ref + k_d (D - d_target) = 0`` only at ``D = d_target``, the distance term alone
+#: drives); half the goal speed's offset of spread
+ROBOT_REST = (0.0, 0.5)
+#: the distance gain: its robot's sign (a far target drives forward), one scale
+ROBOT_DISTANCE = (1.0, 1.0)
 #: a gain whose sign the task's geometry sets (steering, distance): 0, one scale
 ROBOT_FREE = (0.0, 1.0)
 

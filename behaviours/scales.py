@@ -59,13 +59,14 @@ and reduced to ``[phi_dot, theta, theta_dot]`` (no column of ``A`` depends on ``
    The command scale of the goal terms is then ``c_g = k_phid w_0 / 10``:
 
    * ``ref``: scale ``c_g``, sign -1 (a negative offset drives forward);
-   * ``k_c`` on ``c_x`` and ``k_delta`` on ``delta`` (both in [-0.3, 0.3],
+   * ``k_c`` on the steering cue (``c_x``, or forage's ``delta``; both in [-0.3, 0.3],
      :mod:`agents.perception`): scale ``c_g / 0.3``, so a target at the edge of the
      view steers by the forward offset (the inner wheel stops); sign 0 (the pair steers
      with opposite signs; which is the task's geometry);
    * ``k_d`` on ``D - d_target``: scale ``c_g / 10 dm`` (the distance cue's visible span,
      0-10 dm: thesis §3.4.3.2, §4.2), so the far edge asks for the forward offset;
-     sign 0.
+     sign -1: a target farther than ``d_target`` drives the robot forward (the law is
+     ``u = -(... + k_d (D - d_target))`` and a positive command is forward).
 5. **Avoid** (the rules of behaviours/layers/avoid.py, computed): ``ref`` as in 4 (the
    approach speed ``v = |ref| / k_phid r``), the activation distance ``d_act`` the
    contract's option default, ``k_brake = |ref| / (d_act - r_min)`` (the brake cancels
@@ -209,8 +210,7 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
         "beta": (beta, 1, True),
         "ref": (c_g, -1, False),
         "k_c": (c_g / CUE_RANGE, 0, False),
-        "k_delta": (c_g / CUE_RANGE, 0, False),
-        "k_d": (c_g / D_SPAN_DM, 0, False),
+        "k_d": (c_g / D_SPAN_DM, -1, False),
         "k_brake": (c_g / (d_act - RANGE_MIN_M), 1, True),
         "k_turn": (k_turn, 1, True),
         "k_spin": (k_turn, 1, True),
@@ -251,6 +251,6 @@ def initialization(name: str, robot: BalancerParams = ARENA_ROBOT, motor: MotorP
     for p, a, sign in zip(spec.params, rel_mean, s.sign[name]):
         if a != 0.0 and sign == 0:
             raise ValueError(f"the {name} layer's {p.name}: its robot rule sets a mean, and the robot leaves its sign free")
-    eta0 = tuple(a * v for a, v in zip(rel_mean, s.signed(name)))
+    eta0 = tuple(a * v + 0.0 for a, v in zip(rel_mean, s.signed(name)))  # + 0.0: no -0.0
     sigma0 = tuple(b * v for b, v in zip(rel_sigma, s.scale[name]))
     return eta0, sigma0

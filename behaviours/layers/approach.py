@@ -35,10 +35,11 @@ from behaviours.contract import (
     CPG_UNITS,
     GAIN_UNITS,
     ROBOT_BETA,
+    ROBOT_DISTANCE,
     ROBOT_FREE,
     ROBOT_GAIN,
     ROBOT_OMEGA,
-    ROBOT_REF,
+    ROBOT_REST,
     CPGLaw,
     LayerSpec,
     Option,
@@ -63,10 +64,11 @@ WHEEL_NAMES = (
 WHEEL_SPEED = Option("wheel_speed", str, "mean", ("mean", "own"))
 #: the 14 parameters' units
 WHEEL_UNITS = GAIN_UNITS * 2 + ("cmd", "cmd", "cmd", "cmd/dm", "cmd", "cmd/dm") + CPG_UNITS
-#: the 14 parameters' initialization from the robot: the LQR gains per wheel, the goal
-#: speed's offset, the cue gains free (their signs are the task's), the CPG's rules
+#: the 14 parameters' initialization from the robot: the LQR gains per wheel, no offset
+#: (the rest point is the target distance), the steering gains free (their signs are the
+#: task's), the distance gains with their robot's sign, the CPG's rules
 WHEEL_ROBOT_INIT = robot_init(
-    *(ROBOT_GAIN,) * 6, ROBOT_REF, ROBOT_REF, *(ROBOT_FREE,) * 4, ROBOT_OMEGA, ROBOT_BETA
+    *(ROBOT_GAIN,) * 6, ROBOT_REST, ROBOT_REST, ROBOT_FREE, ROBOT_DISTANCE, ROBOT_FREE, ROBOT_DISTANCE, ROBOT_OMEGA, ROBOT_BETA
 )
 
 SPEC = LayerSpec(

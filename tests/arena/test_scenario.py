@@ -131,9 +131,11 @@ def test_the_robot_set_is_the_robots_initialization():
     assert use.sigma0 == pytest.approx(tuple(f * v for f, v in zip((0.25,) * 4 + (1.0,), s.scale["balance"])), rel=1e-12)
     forage = StackSpec.from_table(_table({"name": "forage", "params": "robot"}, learned="forage")).layers[0]
     spec = LAYERS["forage"]
-    free = [spec.names.index(n) for n in ("k_c_L", "k_d_L", "k_c_R", "k_d_R")]
-    assert [forage.params[j] for j in free] == [0.0] * 4  # the task's geometry sets their signs
-    assert forage.params[spec.names.index("ref_L")] < 0  # forward, at the goal speed
+    p = dict(zip(spec.names, forage.params))
+    assert p["k_c_L"] == p["k_c_R"] == 0.0  # the task's geometry sets the steering's signs
+    assert p["ref_L"] == p["ref_R"] == 0.0  # the law's rest point is its target distance
+    k_d = -s.scale["forage"][spec.names.index("k_d_L")]  # a far target drives forward
+    assert p["k_d_L"] == p["k_d_R"] == pytest.approx(k_d, rel=1e-12) and k_d == pytest.approx(-26.2, abs=0.1)
 
 
 @pytest.mark.parametrize(
