@@ -15,7 +15,9 @@ experiment's ``popsize`` and ``iterations``, the same for every method.
 
 Outputs: ``curves.csv`` (``task, method, run, iteration, episodes, return_mean,
 return_std, eval_return, success, discarded``; iteration 0 is the initial
-distribution, with no batch), ``summary.json`` (per method: success rate over runs at
+distribution, with no batch), ``bundle.json`` (the best run's learned stack) and
+``bundles/M-runK.json`` (every run's: M the method's number in the file, K the run),
+``summary.json`` (per method: success rate over runs at
 the last iteration and the first iteration by which a given fraction succeeded, mean
 returns at iterations 5, 10 and the last, mean discarded samples), PNG learning curves
 (mean +- standard error over runs of ``return_mean``) and, when any method discards
@@ -185,6 +187,14 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
         }
         write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
         summary["bundle"] = source
+        # every run's final mean as its own bundle: bundles/<method number>-run<k>.json
+        (out / "bundles").mkdir()
+        labels = [m.label for m in sc.method]
+        for r in final:
+            own = {"scenario": sc.scenario.name, "method": r["method"], "run": r["run"],
+                   "eval_return": r["eval_return"], "success": r["success"]}  # fmt: skip
+            name = f"{labels.index(r['method'])}-run{r['run']}.json"
+            write_bundle(out / "bundles" / name, bundle_dict(task.bundle_layers(r["mean"]), own))
         task.record(best["mean"], out / "best_episode.gif", seed=ex.seed)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     from scenarios import plots

@@ -117,6 +117,12 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
 
     bundle = read_bundle(out / "bundle.json")  # the best run's learned stack
     assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
+    # every run's final mean as its own bundle, the best run's equal to bundle.json's
+    runs = sorted(p.name for p in (out / "bundles").iterdir())
+    assert runs == [f"{m}-run{k}.json" for m in range(2) for k in range(2)]
+    best = summary["bundle"]
+    own = read_bundle(out / "bundles" / f"{[m['label'] for m in sc['method']].index(best['method'])}-run{best['run']}.json")
+    assert own["layers"] == bundle["layers"]
     assert (out / "best_episode.gif").stat().st_size > 1000  # the best run's episode, from above
     # a smoke run still makes a working artefact: the bundle stands up from lying in the HIL
     assert main(["hil", str(out / "bundle.json"), "--seconds", "10", "--seed", "5"]) == 0
