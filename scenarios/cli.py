@@ -72,8 +72,27 @@ def _run(args) -> int:
     out = args.out or f"results/{sc.scenario.name}"
     if not args.quiet:
         print(json.dumps(summary, indent=2, ensure_ascii=False))
+        for line in verdict(summary, out):
+            print(line, file=sys.stderr)
         print(f"outputs in {out}", file=sys.stderr)
     return 0
+
+
+def verdict(summary: dict, out: str) -> list[str]:
+    """A learning run's result in words (README: "Reading a run"): per method, the runs
+    whose final policy meets the task's success criterion, and where the best policy is."""
+    lines = []
+    for label, m in summary.get("methods", {}).items():
+        runs = summary.get("runs", 0)
+        done = round(m["success_rate"] * runs)
+        first = m.get("first_iteration_90pct")
+        when = f", 90 % of runs by update {first}" if first is not None else ""
+        lines.append(f"{label}: {done} of {runs} runs learned the {summary.get('task', '')} task (success_rate {m['success_rate']:g}{when})")
+    if "bundle" in summary:
+        b = summary["bundle"]
+        ok = "meets" if b["success"] else "does not meet"
+        lines.append(f"best policy: {out}/bundle.json ({b['method']}, run {b['run']}; it {ok} the success criterion); try it: phonebots hil {out}/bundle.json")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -93,3 +93,23 @@ def test_weights_scenario_fig26(tmp_path):
     rows = _rows(tmp_path / "weights.csv")
     assert len(rows) == 20 and abs(sum(float(r["ab-mean"]) for r in rows) - 1.0) < 1e-9
     assert (tmp_path / "weights.png").exists()
+
+
+def test_a_learning_runs_verdict_says_how_many_runs_learned_and_where_the_best_policy_is():
+    from scenarios.cli import verdict
+
+    summary = {
+        "task": "forage", "runs": 5,
+        "methods": {"EPHE-AB-mean": {"success_rate": 0.8, "first_iteration_90pct": None},
+                    "PGPE": {"success_rate": 1.0, "first_iteration_90pct": 3}},
+        "bundle": {"method": "PGPE", "run": 2, "success": True},
+    }  # fmt: skip
+    assert verdict(summary, "results/x") == [
+        "EPHE-AB-mean: 4 of 5 runs learned the forage task (success_rate 0.8)",
+        "PGPE: 5 of 5 runs learned the forage task (success_rate 1, 90 % of runs by update 3)",
+        "best policy: results/x/bundle.json (PGPE, run 2; it meets the success criterion); "
+        "try it: phonebots hil results/x/bundle.json",
+    ]
+    summary["bundle"]["success"] = False
+    assert "it does not meet the success criterion" in verdict(summary, "r")[-1]
+    assert verdict({"charges": 3}, "r") == []  # a population's summary has no learning verdict
