@@ -61,7 +61,10 @@ class Arrays:
 
     @staticmethod
     def field(obs, i: int) -> np.ndarray:
-        return obs[:, i]
+        """Field ``i`` of every robot's observation, in double precision as the phone's
+        floats are (the observer's block is float32: a law's sums of fields, as the
+        mean wheel speed, would otherwise round to float32 here and not there)."""
+        return obs[:, i].astype(np.float64)
 
     @staticmethod
     def command(u) -> np.ndarray:
