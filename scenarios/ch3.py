@@ -40,7 +40,7 @@ from learning.runs import independent_runs
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
 
-__all__ = ["run", "CSV_COLUMNS"]
+__all__ = ["run", "by_eval_return", "CSV_COLUMNS"]
 
 CSV_COLUMNS = ("task", "method", "run", "iteration", "episodes", "return_mean", "return_std", "eval_return", "success", "discarded")
 
@@ -114,7 +114,15 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
     return state
 
 
-def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
+def by_eval_return(row: dict):
+    """A run's rank for the bundle: its final mean's evaluation return."""
+    return row["eval_return"]
+
+
+def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local", rank=by_eval_return) -> dict:
+    """Run the scenario into ``out``; returns its summary. A layer task's bundle holds
+    the final mean of the run that ``rank`` (a final record -> a sort key) puts first
+    (default :func:`by_eval_return`; the first such run on a tie)."""
     ex = sc.experiment
     try:
         task = sc.make_task()
@@ -173,11 +181,11 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
                     w.writerow([r["task"], r["method"], r["run"], r["iteration"], j, f"{value:.10g}"])
     summary = _summary(sc, rows)
     if hasattr(task, "bundle_layers"):
-        # the learned stack of the best run (final evaluation return over methods and runs)
+        # the learned stack of the best run (by ``rank`` over methods and runs)
         from behaviours.bundle import bundle_dict, write_bundle
 
         final = [r for r in rows if r["iteration"] == ex.iterations]
-        best = max(final, key=lambda r: r["eval_return"])
+        best = max(final, key=rank)
         source = {
             "scenario": sc.scenario.name,
             "method": best["method"],

@@ -44,6 +44,8 @@ def _run(args) -> int:
         total, unit = sc.sweep.n_trials, "trial"
     elif sc.scenario.kind == "ch3":
         total, unit = sc.experiment.iterations * len(sc.method), "iteration"
+    elif sc.scenario.kind == "stack":
+        total, unit = sum(st.experiment.iterations * len(st.method) for st in sc.stages), "iteration"
     elif sc.scenario.kind == "population":
         total, unit = int(round(sc.world.minutes * 60)), "sim-s"
     else:

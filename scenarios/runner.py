@@ -84,8 +84,10 @@ def bundled() -> dict[str, Path]:
 def _override(sc, path, seed, quick):
     if seed is None and not quick:
         return sc
+    if sc.scenario.kind == "stack":
+        return _override_stages(sc, path, seed, quick)
     if sc.scenario.kind != "ch3":
-        raise ScenarioError(f"{path}: --seed and --quick apply to learning (ch3) scenarios, not {sc.scenario.kind!r}")
+        raise ScenarioError(f"{path}: --seed and --quick apply to learning (ch3, stack) scenarios, not {sc.scenario.kind!r}")
     ex = sc.experiment
     update = {}
     if seed is not None:
@@ -103,6 +105,20 @@ def _override(sc, path, seed, quick):
             horizon = min(int(ex.task_options.get("horizon", TASKS[ex.task].horizon)), TASKS[ex.task].quick_horizon)
             update["task_options"] = {**ex.task_options, "horizon": horizon}
     return sc.model_copy(update={"experiment": ex.model_copy(update=update)})
+
+
+def _override_stages(sc, path, seed, quick):
+    """A stack scenario with every stage's ``--seed`` and ``--quick`` settings (those of
+    its ch3 scenario), written into the stages' tables."""
+    from scenarios.schema import StackScenario
+
+    data = sc.model_dump(mode="json")
+    for table, stage in zip(data["stage"], sc.stages):
+        ex = _override(stage, path, seed, quick).experiment
+        table.update(runs=ex.runs, iterations=ex.iterations, seed=ex.seed)
+        if "horizon" in ex.task_options:
+            table["horizon"] = ex.task_options["horizon"]
+    return StackScenario.model_validate(data, context={"folder": sc.folder})
 
 
 def resolve(name_or_path: str) -> Path:
@@ -132,8 +148,9 @@ def run(
 ) -> dict:
     """Validate and run a scenario; returns its summary (also written to ``out``).
 
-    ``seed`` replaces a learning scenario's ``experiment.seed``; ``quick`` shrinks it to
-    a smoke run (at most 2 runs of 3 iterations, episodes of at most 2000 periods where
+    ``seed`` replaces a learning scenario's ``experiment.seed`` (a stack's: every
+    stage's); ``quick`` shrinks it (every stage of a stack) to a smoke run (at most 2
+    runs of 3 iterations, episodes of at most the task's ``quick_horizon`` periods where
     the task takes a ``horizon``); ``executor`` is "local" (processes on this machine) or
     "ray" (the optional extra). ``force`` replaces a non-empty ``out``; ``resume``
     continues a killed learning run into the same ``out`` (see the module docstring)."""
@@ -157,8 +174,8 @@ def run(
     partial = partial_folder(out)
     kind = sc.scenario.kind
     if resume:
-        if kind not in ("ch2", "ch3", "population"):
-            raise ScenarioError(f"--resume continues learning, sweep and population runs, not {kind!r} scenarios")
+        if kind not in ("ch2", "ch3", "population", "stack"):
+            raise ScenarioError(f"--resume continues learning, sweep, population and stack runs, not {kind!r} scenarios")
         if not (partial / "scenario.json").is_file():
             raise ScenarioError(f"--resume: {partial} holds no interrupted run to continue")
         if (partial / "scenario.json").read_text(encoding="utf-8") != resolved:
@@ -186,6 +203,10 @@ def run(
         from scenarios import population
 
         summary = population.run(sc, partial, progress)
+    elif kind == "stack":
+        from scenarios import stack
+
+        summary = stack.run(sc, partial, workers, progress, executor)
     else:  # pragma: no cover - the schema guards
         raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
     summary = {**summary, "complete": True, "versions": versions()}

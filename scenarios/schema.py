@@ -110,7 +110,7 @@ from scenarios.controllers import CONTROLLERS, WAVES
 from scenarios.errors import ScenarioError
 from untrusted import UntrustedError, check_tree, short
 
-__all__ = ["Ch2Scenario", "Ch3Scenario", "METHODS", "load_scenario", "parse_scenario", "one_of"]
+__all__ = ["Ch2Scenario", "Ch3Scenario", "StackScenario", "METHODS", "load_scenario", "parse_scenario", "one_of"]
 
 _MAX_GRID = 100_000
 
@@ -170,7 +170,7 @@ Float = Annotated[float, Strict()]
 
 class Meta(BaseModel):
     model_config = _STRICT
-    kind: Literal["ch2", "ch3", "weights", "population"]
+    kind: Literal["ch2", "ch3", "weights", "population", "stack"]
     name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
     description: str = ""
 
@@ -584,8 +584,179 @@ class PopulationScenario(BaseModel):
         return self
 
 
-Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario]
-_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario}
+#: a stage's keys that replace its base scenario's ``[experiment]`` values
+STAGE_EXPERIMENT = ("runs", "iterations", "popsize", "seed", "n_starts")
+
+
+class StackStage(BaseModel):
+    """One ``[[stage]]`` of a ``stack`` scenario: the layer task it learns, the ``ch3``
+    scenario its settings come from (``scenario``: a bundled name or a file relative to
+    the stack file's folder; default the bundled scenario named as the task), the
+    results subfolder (``name``, default the task's) and the settings it replaces."""
+
+    model_config = _STRICT
+    task: Annotated[str, Strict()]
+    name: str | None = Field(None, min_length=1, max_length=60, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+    scenario: Annotated[str, Strict()] | None = Field(None, min_length=1, max_length=500)
+    runs: Int | None = Field(None, ge=1, le=1000)
+    iterations: Int | None = Field(None, ge=1, le=10_000)
+    popsize: Int | None = Field(None, ge=2, le=10_000)
+    seed: Int | None = Field(None, ge=0)
+    n_starts: Int | None = Field(None, ge=1, le=100)
+    horizon: Int | None = Field(None, ge=1, le=MAX_HORIZON)
+    method: tuple[dict[str, Any], ...] | None = Field(None, min_length=1, max_length=50)  # replaces the base's [[method]]
+    stack: dict[str, Any] | None = None  # replaces the base's [stack]
+
+    @field_validator("task")
+    @classmethod
+    def _layer_task(cls, v):
+        from arena.layer_tasks import TASKS as LAYER_TASKS
+
+        if v not in LAYER_TASKS:
+            raise ValueError(f"must be one of: {one_of(LAYER_TASKS)} (a layer task: it learns one layer of a stack)")
+        return v
+
+    @property
+    def folder_name(self) -> str:
+        return self.name or self.task
+
+
+class StackBundle(BaseModel):
+    """``[bundle]``: the layers of ``stack.json``, bottom to top, each the layer a stage
+    learned (its best parameters and the options it learned with)."""
+
+    model_config = _STRICT
+    layers: tuple[Annotated[str, Strict()], ...] = Field(("balance", "mate", "forage"), min_length=1, max_length=16)
+
+
+class StackHil(BaseModel):
+    """``[hil]``: the HIL verdict of ``stack.json`` (:func:`hw.hil.run_hil` from lying,
+    seeds 0 .. seeds - 1; 0 seeds: none, the summary names the command)."""
+
+    model_config = _STRICT
+    seeds: Int = Field(3, ge=0, le=100)
+    seconds: Float = Field(60.0, gt=0, le=3600)
+
+
+class StackScenario(BaseModel):
+    """A stack learned in stages, bottom up (:mod:`scenarios.stack`): every stage a
+    ``ch3`` scenario of a layer task, the layers the earlier stages learned frozen in its
+    stack at their best parameters."""
+
+    model_config = _STRICT
+    scenario: Meta
+    stage: tuple[StackStage, ...] = Field(min_length=1, max_length=16)
+    bundle: StackBundle = Field(default_factory=StackBundle)
+    hil: StackHil = Field(default_factory=StackHil)
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+    _folder = PrivateAttr(None)
+    _bases = PrivateAttr(None)
+    _stages = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _resolve(self, info: ValidationInfo):
+        self._folder = (info.context or {}).get("folder")
+        names = [st.folder_name for st in self.stage]
+        for i, n in enumerate(names):
+            if names.index(n) != i:
+                raise ValueError(f"stage.{i}.name: {n!r} is the results folder of stage {names.index(n)} too; give each stage its own name")
+        self._bases = [self._base(i) for i in range(len(self.stage))]
+        # every stage checked now, the layers learned before it frozen at their initial means
+        learned, stages = {}, []
+        for i in range(len(self.stage)):
+            sc = self.stage_scenario(i, learned)
+            use = sc.stack.spec.learned_use
+            if use.name in learned:
+                raise ValueError(f"stage.{i}.task: learns the {use.name} layer, which stage {learned[use.name][2]} learns (each layer is learned by one stage)")
+            learned[use.name] = (list(use.params), dict(use.options), i)
+            stages.append(sc)
+        for k, name in enumerate(self.bundle.layers):
+            if name not in learned:
+                raise ValueError(f"bundle.layers.{k}: {name!r} is not learned by a stage (the stages learn: {', '.join(learned)})")
+        self._stages = stages
+        return self
+
+    @property
+    def stages(self) -> list:
+        """Each stage's ``ch3`` scenario as checked at load (the layers learned before it
+        at those stages' initial means; :meth:`stage_scenario` gives the ones that run)."""
+        return list(self._stages)
+
+    @property
+    def folder(self):
+        """The stack file's folder (stage files and bundles are read relative to it)."""
+        return self._folder
+
+    def base_path(self, i: int) -> str:
+        """The file of stage ``i``'s base scenario."""
+        return self._bases[i][1]
+
+    def _base(self, i: int) -> tuple[dict, str]:
+        """Stage ``i``'s base: its ``ch3`` scenario as data (every default written out,
+        bundle layers as their parameters) and the base's name."""
+        from arena.layer_tasks import TASKS as LAYER_TASKS
+
+        st = self.stage[i]
+        where = f"stage.{i}.scenario"
+        given = st.scenario or st.task
+        if given.endswith(".toml") or "/" in given:
+            path = Path(self._folder or ".") / given
+        else:
+            from scenarios.runner import bundled
+
+            table = bundled()
+            if given not in table:
+                raise ValueError(f"{where}: {given!r} is not a bundled scenario (bundled: {', '.join(sorted(table))}); give a file ending in .toml")
+            path = table[given]
+        try:
+            base = load_scenario(path)
+        except ScenarioError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        if base.scenario.kind != "ch3" or base.experiment.task != st.task:
+            got = base.scenario.kind if base.scenario.kind != "ch3" else f"a ch3 scenario of the task {base.experiment.task!r}"
+            raise ValueError(f"{where}: {path} is {got}, not a ch3 scenario of the task {st.task!r}")
+        if base.stack is None or not isinstance(LAYER_TASKS.get(st.task), type):
+            raise ValueError(f"{where}: {path} runs no behaviour stack")
+        data = base.model_dump(mode="json")
+        for k, (entry, use) in enumerate(zip(data["stack"]["layers"], base.stack.spec.layers)):
+            if "bundle" in entry:  # read once, relative to the base's folder
+                data["stack"]["layers"][k] = {"name": use.name, "params": list(use.params), "options": dict(use.options)}
+        return data, str(path)
+
+    def stage_scenario(self, i: int, learned: dict):
+        """Stage ``i``'s ``ch3`` scenario: its base with the stage's settings, every layer
+        of its stack that ``learned`` holds (name -> (params, options, stage)) replaced
+        by that one, frozen."""
+        st = self.stage[i]
+        data = copy.deepcopy(self._bases[i][0])
+        data["scenario"] = {**data["scenario"], "name": st.folder_name}
+        ex = data["experiment"]
+        for key in STAGE_EXPERIMENT:
+            if getattr(st, key) is not None:
+                ex[key] = getattr(st, key)
+        if st.horizon is not None:
+            ex["task_options"] = {**ex.get("task_options", {}), "horizon": st.horizon}
+        if st.method is not None:
+            data["method"] = [dict(m) for m in st.method]
+        if st.stack is not None:
+            data["stack"] = copy.deepcopy(st.stack)
+        layers = data["stack"].get("layers") if isinstance(data["stack"], dict) else None
+        if isinstance(layers, (list, tuple)):
+            data["stack"]["layers"] = [
+                {"name": e["name"], "params": list(learned[e["name"]][0]), "options": dict(learned[e["name"]][1])}
+                if isinstance(e, dict) and e.get("name") in learned and e.get("name") != data["stack"].get("learned")
+                else e
+                for e in layers
+            ]
+        try:
+            return Ch3Scenario.model_validate(data, context={"folder": self._folder})
+        except ValidationError as err:
+            raise ValueError(_format_error(f"stage.{i}", err)) from None
+
+
+Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario, StackScenario]
+_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario,
+          "stack": StackScenario}  # fmt: skip
 
 
 _KEYED = re.compile(r"^[A-Za-z_][\w]*(\.[\w]+)*: ")
