@@ -10,7 +10,10 @@ The genome is the learned layer's genes (``stack.learned``, the mate layer, whos
 handshake passes them). Every robot starts with that layer's parameters in the stack
 (by default the hand-written genes, :data:`arena.scenario.HAND_GENES`), each gene but
 the CPG's (omega, beta: they stand the robot up) perturbed by ``genome.spread``
-(relative, seeded).
+(relative, seeded). With ``genome.bundle`` (a bundle file, relative to the scenario
+file's folder: say the ``stack.json`` of ``phonebots run stack``) every layer of the
+stack that the bundle holds starts from the bundle's parameters instead (the mate
+layer, which it must hold, and the others it has; the options stay ``[stack]``'s).
 Roles alternate (even robots send, odd ones receive) and swap after each completed
 mating, after ``genome.cooldown_s``. A receiver that decodes a valid genome records it
 and, by ``genome.rule``, adopts it (``adopt``), averages it with its own (``mix``) or
@@ -90,7 +93,7 @@ class Population(Scenario):
             raise StackError("learned", f"must be 'mate', got {stack.learned!r}: a population's genome is the mate layer's genes, which its QR handshake passes")
 
     def __init__(self, sc) -> None:
-        super().__init__(sc.stack.spec)
+        super().__init__(sc.stack_spec)
         self.world_table = sc.world
         self.sensor_seed = int(sc.world.seed)
         self.vision = sc.world.vision
@@ -306,6 +309,9 @@ def _outputs(sc, out: Path, life: _Life, diversity0: float) -> dict:
         "genome_diversity": {"start": diversity0, "end": _diversity(life.genes, world.alive, life.base)},
         "genome_rule": sc.genome.rule,
     }
+    if sc.genome.bundle is not None:  # the layers that started from the bundle
+        taken = [u.name for u in sc.stack.spec.layers if sc.genome.bundle_params(u.name) is not None]
+        summary["genome_bundle"] = {"file": sc.genome.bundle, "layers": taken}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     from scenarios import plots
 

@@ -557,6 +557,33 @@ class PopulationGenome(BaseModel):
     rule: Literal["adopt", "mix", "record"] = "mix"  # what a receiver does with a genome
     spread: Float = Field(0.05, ge=0, le=1)  # initial relative perturbation of the genes
     cooldown_s: Float = Field(10.0, ge=0, le=600)  # after a mating, before the next
+    # a bundle file (relative to the scenario file's folder) the stack's layers start from
+    bundle: Annotated[str, Strict()] | None = Field(None, min_length=1, max_length=500)
+    _layers = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _bundle(self, info: ValidationInfo):
+        if self.bundle is None:
+            return self
+        from behaviours.bundle import BundleError, read_bundle
+
+        try:
+            data = read_bundle(Path((info.context or {}).get("folder") or ".") / self.bundle)
+        except BundleError as exc:
+            raise OptionError("bundle", str(exc)) from None
+        types = [la["type"] for la in data["layers"]]
+        if "mate" not in types:
+            raise OptionError("bundle", f"{self.bundle} has no mate layer, the population's genome (its layers: {', '.join(types)})")
+        self._layers = tuple(data["layers"])
+        return self
+
+    def bundle_params(self, name: str) -> tuple | None:
+        """The parameters of the bundle's (first) layer ``name``, or None (no bundle, or
+        no such layer in it)."""
+        for la in self._layers or ():
+            if la["type"] == name:
+                return tuple(float(v) for v in la["params"])
+        return None
 
 
 class PopulationScenario(BaseModel):
@@ -582,6 +609,21 @@ class PopulationScenario(BaseModel):
 
         _stack_of(Population, self.stack)
         return self
+
+    @property
+    def stack_spec(self):
+        """The stack that runs: ``[stack]``'s, every layer the ``genome.bundle`` holds
+        with that bundle layer's parameters (its options stay the table's)."""
+        from dataclasses import replace
+
+        spec = self.stack.spec
+        if self.genome.bundle is None:
+            return spec
+        layers = []
+        for use in spec.layers:
+            params = self.genome.bundle_params(use.name)
+            layers.append(use if params is None else replace(use, params=params, named=None))
+        return replace(spec, layers=tuple(layers))
 
 
 #: a stage's keys that replace its base scenario's ``[experiment]`` values
