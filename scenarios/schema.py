@@ -68,6 +68,19 @@ bundles read with :func:`behaviours.bundle.read_bundle`, relative to the scenari
 file's folder) and by the task or population that runs it. A file without one gets the
 task's (the population's) default stack, written into the resolved scenario.
 
+A ``population``'s ``[genome]`` may name a ``bundle`` file (relative to the scenario
+file's folder): every layer of its stack the bundle holds starts from the bundle's
+parameters, the mate layer (which it must hold) perturbed by ``genome.spread``.
+
+``stack`` -- a stack learned in stages, bottom up (:mod:`scenarios.stack`): ``[[stage]]``
+tables (``task``, a layer task; ``scenario``, its base ``ch3`` scenario, by default the
+bundled one named as the task; ``name``; and ``runs``, ``iterations``, ``popsize``,
+``seed``, ``n_starts``, ``horizon``, ``method``, ``stack`` replacing the base's), a
+``[bundle]`` table (``layers``: the bundle of the whole stack, bottom to top) and a
+``[hil]`` table (``seeds``, ``seconds``: its HIL verdict). Each stage is checked at load
+as the ``ch3`` scenario it runs, the layers earlier stages learn frozen in its stack
+(at their initial means until they are learned).
+
 The choice lists are the registries': ``strategy`` from :data:`learning.STRATEGIES`,
 ``weighting``/``weightings`` from :data:`learning.WEIGHTINGS`, ``controllers`` from
 :data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.TASKS``, a stack's
