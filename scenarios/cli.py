@@ -19,9 +19,9 @@ import json
 import sys
 
 from hw import cli as hw_cli
-from scenarios.runner import DEFAULT_SCENARIO, _override, bundled, resolve, run
+from scenarios.runner import DEFAULT_SCENARIO, _override, resolve, run
 from scenarios.errors import ScenarioError
-from scenarios.schema import load_scenario
+from scenarios.schema import bundled, load_scenario
 
 
 def _list() -> int:

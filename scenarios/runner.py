@@ -33,13 +33,13 @@ import json
 import os
 import platform
 import shutil
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 
 from scenarios.errors import ScenarioError
-from scenarios.schema import load_scenario
+from scenarios.schema import bundled, load_scenario
 
-__all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "bundled", "resolve", "run", "partial_folder", "versions"]
+__all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "resolve", "run", "partial_folder", "versions"]
 
 #: What ``phonebots run`` runs without a scenario argument.
 DEFAULT_SCENARIO = "forage_demo"
@@ -64,21 +64,6 @@ def versions() -> dict[str, str]:
 def partial_folder(out: Path) -> Path:
     """Where a run into ``out`` writes until it is complete."""
     return out.parent / f".{out.name}.partial"
-
-
-def bundled() -> dict[str, Path]:
-    """Bundled scenario names -> files (``thesis/ch2_example`` is also ``ch2_example``)."""
-    root = resources.files("scenarios")
-    found: dict[str, Path] = {}
-    for sub in ("", "thesis"):
-        folder = root / sub if sub else root
-        if not folder.is_dir():
-            continue
-        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
-            if entry.name.endswith(".toml"):
-                name = f"{sub}/{entry.name[:-5]}" if sub else entry.name[:-5]
-                found[name] = Path(str(entry))
-    return found
 
 
 def _override(sc, path, seed, quick):

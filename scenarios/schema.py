@@ -94,6 +94,7 @@ import math
 import re
 import sys
 import tomllib
+from importlib import resources
 from dataclasses import fields as dc_fields
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union
@@ -123,7 +124,7 @@ from scenarios.controllers import CONTROLLERS, WAVES
 from scenarios.errors import ScenarioError
 from untrusted import UntrustedError, check_tree, short
 
-__all__ = ["Ch2Scenario", "Ch3Scenario", "StackScenario", "METHODS", "load_scenario", "parse_scenario", "one_of"]
+__all__ = ["Ch2Scenario", "Ch3Scenario", "StackScenario", "METHODS", "bundled", "load_scenario", "parse_scenario", "one_of"]
 
 _MAX_GRID = 100_000
 
@@ -757,8 +758,6 @@ class StackScenario(BaseModel):
         if given.endswith(".toml") or "/" in given:
             path = Path(self._folder or ".") / given
         else:
-            from scenarios.runner import bundled
-
             table = bundled()
             if given not in table:
                 raise ValueError(f"{where}: {given!r} is not a bundled scenario (bundled: {', '.join(sorted(table))}); give a file ending in .toml")
@@ -873,6 +872,21 @@ def _format_error(source: str, err: ValidationError) -> str:
         else:
             lines.append(f"{source}: {key or '(top level)'}: {msg}")
     return "\n".join(lines)
+
+
+def bundled() -> dict[str, Path]:
+    """Bundled scenario names -> files (``thesis/ch2_example`` is also ``ch2_example``)."""
+    root = resources.files("scenarios")
+    found: dict[str, Path] = {}
+    for sub in ("", "thesis"):
+        folder = root / sub if sub else root
+        if not folder.is_dir():
+            continue
+        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+            if entry.name.endswith(".toml"):
+                name = f"{sub}/{entry.name[:-5]}" if sub else entry.name[:-5]
+                found[name] = Path(str(entry))
+    return found
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", folder: str | Path | None = None) -> Scenario:

@@ -48,7 +48,7 @@ return_mean = 10.0
 """
 
 CASES = [
-    (CH3, ('kind = "ch3"', 'kind = ["ch3"]'), "scenario.kind", "unknown kind ['ch3'] (allowed: ch2, ch3, weights, population)"),
+    (CH3, ('kind = "ch3"', 'kind = ["ch3"]'), "scenario.kind", "unknown kind ['ch3'] (allowed: ch2, ch3, weights, population, stack)"),
     (CH2, ("t_max_nm = 0.1", "t_max_nm = {start = 0.0, stop = 1.0, step = 1e-300}"), "sweep.t_max_nm", "has more than 100000 values"),
     (CH3, ("popsize = 6", "popsize = 6\ntask_options = {}\n"), None, None),
     (CH3.replace('task = "cartpole"', 'task = "standup"'), ("popsize = 6", "popsize = 6\ntask_options = { horizon = 1e12 }"),
