@@ -60,7 +60,7 @@ def _final_rows(folder, iterations):
     return [(r["method"], int(r["run"]), bool(int(r["success"])), float(r["eval_return"])) for r in rows]
 
 
-def test_a_tiny_stack_freezes_each_stages_best_layer_into_the_next_and_bundles_the_whole_stack(tmp_path):
+def test_a_tiny_stack_freezes_each_stages_best_layer_into_the_next_and_bundles_the_whole_stack(tmp_path, monkeypatch):
     out = tmp_path / "out"
     assert main(["run", str(_write(tmp_path, TINY)), "--out", str(out), "--quiet", "--workers", "1"]) == 0
     s = json.loads((out / "summary.json").read_text())
@@ -104,6 +104,25 @@ def test_a_tiny_stack_freezes_each_stages_best_layer_into_the_next_and_bundles_t
     assert hil["seeds"] == 1 and len(hil["per_seed"]) == 1
     assert hil["per_seed"][0]["success"] == run_hil(stack, seconds=1.0, seed=0).success
     assert hil["passed"] == int(hil["per_seed"][0]["success"])
+
+    # killed during stage 3: --resume reads stages 1 and 2 back, runs stage 3, writes the same bytes
+    import shutil
+
+    from scenarios import ch3
+    from scenarios.runner import partial_folder
+
+    partial = partial_folder(out)
+    shutil.copytree(out, partial)
+    for f in ("summary.json", "stack.json", "mate/summary.json", "mate/bundle.json"):
+        (partial / f).unlink()
+    ran, real = [], ch3.run
+    monkeypatch.setattr(ch3, "run", lambda sc, *a, **k: ran.append(sc.scenario.name) or real(sc, *a, **k))
+    before = {f: (out / f).read_bytes() for f in ("stack.json", "mate/curves.csv", "mate/bundle.json", "forage/curves.csv")}
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet", "--workers", "1", "--resume"]) == 0
+    assert ran == ["mate"]
+    assert {f: (out / f).read_bytes() for f in before} == before
+    again = json.loads((out / "summary.json").read_text())
+    assert {k: v for k, v in again.items() if k != "versions"} == {k: v for k, v in s.items() if k != "versions"}
 
 
 def test_the_bundled_stack_resolves_each_stage_from_its_tasks_scenario():
