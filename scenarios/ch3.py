@@ -196,7 +196,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local",
         write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
         summary["bundle"] = source
         # every run's final mean as its own bundle: bundles/<method number>-run<k>.json
-        (out / "bundles").mkdir()
+        (out / "bundles").mkdir(exist_ok=True)  # a resumed run may have made it
         labels = [m.label for m in sc.method]
         for r in final:
             own = {"scenario": sc.scenario.name, "method": r["method"], "run": r["run"],
