@@ -727,6 +727,8 @@ class StackScenario(BaseModel):
             learned[use.name] = (list(use.params), dict(use.options), i)
             stages.append(sc)
         for k, name in enumerate(self.bundle.layers):
+            if self.bundle.layers.index(name) != k:
+                raise ValueError(f"bundle.layers.{k}: {name!r} is layer {self.bundle.layers.index(name)} already; a stage learns one of each")
             if name not in learned:
                 raise ValueError(f"bundle.layers.{k}: {name!r} is not learned by a stage (the stages learn: {', '.join(learned)})")
         self._stages = stages

@@ -152,6 +152,7 @@ def test_the_bundled_stack_resolves_each_stage_from_its_tasks_scenario():
         ('[[stage]]\ntask = "standup"\n[[stage]]\ntask = "standup"\n', "", "stage.1.name: 'standup' is the results folder of stage 0"),
         ('[[stage]]\ntask = "standup"\n[[stage]]\ntask = "standup"\nname = "again"\n', "", "stage.1.task: learns the balance layer, which stage 0 learns"),
         ('[[stage]]\ntask = "standup"\n', "", "bundle.layers.1: 'mate' is not learned by a stage (the stages learn: balance)"),
+        ('[[stage]]\ntask = "standup"\n', 'layers = ["balance", "balance"]', "bundle.layers.1: 'balance' is layer 0 already"),
         ('[[stage]]\ntask = "standup"\nruns = 0\n', 'layers = ["balance"]', "stage.0.runs: Input should be greater than or equal to 1"),
         ('[[stage]]\ntask = "standup"\nrun = 2\n', 'layers = ["balance"]', "stage.0.run: unknown key"),
         ('[[stage]]\ntask = "standup"\nscenario = "forage"\n', 'layers = ["balance"]', "stage.0.scenario: "),
