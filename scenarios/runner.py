@@ -20,7 +20,8 @@ A run cannot be mistaken for another:
 A learning (``ch3``) run keeps a checkpoint in its partial folder after every
 iteration (:func:`learning.runs.independent_runs`), a sweep (``ch2``) after every chunk
 of trials (:func:`scenarios.ch2.execute`), a population after every simulated minute
-(:mod:`scenarios.population`); ``resume`` (``--resume``) continues a killed
+(:mod:`scenarios.population`), a stack (:mod:`scenarios.stack`) its finished stages and
+the running stage's checkpoint; ``resume`` (``--resume``) continues a killed
 run from it, and its outputs are byte-identical to an uninterrupted run's.
 
 Resource bounds: ``workers`` at most :data:`MAX_WORKERS` (4 per core, at most 256);

@@ -97,13 +97,12 @@ def test_a_tiny_stack_freezes_each_stages_best_layer_into_the_next_and_bundles_t
         assert la["params"] == by_layer[la["type"]]
     assert stack["layers"][1]["params"] == read_bundle(out / "mate" / "bundle.json")["layers"][1]["params"]
     assert [st["name"] for st in stack["source"]["stages"]] == ["standup", "forage", "mate"]
-    # the HIL verdict, as hw.hil.run_hil gives it for the bundle
-    from hw.hil import run_hil
-
+    # the HIL verdict is what `phonebots hil stack.json` says (exit 0: it stood and balanced)
     hil = s["hil"]
     assert hil["seeds"] == 1 and len(hil["per_seed"]) == 1
-    assert hil["per_seed"][0]["success"] == run_hil(stack, seconds=1.0, seed=0).success
-    assert hil["passed"] == int(hil["per_seed"][0]["success"])
+    verdict = hil["per_seed"][0]["success"]
+    assert main(["hil", str(out / "stack.json"), "--seconds", "1", "--seed", "0"]) == (0 if verdict else 1)
+    assert hil["passed"] == int(verdict)
 
     # killed during stage 3: --resume reads stages 1 and 2 back, runs stage 3, writes the same bytes
     import shutil
