@@ -714,6 +714,8 @@ class StackScenario(BaseModel):
         self._folder = (info.context or {}).get("folder")
         names = [st.folder_name for st in self.stage]
         for i, n in enumerate(names):
+            if n in ("scenario.json", "summary.json", "stack.json"):
+                raise ValueError(f"stage.{i}.name: {n!r} is a file of the stack's results folder; give the stage another name")
             if names.index(n) != i:
                 raise ValueError(f"stage.{i}.name: {n!r} is the results folder of stage {names.index(n)} too; give each stage its own name")
         self._bases = [self._base(i) for i in range(len(self.stage))]

@@ -149,6 +149,7 @@ def test_the_bundled_stack_resolves_each_stage_from_its_tasks_scenario():
     [
         ('[[stage]]\ntask = "cartpole"\n', "", "stage.0.task: must be one of: 'standup'"),
         ('[[stage]]\ntask = "standup"\n[[stage]]\ntask = "standup"\n', "", "stage.1.name: 'standup' is the results folder of stage 0"),
+        ('[[stage]]\ntask = "standup"\nname = "stack.json"\n', "", "stage.0.name: 'stack.json' is a file of the stack's results folder"),
         ('[[stage]]\ntask = "standup"\n[[stage]]\ntask = "standup"\nname = "again"\n', "", "stage.1.task: learns the balance layer, which stage 0 learns"),
         ('[[stage]]\ntask = "standup"\n', "", "bundle.layers.1: 'mate' is not learned by a stage (the stages learn: balance)"),
         ('[[stage]]\ntask = "standup"\n', 'layers = ["balance", "balance"]', "bundle.layers.1: 'balance' is layer 0 already"),
