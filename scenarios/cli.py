@@ -19,9 +19,9 @@ import json
 import sys
 
 from hw import cli as hw_cli
-from scenarios.runner import DEFAULT_SCENARIO, _override, bundled, resolve, run
+from scenarios.runner import DEFAULT_SCENARIO, _override, resolve, run
 from scenarios.errors import ScenarioError
-from scenarios.schema import load_scenario
+from scenarios.schema import bundled, load_scenario
 
 
 def _list() -> int:
@@ -44,6 +44,8 @@ def _run(args) -> int:
         total, unit = sc.sweep.n_trials, "trial"
     elif sc.scenario.kind == "ch3":
         total, unit = sc.experiment.iterations * len(sc.method), "iteration"
+    elif sc.scenario.kind == "stack":
+        total, unit = sum(st.experiment.iterations * len(st.method) for st in sc.stages), "iteration"
     elif sc.scenario.kind == "population":
         total, unit = int(round(sc.world.minutes * 60)), "sim-s"
     else:
