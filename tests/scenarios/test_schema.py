@@ -372,6 +372,8 @@ def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
             if name in ("standup_deg", "standup_thesis"):  # the thesis's initialization (per degree)
                 assert sc.stack.spec.layers[0].named == "eta0" and sc.stack.spec.layers[0].params == (0.0,) * 5
                 assert sc.stack.spec.layers[0].options == {"angle_unit": "deg" if name == "standup_deg" else "rad"}
+            elif name == "approach_thesis_mapped":  # its numbers: test_the_stand_up_files_numbers_follow...
+                assert [u.name for u in sc.stack.spec.layers] == [u.name for u in default.layers], name
             elif name.endswith("_thesis"):  # the default stack with the thesis's eta0 in the learned layer
                 learned = sc.stack.spec.learned_use
                 assert learned.named == "eta0" and learned.params == tuple(float(v) for v in LAYERS[learned.name].eta0)
@@ -462,5 +464,10 @@ def test_the_stand_up_files_numbers_follow_their_written_rules():
     mapped = np.array([100.0, 200.0, 20.0, 20.0, 20.0]) * np.asarray(scales().scale["balance"]) / np.abs(thesis_learned)
     method = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "mapped" in m.label)
     np.testing.assert_allclose(method.sigma0, mapped, rtol=5e-4)
+    approach_learned = np.array([290, 955, 4, 226, 1096, 9, 204, 189, 1092, 48, -2230, -33, -11, 25.0])
+    factors = np.asarray(scales().scale["approach"]) / np.abs(approach_learned)
+    mapped = load_scenario(bundled()["approach_thesis_mapped"])
+    np.testing.assert_allclose(mapped.stack.spec.learned_use.params, np.asarray(LAYERS["approach"].eta0) * factors, rtol=5e-4, atol=1e-9)
+    np.testing.assert_allclose(mapped.method[0].sigma0, np.asarray(LAYERS["approach"].sigma0) * factors, rtol=5e-4)
     degrees = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "theta in deg" in m.label)
     np.testing.assert_allclose(degrees.sigma0, [100.0 * 180.0 / np.pi, 200.0, 20.0, 20.0, 20.0], rtol=1e-6)
