@@ -7,12 +7,16 @@ Mate = LAYER_CLASSES["mate"]
 from scenarios.cli import main
 
 
-def _write(tmp_path, minutes=1.5, extra=""):
+def _write(tmp_path, minutes=1.5, extra="", battery_level=0.65):
+    # battery 0.65: three LEDs lit, fed enough to mate before hunger (two LEDs) sets in, so
+    # both happen within 90 s (measured on seed 1: 5 charges, 3 of 9 handshakes). From
+    # 0.45 every robot is hungry from the start, foraging subsumes mating, and a receiver
+    # that drives off to a charger reads no code (8 charges, 0 of 5).
     f = tmp_path / "pop.toml"
     f.write_text(
         '[scenario]\nkind = "population"\nname = "pop"\n'
         f"[world]\nn_robots = 4\nn_chargers = 2\nsize_m = [3.0, 3.0]\nminutes = {minutes}\n"
-        "battery_wh = 0.2\nbattery_level = 0.45\nseed = 1\n" + extra
+        f"battery_wh = 0.2\nbattery_level = {battery_level}\nseed = 1\n" + extra
     )
     return f
 
@@ -51,7 +55,7 @@ def test_a_population_counts_its_contacts_with_the_range_modules_touching_test(t
         return got
 
     monkeypatch.setattr(population, "touching", counted)
-    sc = load_scenario(_write(tmp_path, minutes=0.5))
+    sc = load_scenario(_write(tmp_path, minutes=0.5, battery_level=0.45))  # hungry: they crowd the chargers
     s = population.run(sc, tmp_path / "out")
     assert seen["alive"] == 4 * 6000  # every period counted once, no robot died
     assert s["contacts_robot_periods"] == seen["contacts"] > 0  # 4 robots in 3 m x 3 m touch
