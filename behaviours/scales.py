@@ -97,7 +97,7 @@ from agents.observation import RANGE_MIN_M
 from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.layers import LAYERS
 
-__all__ = ["scales", "Scales", "initialization"]
+__all__ = ["scales", "Scales", "initialization", "from_rules", "bounce", "feedback_gains", "gradient_rate", "PGPE_RATES", "FD_RATE"]
 
 #: the LQR weights on [phi_dot, theta, theta_dot] and on the command (FROZEN_BALANCE's)
 LQR_Q = (0.1, 1.0, 0.1)
@@ -129,15 +129,27 @@ class Scales:
         return tuple(s * v for s, v in zip(self.sign[name], self.scale[name]))
 
 
-def _folded(model, x0, motor: MotorParams) -> tuple[np.ndarray, np.ndarray]:
+def _folded(model, x0, motor: MotorParams | None) -> tuple[np.ndarray, np.ndarray]:
     """``(F, G)`` on ``[phi_dot, theta, theta_dot]``: the planar model linearized at
-    ``x0`` with the motor folded in, input the command of both wheels."""
+    ``x0`` with the motor folded in, input the command of both wheels; with ``motor``
+    None the model's own input, the total wheel torque in N m (``F = A``, ``G = B``)."""
     A, B = model.linearize(x0, [0.0])
     if np.any(A[:, 0] != 0.0):
         raise ValueError("the linearized model depends on phi: it cannot be reduced to [phi_dot, theta, theta_dot]")
+    if motor is None:
+        return A[np.ix_(_REDUCED, _REDUCED)], B[_REDUCED, 0]
     F = A - B @ ((2.0 * motor.stall_torque_nm / motor.no_load_speed_rad_s) * np.array([[0.0, 1.0, 0.0, -1.0]]))
     G = B[:, 0] * (2.0 * motor.stall_torque_nm / MAX_COMMAND)
     return F[np.ix_(_REDUCED, _REDUCED)], G[_REDUCED]
+
+
+def feedback_gains(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """Rule 1's law: the gains ``k = -K`` of the continuous LQR of ``(A, B)`` with
+    weights ``Q``, ``R`` (:func:`agents.control.lqr`, ``u = -K x``), for a law written
+    ``u = k . x``; their scales are ``|k|`` and signs ``sgn k``. Returns ``(k, E)``,
+    ``E`` the LQR's closed-loop eigenvalues."""
+    K, _, E = lqr(A, np.asarray(B, dtype=float).reshape(len(A), 1), Q, R)
+    return -K[0], E
 
 
 def _resting_angle(model, robot: BalancerParams) -> float:
@@ -162,6 +174,43 @@ def _loop_growth(F: np.ndarray, G: np.ndarray, omega: float, beta: float) -> flo
     return float(np.linalg.eigvals(M).real.max())
 
 
+def bounce(robot: BalancerParams, motor: MotorParams | None, full_input: float) -> MappingProxyType:
+    """Rules 2 and 3: the bumper bounce of ``robot`` and the CPG's scales. ``motor``
+    given: the input is the command of both wheels with the motor folded in
+    (``full_input`` = MAX_COMMAND); None: the model's own input, the total wheel torque
+    (``full_input`` its limit, N m). Returns the resting contact ``resting_angle_rad``,
+    ``bounce_eigenvalue``, ``bounce_rad_s`` (omega_b, omega's scale),
+    ``bounce_rate_full_input_rad_s`` (the body rate of a full input at omega_b), ``beta``
+    (beta_s = full_input omega_b / that rate, beta's scale, in input units per rad),
+    ``growth_per_s`` (the lying loop's growth with +-omega_b) and ``omega_sign``, and
+    ``lying_eigenvalues`` (the lying body's own, no input)."""
+    lying = derive_balancer(robot.replace(bumper_friction=0.0))
+    theta_r = _resting_angle(lying, robot)
+    Fb, Gb = _folded(lying, np.array([0.0, 0.0, theta_r, 0.0]), motor)
+    eig = np.linalg.eigvals(Fb)
+    pair = eig[eig.imag > 0]
+    if len(pair) != 1:
+        raise ValueError(f"the robot does not bounce on its bumper: eigenvalues {np.round(eig, 3)} have no complex pair")
+    eigenvalue = complex(pair[0])
+    omega_b = abs(eigenvalue)
+    H = np.linalg.solve(1j * omega_b * np.eye(3) - Fb, Gb)[2]  # theta_dot per unit input
+    rate_full = float(full_input * abs(H))
+    beta = full_input * omega_b / rate_full
+    growth = {s: _loop_growth(Fb, Gb, s * omega_b, beta) for s in (1, -1)}
+    return MappingProxyType(
+        {
+            "resting_angle_rad": theta_r,
+            "bounce_eigenvalue": eigenvalue,
+            "bounce_rad_s": omega_b,
+            "bounce_rate_full_input_rad_s": rate_full,
+            "beta": beta,
+            "growth_per_s": MappingProxyType({"+omega": growth[1], "-omega": growth[-1]}),
+            "omega_sign": 1 if growth[1] > growth[-1] else -1,
+            "lying_eigenvalues": tuple(complex(e) for e in eig),
+        }
+    )
+
+
 def _per_wheel(name: str) -> str:
     return name[:-2] if name.endswith(("_L", "_R")) else name
 
@@ -176,25 +225,13 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
 
     # 1. balance gains: LQR upright with the motor folded in
     F, G = _folded(derive_balancer(robot), np.zeros(4), motor)
-    K, _, E = lqr(F, G.reshape(3, 1), np.diag(LQR_Q), np.array([[LQR_R]]))
-    k_phid, k_th, k_thd = (-K[0]).tolist()
+    k, E = feedback_gains(F, G, np.diag(LQR_Q), np.array([[LQR_R]]))
+    k_phid, k_th, k_thd = k.tolist()
     gains = {"k_th": k_th, "k_thd": k_thd, "k_phid": k_phid}
 
     # 2, 3. the bounce on the bumper and the CPG
-    lying = derive_balancer(robot.replace(bumper_friction=0.0))
-    theta_r = _resting_angle(lying, robot)
-    Fb, Gb = _folded(lying, np.array([0.0, 0.0, theta_r, 0.0]), motor)
-    eig = np.linalg.eigvals(Fb)
-    pair = eig[eig.imag > 0]
-    if len(pair) != 1:
-        raise ValueError(f"the robot does not bounce on its bumper: eigenvalues {np.round(eig, 3)} have no complex pair")
-    bounce = complex(pair[0])
-    omega_b = abs(bounce)
-    H = np.linalg.solve(1j * omega_b * np.eye(3) - Fb, Gb)[2]  # theta_dot per command
-    rate_full = float(C * abs(H))
-    beta = C * omega_b / rate_full
-    growth = {s: _loop_growth(Fb, Gb, s * omega_b, beta) for s in (1, -1)}
-    omega_sign = 1 if growth[1] > growth[-1] else -1
+    b = bounce(robot, motor, C)
+    omega_b, beta, omega_sign = b["bounce_rad_s"], b["beta"], b["omega_sign"]
 
     # 4, 5. the goal terms and avoid's rules
     phid_goal = GOAL_SPEED_FRACTION * w0
@@ -227,11 +264,11 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
             out[key][name] = tuple(row[j] for row in rows)
     figures = {
         "lqr_closed_loop_eigenvalues": tuple(complex(e) for e in E),
-        "resting_angle_rad": theta_r,
-        "bounce_eigenvalue": bounce,
+        "resting_angle_rad": b["resting_angle_rad"],
+        "bounce_eigenvalue": b["bounce_eigenvalue"],
         "bounce_rad_s": omega_b,
-        "bounce_rate_full_command_rad_s": rate_full,
-        "growth_per_s": MappingProxyType({"+omega": growth[1], "-omega": growth[-1]}),
+        "bounce_rate_full_command_rad_s": b["bounce_rate_full_input_rad_s"],
+        "growth_per_s": b["growth_per_s"],
         "goal_wheel_speed_rad_s": phid_goal,
         "goal_speed_m_s": v_goal,
         "goal_command": c_g,
@@ -251,6 +288,33 @@ def initialization(name: str, robot: BalancerParams = ARENA_ROBOT, motor: MotorP
     for p, a, sign in zip(spec.params, rel_mean, s.sign[name]):
         if a != 0.0 and sign == 0:
             raise ValueError(f"the {name} layer's {p.name}: its robot rule sets a mean, and the robot leaves its sign free")
-    eta0 = tuple(a * v for a, v in zip(rel_mean, s.signed(name)))
-    sigma0 = tuple(b * v for b, v in zip(rel_sigma, s.scale[name]))
+    return from_rules(rel_mean, rel_sigma, s.scale[name], s.sign[name])
+
+
+def from_rules(rel_mean, rel_sigma, scale, sign) -> tuple:
+    """``(eta0, sigma0)`` from per-parameter rules ``(a, b)`` in reference scales:
+    ``eta0 = a sign scale``, ``sigma0 = b scale`` (the one law of every robot
+    initialization: the layers' and chapter 3's balancer task's)."""
+    eta0 = tuple(a * g * v for a, g, v in zip(rel_mean, sign, scale))
+    sigma0 = tuple(b * v for b, v in zip(rel_sigma, scale))
     return eta0, sigma0
+
+
+#: the gradient methods' learning rates in normalized coordinates ``z = theta / sigma0``
+#: with returns in units of the task's return scale (the most an episode returns): the
+#: thesis's chapter-3 PGPE rates at sigma0 = 1 with returns up to T = 1000 (alpha_eta
+#: 1e-3, alpha_sigma 1e-4, thesis §3.3.2) are 1 and 0.1 there
+PGPE_RATES = (1.0, 0.1)
+#: finite differences' rate in the same coordinates: its least-squares gradient estimates
+#: the same dR/dtheta as PGPE's mean gradient (on a linear return both step alpha dR/dtheta),
+#: so the same dimensionless rate as PGPE's mean
+FD_RATE = 1.0
+
+
+def gradient_rate(rate: float, sigma0, return_scale: float) -> np.ndarray:
+    """A learning rate per coordinate from its dimensionless ``rate``: a gradient ascent
+    step ``alpha dR/dtheta`` is ``rate (dR / R_s) / (dz)`` in ``z = theta / sigma0``,
+    so ``alpha = rate sigma0^2 / R_s`` (``R_s = return_scale``)."""
+    if not return_scale > 0:
+        raise ValueError(f"return_scale must be > 0, got {return_scale!r}")
+    return rate * np.asarray(sigma0, dtype=float) ** 2 / return_scale

@@ -12,6 +12,44 @@ budget), Q = diag(1e-4, 1e-3, 1, 1e-2) over [phi, phi_dot, th, th_dot] in the re
 (3.13) (lying at 60 deg earns 0.33 a step, upright 1), R = 1; the initialization below.
 Success: up and within +-5 deg for the last 5 s (observation noise seeded 0).
 
+**Initialization** (``initialization=``; the thesis draws eta0 uniformly and fixes
+sigma0 "from prior knowledge", §3.3.2.3, without the numbers):
+
+* ``"robot"`` (the default): from the robot's scales (:mod:`behaviours.scales`, the
+  same laws as the arena layers', here with the model's own input, the total wheel
+  torque u in N m, ``|u| <= T_max``; docs/scales.md, "Chapter 3's balancer task").
+  Reference scale and sign per parameter:
+
+  - the gains ``k_phi, k_phi_dot, k_th, k_th_dot``: ``k = -K`` of the continuous LQR of
+    the model linearized upright, chapter 2's weights ``Q = 0.01 I``, ``R = 500``
+    (:func:`agents.control.lqr`'s defaults; the thesis's learned gains are of their
+    size), :func:`behaviours.scales.feedback_gains`; scale ``|k|``, sign ``sgn k``;
+  - ``th_thre_deg``: ``theta_sat = T_max / |k_th|`` (in degrees), the tilt at which the
+    linear law reaches the torque limit: beyond it the law is a bang-bang and the CPG
+    takes over; sign +;
+  - ``omega``: the bumper bounce ``omega_b`` of the model resting on its bumper, and
+    ``beta``: ``beta_s = omega_b / |H(j omega_b)|`` (``H`` the lying body's tilt rate per
+    N m), omega with the sign for which the lying body and the CPG grow faster
+    (:func:`behaviours.scales.bounce` with the torque input).
+
+  Rules ``(a, b)`` in those scales, ``eta0 = a sign scale``, ``sigma0 = b scale``
+  (:func:`behaviours.scales.from_rules`): the gains ``ROBOT_GAIN`` (1, 0.25), the
+  threshold (1, 0.25), omega ``ROBOT_OMEGA`` (1, 0.25), beta ``ROBOT_BETA`` (0, 1)
+  (:mod:`behaviours.contract`). The initial mean has beta = 0: its CPG's state stays 0,
+  so it applies no torque on the bumper, where the lying body's linear modes all decay
+  (:attr:`BalancerStandUp.figures`): it rests and fails (its linear law is the LQR,
+  stabilizing upright, but it never gets there). The uniform box of ``init =
+  "uniform"`` is ``eta0 +- sqrt(3) sigma0`` (a uniform of standard deviation sigma0).
+* ``"box"``: the earlier choice in the thesis's units: each gain in ``[0, 2 |k|]``
+  (the same chapter-2 LQR), th_thre in [10, 40] deg, omega in [10, 50] rad/s (1.6-8 Hz,
+  chapter 2's working band), beta in [0, 20]; the mean the box's centre, sigma0 a
+  quarter of its width. Half of its draws succeed at iteration 0 and its mean scores
+  957 of 1000 (docs/reproduction.md).
+
+PGPE's and FD's rates through the same scales: ``alpha = rate sigma0^2 / R_s``
+(:func:`behaviours.scales.gradient_rate`, :data:`behaviours.scales.PGPE_RATES`,
+:data:`behaviours.scales.FD_RATE`), ``R_s`` = :attr:`BalancerStandUp.return_scale`.
+
 The environment (``phonebots/BalancerStandUp-v0``) steps the task's ``step`` and
 ``reward`` with a batch of one.
 """
@@ -26,11 +64,19 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents import BalancerParams, derive_balancer, lqr
+from agents import BalancerParams, derive_balancer
 from arena.task import Task
+from behaviours.contract import ROBOT_BETA, ROBOT_GAIN, ROBOT_OMEGA
+from behaviours.scales import bounce, feedback_gains, from_rules
 from behaviours.standup import cpg_switching_sx
 
-__all__ = ["BalancerStandUp", "BalancerStandUpEnv", "SETTINGS"]
+__all__ = ["BalancerStandUp", "BalancerStandUpEnv", "SETTINGS", "ROBOT_RULES"]
+
+#: the switching threshold's rule (a, b) in its reference scale theta_sat: that tilt,
+#: a quarter of it (the gains' spread)
+THRESHOLD = (1.0, 0.25)
+#: the robot's initialization rules (a, b) of the 7 parameters (module docstring)
+ROBOT_RULES = (ROBOT_GAIN, ROBOT_GAIN, ROBOT_GAIN, ROBOT_GAIN, THRESHOLD, ROBOT_OMEGA, ROBOT_BETA)
 
 
 class BalancerStandUp(Task):
@@ -43,21 +89,33 @@ class BalancerStandUp(Task):
     Q = np.array([1e-4, 1e-3, 1.0, 1e-2])
     R = 1.0
 
-    def __init__(self, params: BalancerParams | None = None) -> None:
+    def __init__(self, params: BalancerParams | None = None, initialization: str = "robot") -> None:
         self.params = params or BalancerParams(spring_n_per_m=1000.0)
         self.model = derive_balancer(self.params)
         A, B = self.model.linearize()
-        K = lqr(A, B)[0][0]
-        # The thesis draws eta0 uniformly and fixes sigma0 "from prior knowledge"
-        # (§3.3.2.3) without the numbers. Our box: each gain in [0, 2|K_LQR|] (the
-        # chapter-2 LQR, thesis torque convention), th_thre in [10, 40] deg, omega in
-        # [10, 50] rad/s (1.6-8 Hz, chapter 2's working band), beta in [0, 20];
-        # initial_mean is the box's centre, sigma0 a quarter of its width.
-        low = np.array([0.0, 0.0, 0.0, 0.0, 10.0, 10.0, 0.0])
-        high = np.array([*(2 * np.abs(K)), 40.0, 50.0, 20.0])
+        k, _ = feedback_gains(A, B, None, None)  # chapter 2's LQR, u = k . x
+        if initialization == "robot":
+            b = bounce(self.params, None, self.t_max_nm)
+            self.reference_scale = np.array([*np.abs(k), math.degrees(self.t_max_nm / abs(k[2])), b["bounce_rad_s"], b["beta"]])
+            self.reference_sign = np.array([*np.sign(k), 1.0, b["omega_sign"], 1.0])
+            self.figures = {"lqr_gains": k, **b}
+            mean, sigma = from_rules(*zip(*ROBOT_RULES), self.reference_scale, self.reference_sign)
+            self.initial_mean, self.initial_sigma = np.array(mean), np.array(sigma)
+            low, high = self.initial_mean - math.sqrt(3.0) * self.initial_sigma, self.initial_mean + math.sqrt(3.0) * self.initial_sigma
+        elif initialization == "box":
+            low = np.array([0.0, 0.0, 0.0, 0.0, 10.0, 10.0, 0.0])
+            high = np.array([*(2 * np.abs(k)), 40.0, 50.0, 20.0])
+            self.initial_mean = (low + high) / 2
+            self.initial_sigma = (high - low) / 4
+        else:
+            raise ValueError(f"initialization must be 'robot' or 'box', got {initialization!r}")
         self.initial_low, self.initial_high = low, high
-        self.initial_mean = (low + high) / 2
-        self.initial_sigma = (high - low) / 4
+
+    @property
+    def return_scale(self) -> float:
+        """The most an episode returns (the reward (3.13) is at most 1 a step): the
+        return scale of the gradient methods' rates."""
+        return float(self.horizon)
 
     def reward(self, x, u):
         q = self.Q  # (3.13) with Q = diag(q), R

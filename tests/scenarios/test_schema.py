@@ -1,3 +1,5 @@
+import functools
+
 import numpy as np
 import pytest
 
@@ -440,15 +442,49 @@ def test_the_stand_up_files_numbers_follow_their_written_rules():
     give for the arena robot (to the 5 significant digits printed), so a change of the
     robot's scales cannot leave them stale."""
     from arena.scenario import PARAMETER_SPREADS
-    from behaviours.scales import scales
+    from behaviours.scales import PGPE_RATES, gradient_rate, scales
 
     sigma0 = np.asarray(PARAMETER_SPREADS["robot"]["balance"])
     pgpe = next(m for m in load_scenario(bundled()["standup"]).method if m.label == "PGPE")
-    np.testing.assert_allclose(pgpe.alpha_eta, sigma0**2 / 12_000, rtol=1e-4)
-    np.testing.assert_allclose(pgpe.alpha_sigma, 0.1 * sigma0**2 / 12_000, rtol=1e-4)
+    np.testing.assert_allclose(pgpe.alpha_eta, gradient_rate(PGPE_RATES[0], sigma0, 12_000), rtol=1e-4)
+    np.testing.assert_allclose(pgpe.alpha_sigma, gradient_rate(PGPE_RATES[1], sigma0, 12_000), rtol=1e-4)
+    np.testing.assert_allclose(gradient_rate(PGPE_RATES[1], sigma0, 12_000), 0.1 * sigma0**2 / 12_000)
     thesis_learned = np.array([248.66, 1007.23, -8.51, -5.85, 17.15])
     mapped = np.array([100.0, 200.0, 20.0, 20.0, 20.0]) * np.asarray(scales().scale["balance"]) / np.abs(thesis_learned)
     method = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "mapped" in m.label)
     np.testing.assert_allclose(method.sigma0, mapped, rtol=5e-4)
     degrees = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "theta in deg" in m.label)
     np.testing.assert_allclose(degrees.sigma0, [100.0 * 180.0 / np.pi, 200.0, 20.0, 20.0, 20.0], rtol=1e-6)
+
+
+def test_the_chapter_3_balancer_files_rates_follow_the_robots_scales():
+    """The ch3_balancer files start from the task's robot initialization (no sigma0 of
+    their own) and give PGPE and FD the rates behaviours.scales.gradient_rate makes of
+    the task's sigma0 and return scale (to the 5 significant digits printed): PGPE at
+    PGPE_RATES, FD at FD_RATE, the rate sweep at the dimensionless 10 ... 0.01; NES keeps
+    the thesis's rates. Their _thesis twins keep the earlier box and the thesis's rates."""
+    from behaviours.scales import FD_RATE, PGPE_RATES, gradient_rate
+
+    names = ("ephe_pgpe_fd", "comparison", "rates", "k_sensitivity", "baselines", "return_distribution")
+    for name in names:
+        sc = load_scenario(bundled()[f"thesis/ch3_balancer_{name}"])
+        task = sc.make_task()
+        assert task.initial_mean[6] == 0.0  # the robot's initialization: beta 0
+        rate = functools.partial(gradient_rate, sigma0=task.initial_sigma, return_scale=task.return_scale)
+        assert task.return_scale == 1000.0
+        for m in sc.method:
+            assert getattr(m, m.spread_key) is None, (name, m.label)  # the task's sigma0
+            if m.strategy == "pgpe":
+                dimensionless = {"PGPE": PGPE_RATES}.get(m.label) or (float(m.label.split()[1]),) * 2
+                np.testing.assert_allclose(m.alpha_eta, rate(dimensionless[0]), rtol=1e-4)
+                np.testing.assert_allclose(m.alpha_sigma, rate(dimensionless[1]), rtol=1e-4)
+            elif m.strategy == "fd":
+                np.testing.assert_allclose(m.alpha, rate(FD_RATE), rtol=1e-4)
+            elif m.strategy == "nes":
+                assert m.alpha_eta == m.alpha_sigma and m.alpha_eta in (1e-2, 1e-3, 1e-4, 1e-5)
+        if name != "return_distribution":
+            old = load_scenario(bundled()[f"thesis/ch3_balancer_{name}_thesis"])
+            assert old.experiment.task_options == {"initialization": "box"}
+            assert old.make_task().initial_mean[6] == 10.0
+    fd = next(m for m in load_scenario(bundled()["thesis/ch3_balancer_ephe_pgpe_fd_thesis"]).method if m.strategy == "fd")
+    assert fd.alpha == (1e-4, 1e-4, 1e-4, 1e-4, 1e-5, 1e-2, 1e-2)

@@ -145,3 +145,56 @@ def test_other_settings_need_no_other_controller():
     rows = np.hstack([THESIS_BALANCER[None], weak.settings()[None]])
     loop = weak.model.closed_loop(weak.controller(), x0, np.zeros((1, 2)), rows, np.zeros((1, 200, 4)), 0.02, 2)
     assert np.abs(loop.inputs).max() == 0.05
+
+
+def test_the_robots_initialization_is_the_written_rule():
+    """initialization = "robot" (docs/scales.md, "Chapter 3's balancer task"): the gains'
+    scales are chapter 2's LQR of the task's own model (torque input), the threshold's the
+    tilt where that law saturates, omega's and beta's the bumper bounce's; eta0 and sigma0
+    the rules (1, 0.25) / (0, 1) of them, the uniform box eta0 +- sqrt(3) sigma0."""
+    from agents import lqr
+    from behaviours.scales import bounce
+
+    task = BalancerStandUp()
+    A, B = task.model.linearize()
+    k = -lqr(A, B, 0.01 * np.eye(4), np.array([[500.0]]))[0][0]
+    b = bounce(task.params, None, task.t_max_nm)
+    assert np.all(k > 0) and b["omega_sign"] == -1
+    theta_sat_deg = math.degrees(task.t_max_nm / k[2])
+    scale = np.array([*k, theta_sat_deg, b["bounce_rad_s"], b["beta"]])
+    np.testing.assert_allclose(task.reference_scale, scale, rtol=1e-12)
+    np.testing.assert_allclose(task.initial_mean, [*k, theta_sat_deg, -b["bounce_rad_s"], 0.0], rtol=1e-12)
+    np.testing.assert_allclose(task.initial_sigma, [*(0.25 * scale[:6]), scale[6]], rtol=1e-12)
+    np.testing.assert_allclose(task.initial_low, task.initial_mean - math.sqrt(3) * task.initial_sigma, rtol=1e-12)
+    np.testing.assert_allclose(task.initial_high, task.initial_mean + math.sqrt(3) * task.initial_sigma, rtol=1e-12)
+    # the numbers docs/scales.md prints
+    np.testing.assert_allclose(task.initial_mean, [0.004472, 0.006107, 0.4168, 0.04982, 13.75, -51.03, 0.0], rtol=5e-4)
+    np.testing.assert_allclose(task.initial_sigma[6], 0.1383, rtol=5e-4)
+    # the earlier box is still there, as it was
+    old = BalancerStandUp(initialization="box")
+    np.testing.assert_allclose(old.initial_high, [*(2 * k), 40.0, 50.0, 20.0], rtol=1e-12)
+    assert old.initial_mean[4:].tolist() == [25.0, 30.0, 10.0]
+    with pytest.raises(ValueError, match="initialization must be 'robot' or 'box'"):
+        BalancerStandUp(initialization="thesis")
+
+
+def test_the_robots_initial_mean_lies_still_and_fails():
+    """From the linear model: the mean's beta is 0, so its CPG (started at rest) gets no
+    input and gives no torque on the bumper, where every mode of the lying body decays;
+    its linear law is the LQR (stable upright), but it never gets there. In the episode it
+    rests on its bumper, earns the lying reward (about 0.32 a step, below any upright
+    success) and fails; the earlier box's mean stood up (return 957)."""
+    task = BalancerStandUp()
+    mean = task.initial_mean
+    assert mean[6] == 0.0
+    assert max(e.real for e in task.figures["lying_eigenvalues"]) < 0.0
+    A, B = task.model.linearize()
+    upright = np.linalg.eigvals(A + B @ mean[None, :4])
+    assert upright.real.max() < 0.0  # the mean's linear law does balance ...
+    out = task.run(mean[None], [np.random.default_rng(0)])
+    tilt = np.degrees(out["theta"][:, 0])
+    assert tilt.min() > 59.0  # ... but it never leaves the bumper
+    assert out["returns"][0] < 0.33 * task.horizon
+    assert not task.success(mean)
+    old = BalancerStandUp(initialization="box")
+    assert old.success(old.initial_mean)
