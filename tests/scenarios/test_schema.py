@@ -465,7 +465,7 @@ def test_the_chapter_3_balancer_files_rates_follow_the_robots_scales():
     the thesis's rates. Their _thesis twins keep the earlier box and the thesis's rates."""
     from behaviours.scales import FD_RATE, PGPE_RATES, gradient_rate
 
-    names = ("ephe_pgpe_fd", "comparison", "rates", "k_sensitivity", "baselines", "return_distribution")
+    names = ("ephe_pgpe_fd", "ephe_pgpe_fd_mean", "comparison", "rates", "k_sensitivity", "baselines", "return_distribution")
     for name in names:
         sc = load_scenario(bundled()[f"thesis/ch3_balancer_{name}"])
         task = sc.make_task()
@@ -482,7 +482,7 @@ def test_the_chapter_3_balancer_files_rates_follow_the_robots_scales():
                 np.testing.assert_allclose(m.alpha, rate(FD_RATE), rtol=1e-4)
             elif m.strategy == "nes":
                 assert m.alpha_eta == m.alpha_sigma and m.alpha_eta in (1e-2, 1e-3, 1e-4, 1e-5)
-        if name != "return_distribution":
+        if name not in ("return_distribution", "ephe_pgpe_fd_mean"):
             old = load_scenario(bundled()[f"thesis/ch3_balancer_{name}_thesis"])
             assert old.experiment.task_options == {"initialization": "box"}
             assert old.make_task().initial_mean[6] == 10.0
