@@ -78,6 +78,14 @@ and reduced to ``[phi_dot, theta, theta_dot]`` (no column of ``A`` depends on ``
 
 The figures behind the numbers (resting angle, bounce eigenvalue, ``theta_dot_full``,
 loop growth rates, ``c_g``) are in :attr:`Scales.figures`.
+
+The laws are also functions, for chapter 3's simulated balancer
+(:mod:`arena.classic.balancer`, torque input): :func:`feedback_gains` (rule 1's
+``k = -K``), :func:`bounce` (rules 2 and 3 with a motor, or with the model's own torque
+input), :func:`from_rules` (``eta0 = a sign scale``, ``sigma0 = b scale``), and
+:func:`gradient_rate` for the gradient methods' learning rates through the same scales:
+in ``z = theta / sigma0`` with returns per return scale ``R_s`` a step is
+``rate dR/dz``, so ``alpha = rate sigma0^2 / R_s`` (:data:`PGPE_RATES`, :data:`FD_RATE`).
 """
 
 from __future__ import annotations
