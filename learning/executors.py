@@ -4,12 +4,16 @@
 * :class:`ProcessPool` -- a local process pool (the default for scenario runs); its
   workers die with their parent (Linux), and a worker that dies anyway raises
   :class:`WorkerDied` naming the signal and the lost items' task, size and seeds;
-* :class:`RayExecutor` -- Ray (``pip install phonebots[ray]``), for more machines.
+* :class:`RayExecutor` -- Ray tasks (``pip install 'phonebots[ray]'``), on a cluster of
+  machines (``address``) or a Ray instance of its own on this one; a task whose worker
+  or node dies is run again elsewhere (Ray's task retries, ``max_retries``).
 
 ``executor.map(fn, items)`` applies a picklable top-level function to each item and
-returns the results in order. :func:`evaluate_batch` splits a batch of episodes into
-contiguous chunks, one per worker, and each episode carries its own random generator,
-so every executor returns bit-identical returns for the same seed.
+returns the results in order; ``executor.imap(fn, items)`` yields them in order as they
+come. :func:`evaluate_batch` splits a batch of episodes into contiguous chunks, one per
+worker, and each episode carries its own random generator, so every executor returns
+bit-identical returns for the same seed. What moves per task and what a cluster's
+machines need: ``docs/scale.md``.
 """
 
 from __future__ import annotations
@@ -24,14 +28,24 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-__all__ = ["InProcess", "ProcessPool", "RayExecutor", "WorkerDied", "make_executor", "evaluate_batch", "pool_options"]
+__all__ = [
+    "InProcess", "ProcessPool", "RayExecutor", "WorkerDied", "make_executor", "evaluate_batch", "pool_options",
+    "INSTALL_RAY",
+]  # fmt: skip
+
+#: what to do when Ray is missing (one line)
+INSTALL_RAY = "pip install 'phonebots[ray]'"
 
 
 class InProcess:
     workers = 1
 
+    def imap(self, fn, items):
+        for item in items:
+            yield fn(*item)
+
     def map(self, fn, items):
-        return [fn(*item) for item in items]
+        return list(self.imap(fn, items))
 
     def close(self) -> None:
         return None
@@ -92,14 +106,21 @@ class ProcessPool(InProcess):
         self._pool = ProcessPoolExecutor(max_workers=self.workers, **pool_options())
         self._workers: dict = {}
 
-    def map(self, fn, items):
+    def imap(self, fn, items):
+        items = list(items)
         futures = [self._pool.submit(fn, *item) for item in items]
         # the workers, kept here: a broken pool forgets its processes before we can ask them
         self._workers.update(getattr(self._pool, "_processes", None) or {})
+        done = 0
         try:
-            return [f.result() for f in futures]
+            for f in futures:
+                yield f.result()
+                done += 1
         except BrokenProcessPool:
             raise WorkerDied(self._death_report(futures, items)) from None
+        finally:
+            for f in futures[done:]:  # a consumer that stops early (or an error) leaves nothing queued
+                f.cancel()
 
     def _death_report(self, futures, items) -> str:
         for proc in self._workers.values():
@@ -120,28 +141,107 @@ class ProcessPool(InProcess):
 
 
 class RayExecutor(InProcess):
-    def __init__(self, workers: int | None = None, **init_kwargs) -> None:
+    """Tasks on Ray: a cluster's at ``address`` (``"auto"``: the one started on this
+    machine with ``ray start``; ``"ray://host:10001"``: Ray Client), else a Ray instance
+    of its own on this machine with ``workers`` CPUs. Ray started here is shut down by
+    :meth:`close`; a Ray the caller started is left running.
+
+    ``workers`` (default: the cluster's CPUs) is how many parts :func:`evaluate_batch`
+    makes of a batch. ``env`` are environment variables every task runs with (the
+    runner passes ``PHONEBOTS_BACKEND``, so that the workers compute as this process
+    does). A task whose worker process or node dies runs again, up to ``max_retries``
+    times, on any node; since every item carries its own seeds, the results are the same.
+    An argument shared by several items (the same object, e.g. the problem) is put into
+    Ray's object store once per :meth:`imap` and fetched once per node.
+    """
+
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, env: dict | None = None, max_retries: int = 3
+    ) -> None:
         try:
             import ray
         except ImportError:
-            raise ImportError("RayExecutor needs Ray: pip install 'phonebots[ray]'") from None
+            raise ImportError(f"the Ray executor needs Ray, which is not installed: {INSTALL_RAY}") from None
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
         self._ray = ray
-        if not ray.is_initialized():
-            ray.init(num_cpus=workers, include_dashboard=False, **init_kwargs)
-        self.workers = workers or int(ray.available_resources().get("CPU", 1))
+        self._owner = not ray.is_initialized()
+        self._options = {"max_retries": int(max_retries), "retry_exceptions": False}
+        if self._owner:
+            import logging
 
-    def map(self, fn, items):
-        remote = self._ray.remote(fn)
-        return self._ray.get([remote.remote(*item) for item in items])
+            kwargs = {"include_dashboard": False, "logging_level": logging.WARNING}
+            if env:
+                kwargs["runtime_env"] = {"env_vars": {str(k): str(v) for k, v in env.items()}}
+            if address is None:
+                kwargs["num_cpus"] = workers
+            else:
+                _answers(address)
+            ray.init(address=address, **kwargs)
+        elif env:  # a Ray the caller started: the variables go with each task
+            self._options["runtime_env"] = {"env_vars": {str(k): str(v) for k, v in env.items()}}
+        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def imap(self, fn, items):
+        ray = self._ray
+        items = [tuple(item) for item in items]
+        shared, refs = {}, {}
+        for item in items:  # objects that more than one item carries
+            for arg in item:
+                shared[id(arg)] = shared.get(id(arg), 0) + 1
+        for item in items:
+            for arg in item:
+                if shared[id(arg)] > 1 and id(arg) not in refs and not isinstance(arg, (int, float, str, bool, type(None))):
+                    refs[id(arg)] = ray.put(arg)
+        remote = ray.remote(fn).options(**self._options)
+        pending = [remote.remote(*(refs.get(id(arg), arg) for arg in item)) for item in items]
+        done = 0
+        lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError)
+        try:
+            for ref in pending:
+                try:
+                    yield ray.get(ref)
+                except lost as exc:
+                    raise WorkerDied(
+                        f"a Ray task was lost {self._options['max_retries'] + 1} times ({type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0] if str(exc) else ''}). "
+                        "A learning run can be continued from its last completed iteration with --resume."
+                    ) from None
+                done += 1
+        finally:
+            for ref in pending[done:]:  # a consumer that stops early (or an error) leaves nothing running
+                ray.cancel(ref)
+
+    def close(self) -> None:
+        if self._owner and self._ray.is_initialized():
+            self._ray.shutdown()
 
 
-def make_executor(name: str = "process", workers: int | None = None):
+def _answers(address: str, timeout_s: float = 5.0) -> None:
+    """ConnectionError unless something accepts a TCP connection at ``HOST:PORT`` (Ray's own
+    connect retries for minutes); ``auto`` and ``ray://`` addresses Ray checks itself."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if address == "auto" or "://" in address or not sep or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ConnectionError(f"nothing answers at {address} ({exc.strerror or exc})") from None
+
+
+def make_executor(name: str = "process", workers: int | None = None, address: str | None = None, env: dict | None = None):
+    """``inprocess``; ``process`` (in-process for one worker); ``ray`` (``address``, ``env``:
+    :class:`RayExecutor`)."""
+    if address is not None and name != "ray":
+        raise ValueError(f"an address is for the ray executor, not {name!r}")
     if name == "inprocess":
         return InProcess()
     if name == "process":
         return ProcessPool(workers) if (workers or os.cpu_count() or 1) > 1 else InProcess()
     if name == "ray":
-        return RayExecutor(workers)
+        return RayExecutor(workers, address=address, env=env)
     raise ValueError(f"unknown executor {name!r} (allowed: inprocess, process, ray)")
 
 

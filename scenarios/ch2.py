@@ -18,8 +18,9 @@ Metrics per trial: ``success`` (no failure and settled), ``settling_time_s``
 ``max_travel_m = max_t |r phi(t)|`` up to the end or the failure.
 
 Trials are grouped by controller and split into chunks that run as batches, one chunk
-per task, on ``workers`` processes; every robot's arithmetic is element-wise, so the
-results do not depend on the chunking or the number of workers.
+per task, on an executor's workers (:mod:`learning.executors`: this process, a process
+pool, or Ray); every robot's arithmetic is element-wise, so the results do not depend
+on the chunking, the number of workers or where they run.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +35,7 @@ import numpy as np
 
 from agents import PARAM_NAMES, derive_balancer, lqr
 from agents.simulate import rollout, settling_time
-from learning.executors import pool_options
+from learning.executors import InProcess
 from scenarios import controllers
 from scenarios.controllers import WAVES
 from scenarios.errors import ScenarioError
@@ -160,12 +160,14 @@ def _read_chunks(folder: Path | None):
 
 
 def execute(
-    sc: Ch2Scenario, workers: int = 1, progress=None, checkpoint: Path | None = None
+    sc: Ch2Scenario, executor=None, progress=None, checkpoint: Path | None = None
 ) -> tuple[list[Trial], dict, dict | None]:
-    """Run every trial; returns (trials, metrics as column lists, trajectory or None).
+    """Run every trial on ``executor`` (default: this process); returns (trials, metrics
+    as column lists, trajectory or None).
 
     With ``checkpoint`` (a folder), every completed chunk is appended to
     :data:`CHECKPOINT` there, and the chunks already in it are not run again."""
+    executor = executor or InProcess()
     trials = expand(sc)
     K = gain(sc).tolist()
     single = len(trials) == 1
@@ -174,7 +176,7 @@ def execute(
         raise ScenarioError(f"--resume: {checkpoint / CHECKPOINT}: its chunks are not this sweep's trials")
     log = None
     if chunks is None:
-        chunks = _chunks(trials, workers, int(round(sc.protocol.duration_s / sc.protocol.dt_s)))
+        chunks = _chunks(trials, executor.workers, int(round(sc.protocol.duration_s / sc.protocol.dt_s)))
         if checkpoint is not None:
             log = (checkpoint / CHECKPOINT).open("w", encoding="utf-8")
             log.write(json.dumps({"chunks": chunks}) + "\n")
@@ -197,14 +199,11 @@ def execute(
             progress(len(chunks[ci]))
 
     try:
-        if workers <= 1 or len(todo) <= 1:
-            for ci in todo:
-                finish(ci, run_trials(sc_dict, K, [trials[i] for i in chunks[ci]], keep_trajectory=single))
-        else:
-            with ProcessPoolExecutor(max_workers=workers, **pool_options()) as pool:
-                futures = {ci: pool.submit(run_trials, sc_dict, K, [trials[i] for i in chunks[ci]], single) for ci in todo}
-                for ci, fut in futures.items():
-                    finish(ci, fut.result())
+        if len(todo) <= 1:
+            executor = InProcess()  # one chunk: no worker to start
+        items = [(sc_dict, K, [trials[i] for i in chunks[ci]], single) for ci in todo]
+        for ci, res in zip(todo, executor.imap(run_trials, items)):
+            finish(ci, res)
     finally:
         if log is not None:
             log.close()
@@ -305,11 +304,11 @@ def write_outputs(out: Path, sc: Ch2Scenario, trials, metrics, summary, trajecto
     return written
 
 
-def run(sc: Ch2Scenario, out: Path, workers: int = 1, progress=None) -> dict:
+def run(sc: Ch2Scenario, out: Path, executor=None, progress=None) -> dict:
     """Run the sweep into ``out`` (the run's partial folder: completed chunks are kept in
-    it, and a resumed run does not repeat them)."""
+    it, and a resumed run does not repeat them) on ``executor`` (default: this process)."""
     out.mkdir(parents=True, exist_ok=True)
-    trials, metrics, trajectory = execute(sc, workers, progress, checkpoint=out)
+    trials, metrics, trajectory = execute(sc, executor, progress, checkpoint=out)
     summary = summarize(sc, trials, metrics)
     write_outputs(out, sc, trials, metrics, summary, trajectory)
     (out / CHECKPOINT).unlink(missing_ok=True)

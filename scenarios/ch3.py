@@ -3,7 +3,8 @@ r"""Chapter-3 learning experiments (thesis §3.3-3.4): methods x independent run
 A ``ch3`` scenario names a task (:data:`arena.TASKS`), the number of independent runs,
 iterations and the population size N, and a list of ``[[method]]`` tables, each a
 strategy from :mod:`learning` with its options. Every method runs ``runs`` independent
-searches in lockstep (:func:`learning.runs.independent_runs`) on a process pool.
+searches in lockstep (:func:`learning.runs.independent_runs`) on an executor
+(:mod:`learning.executors`: a process pool by default, or Ray).
 
 Initialization: ``init = "mean"`` starts every run at the task's ``initial_mean``;
 ``"uniform"`` draws each run's start from ``U(initial_low, initial_high)`` (the thesis's
@@ -33,7 +34,6 @@ from pathlib import Path
 
 import numpy as np
 
-from learning.executors import make_executor
 from learning.runs import independent_runs
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
@@ -112,38 +112,36 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
     return state
 
 
-def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
+def run(sc, out: Path, executor=None, progress=None) -> dict:
     ex = sc.experiment
     try:
         task = sc.make_task()
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{sc.scenario.name}: experiment.task_options: {exc}") from None
     rows: list[dict] = []
-    kind = "ray" if executor == "ray" else ("process" if workers > 1 else "inprocess")
     out.mkdir(parents=True, exist_ok=True)
     saved = _read_learning_checkpoint(out)
     if saved is not None:
         rows = saved["rows"]
         if progress:  # the iterations already done
             progress(saved["method"] * ex.iterations + saved["runs"]["next_iteration"])
-    with make_executor(kind, workers) as executor:
-        for i, m in enumerate(sc.method):
-            if saved is not None and i < saved["method"]:
-                continue
-            records = independent_runs(
-                _factory(m, task, ex.popsize, ex.iterations, ex.init),
-                task,
-                ex.runs,
-                ex.iterations,
-                seed=ex.seed,
-                executor=executor,
-                n_starts=ex.n_starts,
-                progress=progress,
-                keep_returns=ex.record_returns,
-                checkpoint=lambda state, i=i: write_checkpoint(out / CHECKPOINT, {"method": i, "rows": rows, "runs": state}),
-                resume=saved["runs"] if saved is not None and i == saved["method"] else None,
-            )
-            rows += [{"task": ex.task, "method": m.label, **r} for r in records]
+    for i, m in enumerate(sc.method):
+        if saved is not None and i < saved["method"]:
+            continue
+        records = independent_runs(
+            _factory(m, task, ex.popsize, ex.iterations, ex.init),
+            task,
+            ex.runs,
+            ex.iterations,
+            seed=ex.seed,
+            executor=executor,
+            n_starts=ex.n_starts,
+            progress=progress,
+            keep_returns=ex.record_returns,
+            checkpoint=lambda state, i=i: write_checkpoint(out / CHECKPOINT, {"method": i, "rows": rows, "runs": state}),
+            resume=saved["runs"] if saved is not None and i == saved["method"] else None,
+        )
+        rows += [{"task": ex.task, "method": m.label, **r} for r in records]
     with (out / "curves.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_COLUMNS)

@@ -3,8 +3,8 @@
 ::
 
     phonebots list                         # bundled scenarios with their descriptions
-    phonebots run [NAME|FILE] [--out DIR] [--seed N] [--workers N] [--executor local|ray] [--quick] [--quiet]
-                  [--force] [--resume]
+    phonebots run [NAME|FILE] [--out DIR] [--seed N] [--workers N] [--executor local|ray] [--address ADDRESS|auto]
+                  [--quick] [--quiet] [--force] [--resume]
     phonebots hil BUNDLE | identify LOG --bundle B | deploy BUNDLE --to HOST | phone --hil   (hw.cli)
 
 ``run`` without a scenario runs the default (:data:`scenarios.runner.DEFAULT_SCENARIO`).
@@ -66,6 +66,7 @@ def _run(args) -> int:
             executor=args.executor,
             force=args.force,
             resume=args.resume,
+            address=args.address,
         )
     finally:
         bar.close()
@@ -87,10 +88,18 @@ def main(argv: list[str] | None = None) -> int:
         "scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"NAME or FILE (default {DEFAULT_SCENARIO})"
     )
     p_run.add_argument("--out", default=None, help="results folder (default results/NAME)")
-    p_run.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p_run.add_argument(
+        "--workers", type=int, default=None, help="processes (default: all cores; with ray: the cluster's CPUs)"
+    )
     p_run.add_argument("--seed", type=int, default=None, help="replace the learning scenario's seed")
     p_run.add_argument(
         "--executor", default="local", choices=("local", "ray"), help="where episodes run (ray: the optional extra)"
+    )
+    p_run.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the cluster's address (HOST:PORT, ray://HOST:10001, or auto: the one started "
+        "here with 'ray start'); default: a Ray instance of this machine's own",
     )
     p_run.add_argument(
         "--quick", action="store_true", help="a smoke run: at most 2 runs of 3 iterations, episodes of at most the task's quick_horizon"

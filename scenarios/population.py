@@ -35,12 +35,19 @@ Resume: at every simulated minute the world's pymunk space is rebuilt (its conta
 caches cleared) and the whole state (world, observer, stack, counters) is kept in the
 run's partial folder; ``phonebots run ... --resume`` continues a killed run from it, to
 byte-identical outputs.
+
+Elsewhere: :func:`run_on` runs the population as one task of an executor (``phonebots
+run ... --executor ray``: on a node of a Ray cluster, in a temporary folder there); its
+output files come back as bytes, the same bytes as a run here. Its minute checkpoints
+stay on that node: a task that Ray runs again after its node died starts from the
+beginning.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +63,7 @@ from behaviours.stack import LAYER_CLASSES
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
 
-__all__ = ["CHECKPOINT", "Population", "run"]
+__all__ = ["CHECKPOINT", "Population", "run", "run_on"]
 
 #: the population's state at its last completed simulated minute, in the run's partial folder
 CHECKPOINT = "population_checkpoint.json"
@@ -265,6 +272,29 @@ def run(sc, out: Path, progress=None) -> dict:
     first = life.resume()
     run_stack(world, observer, stack, life.steps, first, on_step=life.after_step)
     return _outputs(sc, out, life, diversity0)
+
+
+def _run_in_temporary_folder(sc) -> tuple[dict, dict[str, bytes]]:
+    """A worker's side of :func:`run_on`: the run in a folder of its own, then its files."""
+    with tempfile.TemporaryDirectory(prefix="phonebots-population-") as folder:
+        summary = run(sc, Path(folder))
+        files = {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+    return summary, files
+
+
+def run_on(executor, sc, out: Path, progress=None) -> dict:
+    """:func:`run` as one task of ``executor``; its files are written into ``out``."""
+    [(summary, files)] = executor.map(_run_in_temporary_folder, [(sc,)])
+    out.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        target = out / name
+        if Path(name).is_absolute() or ".." in Path(name).parts:  # pragma: no cover - our own worker's names
+            raise ScenarioError(f"a population task returned a file outside its folder: {name!r}")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    if progress:
+        progress(int(round(sc.world.minutes * 60)))
+    return summary
 
 
 def _outputs(sc, out: Path, life: _Life, diversity0: float) -> dict:

@@ -17,6 +17,14 @@ A run cannot be mistaken for another:
   (the schema refuses ``../x`` and absolute paths); ``--out`` names any folder;
 * pool workers die with their parent (:mod:`learning.executors`).
 
+Where the work runs (``executor``): ``"local"``, this machine (a process pool of
+``workers``, or this process for one); ``"ray"``, Ray tasks, on the cluster at
+``address`` (``"auto"``: the one ``ray start`` began on this machine) or on a Ray
+instance of its own here. Learning runs and sweeps split their batches over the
+cluster's CPUs (or ``workers`` parts); a population runs as one task. The workers
+compute with this process's ``PHONEBOTS_BACKEND`` choice (:mod:`agents.backend`), and the
+outputs are byte-identical to a local run's (``docs/scale.md``).
+
 A learning (``ch3``) run keeps a checkpoint in its partial folder after every
 iteration (:func:`learning.runs.independent_runs`), a sweep (``ch2``) after every chunk
 of trials (:func:`scenarios.ch2.execute`), a population after every simulated minute
@@ -36,6 +44,7 @@ import shutil
 from importlib import metadata, resources
 from pathlib import Path
 
+from learning.executors import INSTALL_RAY, make_executor
 from scenarios.errors import ScenarioError
 from scenarios.schema import load_scenario
 
@@ -129,14 +138,16 @@ def run(
     executor: str = "local",
     force: bool = False,
     resume: bool = False,
+    address: str | None = None,
 ) -> dict:
     """Validate and run a scenario; returns its summary (also written to ``out``).
 
     ``seed`` replaces a learning scenario's ``experiment.seed``; ``quick`` shrinks it to
     a smoke run (at most 2 runs of 3 iterations, episodes of at most 2000 periods where
     the task takes a ``horizon``); ``executor`` is "local" (processes on this machine) or
-    "ray" (the optional extra). ``force`` replaces a non-empty ``out``; ``resume``
-    continues a killed learning run into the same ``out`` (see the module docstring)."""
+    "ray" (the optional extra; ``address`` names its cluster). ``force`` replaces a
+    non-empty ``out``; ``resume`` continues a killed run into the same ``out`` (see the
+    module docstring)."""
     path = resolve(name_or_path)
     sc = _override(load_scenario(path), path, seed, quick)
     if executor not in ("local", "ray"):
@@ -145,13 +156,15 @@ def run(
         try:
             import ray  # noqa: F401
         except ImportError:
-            raise ScenarioError("--executor ray needs Ray, which is not installed: pip install 'phonebots[ray]'") from None
+            raise ScenarioError(f"--executor ray needs Ray, which is not installed: {INSTALL_RAY}") from None
+    elif address is not None:
+        raise ScenarioError("--address names a Ray cluster: it needs --executor ray")
     named = out is not None
     out = Path(out) if named else Path("results") / sc.scenario.name
     _check_out(out)
-    if workers is None:
+    if workers is None and executor == "local":
         workers = os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS):
         raise ScenarioError(f"--workers must be an integer in [1, {MAX_WORKERS}] (4 per core), got {workers!r}")
     resolved = json.dumps(sc.model_dump(mode="json"), indent=2, ensure_ascii=False) + "\n"
     partial = partial_folder(out)
@@ -173,11 +186,13 @@ def run(
     if kind == "ch2":
         from scenarios import ch2
 
-        summary = ch2.run(sc, partial, workers, progress)
+        with _executor(executor, workers, address) as ex:
+            summary = ch2.run(sc, partial, ex, progress)
     elif kind == "ch3":
         from scenarios import ch3
 
-        summary = ch3.run(sc, partial, workers, progress, executor)
+        with _executor(executor, workers, address) as ex:
+            summary = ch3.run(sc, partial, ex, progress)
     elif kind == "weights":
         from scenarios import weights
 
@@ -185,7 +200,11 @@ def run(
     elif kind == "population":
         from scenarios import population
 
-        summary = population.run(sc, partial, progress)
+        if executor == "ray":
+            with _executor(executor, workers, address) as ex:
+                summary = population.run_on(ex, sc, partial, progress)
+        else:
+            summary = population.run(sc, partial, progress)
     else:  # pragma: no cover - the schema guards
         raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
     summary = {**summary, "complete": True, "versions": versions()}
@@ -200,6 +219,19 @@ def run(
     if old.exists():
         shutil.rmtree(old) if old.is_dir() else old.unlink()
     return summary
+
+
+def _executor(executor: str, workers: int | None, address: str | None):
+    """The run's executor: a process pool of ``workers`` (this process for one), or Ray
+    tasks that compute with this process's backend choice."""
+    if executor == "ray":
+        from agents import backend
+
+        try:
+            return make_executor("ray", workers, address=address, env={"PHONEBOTS_BACKEND": backend.requested()})
+        except ConnectionError as exc:
+            raise ScenarioError(f"--address {address}: no Ray cluster there ({str(exc).splitlines()[0]})") from None
+    return make_executor("process", workers)
 
 
 def _check_out(out: Path) -> None:

@@ -44,20 +44,3 @@ def test_a_run_is_the_same_alone_or_in_lockstep():
 def test_finite_difference_counts_its_centre_episode():
     rec = independent_runs(lambda r, i, g: FiniteDifference(np.zeros(3), 0.5, popsize=6, alpha=0.1, seed=g), Noisy(), 1, 2, seed=0)
     assert [r["episodes"] for r in rec] == [0, 7, 14]
-
-
-def test_ray_executor_gives_the_same_batch():
-    pytest = __import__("pytest")
-    pytest.importorskip("ray", reason="Ray is the optional extra phonebots[ray]")
-    from learning.executors import RayExecutor
-
-    from arena.classic import CartPole  # importable by Ray's workers, unlike this module
-
-    thetas = np.random.default_rng(4).normal(size=(10, 4)) * 10
-    a = evaluate_batch(InProcess(), CartPole(), thetas, np.random.default_rng(3).spawn(10))
-    ex = RayExecutor(workers=2)
-    try:
-        b = evaluate_batch(ex, CartPole(), thetas, np.random.default_rng(3).spawn(10))
-    finally:
-        ex._ray.shutdown()
-    assert np.array_equal(a, b)

@@ -240,15 +240,15 @@ def test_a_sweep_killed_twice_mid_line_still_resumes(tmp_path):
     path = tmp_path / "sweep.toml"
     path.write_text(SWEEP)
     sc = load_scenario(path)
-    whole = execute(sc, 1)[1]
+    whole = execute(sc)[1]
     folder = tmp_path / "partial"
     folder.mkdir()
-    execute(sc, 1, checkpoint=folder)
+    execute(sc, checkpoint=folder)
     log = folder / CHECKPOINT
     lines = log.read_bytes().split(b"\n")
     log.write_bytes(b"\n".join(lines[:3]) + b"\n" + lines[3][:40])  # killed mid-line
     log.write_bytes(log.read_bytes() + b"\n" + lines[4][:25])  # resumed, and killed mid-line again
-    assert execute(sc, 1, checkpoint=folder)[1] == whole
+    assert execute(sc, checkpoint=folder)[1] == whole
 
 
 def test_a_checkpoint_keeps_non_finite_records(tmp_path):
