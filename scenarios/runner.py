@@ -221,14 +221,32 @@ def run(
     return summary
 
 
+def workers_backend() -> str:
+    """The ``PHONEBOTS_BACKEND`` Ray's workers get, so that they compute as this process
+    does: this process's choice, where it is ``auto`` the one it comes to here --
+    ``compiled`` when every kernel library loads here (a worker without them then fails
+    loudly instead of computing other numbers), ``numpy`` when none does."""
+    from agents import _compiled, backend
+    from agents.kernels.compiler import KERNEL_FOLDERS
+
+    choice = backend.requested()
+    if choice != "auto":
+        return choice
+    root = Path(_compiled.__file__).resolve().parent.parent
+    loaded = [
+        not isinstance(_compiled._load(src.parent, src.stem), Exception)
+        for folder in KERNEL_FOLDERS
+        for src in sorted((root / folder).glob("*.c"))
+    ]
+    return "compiled" if all(loaded) else "numpy" if not any(loaded) else "auto"
+
+
 def _executor(executor: str, workers: int | None, address: str | None):
     """The run's executor: a process pool of ``workers`` (this process for one), or Ray
-    tasks that compute with this process's backend choice."""
+    tasks that compute with this process's backend (:func:`workers_backend`)."""
     if executor == "ray":
-        from agents import backend
-
         try:
-            return make_executor("ray", workers, address=address, env={"PHONEBOTS_BACKEND": backend.requested()})
+            return make_executor("ray", workers, address=address, env={"PHONEBOTS_BACKEND": workers_backend()})
         except ConnectionError as exc:
             raise ScenarioError(f"--address {address}: no Ray cluster there ({str(exc).splitlines()[0]})") from None
     return make_executor("process", workers)

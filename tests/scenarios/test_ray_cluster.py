@@ -124,12 +124,14 @@ def _backend_requested():
 
 
 def test_the_workers_compute_with_the_backend_this_process_chose(cluster):
+    """``auto`` goes to the workers as what it means here: ``compiled`` (the test session
+    has every kernel, tests/conftest.py), so a worker without them would fail loudly."""
     from agents import backend
     from scenarios.runner import _executor
 
-    for choice in ("numpy", "compiled"):
+    for choice, theirs in (("numpy", "numpy"), ("compiled", "compiled"), ("auto", "compiled")):
         with backend.use(choice), _executor("ray", None, cluster.address) as ex:
-            assert ex.map(_backend_requested, [()] * 4) == [choice] * 4
+            assert ex.map(_backend_requested, [()] * 4) == [theirs] * 4
 
 
 def test_an_address_where_no_cluster_answers_is_one_line(tmp_path, capsys):
