@@ -11,7 +11,14 @@ workers on
   this machine: a head node with no CPU (the driver's) and one worker node of one CPU
   per worker, each its own raylet and object store, on the loopback address.
 
-Each configuration is warmed up first (worker processes started, phonebots imported: its
+Every worker computes with one BLAS thread (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``
+unless set): one worker, one core. Ray sets this for its workers itself; a process pool's
+workers otherwise inherit OpenBLAS's thread per core, which on this 2-core machine made
+the pool at 2 workers slower than at 1 (``docs/scale.md``).
+
+Each configuration runs in a fresh Python process of its own (a process pool forked
+from a process that has had Ray's driver threads in it ran at half speed here), is
+warmed up first (worker processes started, phonebots imported: its
 time is printed as ``start``, not counted), then timed over the whole sweep. Printed per
 configuration: the rate (episodes/s), the efficiency against one worker of the same
 executor (``rate_n / (n rate_1)``; on a machine of C cores at most ``min(n, C)/n``),
@@ -33,8 +40,11 @@ Run: ``python benchmarks/scale.py`` (``--workers 1 2``, ``--executors pool``,
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import os
 import pickle
+import subprocess
 import sys
 import time
 
@@ -42,6 +52,8 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 # a simulated cluster's nodes and driver take the loopback address (read when Ray is imported)
 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):  # one worker, one core (read when numpy is imported)
+    os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
 
@@ -78,7 +90,7 @@ class _Cluster:
     def __init__(self, n: int) -> None:
         from ray.cluster_utils import Cluster
 
-        self.cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+        self.cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False})
         for _ in range(n):
             self.cluster.add_node(num_cpus=1)
         self.cluster.wait_for_nodes()
@@ -105,7 +117,8 @@ def timed(name: str, n: int, tasks, repeat: int, noop: int) -> dict:
             t1 = time.perf_counter()
             out = ex.map(_episodes, fresh)
             runs.append(time.perf_counter() - t1)
-        facts = {"start_s": start_s, "seconds": min(runs), "runs": runs, "returns": np.concatenate(out)}
+        digest = hashlib.sha256(np.ascontiguousarray(np.concatenate(out)).tobytes()).hexdigest()
+        facts = {"start_s": start_s, "seconds": min(runs), "runs": runs, "returns": digest}
         if name == "ray" and noop:
             ray = ex._ray
             remote = ray.remote(_noop)
@@ -123,6 +136,14 @@ def timed(name: str, n: int, tasks, repeat: int, noop: int) -> dict:
             holder.close()
         else:
             ex.close()
+
+
+def timed_apart(name: str, n: int, episodes: int, task_size: int, repeat: int, noop: int) -> dict:
+    """:func:`timed` in a fresh Python process."""
+    argv = [sys.executable, os.path.abspath(__file__), "--one", name, str(n), "--episodes", str(episodes),
+            "--task-size", str(task_size), "--repeat", str(repeat), "--noop", str(noop)]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, check=True)
+    return json.loads([line for line in done.stdout.splitlines() if line.startswith("{")][-1])
 
 
 def task_bytes(tasks) -> dict:
@@ -176,18 +197,24 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2, help="timed sweeps per configuration (the best counts)")
     ap.add_argument("--noop", type=int, default=200, help="empty tasks timed for Ray's round trip")
     ap.add_argument("--bytes", action="store_true", help="only print what tasks of bundled scenarios move")
+    ap.add_argument("--one", nargs=2, metavar=("EXECUTOR", "WORKERS"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.bytes:
         return scenario_bytes()
-    print(f"{os.cpu_count()} cores; load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    if args.one:  # one configuration, for timed_apart
+        _, tasks = sweep(args.episodes, args.task_size)
+        return print(json.dumps(timed(args.one[0], int(args.one[1]), tasks, args.repeat, args.noop)))
+    print(
+        f"{os.cpu_count()} cores; load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; "
+        f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}"
+    )
     problem, tasks = sweep(args.episodes, args.task_size)
-    reference = np.concatenate(InProcess().map(_episodes, _fresh(tasks)))
+    reference = hashlib.sha256(np.concatenate(InProcess().map(_episodes, _fresh(tasks))).tobytes()).hexdigest()
 
     for size in args.task_sizes:
-        _, sized = sweep(args.episodes, size)
         line = []
         for name in args.executors:
-            f = timed(name, 2, sized, args.repeat, 0)
+            f = timed_apart(name, 2, args.episodes, size, args.repeat, 0)
             assert np.array_equal(f["returns"], reference), f"{name}: other returns at task size {size}"
             line.append(f"{name} {args.episodes / f['seconds']:7.0f} ep/s")
         print(f"task size {size:5d} ({-(-args.episodes // size):4d} tasks), 2 workers: {'; '.join(line)}")
@@ -200,7 +227,7 @@ def main() -> None:
     rates: dict[tuple[str, int], float] = {}
     for n in args.workers:
         for name in args.executors:
-            f = timed(name, n, tasks, args.repeat, args.noop if name == "ray" else 0)
+            f = timed_apart(name, n, args.episodes, args.task_size, args.repeat, args.noop if name == "ray" else 0)
             assert np.array_equal(f["returns"], reference), f"{name} at {n} workers: other returns"
             rate = args.episodes / f["seconds"]
             rates[name, n] = rate

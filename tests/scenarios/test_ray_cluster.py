@@ -58,7 +58,7 @@ def test_a_ray_instance_of_its_own_gives_the_same_batch():
 
 
 def _start_cluster(worker_nodes: int = WORKER_NODES) -> Cluster:
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False})
     for _ in range(worker_nodes):
         cluster.add_node(num_cpus=1)
     cluster.wait_for_nodes()
