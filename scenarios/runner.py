@@ -248,7 +248,8 @@ def _executor(executor: str, workers: int | None, address: str | None):
         try:
             return make_executor("ray", workers, address=address, env={"PHONEBOTS_BACKEND": workers_backend()})
         except ConnectionError as exc:
-            raise ScenarioError(f"--address {address}: no Ray cluster there ({str(exc).splitlines()[0]})") from None
+            where = f"--address {address}: no Ray cluster there" if address else "--executor ray: Ray did not start"
+            raise ScenarioError(f"{where} ({str(exc).splitlines()[0]})") from None
     return make_executor("process", workers)
 
 
