@@ -59,7 +59,7 @@ def _stage_done(folder: Path) -> bool:
     return (folder / "summary.json").is_file() and (folder / "bundle.json").is_file() and not (folder / ch3.CHECKPOINT).exists()
 
 
-def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local") -> dict:
+def run(sc, out: Path, executor=None, progress=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     learned: dict = {}  # layer name -> (params, options, stage index)
     stages = []
@@ -75,7 +75,7 @@ def run(sc, out: Path, workers: int = 1, progress=None, executor: str = "local")
         else:
             folder.mkdir(parents=True, exist_ok=True)
             (folder / "scenario.json").write_text(resolved, encoding="utf-8")
-            summary = ch3.run(stage_sc, folder, workers, progress, executor, rank=rank)
+            summary = ch3.run(stage_sc, folder, executor, progress, rank=rank)
         use = stage_sc.stack.spec.learned_use
         layer = next(la for la in read_bundle(folder / "bundle.json")["layers"] if la["type"] == use.name)
         frozen = {u.name: learned[u.name][2] for u in stage_sc.stack.spec.layers if u.name in learned and u.name != use.name}
