@@ -33,8 +33,7 @@ A law (:class:`Law`) is written once for both hosts, on the operations of ``self
 (:class:`behaviours.stack.Arrays`, ``numpy.where``). It reads
 
 * ``self.p[name]``: a parameter (a float, or one value per robot), under the spec's
-  names and the law's ``aliases`` (another name for a column, where a layer reuses its
-  parent's law);
+  names;
 * ``self.options``: the spec's options, resolved; ``self.angle_scale`` (1, or 180/pi
   for ``angle_unit = "deg"``); ``self.dt_s``, the control period; ``self.theta_thre_rad``;
   ``self.n``, the number of robots (1 on the phone);
@@ -83,7 +82,8 @@ __all__ = [
     "ROBOT_GAIN",
     "ROBOT_OMEGA",
     "ROBOT_BETA",
-    "ROBOT_REF",
+    "ROBOT_REST",
+    "ROBOT_DISTANCE",
     "ROBOT_FREE",
     "ANGLE_UNIT",
     "GAIN_UNITS",
@@ -262,8 +262,12 @@ ROBOT_OMEGA = (1.0, 0.25)
 #: the CPG's beta: 0, so that the initial mean lies still and fails (nothing starts at
 #: the answer); one scale of spread, so that samples pump the bounce with either sign
 ROBOT_BETA = (0.0, 1.0)
-#: a forward offset: the goal speed (a tenth of the no-load speed); half of it
-ROBOT_REF = (1.0, 0.5)
+#: the goal layers' offset: 0, so that the law's rest point is its target distance (with
+#: ``ref + k_d (D - d_target) = 0`` only at ``D = d_target``, the distance term alone
+#: drives); half the goal speed's offset of spread
+ROBOT_REST = (0.0, 0.5)
+#: the distance gain: its robot's sign (a far target drives forward), one scale
+ROBOT_DISTANCE = (1.0, 1.0)
 #: a gain whose sign the task's geometry sets (steering, distance): 0, one scale
 ROBOT_FREE = (0.0, 1.0)
 
@@ -422,12 +426,11 @@ class Law:
     """A layer's law, written once on ``self.o`` (module docstring). A layer file
     subclasses it with ``spec``, and ``setup``, ``start`` and ``law``; :attr:`INPUTS` are
     its inputs other than parameters and options (name -> default), :attr:`STATE` the
-    attributes ``start`` sets (a snapshot's), ``aliases`` other names of parameters."""
+    attributes ``start`` sets (a snapshot's)."""
 
     spec: LayerSpec = None
     INPUTS: dict = {}
     STATE: tuple = ()
-    aliases: dict = {}
 
     def setup(self) -> None:
         """Read the options (``self.options``) and the inputs; once."""

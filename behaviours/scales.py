@@ -59,13 +59,14 @@ and reduced to ``[phi_dot, theta, theta_dot]`` (no column of ``A`` depends on ``
    The command scale of the goal terms is then ``c_g = k_phid w_0 / 10``:
 
    * ``ref``: scale ``c_g``, sign -1 (a negative offset drives forward);
-   * ``k_c`` on ``c_x`` and ``k_delta`` on ``delta`` (both in [-0.3, 0.3],
+   * ``k_c`` on the steering cue (``c_x``, or forage's ``delta``; both in [-0.3, 0.3],
      :mod:`agents.perception`): scale ``c_g / 0.3``, so a target at the edge of the
      view steers by the forward offset (the inner wheel stops); sign 0 (the pair steers
      with opposite signs; which is the task's geometry);
    * ``k_d`` on ``D - d_target``: scale ``c_g / 10 dm`` (the distance cue's visible span,
      0-10 dm: thesis §3.4.3.2, §4.2), so the far edge asks for the forward offset;
-     sign 0.
+     sign -1: a target farther than ``d_target`` drives the robot forward (the law is
+     ``u = -(... + k_d (D - d_target))`` and a positive command is forward).
 5. **Avoid** (the rules of behaviours/layers/avoid.py, computed): ``ref`` as in 4 (the
    approach speed ``v = |ref| / k_phid r``), the activation distance ``d_act`` the
    contract's option default, ``k_brake = |ref| / (d_act - r_min)`` (the brake cancels
@@ -254,8 +255,7 @@ def scales(robot: BalancerParams = ARENA_ROBOT, motor: MotorParams | None = None
         "beta": (beta, 1, True),
         "ref": (c_g, -1, False),
         "k_c": (c_g / CUE_RANGE, 0, False),
-        "k_delta": (c_g / CUE_RANGE, 0, False),
-        "k_d": (c_g / D_SPAN_DM, 0, False),
+        "k_d": (c_g / D_SPAN_DM, -1, False),
         "k_brake": (c_g / (d_act - RANGE_MIN_M), 1, True),
         "k_turn": (k_turn, 1, True),
         "k_spin": (k_turn, 1, True),
@@ -303,7 +303,7 @@ def from_rules(rel_mean, rel_sigma, scale, sign) -> tuple:
     """``(eta0, sigma0)`` from per-parameter rules ``(a, b)`` in reference scales:
     ``eta0 = a sign scale``, ``sigma0 = b scale`` (the one law of every robot
     initialization: the layers' and chapter 3's balancer task's)."""
-    eta0 = tuple(a * g * v for a, g, v in zip(rel_mean, sign, scale))
+    eta0 = tuple(a * g * v + 0.0 for a, g, v in zip(rel_mean, sign, scale))  # + 0.0: no -0.0
     sigma0 = tuple(b * v for b, v in zip(rel_sigma, scale))
     return eta0, sigma0
 

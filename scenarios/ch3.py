@@ -16,7 +16,9 @@ experiment's ``popsize`` and ``iterations``, the same for every method.
 
 Outputs: ``curves.csv`` (``task, method, run, iteration, episodes, return_mean,
 return_std, eval_return, success, discarded``; iteration 0 is the initial
-distribution, with no batch), ``summary.json`` (per method: success rate over runs at
+distribution, with no batch), ``bundle.json`` (the best run's learned stack) and
+``bundles/M-runK.json`` (every run's: M the method's number in the file, K the run),
+``summary.json`` (per method: success rate over runs at
 the last iteration and the first iteration by which a given fraction succeeded, mean
 returns at iterations 5, 10 and the last, mean discarded samples), PNG learning curves
 (mean +- standard error over runs of ``return_mean``) and, when any method discards
@@ -38,7 +40,7 @@ from learning.runs import independent_runs
 from scenarios.checkpoints import read_checkpoint, write_checkpoint
 from scenarios.errors import ScenarioError
 
-__all__ = ["run", "CSV_COLUMNS"]
+__all__ = ["run", "by_eval_return", "CSV_COLUMNS"]
 
 CSV_COLUMNS = ("task", "method", "run", "iteration", "episodes", "return_mean", "return_std", "eval_return", "success", "discarded")
 
@@ -112,7 +114,15 @@ def _read_learning_checkpoint(out: Path) -> dict | None:
     return state
 
 
-def run(sc, out: Path, executor=None, progress=None) -> dict:
+def by_eval_return(row: dict):
+    """A run's rank for the bundle: its final mean's evaluation return."""
+    return row["eval_return"]
+
+
+def run(sc, out: Path, executor=None, progress=None, rank=by_eval_return) -> dict:
+    """Run the scenario into ``out``; returns its summary. A layer task's bundle holds
+    the final mean of the run that ``rank`` (a final record -> a sort key) puts first
+    (default :func:`by_eval_return`; the first such run on a tie)."""
     ex = sc.experiment
     try:
         task = sc.make_task()
@@ -169,11 +179,11 @@ def run(sc, out: Path, executor=None, progress=None) -> dict:
                     w.writerow([r["task"], r["method"], r["run"], r["iteration"], j, f"{value:.10g}"])
     summary = _summary(sc, rows)
     if hasattr(task, "bundle_layers"):
-        # the learned stack of the best run (final evaluation return over methods and runs)
+        # the learned stack of the best run (by ``rank`` over methods and runs)
         from behaviours.bundle import bundle_dict, write_bundle
 
         final = [r for r in rows if r["iteration"] == ex.iterations]
-        best = max(final, key=lambda r: r["eval_return"])
+        best = max(final, key=rank)
         source = {
             "scenario": sc.scenario.name,
             "method": best["method"],
@@ -183,6 +193,14 @@ def run(sc, out: Path, executor=None, progress=None) -> dict:
         }
         write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
         summary["bundle"] = source
+        # every run's final mean as its own bundle: bundles/<method number>-run<k>.json
+        (out / "bundles").mkdir(exist_ok=True)  # a resumed run may have made it
+        labels = [m.label for m in sc.method]
+        for r in final:
+            own = {"scenario": sc.scenario.name, "method": r["method"], "run": r["run"],
+                   "eval_return": r["eval_return"], "success": r["success"]}  # fmt: skip
+            name = f"{labels.index(r['method'])}-run{r['run']}.json"
+            write_bundle(out / "bundles" / name, bundle_dict(task.bundle_layers(r["mean"]), own))
         task.record(best["mean"], out / "best_episode.gif", seed=ex.seed)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     from scenarios import plots

@@ -28,7 +28,8 @@ outputs are byte-identical to a local run's (``docs/scale.md``).
 A learning (``ch3``) run keeps a checkpoint in its partial folder after every
 iteration (:func:`learning.runs.independent_runs`), a sweep (``ch2``) after every chunk
 of trials (:func:`scenarios.ch2.execute`), a population after every simulated minute
-(:mod:`scenarios.population`); ``resume`` (``--resume``) continues a killed
+(:mod:`scenarios.population`), a stack (:mod:`scenarios.stack`) its finished stages and
+the running stage's checkpoint; ``resume`` (``--resume``) continues a killed
 run from it, and its outputs are byte-identical to an uninterrupted run's.
 
 Resource bounds: ``workers`` at most :data:`MAX_WORKERS` (4 per core, at most 256);
@@ -41,14 +42,14 @@ import json
 import os
 import platform
 import shutil
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 
 from learning.executors import INSTALL_RAY, make_executor
 from scenarios.errors import ScenarioError
-from scenarios.schema import load_scenario
+from scenarios.schema import bundled, load_scenario
 
-__all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "bundled", "resolve", "run", "partial_folder", "versions"]
+__all__ = ["DEFAULT_SCENARIO", "MAX_WORKERS", "resolve", "run", "partial_folder", "versions"]
 
 #: What ``phonebots run`` runs without a scenario argument.
 DEFAULT_SCENARIO = "forage_demo"
@@ -75,26 +76,13 @@ def partial_folder(out: Path) -> Path:
     return out.parent / f".{out.name}.partial"
 
 
-def bundled() -> dict[str, Path]:
-    """Bundled scenario names -> files (``thesis/ch2_example`` is also ``ch2_example``)."""
-    root = resources.files("scenarios")
-    found: dict[str, Path] = {}
-    for sub in ("", "thesis"):
-        folder = root / sub if sub else root
-        if not folder.is_dir():
-            continue
-        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
-            if entry.name.endswith(".toml"):
-                name = f"{sub}/{entry.name[:-5]}" if sub else entry.name[:-5]
-                found[name] = Path(str(entry))
-    return found
-
-
 def _override(sc, path, seed, quick):
     if seed is None and not quick:
         return sc
+    if sc.scenario.kind == "stack":
+        return _override_stages(sc, path, seed, quick)
     if sc.scenario.kind != "ch3":
-        raise ScenarioError(f"{path}: --seed and --quick apply to learning (ch3) scenarios, not {sc.scenario.kind!r}")
+        raise ScenarioError(f"{path}: --seed and --quick apply to learning (ch3, stack) scenarios, not {sc.scenario.kind!r}")
     ex = sc.experiment
     update = {}
     if seed is not None:
@@ -112,6 +100,20 @@ def _override(sc, path, seed, quick):
             horizon = min(int(ex.task_options.get("horizon", TASKS[ex.task].horizon)), TASKS[ex.task].quick_horizon)
             update["task_options"] = {**ex.task_options, "horizon": horizon}
     return sc.model_copy(update={"experiment": ex.model_copy(update=update)})
+
+
+def _override_stages(sc, path, seed, quick):
+    """A stack scenario with every stage's ``--seed`` and ``--quick`` settings (those of
+    its ch3 scenario), written into the stages' tables."""
+    from scenarios.schema import StackScenario
+
+    data = sc.model_dump(mode="json")
+    for table, stage in zip(data["stage"], sc.stages):
+        ex = _override(stage, path, seed, quick).experiment
+        table.update(runs=ex.runs, iterations=ex.iterations, seed=ex.seed)
+        if "horizon" in ex.task_options:
+            table["horizon"] = ex.task_options["horizon"]
+    return StackScenario.model_validate(data, context={"folder": sc.folder})
 
 
 def resolve(name_or_path: str) -> Path:
@@ -142,8 +144,9 @@ def run(
 ) -> dict:
     """Validate and run a scenario; returns its summary (also written to ``out``).
 
-    ``seed`` replaces a learning scenario's ``experiment.seed``; ``quick`` shrinks it to
-    a smoke run (at most 2 runs of 3 iterations, episodes of at most 2000 periods where
+    ``seed`` replaces a learning scenario's ``experiment.seed`` (a stack's: every
+    stage's); ``quick`` shrinks it (every stage of a stack) to a smoke run (at most 2
+    runs of 3 iterations, episodes of at most the task's ``quick_horizon`` periods where
     the task takes a ``horizon``); ``executor`` is "local" (processes on this machine) or
     "ray" (the optional extra; ``address`` names its cluster). ``force`` replaces a
     non-empty ``out``; ``resume`` continues a killed run into the same ``out`` (see the
@@ -170,8 +173,8 @@ def run(
     partial = partial_folder(out)
     kind = sc.scenario.kind
     if resume:
-        if kind not in ("ch2", "ch3", "population"):
-            raise ScenarioError(f"--resume continues learning, sweep and population runs, not {kind!r} scenarios")
+        if kind not in ("ch2", "ch3", "population", "stack"):
+            raise ScenarioError(f"--resume continues learning, sweep, population and stack runs, not {kind!r} scenarios")
         if not (partial / "scenario.json").is_file():
             raise ScenarioError(f"--resume: {partial} holds no interrupted run to continue")
         if (partial / "scenario.json").read_text(encoding="utf-8") != resolved:
@@ -205,6 +208,11 @@ def run(
                 summary = population.run_on(ex, sc, partial, progress)
         else:
             summary = population.run(sc, partial, progress)
+    elif kind == "stack":
+        from scenarios import stack
+
+        with _executor(executor, workers, address) as ex:
+            summary = stack.run(sc, partial, ex, progress)
     else:  # pragma: no cover - the schema guards
         raise ScenarioError(f"{path}: scenario.kind: no runner for {kind!r}")
     summary = {**summary, "complete": True, "versions": versions()}

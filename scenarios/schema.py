@@ -68,6 +68,19 @@ bundles read with :func:`behaviours.bundle.read_bundle`, relative to the scenari
 file's folder) and by the task or population that runs it. A file without one gets the
 task's (the population's) default stack, written into the resolved scenario.
 
+A ``population``'s ``[genome]`` may name a ``bundle`` file (relative to the scenario
+file's folder): every layer of its stack the bundle holds starts from the bundle's
+parameters, the mate layer (which it must hold) perturbed by ``genome.spread``.
+
+``stack`` -- a stack learned in stages, bottom up (:mod:`scenarios.stack`): ``[[stage]]``
+tables (``task``, a layer task; ``scenario``, its base ``ch3`` scenario, by default the
+bundled one named as the task; ``name``; and ``runs``, ``iterations``, ``popsize``,
+``seed``, ``n_starts``, ``horizon``, ``method``, ``stack`` replacing the base's), a
+``[bundle]`` table (``layers``: the bundle of the whole stack, bottom to top) and a
+``[hil]`` table (``seeds``, ``seconds``: its HIL verdict). Each stage is checked at load
+as the ``ch3`` scenario it runs, the layers earlier stages learn frozen in its stack
+(at their initial means until they are learned).
+
 The choice lists are the registries': ``strategy`` from :data:`learning.STRATEGIES`,
 ``weighting``/``weightings`` from :data:`learning.WEIGHTINGS`, ``controllers`` from
 :data:`scenarios.controllers.CONTROLLERS`, ``task`` from ``arena.TASKS``, a stack's
@@ -81,6 +94,7 @@ import math
 import re
 import sys
 import tomllib
+from importlib import resources
 from dataclasses import fields as dc_fields
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union
@@ -110,7 +124,7 @@ from scenarios.controllers import CONTROLLERS, WAVES
 from scenarios.errors import ScenarioError
 from untrusted import UntrustedError, check_tree, short
 
-__all__ = ["Ch2Scenario", "Ch3Scenario", "METHODS", "load_scenario", "parse_scenario", "one_of"]
+__all__ = ["Ch2Scenario", "Ch3Scenario", "StackScenario", "METHODS", "bundled", "load_scenario", "parse_scenario", "one_of"]
 
 _MAX_GRID = 100_000
 
@@ -170,7 +184,7 @@ Float = Annotated[float, Strict()]
 
 class Meta(BaseModel):
     model_config = _STRICT
-    kind: Literal["ch2", "ch3", "weights", "population"]
+    kind: Literal["ch2", "ch3", "weights", "population", "stack"]
     name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
     description: str = ""
 
@@ -557,6 +571,33 @@ class PopulationGenome(BaseModel):
     rule: Literal["adopt", "mix", "record"] = "mix"  # what a receiver does with a genome
     spread: Float = Field(0.05, ge=0, le=1)  # initial relative perturbation of the genes
     cooldown_s: Float = Field(10.0, ge=0, le=600)  # after a mating, before the next
+    # a bundle file (relative to the scenario file's folder) the stack's layers start from
+    bundle: Annotated[str, Strict()] | None = Field(None, min_length=1, max_length=500)
+    _layers = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _bundle(self, info: ValidationInfo):
+        if self.bundle is None:
+            return self
+        from behaviours.bundle import BundleError, read_bundle
+
+        try:
+            data = read_bundle(Path((info.context or {}).get("folder") or ".") / self.bundle)
+        except BundleError as exc:
+            raise OptionError("bundle", str(exc)) from None
+        types = [la["type"] for la in data["layers"]]
+        if "mate" not in types:
+            raise OptionError("bundle", f"{self.bundle} has no mate layer, the population's genome (its layers: {', '.join(types)})")
+        self._layers = tuple(data["layers"])
+        return self
+
+    def bundle_params(self, name: str) -> tuple | None:
+        """The parameters of the bundle's (first) layer ``name``, or None (no bundle, or
+        no such layer in it)."""
+        for la in self._layers or ():
+            if la["type"] == name:
+                return tuple(float(v) for v in la["params"])
+        return None
 
 
 class PopulationScenario(BaseModel):
@@ -583,9 +624,197 @@ class PopulationScenario(BaseModel):
         _stack_of(Population, self.stack)
         return self
 
+    @property
+    def stack_spec(self):
+        """The stack that runs: ``[stack]``'s, every layer the ``genome.bundle`` holds
+        with that bundle layer's parameters (its options stay the table's)."""
+        from dataclasses import replace
 
-Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario]
-_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario}
+        spec = self.stack.spec
+        if self.genome.bundle is None:
+            return spec
+        layers = []
+        for use in spec.layers:
+            params = self.genome.bundle_params(use.name)
+            layers.append(use if params is None else replace(use, params=params, named=None))
+        return replace(spec, layers=tuple(layers))
+
+
+#: a stage's keys that replace its base scenario's ``[experiment]`` values
+STAGE_EXPERIMENT = ("runs", "iterations", "popsize", "seed", "n_starts")
+
+
+class StackStage(BaseModel):
+    """One ``[[stage]]`` of a ``stack`` scenario: the layer task it learns, the ``ch3``
+    scenario its settings come from (``scenario``: a bundled name or a file relative to
+    the stack file's folder; default the bundled scenario named as the task), the
+    results subfolder (``name``, default the task's) and the settings it replaces."""
+
+    model_config = _STRICT
+    task: Annotated[str, Strict()]
+    name: str | None = Field(None, min_length=1, max_length=60, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+    scenario: Annotated[str, Strict()] | None = Field(None, min_length=1, max_length=500)
+    runs: Int | None = Field(None, ge=1, le=1000)
+    iterations: Int | None = Field(None, ge=1, le=10_000)
+    popsize: Int | None = Field(None, ge=2, le=10_000)
+    seed: Int | None = Field(None, ge=0)
+    n_starts: Int | None = Field(None, ge=1, le=100)
+    horizon: Int | None = Field(None, ge=1, le=MAX_HORIZON)
+    method: tuple[dict[str, Any], ...] | None = Field(None, min_length=1, max_length=50)  # replaces the base's [[method]]
+    stack: dict[str, Any] | None = None  # replaces the base's [stack]
+
+    @field_validator("task")
+    @classmethod
+    def _layer_task(cls, v):
+        from arena.layer_tasks import TASKS as LAYER_TASKS
+
+        if v not in LAYER_TASKS:
+            raise ValueError(f"must be one of: {one_of(LAYER_TASKS)} (a layer task: it learns one layer of a stack)")
+        return v
+
+    @property
+    def folder_name(self) -> str:
+        return self.name or self.task
+
+
+class StackBundle(BaseModel):
+    """``[bundle]``: the layers of ``stack.json``, bottom to top, each the layer a stage
+    learned (its best parameters and the options it learned with)."""
+
+    model_config = _STRICT
+    layers: tuple[Annotated[str, Strict()], ...] = Field(("balance", "mate", "forage"), min_length=1, max_length=16)
+
+
+class StackHil(BaseModel):
+    """``[hil]``: the HIL verdict of ``stack.json`` (:func:`hw.hil.run_hil` from lying,
+    seeds 0 .. seeds - 1; 0 seeds: none, the summary names the command)."""
+
+    model_config = _STRICT
+    seeds: Int = Field(3, ge=0, le=100)
+    seconds: Float = Field(60.0, gt=0, le=3600)
+
+
+class StackScenario(BaseModel):
+    """A stack learned in stages, bottom up (:mod:`scenarios.stack`): every stage a
+    ``ch3`` scenario of a layer task, the layers the earlier stages learned frozen in its
+    stack at their best parameters."""
+
+    model_config = _STRICT
+    scenario: Meta
+    stage: tuple[StackStage, ...] = Field(min_length=1, max_length=16)
+    bundle: StackBundle = Field(default_factory=StackBundle)
+    hil: StackHil = Field(default_factory=StackHil)
+    thesis: dict[str, Union[float, str]] = Field(default_factory=dict, max_length=50)
+    _folder = PrivateAttr(None)
+    _bases = PrivateAttr(None)
+    _stages = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _resolve(self, info: ValidationInfo):
+        self._folder = (info.context or {}).get("folder")
+        names = [st.folder_name for st in self.stage]
+        for i, n in enumerate(names):
+            if n in ("scenario.json", "summary.json", "stack.json"):
+                raise ValueError(f"stage.{i}.name: {n!r} is a file of the stack's results folder; give the stage another name")
+            if names.index(n) != i:
+                raise ValueError(f"stage.{i}.name: {n!r} is the results folder of stage {names.index(n)} too; give each stage its own name")
+        self._bases = [self._base(i) for i in range(len(self.stage))]
+        # every stage checked now, the layers learned before it frozen at their initial means
+        learned, stages = {}, []
+        for i in range(len(self.stage)):
+            sc = self.stage_scenario(i, learned)
+            use = sc.stack.spec.learned_use
+            if use.name in learned:
+                raise ValueError(f"stage.{i}.task: learns the {use.name} layer, which stage {learned[use.name][2]} learns (each layer is learned by one stage)")
+            learned[use.name] = (list(use.params), dict(use.options), i)
+            stages.append(sc)
+        for k, name in enumerate(self.bundle.layers):
+            if self.bundle.layers.index(name) != k:
+                raise ValueError(f"bundle.layers.{k}: {name!r} is layer {self.bundle.layers.index(name)} already; a stage learns one of each")
+            if name not in learned:
+                raise ValueError(f"bundle.layers.{k}: {name!r} is not learned by a stage (the stages learn: {', '.join(learned)})")
+        self._stages = stages
+        return self
+
+    @property
+    def stages(self) -> list:
+        """Each stage's ``ch3`` scenario as checked at load (the layers learned before it
+        at those stages' initial means; :meth:`stage_scenario` gives the ones that run)."""
+        return list(self._stages)
+
+    @property
+    def folder(self):
+        """The stack file's folder (stage files and bundles are read relative to it)."""
+        return self._folder
+
+    def base_path(self, i: int) -> str:
+        """The file of stage ``i``'s base scenario."""
+        return self._bases[i][1]
+
+    def _base(self, i: int) -> tuple[dict, str]:
+        """Stage ``i``'s base: its ``ch3`` scenario as data (every default written out,
+        bundle layers as their parameters) and the base's name."""
+        from arena.layer_tasks import TASKS as LAYER_TASKS
+
+        st = self.stage[i]
+        where = f"stage.{i}.scenario"
+        given = st.scenario or st.task
+        if given.endswith(".toml") or "/" in given:
+            path = Path(self._folder or ".") / given
+        else:
+            table = bundled()
+            if given not in table:
+                raise ValueError(f"{where}: {given!r} is not a bundled scenario (bundled: {', '.join(sorted(table))}); give a file ending in .toml")
+            path = table[given]
+        try:
+            base = load_scenario(path)
+        except ScenarioError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        if base.scenario.kind != "ch3" or base.experiment.task != st.task:
+            got = base.scenario.kind if base.scenario.kind != "ch3" else f"a ch3 scenario of the task {base.experiment.task!r}"
+            raise ValueError(f"{where}: {path} is {got}, not a ch3 scenario of the task {st.task!r}")
+        if base.stack is None or not isinstance(LAYER_TASKS.get(st.task), type):
+            raise ValueError(f"{where}: {path} runs no behaviour stack")
+        data = base.model_dump(mode="json")
+        for k, (entry, use) in enumerate(zip(data["stack"]["layers"], base.stack.spec.layers)):
+            if "bundle" in entry:  # read once, relative to the base's folder
+                data["stack"]["layers"][k] = {"name": use.name, "params": list(use.params), "options": dict(use.options)}
+        return data, str(path)
+
+    def stage_scenario(self, i: int, learned: dict):
+        """Stage ``i``'s ``ch3`` scenario: its base with the stage's settings, every layer
+        of its stack that ``learned`` holds (name -> (params, options, stage)) replaced
+        by that one, frozen."""
+        st = self.stage[i]
+        data = copy.deepcopy(self._bases[i][0])
+        data["scenario"] = {**data["scenario"], "name": st.folder_name}
+        ex = data["experiment"]
+        for key in STAGE_EXPERIMENT:
+            if getattr(st, key) is not None:
+                ex[key] = getattr(st, key)
+        if st.horizon is not None:
+            ex["task_options"] = {**ex.get("task_options", {}), "horizon": st.horizon}
+        if st.method is not None:
+            data["method"] = [dict(m) for m in st.method]
+        if st.stack is not None:
+            data["stack"] = copy.deepcopy(st.stack)
+        layers = data["stack"].get("layers") if isinstance(data["stack"], dict) else None
+        if isinstance(layers, (list, tuple)):
+            data["stack"]["layers"] = [
+                {"name": e["name"], "params": list(learned[e["name"]][0]), "options": dict(learned[e["name"]][1])}
+                if isinstance(e, dict) and e.get("name") in learned and e.get("name") != data["stack"].get("learned")
+                else e
+                for e in layers
+            ]
+        try:
+            return Ch3Scenario.model_validate(data, context={"folder": self._folder})
+        except ValidationError as err:
+            raise ValueError(_format_error(f"stage.{i}", err)) from None
+
+
+Scenario = Union[Ch2Scenario, Ch3Scenario, WeightsScenario, PopulationScenario, StackScenario]
+_KINDS = {"ch2": Ch2Scenario, "ch3": Ch3Scenario, "weights": WeightsScenario, "population": PopulationScenario,
+          "stack": StackScenario}  # fmt: skip
 
 
 _KEYED = re.compile(r"^[A-Za-z_][\w]*(\.[\w]+)*: ")
@@ -647,6 +876,21 @@ def _format_error(source: str, err: ValidationError) -> str:
         else:
             lines.append(f"{source}: {key or '(top level)'}: {msg}")
     return "\n".join(lines)
+
+
+def bundled() -> dict[str, Path]:
+    """Bundled scenario names -> files (``thesis/ch2_example`` is also ``ch2_example``)."""
+    root = resources.files("scenarios")
+    found: dict[str, Path] = {}
+    for sub in ("", "thesis"):
+        folder = root / sub if sub else root
+        if not folder.is_dir():
+            continue
+        for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+            if entry.name.endswith(".toml"):
+                name = f"{sub}/{entry.name[:-5]}" if sub else entry.name[:-5]
+                found[name] = Path(str(entry))
+    return found
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", folder: str | Path | None = None) -> Scenario:

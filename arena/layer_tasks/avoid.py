@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from arena.layer_tasks.base import ArenaLayerTask, _approach_reward
+from arena.layer_tasks.base import ArenaLayerTask, goal_bonus
+from arena.layer_tasks.forage import forage_reward
 from agents.ranger import RangeParams
 from arena.sensors.range import touching
 
@@ -17,7 +18,7 @@ __all__ = ["Avoid"]
 
 class Avoid(ArenaLayerTask):
     """Reach the charger through a gap without touching anything: the avoid layer
-    (learned) above the hand-written forage layer (:data:`arena.scenario.HAND_GENES`)
+    (learned) above the hand-written forage layer (:data:`arena.scenario.HAND_FORAGE`)
     and the frozen balance layer (:data:`arena.scenario.FROZEN_BALANCE`), analytic
     vision, the range sensor on.
 
@@ -114,8 +115,8 @@ class Avoid(ArenaLayerTask):
         contact = touching(world)[self.learners] & ~self._ended
         self._touched |= contact
         self._ended |= charging
-        r = np.where(contact, -1.0, _approach_reward(obs, "green", 0.0, 10.0, cue="delta"))
-        bonus = self.horizon / 3 + (self.horizon - world.steps)
+        r = np.where(contact, -1.0, forage_reward(obs, self.stack_spec.layers[self.stack_spec.index("forage")].options))
+        bonus = goal_bonus(self.horizon / 3, self.horizon, world.steps)
         return r + np.where(charging & ~self._touched, bonus, 0.0), charging
 
     def run(self, thetas, rngs, on_step=None) -> dict:

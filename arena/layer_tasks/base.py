@@ -10,27 +10,40 @@ import math
 
 import numpy as np
 
+from agents.imu import ImuParams
 from agents.observation import INDEX
 from arena.scenario import Scenario, StackError, run_stack
 from arena.task import Task
 from arena.world import ArenaConfig
 from behaviours.layers import spec
 
-__all__ = ["ArenaLayerTask"]
+__all__ = ["ArenaLayerTask", "goal_bonus"]
 
 
-def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x") -> np.ndarray:
+def _approach_reward(obs, colour: str, d_target: float, z_d: float, cue: str = "c_x", distance=None) -> np.ndarray:
     """The thesis's approach reward (§6) while the target is seen, 0 otherwise:
     ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (c / Z_c)^2 - 0.6 ((D - d) / Z_D)^2)`` with
-    Z_thd = 173 deg/s, the steering cue c (c_x, or delta for foraging) over Z_c = 0.3
-    (its range) and Z_D the distance cue's span."""
+    Z_thd = 173 deg/s, the steering cue c (c_x, or delta) over Z_c = 0.3 (its range) and
+    Z_D the distance cue's span; D is the observation's, or ``distance`` (dm) where
+    given (the forage layer's regression)."""
     seen = obs[:, INDEX[f"{colour}_visible"]] > 0
     r = np.exp(
         -1.2 * (obs[:, INDEX["theta_dot"]] / math.radians(173.0)) ** 2
         - 1.2 * (obs[:, INDEX[f"{colour}_{cue}"]] / 0.3) ** 2
-        - 0.6 * ((obs[:, INDEX[f"{colour}_D"]] - d_target) / z_d) ** 2
+        - 0.6 * (((obs[:, INDEX[f"{colour}_D"]] if distance is None else distance) - d_target) / z_d) ** 2
     )
     return np.where(seen, r, 0.0)
+
+
+def goal_bonus(bonus: float, horizon: int, steps: int) -> float:
+    """What an episode earns when its goal event (charging, a completed mating) ends it:
+    the thesis's ``bonus`` plus 1 for each of the ``horizon - steps`` periods left, the
+    most those periods could have earned (a period's reward is at most 1). Ours, not the
+    thesis's: with its fixed bonus alone (T/3 = 4000 for foraging) a robot that keeps the
+    target in view without reaching it (up to 12 000 over 60 s) earns more than one that
+    arrives, so arriving would not pay; with the periods left added, arriving sooner
+    always pays more than waiting (docs/behaviours.md, "Rewards")."""
+    return bonus + (horizon - steps)
 
 
 class ArenaLayerTask(Task, Scenario):
@@ -44,6 +57,11 @@ class ArenaLayerTask(Task, Scenario):
     parameters in the description are the search's initial mean. Subclasses give the
     ``name``, ``horizon``, ``default_stack``, the reward and the success criterion, and
     where needed the start (``place``), ``screens`` and ``final_ok``.
+
+    The observation's tilt and rate are the phone IMU's (:attr:`imu`, the HIL's model
+    :mod:`agents.imu`, each episode's IMU derived from its generator), so a learned
+    bundle meets in the HIL the sensor it learned with; ``imu = None`` (on the class or
+    an instance) gives exact ones.
     """
 
     dt_s = 0.005
@@ -54,6 +72,8 @@ class ArenaLayerTask(Task, Scenario):
     success_starts = 4
     robots_per_room = 1  # the learner is each room's first robot; the others are partners
     read_qr = False
+    #: tilt and rate as the phone's IMU gives them (the HIL's model); None: exact
+    imu = ImuParams()
 
     def __init__(self, horizon: int | None = None, stack=None) -> None:
         Scenario.__init__(self, stack)

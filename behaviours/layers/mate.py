@@ -34,10 +34,11 @@ SPEC = LayerSpec(
     name="mate",
     section="§4.3 (Table 6)",
     params=make_params(
-        approach.wheel_law("c"), approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
+        approach.WHEEL_NAMES, approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
     ),
     options=(
         ANGLE_UNIT,
+        approach.WHEEL_SPEED,
         Option("colour", str, "red"),  # the receiver's heart
         Option("d_target", float, 3.0),  # dm
         Option("d_thre", float, 3.0, (0.1, 15.0)),  # D at which the sender shows its code, dm

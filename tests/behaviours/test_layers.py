@@ -5,14 +5,11 @@ import pytest
 
 from agents.observation import INDEX, OBSERVATION_NAMES
 from arena.sensors.observer import Observer
-from arena.scenario import FROZEN_BALANCE
+from arena.scenario import FROZEN_BALANCE, HAND_FORAGE
 from arena.world import ArenaConfig, World
 from behaviours.stack import LAYER_CLASSES, Command, Stack
 
 Balance, Forage = LAYER_CLASSES["balance"], LAYER_CLASSES["forage"]
-
-HAND_FORAGE = (7694, 924, 208, 7694, 924, 208, -300, -300, 600, 0, -600, 0, 27, 10000)
-
 
 def _obs(n=3, **cols):
     o = np.zeros((n, len(OBSERVATION_NAMES)), dtype=np.float32)
@@ -79,3 +76,29 @@ def test_hand_written_stack_completes_the_forage_task():
     # it stops on the plate (the forage layer passes to balance while charging); a robot
     # that rolls off comes back, so most of the rest of the time is spent charging
     assert np.median(charging_steps[charged]) >= 1000
+
+
+def test_the_forage_distance_regression_is_the_cameras_fit_and_grows_with_the_distance():
+    """The forage layer's default b0-b3 are charger_distance_fit's for the default camera
+    (thesis §4.2.2), and the layer's D read facing the plate grows from the plate to 1 m."""
+    from arena.sensors.blobs import charger_distance_fit
+    from arena.sensors.camera import CameraParams
+    from behaviours.layers.forage import DISTANCE_FIT
+
+    b, rms = charger_distance_fit(CameraParams())
+    assert np.allclose(b, DISTANCE_FIT, atol=1e-4), b
+    assert rms < 1.1
+    n = 6
+    cfg = ArenaConfig(n_robots=n, n_rooms=n, n_chargers=1, size_m=(3.0, 3.0), start="upright", battery_level=0.2)
+    w = World(cfg, np.random.default_rng(0))
+    r = np.array([0.0, 0.1, 0.2, 0.44, 0.7, 1.0])
+    w.x[:, 6:8] = w.chargers - np.c_[r, np.zeros(n)]
+    w.x[:, 4] = 0.0
+    w.sync()
+    ob = Observer(w, vision="analytic", read_qr=False)
+    ob.refresh()
+    layer = Forage(HAND_FORAGE)
+    layer.reset(n)
+    d = layer.distance(ob.observe())
+    assert np.all(np.diff(d) > 0), d
+    assert abs(d[0]) < 0.5 and abs(d[-1] - 10.0) < 1.5, d

@@ -3,6 +3,8 @@ import functools
 import numpy as np
 import pytest
 
+from behaviours.layers import LAYERS
+
 from scenarios import ScenarioError, bundled, load_scenario
 from scenarios.cli import main
 
@@ -117,6 +119,12 @@ def test_quick_and_seed_override_a_learning_scenario(tmp_path):
 
     bundle = read_bundle(out / "bundle.json")  # the best run's learned stack
     assert bundle["layers"][0]["type"] == "balance" and len(stack_from_bundle(bundle).layers) == 1
+    # every run's final mean as its own bundle, the best run's equal to bundle.json's
+    runs = sorted(p.name for p in (out / "bundles").iterdir())
+    assert runs == [f"{m}-run{k}.json" for m in range(2) for k in range(2)]
+    best = summary["bundle"]
+    own = read_bundle(out / "bundles" / f"{[m['label'] for m in sc['method']].index(best['method'])}-run{best['run']}.json")
+    assert own["layers"] == bundle["layers"]
     assert (out / "best_episode.gif").stat().st_size > 1000  # the best run's episode, from above
     # a smoke run still makes a working artefact: the bundle stands up from lying in the HIL
     assert main(["hil", str(out / "bundle.json"), "--seconds", "10", "--seed", "5"]) == 0
@@ -366,6 +374,12 @@ def test_the_bundled_files_write_out_the_stacks_the_tasks_build_by_default():
             if name in ("standup_deg", "standup_thesis"):  # the thesis's initialization (per degree)
                 assert sc.stack.spec.layers[0].named == "eta0" and sc.stack.spec.layers[0].params == (0.0,) * 5
                 assert sc.stack.spec.layers[0].options == {"angle_unit": "deg" if name == "standup_deg" else "rad"}
+            elif name == "approach_thesis_mapped":  # its numbers: test_the_stand_up_files_numbers_follow...
+                assert [u.name for u in sc.stack.spec.layers] == [u.name for u in default.layers], name
+            elif name.endswith("_thesis"):  # the default stack with the thesis's eta0 in the learned layer
+                learned = sc.stack.spec.learned_use
+                assert learned.named == "eta0" and learned.params == tuple(float(v) for v in LAYERS[learned.name].eta0)
+                assert [u.name for u in sc.stack.spec.layers] == [u.name for u in default.layers], name
             else:
                 assert sc.stack.spec == default, name
 
@@ -453,6 +467,11 @@ def test_the_stand_up_files_numbers_follow_their_written_rules():
     mapped = np.array([100.0, 200.0, 20.0, 20.0, 20.0]) * np.asarray(scales().scale["balance"]) / np.abs(thesis_learned)
     method = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "mapped" in m.label)
     np.testing.assert_allclose(method.sigma0, mapped, rtol=5e-4)
+    approach_learned = np.array([290, 955, 4, 226, 1096, 9, 204, 189, 1092, 48, -2230, -33, -11, 25.0])
+    factors = np.asarray(scales().scale["approach"]) / np.abs(approach_learned)
+    mapped = load_scenario(bundled()["approach_thesis_mapped"])
+    np.testing.assert_allclose(mapped.stack.spec.learned_use.params, np.asarray(LAYERS["approach"].eta0) * factors, rtol=5e-4, atol=1e-9)
+    np.testing.assert_allclose(mapped.method[0].sigma0, np.asarray(LAYERS["approach"].sigma0) * factors, rtol=5e-4)
     degrees = next(m for m in load_scenario(bundled()["standup_thesis"]).method if "theta in deg" in m.label)
     np.testing.assert_allclose(degrees.sigma0, [100.0 * 180.0 / np.pi, 200.0, 20.0, 20.0, 20.0], rtol=1e-6)
 
