@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 
 import casadi as ca
 import gymnasium as gym
@@ -98,7 +99,8 @@ class BalancerStandUp(Task):
             b = bounce(self.params, None, self.t_max_nm)
             self.reference_scale = np.array([*np.abs(k), math.degrees(self.t_max_nm / abs(k[2])), b["bounce_rad_s"], b["beta"]])
             self.reference_sign = np.array([*np.sign(k), 1.0, b["omega_sign"], 1.0])
-            self.figures = {"lqr_gains": k, **b}
+            # plain dicts (the scales' read-only mappings do not pickle: a process pool sends the task)
+            self.figures = {"lqr_gains": k, **{key: dict(v) if isinstance(v, Mapping) else v for key, v in b.items()}}
             mean, sigma = from_rules(*zip(*ROBOT_RULES), self.reference_scale, self.reference_sign)
             self.initial_mean, self.initial_sigma = np.array(mean), np.array(sigma)
             low, high = self.initial_mean - math.sqrt(3.0) * self.initial_sigma, self.initial_mean + math.sqrt(3.0) * self.initial_sigma

@@ -31,3 +31,20 @@ def test_one_registry_names_every_task_of_both_folders_once():
     assert list(arena.TASKS) == ["pendulum", "cartpole", "balancer", "standup", "forage", "approach", "mate", "avoid"]
     assert len(arena.TASKS) == len(classic.TASKS) + len(layer_tasks.TASKS)  # no name defined twice
     assert all(issubclass(cls, Task) and cls.name == name for name, cls in arena.TASKS.items())
+
+
+def test_every_registered_task_survives_the_trip_to_a_pool_worker():
+    """A process pool sends the task to its workers by pickle (our own objects, never
+    untrusted data): every task of the registry must round-trip and evaluate the same
+    after it (chapter 3's balancer once held read-only mappings that do not pickle, and
+    `--workers 2` failed)."""
+    import pickle
+
+    import numpy as np
+
+    from arena import TASKS
+
+    for name, cls in TASKS.items():
+        task = cls()
+        back = pickle.loads(pickle.dumps(task))
+        assert back.dim == task.dim and np.array_equal(back.initial_mean, task.initial_mean), name
