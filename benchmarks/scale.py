@@ -40,10 +40,10 @@ Run: ``python benchmarks/scale.py`` (``--workers 1 2``, ``--executors pool``,
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import os
-import pickle
 import subprocess
 import sys
 import time
@@ -81,7 +81,7 @@ def sweep(episodes: int, task_size: int, seed: int = 0):
 def _fresh(tasks):
     """The tasks with fresh copies of their generators (a run draws from them)."""
     problem = tasks[0][0]
-    return [(problem, thetas, pickle.loads(pickle.dumps(rngs))) for _, thetas, rngs in tasks]
+    return [(problem, thetas, copy.deepcopy(rngs)) for _, thetas, rngs in tasks]
 
 
 class _Cluster:
@@ -108,7 +108,7 @@ def timed(name: str, n: int, tasks, repeat: int, noop: int) -> dict:
     ex = holder.executor if holder else ProcessPool(n)
     try:
         problem = tasks[0][0]
-        warm = [(problem, tasks[0][1][:1], pickle.loads(pickle.dumps(tasks[0][2][:1])))] * (2 * n)
+        warm = [(problem, tasks[0][1][:1], copy.deepcopy(tasks[0][2][:1]))] * (2 * n)
         ex.map(_episodes, warm)
         start_s = time.perf_counter() - t0
         runs = []
