@@ -254,7 +254,7 @@ class World:
             self.x[rows, 6:8] = self._place_robots(g, per_room) + o
             self.x[rows, 4] = g.uniform(-np.pi, np.pi, per_room)
             if cfg.start == "lying":
-                self.x[rows, 2] = np.where(g.random(per_room) < 0.5, -1.0, 1.0) * cfg.robot.bumper_angle_rad
+                self.x[rows, 2] = self.lying_tilts(g, per_room)
         self.chargers = np.concatenate(chargers).reshape(-1, 2)
         self.batteries = Batteries(cfg.battery, n, cfg.battery_level)
         self.screens = np.zeros(n, dtype=int)
@@ -290,6 +290,11 @@ class World:
         self.stands = standing(self.x)
 
     # -- construction --------------------------------------------------------------
+    def lying_tilts(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """Tilts (rad) of ``count`` robots lying on their bumpers, forward or back by
+        ``rng``: the arena's ``start = "lying"``, where the thesis's robots start."""
+        return np.where(rng.random(count) < 0.5, -1.0, 1.0) * self.config.robot.bumper_angle_rad
+
     def _free(self, rng, radius, taken, tries=2000):
         W, H = self.config.size_m
         for _ in range(tries):

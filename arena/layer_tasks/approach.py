@@ -16,8 +16,9 @@ class Approach(_PairTask):
     partner robot's blue figure, to D = 5 dm, above a frozen balance layer. The learned
     layer is the learner's alone: the partner runs the others.
 
-    Starts X1..X4: 0.2 m facing it, 1 m facing it, 1 m turned 30 deg away, 1 m facing
-    away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
+    Starts X1..X4, lying (as the thesis's: "The robot lies down and faces straight ahead
+    ... and faces back to the target with initial state X4"): 0.2 m facing it, 1 m facing
+    it, 1 m turned 30 deg away, 1 m facing away. Reward: :func:`_approach_reward` (Z_D = 5 dm); a forced stop at D <= 1 ends the
     episode. 12 000 periods. The robot's
     initialization (behaviours.scales). Success: from each start the mean
     policy ends (last 5 s) seeing the target at |D - 5| <= 1.5 with |c_x| <= 0.1, in at

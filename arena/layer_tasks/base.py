@@ -173,7 +173,11 @@ class _PairTask(ArenaLayerTask):
     """A learner and a fixed partner per room; the partner stands at the room's centre
     facing the learner's start. Start poses (distance from the partner's screen in m,
     the learner's heading off the line to the partner in degrees) are drawn per episode
-    from its generator (the thesis cycled them every 5 episodes)."""
+    from its generator (the thesis cycled them every 5 episodes). The learner starts
+    lying on its bumper, forward or back by its generator (:meth:`World.lying_tilts`), as
+    the thesis's do ("The robot lies down", §3.4.3.2; "the sender could stand up",
+    §4.3.2), so the layer's stand-up genes (omega, beta) are learned with the rest, as
+    the HIL and a robot at rest need them; the partner stands upright."""
 
     robots_per_room = 2
     vision = "analytic"
@@ -196,6 +200,7 @@ class _PairTask(ArenaLayerTask):
             world.x[learner, :] = 0.0
             world.x[learner, 6:8] = centre + (dist + 0.17) * facing  # axle behind the camera and screen
             world.x[learner, 4] = a + math.pi + math.radians(off)
+            world.x[learner, 2] = world.lying_tilts(g, 1)[0]  # lying, as the thesis's robots start (§3.4.3.2, §4.3.2)
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))

@@ -25,7 +25,7 @@ class Forage(ArenaLayerTask):
     """Find the charger and start charging (thesis §4.2): the forage layer above a frozen
     balance layer (the hand-tuned :data:`arena.scenario.FROZEN_BALANCE`), analytic vision.
 
-    Start: upright on the green circle's edge (0.44 m from the plate), heading random, the
+    Start: lying on its bumper on the green circle's edge (0.44 m from the plate), heading random, the
     battery at one LED (hungry). Reward per period while the circle is seen:
     ``exp(-1.2 (theta_dot / Z_thd)^2 - 1.2 (s / Z_s)^2 - 0.6 (D / Z_D)^2)`` on the forage
     layer's cues (its steering cue s, c_x by default, and its distance regression D) with
@@ -52,7 +52,8 @@ class Forage(ArenaLayerTask):
         for i, g in enumerate(rngs):
             a = g.uniform(-np.pi, np.pi)
             world.x[i, 6:8] = world.chargers[i] + self.start_distance_m * np.array([np.cos(a), np.sin(a)])
-            world.x[i, 2] = world.x[i, 3] = 0.0
+            world.x[i, 3] = 0.0
+            world.x[i, 2] = world.lying_tilts(g, 1)[0]  # lying, as every goal task starts
 
     def reward(self, world, obs, stack):
         charging = world.charging[self.learners]

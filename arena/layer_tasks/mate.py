@@ -17,7 +17,12 @@ class Mate(_PairTask):
     layer; the receiver runs the mate layer's receiver role. Each robot's QR code is its
     mate genes as a genome.
 
-    Start: 1 m from the receiver, facing it (or turned 10 or 20 deg). Reward: the approach
+    Starts, lying (the thesis's sender "could stand up"): 1 m from the receiver facing it,
+    turned 10 or -20 deg, or facing away. The thesis starts face to face only; the
+    facing-away start is the approach task's X4, so that the layer meets the cue of a
+    receiver out of view (c_x = +-0.4, D = 10), which is all that the HIL and a robot
+    without a partner in sight ever see: the layers learned from face-to-face starts
+    alone spun and fell there (docs/behaviours.md). Reward: the approach
     reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 and 1 per period left (:func:`goal_bonus`) when the
     mating completes, which ends the episode. T = 3000 (15 s). The robot's initialization
     (behaviours.scales). Success: the mean policy completes from at least 3 of 4
@@ -27,7 +32,7 @@ class Mate(_PairTask):
     horizon = 3000
     read_qr = True
     needs = ("mate",)
-    starts = ((1.0, 0.0), (1.0, 10.0), (1.0, -20.0), (0.8, 20.0))
+    starts = ((1.0, 0.0), (1.0, 10.0), (1.0, -20.0), (1.0, 180.0))
     default_stack = {
         "layers": [{"name": "balance", "params": "hand"}, {"name": "mate", "params": "robot", "options": {"angle_unit": "rad"}}],
         "learned": "mate",

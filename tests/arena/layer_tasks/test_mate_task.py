@@ -6,14 +6,16 @@ from arena.scenario import HAND_GENES
 
 def test_mate_task_hand_written_sender_completes_the_handshake():
     """The task is solvable by the hand-written law, and its initial mean does not solve
-    it. The hand genes' offset -300 is too slow for the 15 s (the robot starts lying,
-    stands, then covers 0.7 m at about 6.6 cm/s: it reaches D = 3 dm after 13 s or more
-    and completes from fewer than 3 of the 4 starts); the same law 4/3 as fast (-400)
-    completes from all four, and from a seeded start earns the mating bonus."""
+    it. Both start lying; the hand-written sender stands up, turns to the receiver when it
+    starts facing away (the unseen cue c_x = +-0.4 turns it) and completes from 3 of the 4
+    starts, and from a seeded start earns the mating bonus; the initial mean completes
+    from none."""
     task = Mate()
-    faster = np.array(HAND_GENES)
-    faster[6:8] = -400.0
-    ok = task.successes(np.array([faster, HAND_GENES, task.initial_mean]))
-    assert ok.tolist() == [True, False, False]
-    r = task.evaluate(np.array([faster]), np.random.default_rng(0), n_starts=2)
+    task.forced_starts = [0, 1, 2, 3] * 2
+    out = task.run(np.repeat(np.array([HAND_GENES, task.initial_mean]), 4, axis=0), [np.random.default_rng(j) for _ in range(2) for j in range(4)])
+    assert out["done"].reshape(2, 4).sum(axis=1).tolist() == [3, 0]
+    assert out["done"][3]  # from facing away
+    task.forced_starts = None
+    assert task.successes(np.array([HAND_GENES, task.initial_mean])).tolist() == [True, False]
+    r = task.evaluate(np.array([HAND_GENES]), np.random.default_rng(0), n_starts=2)
     assert r[0] > 2 * task.horizon / 3  # the mating bonus
