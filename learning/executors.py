@@ -173,8 +173,8 @@ class RayExecutor(InProcess):
             kwargs = {"include_dashboard": False, "logging_level": logging.WARNING}
             if env:
                 kwargs["runtime_env"] = {"env_vars": {str(k): str(v) for k, v in env.items()}}
-            if address is None:
-                kwargs["num_cpus"] = workers
+            if address is None:  # "local": a new instance, whatever RAY_ADDRESS or a cluster started here say
+                address, kwargs["num_cpus"] = "local", workers
             else:
                 _answers(address)
             ray.init(address=address, **kwargs)

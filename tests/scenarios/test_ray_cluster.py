@@ -43,10 +43,14 @@ ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 WORKER_NODES = 2
 
 
-def test_a_ray_instance_of_its_own_gives_the_same_batch():
+def test_a_ray_instance_of_its_own_gives_the_same_batch(monkeypatch):
     """Without an address the executor starts Ray on this machine (``workers`` CPUs) and
-    stops it on close."""
+    stops it on close, whatever ``RAY_ADDRESS`` or a Ray started earlier on the machine
+    say (CI once failed here: "When connecting to an existing cluster, num_cpus ... must
+    not be provided")."""
     from arena.classic import CartPole  # importable by Ray's workers, unlike this module
+
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")  # nothing listens there
 
     thetas = np.random.default_rng(4).normal(size=(10, 4)) * 10
     a = evaluate_batch(InProcess(), CartPole(), thetas, np.random.default_rng(3).spawn(10))
