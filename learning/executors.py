@@ -152,7 +152,12 @@ class RayExecutor(InProcess):
     does). A task whose worker process or node dies runs again, up to ``max_retries``
     times, on any node; since every item carries its own seeds, the results are the same.
     An argument shared by several items (the same object, e.g. the problem) is put into
-    Ray's object store once per :meth:`imap` and fetched once per node.
+    Ray's object store once per :meth:`imap` and goes to the tasks as a reference: each
+    worker process fetches and unpickles it once and keeps it (:func:`_call_shared`), so
+    the tasks of one worker share one copy, as the items of :class:`InProcess` share the
+    object. Unpickled per task instead (Ray's way with a reference passed as an argument),
+    the chapter-3 balancer task rebuilt its model's closed loop for every task
+    (``docs/scale.md``).
     """
 
     def __init__(
@@ -181,6 +186,7 @@ class RayExecutor(InProcess):
         elif env:  # a Ray the caller started: the variables go with each task
             self._options["runtime_env"] = {"env_vars": {str(k): str(v) for k, v in env.items()}}
         self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._remote = ray.remote(_call_shared)
 
     def imap(self, fn, items):
         ray = self._ray
@@ -192,9 +198,10 @@ class RayExecutor(InProcess):
         for item in items:
             for arg in item:
                 if shared[id(arg)] > 1 and id(arg) not in refs and not isinstance(arg, (int, float, str, bool, type(None))):
-                    refs[id(arg)] = ray.put(arg)
-        remote = ray.remote(fn).options(**self._options)
-        pending = [remote.remote(*(refs.get(id(arg), arg) for arg in item)) for item in items]
+                    refs[id(arg)] = _Shared(ray.put(arg))
+        # the task is named after fn (Ray's listings and errors say ray::fn), not after the wrapper
+        remote = self._remote.options(name=getattr(fn, "__qualname__", "task"), **self._options)
+        pending = [remote.remote(fn, *(refs.get(id(arg), arg) for arg in item)) for item in items]
         done = 0
         lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError)
         try:
@@ -215,6 +222,43 @@ class RayExecutor(InProcess):
     def close(self) -> None:
         if self._owner and self._ray.is_initialized():
             self._ray.shutdown()
+
+
+class _Shared:
+    """An argument that several tasks of one :meth:`RayExecutor.imap` share: its object
+    store reference, wrapped so that Ray passes the reference to the task instead of
+    unpickling the value for every task (Ray resolves only references that are arguments
+    themselves)."""
+
+    __slots__ = ("ref",)
+
+    def __init__(self, ref) -> None:
+        self.ref = ref
+
+
+#: a Ray worker process's shared arguments, by object id (most recent last); a few
+#: are kept, enough for the imap under way (an imap puts its shared arguments anew)
+_SHARED: dict[bytes, object] = {}
+_SHARED_KEPT = 4
+
+
+def _call_shared(fn, *args):
+    """A Ray task: ``fn(*args)``, every :class:`_Shared` argument replaced by its value,
+    fetched from the object store by the first task of this worker process that needs it
+    and kept in :data:`_SHARED` for the next ones."""
+    values = []
+    for arg in args:
+        if isinstance(arg, _Shared):
+            key = arg.ref.binary()
+            if key not in _SHARED:
+                import ray
+
+                while len(_SHARED) >= _SHARED_KEPT:
+                    del _SHARED[next(iter(_SHARED))]
+                _SHARED[key] = ray.get(arg.ref)
+            arg = _SHARED[key]
+        values.append(arg)
+    return fn(*values)
 
 
 def _answers(address: str, timeout_s: float = 5.0) -> None:

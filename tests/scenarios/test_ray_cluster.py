@@ -17,6 +17,7 @@ import os
 import sys
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,41 @@ def test_a_batch_on_the_cluster_is_the_in_process_batch_and_uses_every_worker_no
 
 def _episodes_where(thetas, rngs):
     return _Where().episodes(thetas, rngs)
+
+
+class _Copies:
+    """A problem whose episodes say which process ran them and which copy of the
+    problem: every unpickling makes a new copy (its own ``copy`` id)."""
+
+    name = "copies"
+
+    def __init__(self) -> None:
+        self.copy = "the driver's"
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.copy = uuid.uuid4().hex
+
+    def episodes(self, thetas, rngs):
+        return [(os.getpid(), self.copy)] * len(thetas)
+
+
+def test_a_shared_problem_is_unpickled_once_per_worker_not_once_per_task(cluster):
+    """The problem that every item of a batch carries reaches each worker process once:
+    its tasks share that copy (Ray itself would unpickle a reference passed as an
+    argument for every task, which cost the balancer task its closed loop's rebuild)."""
+    from learning.executors import _episodes
+
+    problem = _Copies()
+    with RayExecutor(address=cluster.address) as ex:
+        first = ex.map(_episodes, [(problem, np.zeros(1), None)] * 12)
+        again = ex.map(_episodes, [(problem, np.zeros(1), None)] * 12)
+    copies: dict[int, set] = {}
+    for [(pid, copy)] in first:
+        copies.setdefault(pid, set()).add(copy)
+    assert len(copies) == WORKER_NODES  # both workers took tasks ...
+    assert all(len(c) == 1 for c in copies.values())  # ... each with one copy, unpickled there
+    assert {copy for [(_, copy)] in again}.isdisjoint(set.union(*copies.values()))  # a new map puts it anew
 
 
 def _backend_requested():
