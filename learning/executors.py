@@ -19,8 +19,10 @@ machines need: ``docs/scale.md``.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -151,12 +153,12 @@ class RayExecutor(InProcess):
     runner passes ``PHONEBOTS_BACKEND``, so that the workers compute as this process
     does). A task whose worker process or node dies runs again, up to ``max_retries``
     times, on any node; since every item carries its own seeds, the results are the same.
-    An argument shared by several items (the same object, e.g. the problem) is put into
-    Ray's object store once per :meth:`imap` and goes to the tasks as a reference: each
-    worker process fetches and unpickles it once and keeps it (:func:`_call_shared`), so
-    the tasks of one worker share one copy, as the items of :class:`InProcess` share the
-    object. Unpickled per task instead (Ray's way with a reference passed as an argument),
-    the chapter-3 balancer task rebuilt its model's closed loop for every task
+    An argument shared by several items (the same object, e.g. the problem) is pickled
+    once per :meth:`imap`, put into Ray's object store and fetched once per node; each
+    worker process unpickles it once, and again only when its pickle changes
+    (:func:`_call_shared`), so the tasks of one worker share one copy, as the items of
+    :class:`InProcess` share the object. Unpickled for every task (Ray's way with an
+    argument), the chapter-3 balancer task rebuilt its model's closed loop each time
     (``docs/scale.md``).
     """
 
@@ -198,7 +200,7 @@ class RayExecutor(InProcess):
         for item in items:
             for arg in item:
                 if shared[id(arg)] > 1 and id(arg) not in refs and not isinstance(arg, (int, float, str, bool, type(None))):
-                    refs[id(arg)] = _Shared(ray.put(arg))
+                    refs[id(arg)] = ray.put(_Shared(arg))
         # the task is named after fn (Ray's listings and errors say ray::fn), not after the wrapper
         remote = self._remote.options(name=getattr(fn, "__qualname__", "task"), **self._options)
         pending = [remote.remote(fn, *(refs.get(id(arg), arg) for arg in item)) for item in items]
@@ -225,38 +227,46 @@ class RayExecutor(InProcess):
 
 
 class _Shared:
-    """An argument that several tasks of one :meth:`RayExecutor.imap` share: its object
-    store reference, wrapped so that Ray passes the reference to the task instead of
-    unpickling the value for every task (Ray resolves only references that are arguments
-    themselves)."""
+    """An argument that several tasks of one :meth:`RayExecutor.imap` share, pickled once
+    by the driver (``blob``, with its digest ``key``): a task unpickles it only when its
+    worker process has not met that digest yet (:func:`_call_shared`)."""
 
-    __slots__ = ("ref",)
+    __slots__ = ("key", "blob")
 
-    def __init__(self, ref) -> None:
-        self.ref = ref
+    def __init__(self, value) -> None:
+        from ray import cloudpickle
+
+        self.blob = cloudpickle.dumps(value)
+        self.key = hashlib.sha256(self.blob).digest()
+
+    def __reduce__(self):
+        return (_shared_from, (self.key, self.blob))
 
 
-#: a Ray worker process's shared arguments, by object id (most recent last); a few
-#: are kept, enough for the imap under way (an imap puts its shared arguments anew)
+def _shared_from(key: bytes, blob: bytes) -> _Shared:
+    shared = _Shared.__new__(_Shared)
+    shared.key, shared.blob = key, blob
+    return shared
+
+
+#: a Ray worker process's shared arguments, by the digest of their pickle (most recent
+#: last); a few are kept, enough for the imap under way
 _SHARED: dict[bytes, object] = {}
 _SHARED_KEPT = 4
 
 
 def _call_shared(fn, *args):
     """A Ray task: ``fn(*args)``, every :class:`_Shared` argument replaced by its value,
-    fetched from the object store by the first task of this worker process that needs it
-    and kept in :data:`_SHARED` for the next ones."""
+    unpickled by the first task of this worker process that meets it and kept in
+    :data:`_SHARED` for the next ones."""
     values = []
     for arg in args:
         if isinstance(arg, _Shared):
-            key = arg.ref.binary()
-            if key not in _SHARED:
-                import ray
-
+            if arg.key not in _SHARED:
                 while len(_SHARED) >= _SHARED_KEPT:
                     del _SHARED[next(iter(_SHARED))]
-                _SHARED[key] = ray.get(arg.ref)
-            arg = _SHARED[key]
+                _SHARED[arg.key] = pickle.loads(arg.blob)
+            arg = _SHARED[arg.key]
         values.append(arg)
     return fn(*values)
 

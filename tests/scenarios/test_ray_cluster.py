@@ -140,21 +140,30 @@ class _Copies:
 
 
 def test_a_shared_problem_is_unpickled_once_per_worker_not_once_per_task(cluster):
-    """The problem that every item of a batch carries reaches each worker process once:
-    its tasks share that copy (Ray itself would unpickle a reference passed as an
-    argument for every task, which cost the balancer task its closed loop's rebuild)."""
+    """The problem that every item of a batch carries is unpickled once per worker
+    process, and again only when it changes: the tasks of a worker share that copy (Ray
+    itself unpickles an argument for every task, which cost the balancer task the
+    rebuild of its closed loop)."""
     from learning.executors import _episodes
 
     problem = _Copies()
+
+    def copies(out) -> dict[int, set]:
+        seen: dict[int, set] = {}
+        for [(pid, copy)] in out:
+            seen.setdefault(pid, set()).add(copy)
+        return seen
+
     with RayExecutor(address=cluster.address) as ex:
-        first = ex.map(_episodes, [(problem, np.zeros(1), None)] * 12)
-        again = ex.map(_episodes, [(problem, np.zeros(1), None)] * 12)
-    copies: dict[int, set] = {}
-    for [(pid, copy)] in first:
-        copies.setdefault(pid, set()).add(copy)
-    assert len(copies) == WORKER_NODES  # both workers took tasks ...
-    assert all(len(c) == 1 for c in copies.values())  # ... each with one copy, unpickled there
-    assert {copy for [(_, copy)] in again}.isdisjoint(set.union(*copies.values()))  # a new map puts it anew
+        first = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+        again = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+        problem.horizon = 7  # another problem now: unpickled anew
+        changed = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+    assert len(first) == WORKER_NODES  # both workers took tasks ...
+    assert all(len(c) == 1 for c in first.values())  # ... each with one copy, unpickled there
+    assert all(again[pid] == first[pid] for pid in again)  # the next batch: the same copies
+    assert all(len(c) == 1 for c in changed.values())
+    assert set.union(*changed.values()).isdisjoint(set.union(*first.values()))
 
 
 def _backend_requested():
