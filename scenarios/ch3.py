@@ -119,10 +119,13 @@ def by_eval_return(row: dict):
     return row["eval_return"]
 
 
-def run(sc, out: Path, executor=None, progress=None, rank=by_eval_return) -> dict:
+def run(sc, out: Path, executor=None, progress=None, rank=by_eval_return, accept=None) -> dict:
     """Run the scenario into ``out``; returns its summary. A layer task's bundle holds
     the final mean of the run that ``rank`` (a final record -> a sort key) puts first
-    (default :func:`by_eval_return`; the first such run on a tie)."""
+    (default :func:`by_eval_return`; the first such run on a tie). With ``accept`` (a
+    bundle dict -> a dict with a bool ``"passed"``, e.g. a HIL check), the runs are tried
+    in ``rank``'s order and the first whose bundle it accepts is taken, else the first;
+    each check is recorded in the summary's ``bundle.checked``."""
     ex = sc.experiment
     try:
         task = sc.make_task()
@@ -183,7 +186,15 @@ def run(sc, out: Path, executor=None, progress=None, rank=by_eval_return) -> dic
         from behaviours.bundle import bundle_dict, write_bundle
 
         final = [r for r in rows if r["iteration"] == ex.iterations]
-        best = max(final, key=rank)
+        ranked = sorted(final, key=rank, reverse=True)  # stable: the first run of a tie first
+        best, checked = ranked[0], []
+        if accept is not None:
+            for r in ranked:
+                verdict = accept(bundle_dict(task.bundle_layers(r["mean"]), {}))
+                checked.append({"method": r["method"], "run": r["run"], **verdict})
+                if verdict["passed"]:
+                    best = r
+                    break
         source = {
             "scenario": sc.scenario.name,
             "method": best["method"],
@@ -192,7 +203,7 @@ def run(sc, out: Path, executor=None, progress=None, rank=by_eval_return) -> dic
             "success": best["success"],
         }
         write_bundle(out / "bundle.json", bundle_dict(task.bundle_layers(best["mean"]), source))
-        summary["bundle"] = source
+        summary["bundle"] = source if accept is None else {**source, "checked": checked}
         # every run's final mean as its own bundle: bundles/<method number>-run<k>.json
         (out / "bundles").mkdir(exist_ok=True)  # a resumed run may have made it
         labels = [m.label for m in sc.method]

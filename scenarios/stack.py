@@ -12,9 +12,15 @@ balance layer of ``forage.toml``'s stack is then stage 1's learned balance, not 
 hand-tuned genes). A layer is learned by one stage only.
 
 The best layer of a stage is the final mean of the run (over its methods and runs)
-that ranks first by :func:`rank`: the task's success criterion on that mean
-(``success``), then its evaluation return (``eval_return``); the first such run on a
-tie. It is the stage's ``bundle.json``.
+that ranks first by :func:`rank` (the task's success criterion on that mean,
+``success``, then its evaluation return, ``eval_return``; the first such run on a tie)
+among those whose stage bundle (the stage's stack with that run's layer) passes the HIL
+from lying on every seed of ``[hil]``, as ``stack.json`` must: the runs are checked in
+rank order until one passes, and if none does the first by rank is taken. The checks
+are the stage summary's ``bundle.checked`` and the stage's ``hil_checked``. It is the
+stage's ``bundle.json``. (Why: a layer can meet its task's criterion from the task's
+starts and still fall in the HIL, which sees only an unseen target; the mate layers
+learned on seed 0 and 1 pass it in 31 of 50 run-seed pairs, docs/behaviours.md.)
 
 Outputs, in the results folder:
 
@@ -75,7 +81,8 @@ def run(sc, out: Path, executor=None, progress=None) -> dict:
         else:
             folder.mkdir(parents=True, exist_ok=True)
             (folder / "scenario.json").write_text(resolved, encoding="utf-8")
-            summary = ch3.run(stage_sc, folder, executor, progress, rank=rank)
+            accept = (lambda b: _passes_hil(b, sc.hil)) if sc.hil.seeds else None
+            summary = ch3.run(stage_sc, folder, executor, progress, rank=rank, accept=accept)
         use = stage_sc.stack.spec.learned_use
         layer = next(la for la in read_bundle(folder / "bundle.json")["layers"] if la["type"] == use.name)
         frozen = {u.name: learned[u.name][2] for u in stage_sc.stack.spec.layers if u.name in learned and u.name != use.name}
@@ -94,6 +101,9 @@ def run(sc, out: Path, executor=None, progress=None) -> dict:
                 "seed": ex.seed,
                 "success_rate": {label: m["success_rate"] for label, m in summary["methods"].items()},
                 "taken": {k: summary["bundle"][k] for k in ("method", "run", "success", "eval_return")},
+                "hil_checked": [
+                    {k: c[k] for k in ("method", "run", "passed", "seeds_passed")} for c in summary["bundle"].get("checked", [])
+                ],
                 "params": list(layer["params"]),
                 "frozen": {name: sc.stage[j].folder_name for name, j in frozen.items()},
             }
@@ -115,6 +125,13 @@ def run(sc, out: Path, executor=None, progress=None) -> dict:
         result["thesis"] = dict(sc.thesis)
     (out / "summary.json").write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
     return result
+
+
+def _passes_hil(bundle: dict, table) -> dict:
+    """Whether ``bundle`` passes the HIL from lying on every seed of ``table``: a stage
+    run's check (``passed``), with the seeds it passed."""
+    n = _hil(bundle, table)["passed"]
+    return {"passed": n == table.seeds, "seeds_passed": n}
 
 
 def _hil(bundle: dict, table) -> dict:

@@ -70,9 +70,15 @@ def test_a_tiny_stack_freezes_each_stages_best_layer_into_the_next_and_bundles_t
         folder = out / st["name"]
         for f in ("scenario.json", "curves.csv", "summary.json", "bundle.json"):
             assert (folder / f).is_file(), (st["name"], f)
-        # the run taken ranks first by success, then eval return, over methods and runs
+        # the runs are checked in HIL in rank order (success, then eval return, over methods
+        # and runs) until one passes; the run taken is that one, or else the first by rank
         final = _final_rows(folder, 1)
-        best = max(final, key=lambda r: (r[2], r[3]))
+        ranked = sorted(final, key=lambda r: (r[2], r[3]), reverse=True)
+        checked = st["hil_checked"]
+        assert [(c["method"], c["run"]) for c in checked] == [r[:2] for r in ranked[: len(checked)]]
+        assert all(not c["passed"] for c in checked[:-1]) and (checked[-1]["passed"] or len(checked) == len(ranked))
+        assert all(c["passed"] == (c["seeds_passed"] == 1) for c in checked)
+        best = ranked[len(checked) - 1] if checked[-1]["passed"] else ranked[0]
         assert (st["taken"]["method"], st["taken"]["run"], st["taken"]["success"]) == best[:3]
         assert st["taken"]["eval_return"] == pytest.approx(best[3], rel=1e-9)
         assert st["runs"] == 2 and st["iterations"] == 1 and st["popsize"] == 4
@@ -257,3 +263,30 @@ def test_a_bad_population_bundle_is_a_scenario_error_naming_the_field(tmp_path, 
         load_scenario(_write(tmp_path, POP + '[genome]\nbundle = "b.json"\n'))
     text = str(err.value)
     assert text.startswith(f"{tmp_path / 's.toml'}: genome.bundle: ") and message in text, text
+
+
+def test_a_stage_takes_the_first_run_by_rank_that_its_check_accepts(tmp_path):
+    """ch3.run's ``accept`` (the stack's HIL check): the runs are tried in rank order and the
+    first accepted is taken; when none is accepted, the first by rank, every check recorded."""
+    from scenarios import ch3
+    from scenarios.stack import rank
+
+    stage = load_scenario(_write(tmp_path, TINY)).stage_scenario(0, {})
+    tried = []
+
+    def only_run(k):
+        def accept(bundle):
+            tried.append(bundle["layers"][0]["params"])
+            return {"passed": len(tried) == k}
+
+        return accept
+
+    a = ch3.run(stage, tmp_path / "a", rank=rank, accept=only_run(2))
+    ranked = sorted(_final_rows(tmp_path / "a", 1), key=lambda r: (r[2], r[3]), reverse=True)
+    assert [c["run"] for c in a["bundle"]["checked"]] == [r[1] for r in ranked]
+    assert [c["passed"] for c in a["bundle"]["checked"]] == [False, True]
+    assert a["bundle"]["run"] == ranked[1][1]
+    assert read_bundle(tmp_path / "a" / "bundle.json")["layers"][0]["params"] == tried[1]
+    tried.clear()
+    b = ch3.run(stage, tmp_path / "b", rank=rank, accept=only_run(99))
+    assert [c["passed"] for c in b["bundle"]["checked"]] == [False, False] and b["bundle"]["run"] == ranked[0][1]
