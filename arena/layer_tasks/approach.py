@@ -22,7 +22,7 @@ class Approach(_PairTask):
     episode. 12 000 periods. The robot's
     initialization (behaviours.scales). Success: from each start the mean
     policy ends (last 5 s) seeing the target at |D - 5| <= 1.5 with |c_x| <= 0.1, in at
-    least 3 of the 4 starts."""
+    least 3 of the 4 starts, lying forward and back in turn."""
 
     name = "approach"
     horizon = 12_000

@@ -164,6 +164,22 @@ class ArenaLayerTask(Task, Scenario):
         """Whether each learner is where the task wants it, counted over the last 5 s."""
         return np.zeros(len(obs), dtype=bool)
 
+    #: while a success check runs: each episode's lying side (+1 or -1 times the bumper
+    #: angle), alternating over the fixed starts, so that a policy that stands up from one
+    #: side only cannot pass (the thesis's success: "stand up regardless of its initial
+    #: position", §3.4.3.2); None: the side is the episode generator's
+    forced_sides = None
+
+    def lie(self, world, row: int, i: int, g) -> None:
+        """Lay robot ``row`` (episode ``i``, generator ``g``) on its bumper: the side
+        :meth:`World.lying_tilts` draws, or the success check's (:attr:`forced_sides`; the
+        draw is still made, so the episode's other draws are the same)."""
+        tilt = world.lying_tilts(g, 1)[0]
+        world.x[row, 2] = tilt if self.forced_sides is None else self.forced_sides[i] * abs(tilt)
+
+    def _alternating_sides(self, n_rows: int, k: int) -> list:
+        return [1.0 if j % 2 == 0 else -1.0 for _ in range(n_rows) for j in range(k)]
+
     def _fixed_rngs(self, n_rows: int) -> list:
         seeds = np.random.SeedSequence(12345).spawn(self.success_starts)
         return [np.random.default_rng(seeds[k]) for _ in range(n_rows) for k in range(self.success_starts)]
@@ -174,7 +190,8 @@ class _PairTask(ArenaLayerTask):
     facing the learner's start. Start poses (distance from the partner's screen in m,
     the learner's heading off the line to the partner in degrees) are drawn per episode
     from its generator (the thesis cycled them every 5 episodes). The learner starts
-    lying on its bumper, forward or back by its generator (:meth:`World.lying_tilts`), as
+    lying on its bumper, forward or back by its generator (:meth:`lie`; in the success
+    check the sides alternate over the starts), as
     the thesis's do ("The robot lies down", §3.4.3.2; "the sender could stand up",
     §4.3.2), so the layer's stand-up genes (omega, beta) are learned with the rest, as
     the HIL and a robot at rest need them; the partner stands upright."""
@@ -200,17 +217,18 @@ class _PairTask(ArenaLayerTask):
             world.x[learner, :] = 0.0
             world.x[learner, 6:8] = centre + (dist + 0.17) * facing  # axle behind the camera and screen
             world.x[learner, 4] = a + math.pi + math.radians(off)
-            world.x[learner, 2] = world.lying_tilts(g, 1)[0]  # lying, as the thesis's robots start (§3.4.3.2, §4.3.2)
+            self.lie(world, learner, i, g)  # lying, as the thesis's robots start (§3.4.3.2, §4.3.2)
 
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         k = len(self.starts)
         self.forced_starts = [j for _ in range(len(thetas)) for j in range(k)]
+        self.forced_sides = self._alternating_sides(len(thetas), k)
         try:
             out = self.run(
                 np.repeat(thetas, k, axis=0), [np.random.default_rng(j) for _ in range(len(thetas)) for j in range(k)]
             )
         finally:
-            self.forced_starts = None
+            self.forced_starts = self.forced_sides = None
         ok = self.succeeded(out)
         return ok.reshape(len(thetas), k).sum(axis=1) >= k - 1

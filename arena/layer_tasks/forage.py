@@ -32,7 +32,8 @@ class Forage(ArenaLayerTask):
     Z_thd = 173 deg/s (the balance limit), Z_s = 0.3 and Z_D = 10 dm (the ranges of
     the cues, so each term spans [-1, 1] before squaring); 0 while it is not; plus
     r_b = T/3 = 4000 plus 1 per period left (:func:`goal_bonus`) when charging starts, which ends the episode. 12 000 periods. The robot's
-    initialization (behaviours.scales). Success: from 4 fixed starts, charging starts in at least 3."""
+    initialization (behaviours.scales). Success: from 4 fixed starts (lying forward and back
+    in turn), charging starts in at least 3."""
 
     name = "forage"
     horizon = 12_000
@@ -53,7 +54,7 @@ class Forage(ArenaLayerTask):
             a = g.uniform(-np.pi, np.pi)
             world.x[i, 6:8] = world.chargers[i] + self.start_distance_m * np.array([np.cos(a), np.sin(a)])
             world.x[i, 3] = 0.0
-            world.x[i, 2] = world.lying_tilts(g, 1)[0]  # lying, as every goal task starts
+            self.lie(world, i, i, g)  # lying, as every goal task starts
 
     def reward(self, world, obs, stack):
         charging = world.charging[self.learners]
@@ -63,5 +64,9 @@ class Forage(ArenaLayerTask):
     def successes(self, thetas) -> np.ndarray:
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         k = self.success_starts
-        out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
+        self.forced_sides = self._alternating_sides(len(thetas), k)
+        try:
+            out = self.run(np.repeat(thetas, k, axis=0), self._fixed_rngs(len(thetas)))
+        finally:
+            self.forced_sides = None
         return out["done"].reshape(len(thetas), k).sum(axis=1) >= 3

@@ -25,8 +25,8 @@ class Mate(_PairTask):
     alone spun and fell there (docs/behaviours.md). Reward: the approach
     reward toward D = 3 (Z_D = 10, the thesis's invisible D) plus r_m = 2T/3 and 1 per period left (:func:`goal_bonus`) when the
     mating completes, which ends the episode. T = 3000 (15 s). The robot's initialization
-    (behaviours.scales). Success: the mean policy completes from at least 3 of 4
-    starts."""
+    (behaviours.scales). Success: the mean policy completes from at least 3 of the 4
+    starts, lying forward and back in turn."""
 
     name = "mate"
     horizon = 3000
