@@ -12,12 +12,10 @@ CI installs the ray extra (``.ci/run``), and there these tests cannot skip: with
 they fail. Elsewhere they skip when Ray is not installed.
 """
 
-import json
 import os
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,19 +74,6 @@ def cluster():
     if ray.is_initialized():
         ray.shutdown()
     c.shutdown()
-
-
-def _files(folder: Path) -> dict[str, bytes]:
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        if p.is_file():
-            data = p.read_bytes()
-            if p.name == "summary.json":
-                summary = json.loads(data)
-                summary.pop("versions")
-                data = json.dumps(summary).encode()
-            out[str(p.relative_to(folder))] = data
-    return out
 
 
 class _Where:
@@ -208,7 +193,7 @@ cooldown_s = 5.0
 
 
 @pytest.mark.parametrize("text", [LEARNING, SWEEP, POPULATION], ids=["learning", "sweep", "population"])
-def test_a_run_on_the_cluster_gives_the_local_runs_bytes(cluster, tmp_path, text):
+def test_a_run_on_the_cluster_gives_the_local_runs_bytes(cluster, tmp_path, text, output_files):
     path = tmp_path / "s.toml"
     path.write_text(text)
     local = tmp_path / "local"
@@ -217,11 +202,11 @@ def test_a_run_on_the_cluster_gives_the_local_runs_bytes(cluster, tmp_path, text
     summary = run(str(path), remote, executor="ray", address=cluster.address)
     assert summary["complete"] is True
     assert not ray.is_initialized()
-    assert _files(remote) == _files(local)
-    assert len(_files(local)) >= 4  # scenario.json, summary.json, records and figures
+    assert output_files(remote) == output_files(local)
+    assert len(output_files(local)) >= 4  # scenario.json, summary.json, records and figures
 
 
-def test_a_sweep_survives_a_killed_worker_node_with_the_same_bytes(tmp_path):
+def test_a_sweep_survives_a_killed_worker_node_with_the_same_bytes(tmp_path, output_files):
     """A worker node (its raylet, object store and workers) killed while the sweep runs:
     its task is lost and Ray runs it again on the other node (the head has no CPU)."""
     from scenarios.ch2 import CHECKPOINT
@@ -255,4 +240,4 @@ def test_a_sweep_survives_a_killed_worker_node_with_the_same_bytes(tmp_path):
             ray.shutdown()
         c.shutdown()
     assert 1 <= chunks_at_kill < 9  # killed mid-run: chunks were left for the lost node
-    assert _files(remote) == _files(local)
+    assert output_files(remote) == output_files(local)

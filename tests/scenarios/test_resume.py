@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,20 +69,7 @@ def test_independent_runs_resumed_from_any_iteration_give_the_same_records(name)
         assert json.dumps(again) == json.dumps(json.loads(json.dumps(whole))), f"resumed after iteration {k + 1}"
 
 
-def _files(folder: Path) -> dict[str, bytes]:
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        if p.is_file():
-            data = p.read_bytes()
-            if p.name == "summary.json":
-                summary = json.loads(data)
-                summary.pop("versions")
-                data = json.dumps(summary).encode()
-            out[str(p.relative_to(folder))] = data
-    return out
-
-
-def test_a_run_killed_with_sigkill_resumes_to_byte_identical_outputs(tmp_path):
+def test_a_run_killed_with_sigkill_resumes_to_byte_identical_outputs(tmp_path, output_files):
     """A real ``kill -9`` of ``phonebots run`` (2 pool workers) mid-run, then ``--resume``."""
     path = tmp_path / "resumable.toml"
     path.write_text(SCENARIO.format(task="pendulum", iterations=6))
@@ -109,7 +95,7 @@ def test_a_run_killed_with_sigkill_resumes_to_byte_identical_outputs(tmp_path):
     assert not partial_folder(out).exists()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is True and set(summary["versions"]) >= {"phonebots", "numpy", "pymunk", "python"}
-    assert _files(out) == _files(ref)
+    assert output_files(out) == output_files(ref)
 
 
 def test_resume_needs_an_interrupted_run_and_a_non_empty_out_needs_force(tmp_path):
@@ -139,7 +125,7 @@ f_hz = 7.0
 """
 
 
-def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outputs(tmp_path):
+def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outputs(tmp_path, output_files):
     from scenarios.ch2 import CHECKPOINT
 
     path = tmp_path / "sweep.toml"
@@ -162,7 +148,7 @@ def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outp
     assert not out.exists() and 2 <= done_before < 8
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert _files(out) == _files(ref)
+    assert output_files(out) == output_files(ref)
 
 
 POPULATION = """
@@ -184,7 +170,7 @@ cooldown_s = 5.0
 """
 
 
-def test_a_killed_population_resumes_from_its_last_minute_to_byte_identical_outputs(tmp_path):
+def test_a_killed_population_resumes_from_its_last_minute_to_byte_identical_outputs(tmp_path, output_files):
     from scenarios.population import CHECKPOINT
 
     path = tmp_path / "pop.toml"
@@ -205,7 +191,7 @@ def test_a_killed_population_resumes_from_its_last_minute_to_byte_identical_outp
     assert not out.exists() and json.loads(checkpoint.read_text())["step"] == 12_000
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert _files(out) == _files(ref)
+    assert output_files(out) == output_files(ref)
     events = (out / "events.csv").read_text().splitlines()
     assert any(",death," in e for e in events) and any(",charge," in e for e in events)
 
