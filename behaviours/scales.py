@@ -106,7 +106,7 @@ from agents.observation import RANGE_MIN_M
 from agents.params import ARENA_ROBOT, BalancerParams
 from behaviours.layers import LAYERS
 
-__all__ = ["scales", "Scales", "initialization", "from_rules", "bounce", "feedback_gains", "gradient_rate", "PGPE_RATES", "FD_RATE"]
+__all__ = ["scales", "Scales", "initialization", "with_balance_below", "from_rules", "bounce", "feedback_gains", "gradient_rate", "PGPE_RATES", "FD_RATE"]
 
 #: the LQR weights on [phi_dot, theta, theta_dot] and on the command (FROZEN_BALANCE's)
 LQR_Q = (0.1, 1.0, 0.1)
@@ -297,6 +297,21 @@ def initialization(name: str, robot: BalancerParams = ARENA_ROBOT, motor: MotorP
         if a != 0.0 and sign == 0:
             raise ValueError(f"the {name} layer's {p.name}: its robot rule sets a mean, and the robot leaves its sign free")
     return from_rules(rel_mean, rel_sigma, s.scale[name], s.sign[name])
+
+
+def with_balance_below(name: str, params, balance) -> tuple:
+    """The layer ``name``'s ``params`` with its balance genes (``k_th``, ``k_thd``,
+    ``k_phid``, per wheel where it has them, ``omega``, ``beta``) taken from ``balance``,
+    the five parameters of the balance layer below it in its stack; its other genes as
+    given. The thesis's procedure: its approach layer's eta0 is its stand-up result in
+    those places ([250, 1000, -9, ..., -6, 17] beside {248.66, 1007.23, -8.51, -5.85,
+    17.15}, §3.4.3), so a goal layer starts able to stand up and balance as the layer
+    below does, and learns its goal (docs/scales.md)."""
+    names = LAYERS[name].names
+    from_balance = dict(zip(LAYERS["balance"].names, balance))
+    if len(params) != len(names) or len(from_balance) != len(balance):
+        raise ValueError(f"with_balance_below: {len(params)} params for the {name} layer's {len(names)}, {len(balance)} balance params")
+    return tuple(float(from_balance.get(_per_wheel(n), v)) for n, v in zip(names, params))
 
 
 def from_rules(rel_mean, rel_sigma, scale, sign) -> tuple:

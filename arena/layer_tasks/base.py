@@ -16,6 +16,7 @@ from arena.scenario import Scenario, StackError, run_stack
 from arena.task import Task
 from arena.world import ArenaConfig
 from behaviours.layers import spec
+from behaviours.scales import with_balance_below
 
 __all__ = ["ArenaLayerTask", "goal_bonus"]
 
@@ -84,9 +85,23 @@ class ArenaLayerTask(Task, Scenario):
         learned = self.stack_spec.learned_use
         layer = spec(learned.name)
         self.dim = layer.dim
-        self.initial_mean = np.asarray(learned.params, dtype=float)
+        self.initial_mean = np.asarray(self._initial_params(learned), dtype=float)
         self.initial_sigma = np.asarray(learned.sigma0, dtype=float)  # the named set's spread, or the spec's
         self.initial_low = self.initial_high = self.initial_mean
+
+    def _initial_params(self, learned) -> tuple:
+        """The learned layer's initial mean: its params, and with the robot's
+        initialization (``params = "robot"``) above a balance layer of the same angle
+        unit, that layer's genes in its balance places
+        (:func:`behaviours.scales.with_balance_below`, the thesis's procedure)."""
+        names = self.stack_spec.names
+        below = [u for u in self.stack_spec.layers[: names.index(learned.name)] if u.name == "balance"]
+        if learned.named != "robot" or learned.name == "balance" or not below:
+            return learned.params
+        unit = spec(learned.name).resolve(learned.options)["angle_unit"]
+        if spec("balance").resolve(below[-1].options)["angle_unit"] != unit:
+            return learned.params
+        return with_balance_below(learned.name, learned.params, below[-1].params)
 
     @classmethod
     def check_stack(cls, stack) -> None:

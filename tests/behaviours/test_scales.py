@@ -170,3 +170,20 @@ def test_a_rule_that_sets_a_mean_where_the_robot_leaves_the_sign_free_is_refused
         sc.initialization("forage")
     eta0, sigma0 = sc.initialization("balance")
     assert eta0[4] == 0.0 and sigma0[4] == scales().scale["balance"][4]  # beta: mean 0, one scale
+
+
+def test_a_goal_layer_starts_with_the_balance_genes_of_the_layer_below():
+    """With the robot's initialization above a balance layer, a goal task's initial mean
+    takes that layer's five genes in its balance places (per wheel), the rest the robot's
+    rule; a balance layer of another angle unit, or another parameter set, is not copied."""
+    from arena.layer_tasks import Mate
+    from arena.scenario import FROZEN_BALANCE, PARAMETER_SETS
+
+    robot = PARAMETER_SETS["robot"]["mate"]
+    k_th, k_thd, k_phid, omega, beta = FROZEN_BALANCE
+    expected = [k_th, k_thd, k_phid] * 2 + list(robot[6:12]) + [omega, beta]
+    assert Mate().initial_mean.tolist() == expected
+    layers = [{"name": "balance", "params": "hand", "options": {"angle_unit": "deg"}}, {"name": "mate", "params": "robot"}]
+    assert Mate(stack={"layers": layers, "learned": "mate"}).initial_mean.tolist() == list(robot)
+    layers = [{"name": "balance", "params": "hand"}, {"name": "mate", "params": "eta0"}]
+    assert Mate(stack={"layers": layers, "learned": "mate"}).initial_mean.tolist() == list(PARAMETER_SETS["eta0"]["mate"])
