@@ -18,24 +18,31 @@ backing off; a receiver's: 0 heart, 1 blue.
 Inputs: ``roles`` (per robot :attr:`Law.SENDER` or :attr:`Law.RECEIVER`; default all
 senders) and ``payload`` (the text a sender shows: one, or one per robot). On a phone a
 sender shows its own genome, the layer's parameters (:meth:`Law.phone_inputs`).
-Initial search distribution: foraging's first stage (:data:`behaviours.layers.forage.ETA0`).
+Initial search distribution: foraging's first stage (:data:`behaviours.layers.forage.ETA0`);
+the robot's initialization (:data:`ROBOT_INIT`) rests 1 dm inside ``d_thre``.
 """
 
 from __future__ import annotations
 
 from agents.observation import vision_index
-from behaviours.contract import ANGLE_UNIT, LayerSpec, Option, Out, make_params
+from behaviours.contract import ANGLE_UNIT, ROBOT_HANDSHAKE, LayerSpec, Option, Out, make_params
 from behaviours.genome import Genome, GenomeError, decode, encode
 from behaviours.layers import approach, forage
 
-__all__ = ["SPEC", "Law"]
+__all__ = ["SPEC", "Law", "ROBOT_INIT"]
+
+#: the robot's initialization: the approach law's (:data:`approach.WHEEL_ROBOT_INIT`) with
+#: the offsets at :data:`ROBOT_HANDSHAKE`, the rest point inside the QR's readable window
+_NAMES = approach.WHEEL_NAMES
+ROBOT_INIT = {
+    "robot_mean": tuple(ROBOT_HANDSHAKE[0] if n.startswith("ref_") else m for n, m in zip(_NAMES, approach.WHEEL_ROBOT_INIT["robot_mean"])),
+    "robot_sigma": tuple(ROBOT_HANDSHAKE[1] if n.startswith("ref_") else v for n, v in zip(_NAMES, approach.WHEEL_ROBOT_INIT["robot_sigma"])),
+}
 
 SPEC = LayerSpec(
     name="mate",
     section="§4.3 (Table 6)",
-    params=make_params(
-        approach.WHEEL_NAMES, approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **approach.WHEEL_ROBOT_INIT
-    ),
+    params=make_params(approach.WHEEL_NAMES, approach.WHEEL_UNITS, forage.ETA0, forage.SIGMA0, **ROBOT_INIT),
     options=(
         ANGLE_UNIT,
         approach.WHEEL_SPEED,
