@@ -267,12 +267,13 @@ ROBOT_BETA = (0.0, 1.0)
 #: ``ref + k_d (D - d_target) = 0`` only at ``D = d_target``, the distance term alone
 #: drives); half the goal speed's offset of spread
 ROBOT_REST = (0.0, 0.5)
-#: the mate layer's offset: a tenth of the goal offset forwards, so that with the distance
-#: rule below the law rests 1 dm inside the sender's d_thre = 3 dm, at the middle of the
-#: QR code's readable window (D in [1, 3] dm, thesis §4.3): resting exactly on d_thre
-#: (``ROBOT_REST``), the sender would reach the threshold only in infinite time, and show
-#: its code only by overshooting; half the goal offset of spread
-ROBOT_HANDSHAKE = (0.1, 0.5)
+#: the mate layer's offset: the goal speed's (as ``ref``'s first rule), half of it of
+#: spread. The sender needs no rest point: the layer itself stops the approach at
+#: ``D <= d_thre`` to show its code (behaviours/layers/mate.py), so the law drives at the
+#: goal speed until then. (With ``ROBOT_REST`` it rested on d_thre and reached it only in
+#: infinite time; resting 1 dm inside it, the slowing law still took longer than the
+#: task's 15 s: docs/scales.md.)
+ROBOT_HANDSHAKE = (1.0, 0.5)
 #: the distance gain: its robot's sign (a far target drives forward), one scale
 ROBOT_DISTANCE = (1.0, 1.0)
 #: a gain whose sign the task's geometry sets (steering, distance): 0, one scale

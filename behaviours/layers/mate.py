@@ -19,7 +19,7 @@ Inputs: ``roles`` (per robot :attr:`Law.SENDER` or :attr:`Law.RECEIVER`; default
 senders) and ``payload`` (the text a sender shows: one, or one per robot). On a phone a
 sender shows its own genome, the layer's parameters (:meth:`Law.phone_inputs`).
 Initial search distribution: foraging's first stage (:data:`behaviours.layers.forage.ETA0`);
-the robot's initialization (:data:`ROBOT_INIT`) rests 1 dm inside ``d_thre``.
+the robot's initialization (:data:`ROBOT_INIT`) drives at the goal speed until ``d_thre``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from behaviours.layers import approach, forage
 __all__ = ["SPEC", "Law", "ROBOT_INIT"]
 
 #: the robot's initialization: the approach law's (:data:`approach.WHEEL_ROBOT_INIT`) with
-#: the offsets at :data:`ROBOT_HANDSHAKE`, the rest point inside the QR's readable window
+#: the offsets at :data:`ROBOT_HANDSHAKE`, the goal speed's (the layer stops at d_thre)
 _NAMES = approach.WHEEL_NAMES
 ROBOT_INIT = {
     "robot_mean": tuple(ROBOT_HANDSHAKE[0] if n.startswith("ref_") else m for n, m in zip(_NAMES, approach.WHEEL_ROBOT_INIT["robot_mean"])),
