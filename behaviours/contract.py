@@ -83,6 +83,7 @@ __all__ = [
     "ROBOT_OMEGA",
     "ROBOT_BETA",
     "ROBOT_REST",
+    "ROBOT_HANDSHAKE",
     "ROBOT_DISTANCE",
     "ROBOT_FREE",
     "ANGLE_UNIT",
@@ -266,6 +267,13 @@ ROBOT_BETA = (0.0, 1.0)
 #: ``ref + k_d (D - d_target) = 0`` only at ``D = d_target``, the distance term alone
 #: drives); half the goal speed's offset of spread
 ROBOT_REST = (0.0, 0.5)
+#: the mate layer's offset: the goal speed's (as ``ref``'s first rule), half of it of
+#: spread. The sender needs no rest point: the layer itself stops the approach at
+#: ``D <= d_thre`` to show its code (behaviours/layers/mate.py), so the law drives at the
+#: goal speed until then. (With ``ROBOT_REST`` it rested on d_thre and reached it only in
+#: infinite time; resting 1 dm inside it, the slowing law still took longer than the
+#: task's 15 s: docs/scales.md.)
+ROBOT_HANDSHAKE = (1.0, 0.5)
 #: the distance gain: its robot's sign (a far target drives forward), one scale
 ROBOT_DISTANCE = (1.0, 1.0)
 #: a gain whose sign the task's geometry sets (steering, distance): 0, one scale
