@@ -16,6 +16,7 @@ import os
 import sys
 import threading
 import time
+import uuid
 
 import numpy as np
 import pytest
@@ -104,6 +105,50 @@ def test_a_batch_on_the_cluster_is_the_in_process_batch_and_uses_every_worker_no
 
 def _episodes_where(thetas, rngs):
     return _Where().episodes(thetas, rngs)
+
+
+class _Copies:
+    """A problem whose episodes say which process ran them and which copy of the
+    problem: every unpickling makes a new copy (its own ``copy`` id)."""
+
+    name = "copies"
+
+    def __init__(self) -> None:
+        self.copy = "the driver's"
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.copy = uuid.uuid4().hex
+
+    def episodes(self, thetas, rngs):
+        return [(os.getpid(), self.copy)] * len(thetas)
+
+
+def test_a_shared_problem_is_unpickled_once_per_worker_not_once_per_task(cluster):
+    """The problem that every item of a batch carries is unpickled once per worker
+    process, and again only when it changes: the tasks of a worker share that copy (Ray
+    itself unpickles an argument for every task, which cost the balancer task the
+    rebuild of its closed loop)."""
+    from learning.executors import _episodes
+
+    problem = _Copies()
+
+    def copies(out) -> dict[int, set]:
+        seen: dict[int, set] = {}
+        for [(pid, copy)] in out:
+            seen.setdefault(pid, set()).add(copy)
+        return seen
+
+    with RayExecutor(address=cluster.address) as ex:
+        first = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+        again = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+        problem.horizon = 7  # another problem now: unpickled anew
+        changed = copies(ex.map(_episodes, [(problem, np.zeros(1), None)] * 12))
+    assert len(first) == WORKER_NODES  # both workers took tasks ...
+    assert all(len(c) == 1 for c in first.values())  # ... each with one copy, unpickled there
+    assert all(again[pid] == first[pid] for pid in again)  # the next batch: the same copies
+    assert all(len(c) == 1 for c in changed.values())
+    assert set.union(*changed.values()).isdisjoint(set.union(*first.values()))
 
 
 def _backend_requested():
