@@ -265,6 +265,8 @@ def _call_shared(fn, *args):
             if arg.key not in _SHARED:
                 while len(_SHARED) >= _SHARED_KEPT:
                     del _SHARED[next(iter(_SHARED))]
+                # the bytes this job's driver pickled (_Shared): inside Ray's trust boundary,
+                # where every task argument and result is a pickle already; no outside input
                 _SHARED[arg.key] = pickle.loads(arg.blob)
             arg = _SHARED[arg.key]
         values.append(arg)
