@@ -16,7 +16,6 @@ import os
 import sys
 import threading
 import time
-from pathlib import Path
 import uuid
 
 import numpy as np
@@ -207,8 +206,17 @@ label = "PGPE"
 strategy = "pgpe"
 """
 
-#: a small ch. 2 sweep (9 chunks), shared with the other scenario tests
-SWEEP = (Path(__file__).parent / "sweep.toml").read_text()
+SWEEP = """
+[scenario]
+kind = "ch2"
+name = "sweep"
+
+[sweep]
+controllers = ["energy_pumping", "sine-", "square-"]
+t_max_nm = {start = 0.03, stop = 0.18, step = 0.03}
+k_n_per_m = [500.0, 1000.0, 2000.0, 4000.0]
+f_hz = 7.0
+"""
 
 POPULATION = """
 [scenario]

@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,8 +112,17 @@ def test_resume_needs_an_interrupted_run_and_a_non_empty_out_needs_force(tmp_pat
     assert (out / "curves.csv").read_bytes() != first
 
 
-#: a small ch. 2 sweep (9 chunks), shared with the other scenario tests
-SWEEP = (Path(__file__).parent / "sweep.toml").read_text()
+SWEEP = """
+[scenario]
+kind = "ch2"
+name = "sweep"
+
+[sweep]
+controllers = ["energy_pumping", "sine-", "square-"]
+t_max_nm = {start = 0.03, stop = 0.18, step = 0.03}
+k_n_per_m = [500.0, 1000.0, 2000.0, 4000.0]
+f_hz = 7.0
+"""
 
 
 def test_a_killed_sweep_resumes_from_its_completed_chunks_to_byte_identical_outputs(tmp_path, output_files):
