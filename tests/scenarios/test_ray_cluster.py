@@ -275,10 +275,7 @@ def test_a_sweep_survives_a_killed_worker_node_with_the_same_bytes(tmp_path, out
                 break
             time.sleep(0.02)
         assert thread.is_alive(), "the sweep ended before a node could be killed"
-        # not the node whose raylet the driver joined (all nodes share 127.0.0.1, and the
-        # driver may join a worker node's): a driver whose raylet dies exits its process
-        driver_node = ray.get_runtime_context().get_node_id()
-        victim = sorted((n for n in c.worker_nodes if n.node_id != driver_node), key=lambda n: n.node_id)[0]
+        victim = sorted(c.worker_nodes, key=lambda n: n.node_id)[0]
         c.remove_node(victim, allow_graceful=False)  # SIGKILL of the node's processes
         chunks_at_kill = log.read_bytes().count(b"\n") - 1
         thread.join(timeout=240)
